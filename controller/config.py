@@ -1,0 +1,71 @@
+"""Load, merge and validate the run configuration.
+
+The defaults live in ``controller/strata.toml``; a user's TOML file is merged over
+them key by key. The merged dict (and its seed) is what a run records.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from hal.errors import ConfigError
+
+DEFAULTS_PATH = Path(__file__).with_name("strata.toml")
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any], where: str = "") -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        path = f"{where}.{key}" if where else key
+        if key not in base:
+            raise ConfigError(f"unknown config key {path!r}; known here: {', '.join(sorted(base))}")
+        if isinstance(base[key], dict):
+            if not isinstance(value, dict):
+                raise ConfigError(f"config key {path!r} must be a table, got {value!r}")
+            out[key] = _merge(base[key], value, path)
+        else:
+            out[key] = value
+    return out
+
+
+def load_toml(path: str | Path) -> dict[str, Any]:
+    p = Path(path)
+    try:
+        with p.open("rb") as f:
+            return tomllib.load(f)
+    except FileNotFoundError:
+        raise ConfigError(f"config file not found: {p}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p} is not valid TOML: {exc}") from None
+
+
+def load_config(path: str | Path | None = None, *, seed: int | None = None,
+                overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Defaults, then the user's file, then ``overrides``; ``seed`` wins over all."""
+    cfg = load_toml(DEFAULTS_PATH)
+    if path:
+        cfg = _merge(cfg, load_toml(path))
+    if overrides:
+        cfg = _merge(cfg, overrides)
+    if seed is not None:
+        cfg["seed"] = int(seed)
+    if not isinstance(cfg.get("seed"), int) or cfg["seed"] < 0:
+        raise ConfigError(f"seed must be a non-negative integer, got {cfg.get('seed')!r}")
+    rid = cfg["robot"]["id"]
+    if not isinstance(rid, str) or not rid or any(c in rid for c in "/*$#?"):
+        raise ConfigError(f"robot.id must be a non-empty name without / * $ # ?, got {rid!r}")
+    return cfg
+
+
+def set_path(cfg: dict[str, Any], dotted: str, value: Any) -> None:
+    """Set ``a.b.c`` in ``cfg`` (the key must exist)."""
+    keys = dotted.split(".")
+    node = cfg
+    for k in keys[:-1]:
+        node = node[k]
+    if keys[-1] not in node:
+        raise ConfigError(f"unknown config key {dotted!r}")
+    node[keys[-1]] = value
