@@ -1,0 +1,299 @@
+"""Zenoh for Strata's peers: one config builder, one peer base class.
+
+Default bus: peer mode, each peer listening on its own tcp/127.0.0.1 port and
+connecting to the others' (``strata run`` picks free ports), multicast scouting off,
+so nothing leaves this machine. A user may pass their own json5 file instead.
+
+:class:`Node` is the thin shell around a session that every peer shares: it declares
+the peer's liveliness token, stamps every put with the envelope (sequence number and
+time), decodes and checks every received payload, and counts what it drops by
+reason instead of crashing. Sessions are always closed explicitly (a process with an
+open session can hang at exit).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import signal
+import socket
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from controller import messages
+from controller.messages import MessageError
+from hal.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def loopback_endpoint(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
+
+
+@dataclass
+class BusOptions:
+    """Where a peer listens and whom it connects to (Zenoh endpoint strings)."""
+
+    listen: list[str] = field(default_factory=list)
+    connect: list[str] = field(default_factory=list)
+    config_file: str = ""
+
+    def to_args(self) -> list[str]:
+        args: list[str] = []
+        if self.listen:
+            args += ["--listen", ",".join(self.listen)]
+        if self.connect:
+            args += ["--connect", ",".join(self.connect)]
+        if self.config_file:
+            args += ["--zenoh-config", self.config_file]
+        return args
+
+
+def zenoh_config(bus: BusOptions) -> zenoh.Config:
+    """The Zenoh config of a peer: the user's json5 file if given, else the default
+    loopback peer; ``listen`` / ``connect`` endpoints are added to either."""
+    if bus.config_file:
+        path = Path(bus.config_file)
+        if not path.is_file():
+            raise ConfigError(f"zenoh config file not found: {path}")
+        try:
+            cfg = zenoh.Config.from_file(str(path))
+        except Exception as exc:
+            raise ConfigError(f"zenoh config {path} could not be loaded: {exc}") from None
+    else:
+        cfg = zenoh.Config()
+        cfg.insert_json5("mode", '"peer"')
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        # Peers start in any order: retry connecting quickly instead of every second.
+        cfg.insert_json5("connect/retry", '{"period_init_ms": 100, "period_max_ms": 500, '
+                                          '"period_increase_factor": 1.5}')
+    if bus.listen:
+        cfg.insert_json5("listen/endpoints", json.dumps(bus.listen))
+    if bus.connect:
+        cfg.insert_json5("connect/endpoints", json.dumps(bus.connect))
+    return cfg
+
+
+Handler = Callable[[Any, int, int], None]  # (decoded message, seq, stamp_ns)
+
+
+class Publisher:
+    """A declared publisher that stamps each put with the envelope."""
+
+    def __init__(self, pub: zenoh.Publisher, topic: str) -> None:
+        self._pub = pub
+        self.topic = topic
+        self._seq = 0
+        self.count = 0
+
+    def put(self, payload: bytes | Any, *, seq: int | None = None,
+            stamp_ns: int | None = None) -> int:
+        """Publish ``payload`` (bytes or a protobuf message). ``seq`` defaults to this
+        publisher's own counter; returns the sequence number used."""
+        if not isinstance(payload, (bytes, bytearray, memoryview)):
+            payload = payload.SerializeToString()
+        if seq is None:
+            seq = self._seq
+        self._seq = seq + 1
+        stamp = time.time_ns() if stamp_ns is None else int(stamp_ns)
+        self._pub.put(bytes(payload), attachment=messages.pack_envelope(seq, stamp))
+        self.count += 1
+        return seq
+
+    @property
+    def matched(self) -> bool:
+        return bool(self._pub.matching_status.matching)
+
+
+class Node:
+    """A Strata peer's session: liveliness, stamped publishers, checked subscribers.
+
+    Use as a context manager; ``stop`` is set by SIGINT / SIGTERM once
+    :meth:`install_signal_handlers` is called, and by :meth:`request_stop`.
+    """
+
+    def __init__(self, name: str, robot: str, bus: BusOptions) -> None:
+        self.name = name
+        self.robot = robot
+        self.bus = bus
+        self.stop = threading.Event()
+        self.drops: Counter[tuple[str, str]] = Counter()  # (topic, reason) -> count
+        self.received: Counter[str] = Counter()
+        self._session: zenoh.Session | None = None
+        self._token: Any = None
+        self._entities: list[Any] = []
+        self._lock = threading.Lock()
+
+    # -- life cycle ---------------------------------------------------------------------
+    def open(self) -> Node:
+        self._session = zenoh.open(zenoh_config(self.bus))
+        log.info("%s: zenoh session %s open (listen %s, connect %s)", self.name,
+                 self._session.zid(), self.bus.listen, self.bus.connect)
+        return self
+
+    def announce(self) -> None:
+        """Declare this peer's liveliness token. Call it once the subscriptions are
+        declared, so a peer waiting for this one knows it will hear it."""
+        if self._token is None:
+            self._token = self.session.liveliness().declare_token(
+                messages.alive_key(self.robot, self.name))
+
+    def close(self) -> None:
+        if self._session is None:
+            return
+        for ent in reversed(self._entities):
+            try:
+                ent.undeclare()
+            except Exception:  # already gone: closing must go on
+                log.debug("undeclare failed", exc_info=True)
+        self._entities.clear()
+        if self._token is not None:
+            try:
+                self._token.undeclare()
+            except Exception:
+                log.debug("token undeclare failed", exc_info=True)
+            self._token = None
+        self._session.close()
+        self._session = None
+        if self.drops:
+            log.warning("%s dropped: %s", self.name, self.drop_summary())
+
+    def __enter__(self) -> Node:
+        return self.open()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def session(self) -> zenoh.Session:
+        if self._session is None:
+            raise RuntimeError(f"node {self.name} is not open")
+        return self._session
+
+    def install_signal_handlers(self) -> None:
+        """SIGINT / SIGTERM set :attr:`stop` (the main loop then shuts down cleanly)."""
+        def _handler(signum: int, _frame: Any) -> None:
+            log.info("%s: signal %d, stopping", self.name, signum)
+            self.stop.set()
+        signal.signal(signal.SIGINT, _handler)
+        signal.signal(signal.SIGTERM, _handler)
+
+    def request_stop(self) -> None:
+        self.stop.set()
+
+    # -- pub / sub ----------------------------------------------------------------------
+    def key(self, topic: str) -> str:
+        return messages.key(self.robot, topic)
+
+    def publisher(self, topic: str, *, block: bool = True) -> Publisher:
+        """Declare a publisher on ``strata/<robot>/<topic>``. ``block`` (default): a
+        full transmit queue waits instead of dropping (lockstep must lose nothing)."""
+        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        pub = self.session.declare_publisher(self.key(topic), congestion_control=cc,
+                                             reliability=zenoh.Reliability.RELIABLE)
+        self._entities.append(pub)
+        return Publisher(pub, topic)
+
+    def subscribe(self, topic: str, handler: Handler, *, robot: str | None = None) -> None:
+        """Call ``handler(msg, seq, stamp_ns)`` for every valid payload on ``topic``.
+
+        A malformed payload (no envelope, undecodable, failing its checks) and any
+        exception in the handler are counted in :attr:`drops` by reason and dropped;
+        the subscriber keeps running.
+        """
+        robot = robot or self.robot
+
+        def _on_sample(sample: zenoh.Sample) -> None:
+            try:
+                att = sample.attachment
+                seq, stamp = messages.unpack_envelope(None if att is None else att.to_bytes())
+                msg = messages.decode(topic, sample.payload.to_bytes())
+            except MessageError as exc:
+                self._drop(topic, exc.reason, exc.detail)
+                return
+            except Exception as exc:  # nothing from the wire may crash a peer
+                self._drop(topic, "undecodable", repr(exc))
+                return
+            self.received[topic] += 1
+            try:
+                handler(msg, seq, stamp)
+            except MessageError as exc:
+                self._drop(topic, exc.reason, exc.detail)
+            except Exception:
+                log.exception("%s: handler for %s failed; message dropped", self.name, topic)
+                self._drop(topic, "handler_error", "")
+
+        sub = self.session.declare_subscriber(messages.key(robot, topic), _on_sample)
+        self._entities.append(sub)
+
+    def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None]) -> None:
+        """A plain subscription (the recorder's ``strata/**``); errors are counted."""
+        def _on_sample(sample: zenoh.Sample) -> None:
+            try:
+                callback(sample)
+            except Exception:
+                log.exception("%s: raw handler failed", self.name)
+                self._drop(str(sample.key_expr), "handler_error", "")
+
+        sub = self.session.declare_subscriber(key_expr, _on_sample)
+        self._entities.append(sub)
+
+    def _drop(self, topic: str, reason: str, detail: str) -> None:
+        with self._lock:
+            self.drops[(topic, reason)] += 1
+            n = self.drops[(topic, reason)]
+        if n == 1 or n % 1000 == 0:  # say it once, then now and then, never flood
+            log.warning("%s: dropped a message on %s (%s: %s); %d so far", self.name, topic,
+                        reason, detail, n)
+
+    def drop_summary(self) -> dict[str, int]:
+        with self._lock:
+            return {f"{t}:{r}": n for (t, r), n in sorted(self.drops.items())}
+
+    # -- liveliness ---------------------------------------------------------------------
+    def alive_peers(self, timeout_s: float = 1.0) -> set[str]:
+        """Names of the peers whose liveliness tokens are up for this robot."""
+        names: set[str] = set()
+        prefix = messages.alive_key(self.robot, "")
+        for reply in self.session.liveliness().get(messages.alive_key(self.robot, "*"),
+                                                   timeout=timeout_s):
+            ok = getattr(reply, "ok", None)
+            if ok is not None:
+                names.add(str(ok.key_expr).removeprefix(prefix))
+        return names
+
+    def wait_for_peers(self, names: Iterable[str], timeout_s: float) -> set[str]:
+        """Wait until every named peer is alive; returns those still missing."""
+        want = set(names)
+        deadline = time.monotonic() + timeout_s
+        missing = want
+        while not self.stop.is_set():
+            missing = want - self.alive_peers(timeout_s=0.5)
+            if not missing or time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
+        return missing
+
+
+def bus_from_args(listen: str | None, connect: str | None, config_file: str | None) -> BusOptions:
+    """BusOptions from the comma-separated CLI flags (env STRATA_CONNECT as fallback)."""
+    def _split(s: str | None) -> list[str]:
+        return [e.strip() for e in (s or "").split(",") if e.strip()]
+    return BusOptions(_split(listen), _split(connect or os.environ.get("STRATA_CONNECT")),
+                      config_file or "")

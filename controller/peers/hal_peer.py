@@ -1,0 +1,145 @@
+"""The hardware peer: publishes the cameras, wheel state (and the simulator's ground
+truth) every control period, applies the wheel commands it receives.
+
+In lockstep (the simulator) tick k goes: read both cameras and publish them with
+sequence number k, publish wheel state, pose and clock, wait until the command
+answering tick k arrives (or ``lockstep_timeout_s``: then the drive's own command
+timeout has stopped the wheels), apply it, advance the world one period. So a run is
+the same however fast the peers are. On a real robot the loop runs on the wall clock
+and commands are applied the moment they arrive.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any
+
+from controller import messages
+from controller.bus import BusOptions, Node
+from hal.errors import DriveError
+from hal.registry import open_hardware
+
+log = logging.getLogger(__name__)
+
+
+class _Lockstep:
+    """The command slot of the current tick, filled from the bus thread."""
+
+    def __init__(self) -> None:
+        self.cond = threading.Condition()
+        self.tick = 0
+        self.command: Any = None
+
+
+def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
+        wait_for: list[str] | None = None) -> int:
+    robot = cfg["robot"]["id"]
+    hal_cfg = cfg["hal"]
+    hw = open_hardware(hal_cfg["backend"], cfg, cfg["seed"])
+    node = Node("hal", robot, bus)
+    node.install_signal_handlers()
+    slot = _Lockstep()
+    drive_lock = threading.Lock()
+    with node, hw:
+        drive = hw.drive
+        assert drive is not None
+        limit = drive.config.torque_limit_nm
+        img_pubs = {name: node.publisher(f"camera/{name}/image") for name in hw.cameras}
+        state_pub = node.publisher("wheels/state")
+        pose_pub = node.publisher("sim/pose")
+        clock_pub = node.publisher("clock")
+
+        def apply(cmd: Any) -> None:
+            with drive_lock:
+                try:
+                    drive.apply(cmd.left * limit, cmd.right * limit)
+                except DriveError as exc:  # fault: refused, reported on wheels/state
+                    node._drop("wheels/command", "drive_refused", str(exc))
+
+        def on_command(cmd: Any, seq: int, stamp_ns: int) -> None:
+            if not hw.lockstep:
+                apply(cmd)
+                return
+            with slot.cond:
+                if cmd.tick == slot.tick and slot.command is None:
+                    slot.command = cmd
+                    slot.cond.notify_all()
+                elif cmd.tick == slot.tick:
+                    node._drop("wheels/command", "duplicate", f"tick {cmd.tick}")
+                elif cmd.tick < slot.tick:
+                    node._drop("wheels/command", "stale", f"tick {cmd.tick} < {slot.tick}")
+                else:
+                    node._drop("wheels/command", "future", f"tick {cmd.tick} > {slot.tick}")
+
+        node.subscribe("wheels/command", on_command)
+        node.announce()
+        if wait_for:
+            missing = node.wait_for_peers(wait_for, hal_cfg["ready_timeout_s"])
+            if missing:
+                log.error("hal: peers %s did not come up within %.0f s; not starting",
+                          sorted(missing), hal_cfg["ready_timeout_s"])
+                return 2
+            time.sleep(0.2)  # let their subscriptions reach this session too
+        log.info("hal: running %s ticks of %.1f ms (%s)", ticks if ticks is not None else "unlimited",
+                 hw.period_s * 1e3, "lockstep" if hw.lockstep else "wall clock")
+        period_ns = round(hw.period_s * 1e9)
+        timeout = float(hal_cfg["lockstep_timeout_s"])
+        waits_timed_out = 0
+        t0 = time.monotonic()
+        while not node.stop.is_set() and (ticks is None or hw.tick < ticks):
+            k = hw.tick
+            with slot.cond:
+                slot.tick, slot.command = k, None
+            for name, cam in hw.cameras.items():
+                frame = cam.read()
+                img_pubs[name].put(messages.image_message(frame.image, frame.stamp_ns, name),
+                                   seq=k, stamp_ns=frame.stamp_ns)
+            now = time.time_ns()
+            st = drive.state()
+            state_pub.put(_state_message(k, st, limit, drive.command_age_s), seq=k, stamp_ns=st.stamp_ns)
+            gt = hw.ground_truth()
+            if gt is not None:
+                pose_pub.put(_pose_message(k, hw.sim_time_ns, gt), seq=k, stamp_ns=now)
+            clock_pub.put(messages.Clock(tick=k, sim_time_ns=hw.sim_time_ns, period_ns=period_ns,
+                                         stamp_ns=now, lockstep=hw.lockstep), seq=k, stamp_ns=now)
+            if hw.lockstep:
+                with slot.cond:
+                    if slot.command is None:
+                        slot.cond.wait_for(lambda: slot.command is not None or node.stop.is_set(),
+                                           timeout=timeout)
+                    cmd = slot.command
+                if cmd is not None:
+                    apply(cmd)
+                else:
+                    waits_timed_out += 1
+                    drive.poll()  # the command timeout decides what the wheels do
+            hw.advance()
+        elapsed = time.monotonic() - t0
+        drive.stop()
+        log.info("hal: %d ticks in %.1f s (%.1f ticks/s); %d ticks without a command; drops %s",
+                 hw.tick, elapsed, hw.tick / max(elapsed, 1e-9), waits_timed_out, node.drop_summary())
+    return 0
+
+
+def _state_message(tick: int, st: Any, limit: float, age_s: float | None) -> Any:
+    m = messages.WheelStateMsg(tick=tick, stamp_ns=st.stamp_ns, health=st.health.value,
+                               fault=st.fault, engaged=st.engaged, bus=st.bus,
+                               torque_limit_nm=limit,
+                               command_age_ms=-1.0 if age_s is None else age_s * 1e3,
+                               commands=st.stats.get("commands", 0),
+                               timeouts=st.stats.get("timeouts", 0),
+                               rejected=st.stats.get("rejected_nonfinite", 0) + st.stats.get("rejected_fault", 0))
+    for w, s in ((m.left, st.left), (m.right, st.right)):
+        w.angle_rad, w.velocity_rad_s, w.torque_nm = s.angle_rad, s.velocity_rad_s, s.torque_nm
+    return m
+
+
+def _pose_message(tick: int, sim_time_ns: int, gt: dict[str, Any]) -> Any:
+    m = messages.SimPose(tick=tick, sim_time_ns=sim_time_ns)
+    for name in ("robot", "ball", "goal"):
+        p = gt.get(name) or {}
+        dst = getattr(m, name)
+        dst.x, dst.y, dst.yaw = float(p.get("x", 0.0)), float(p.get("y", 0.0)), float(p.get("yaw", 0.0))
+    return m

@@ -1,0 +1,48 @@
+"""Progress on the terminal for long work: a bar on a TTY, a line now and then in a log."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+
+class Progress:
+    """``update(done)`` as work goes; ``close()`` at the end. Writes to stderr."""
+
+    def __init__(self, total: int, unit: str, *, label: str = "", enabled: bool = True) -> None:
+        self.total = max(1, int(total))
+        self.unit = unit
+        self.label = label
+        self.enabled = enabled
+        self.tty = sys.stderr.isatty()
+        self.t0 = time.monotonic()
+        self._last_print = 0.0
+        self._last_pct = -1
+        self.done = 0
+
+    def update(self, done: int) -> None:
+        self.done = done
+        if not self.enabled:
+            return
+        now = time.monotonic()
+        pct = int(100 * done / self.total)
+        if self.tty:
+            if now - self._last_print < 0.1 and done < self.total:
+                return
+        elif pct // 10 == self._last_pct // 10 and done < self.total:
+            return
+        self._last_print, self._last_pct = now, pct
+        el = now - self.t0
+        rate = done / el if el > 0 else 0.0
+        eta = (self.total - done) / rate if rate > 0 else float("nan")
+        width = 30
+        fill = int(width * done / self.total)
+        text = (f"{self.label}{'[' + '#' * fill + '.' * (width - fill) + '] ' if self.tty else ''}"
+                f"{done}/{self.total} {self.unit} ({pct}%) {rate:.0f} {self.unit}/s, eta {eta:.0f} s")
+        sys.stderr.write(("\r" + text) if self.tty else (text + "\n"))
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled and self.tty:
+            sys.stderr.write("\n")
+            sys.stderr.flush()

@@ -1,0 +1,180 @@
+"""``strata run``: start the peers as separate processes on loopback, run, stop them.
+
+Each peer listens on its own free tcp/127.0.0.1 port and connects to every other
+peer's, so they form a full mesh without multicast. The merged config (with its
+seed) is written once and handed to every peer, so all of them run the same one.
+The hardware peer runs a fixed number of ticks and exits; then the others are
+stopped in data-flow order (controller, vision, recorder last, so it hears
+everything) with SIGINT, and killed only if they do not finish in time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from controller import bus as busmod
+from controller.progress import Progress
+
+log = logging.getLogger(__name__)
+
+PACKAGE_ROOT = Path(__file__).resolve().parent.parent
+
+
+def bus_file(robot: str) -> Path:
+    """Where ``strata run`` leaves its endpoints for ``strata doctor``."""
+    base = Path(os.environ.get("XDG_RUNTIME_DIR") or Path.home() / ".cache") / "strata"
+    return base / f"bus-{robot}.json"
+
+
+@dataclass
+class PeerProcess:
+    name: str
+    proc: subprocess.Popen[bytes]
+    log_path: Path
+
+    def tail(self, lines: int = 15) -> str:
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-lines:])
+        except OSError:
+            return ""
+
+
+@dataclass
+class RunResult:
+    record: Path | None
+    ticks: int
+    wall_s: float
+    exit_codes: dict[str, int] = field(default_factory=dict)
+    log_dir: Path | None = None
+
+    @property
+    def ok(self) -> bool:
+        return all(c == 0 for c in self.exit_codes.values())
+
+
+def peer_env() -> dict[str, str]:
+    """The environment of a peer: this checkout's packages first on the path."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(PACKAGE_ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    return env
+
+
+def spawn_peer(name: str, run_config: Path, bus: busmod.BusOptions, log_path: Path,
+               extra: list[str] | None = None) -> PeerProcess:
+    cmd = [sys.executable, "-m", "controller", "node", name, "--run-config", str(run_config),
+           *bus.to_args(), *(extra or [])]
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    fh = log_path.open("wb")
+    proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=peer_env(),
+                            stdin=subprocess.DEVNULL)
+    fh.close()
+    return PeerProcess(name, proc, log_path)
+
+
+def mesh(names: list[str]) -> dict[str, busmod.BusOptions]:
+    """Free loopback ports, one per name; each listens on its own, connects to all others."""
+    ends = {n: busmod.loopback_endpoint(busmod.free_port()) for n in names}
+    return {n: busmod.BusOptions([ends[n]], [e for m, e in ends.items() if m != n]) for n in names}
+
+
+def stop_peer(p: PeerProcess, timeout_s: float = 10.0) -> int:
+    if p.proc.poll() is None:
+        p.proc.send_signal(signal.SIGINT)
+        try:
+            p.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            log.error("%s did not stop within %.0f s after SIGINT; killing it", p.name, timeout_s)
+            p.proc.kill()
+            p.proc.wait()
+    return p.proc.returncode
+
+
+def run_stack(cfg: dict[str, Any], *, seconds: float, record: Path | None,
+              controller: str = "explorer", log_dir: Path | None = None,
+              progress: bool = True, controller_args: list[str] | None = None,
+              extra_peers: dict[str, list[str]] | None = None) -> RunResult:
+    """Run hal + vision + ``controller`` (+ recorder when ``record``) for ``seconds``
+    of robot time. Returns when every peer has exited."""
+    robot = cfg["robot"]["id"]
+    ticks = max(1, round(seconds / cfg["hal"]["period_s"]))
+    names = ["vision", controller, *(["recorder"] if record else []), *(extra_peers or {})]
+    buses = mesh(["hal", *names, "run"])
+    if log_dir is None:
+        log_dir = (record.parent / f"{record.stem}-logs") if record else Path(tempfile.mkdtemp(prefix="strata-"))
+    log_dir.mkdir(parents=True, exist_ok=True)
+    run_config = log_dir / "run-config.json"
+    run_config.write_text(json.dumps(cfg, indent=2))
+    bf = bus_file(robot)
+    try:
+        bf.parent.mkdir(parents=True, exist_ok=True)
+        bf.write_text(json.dumps({"robot": robot, "endpoints": buses["run"].connect + buses["run"].listen,
+                                  "pid": os.getpid(), "started": time.time()}))
+    except OSError:
+        log.debug("could not write %s", bf, exc_info=True)
+
+    peers: dict[str, PeerProcess] = {}
+    extra = {controller: controller_args or [], **(extra_peers or {})}
+    if record:
+        extra["recorder"] = ["--out", str(record)]
+    t0 = time.monotonic()
+    codes: dict[str, int] = {}
+    interrupted = False
+    watcher = busmod.Node("run", robot, buses["run"])
+    bar = Progress(ticks, "ticks", enabled=progress)
+    last = {"tick": -1}
+
+    def on_clock(msg: Any, seq: int, stamp: int) -> None:
+        last["tick"] = int(msg.tick)
+        bar.update(int(msg.tick) + 1)
+
+    try:
+        with watcher:
+            watcher.subscribe("clock", on_clock)
+            for n in names:
+                peers[n] = spawn_peer(n, run_config, buses[n], log_dir / f"{n}.log", extra.get(n))
+            peers["hal"] = spawn_peer("hal", run_config, buses["hal"], log_dir / "hal.log",
+                                      ["--ticks", str(ticks), "--wait-for", ",".join(names)])
+            try:
+                while peers["hal"].proc.poll() is None:
+                    dead = [p for p in peers.values() if p.proc.poll() is not None and p.name != "hal"]
+                    if dead:
+                        for p in dead:
+                            log.error("peer %s exited early (code %s):\n%s", p.name, p.proc.returncode, p.tail())
+                        stop_peer(peers["hal"])
+                        break
+                    time.sleep(0.05)
+            except KeyboardInterrupt:
+                interrupted = True
+                log.warning("interrupted: stopping the peers")
+                stop_peer(peers["hal"])
+            codes["hal"] = peers["hal"].proc.wait()
+            bar.close()
+            time.sleep(0.5)  # let the last messages reach the recorder
+            for n in [controller, *[x for x in names if x not in (controller, "recorder")], "recorder"]:
+                if n in peers:
+                    codes[n] = stop_peer(peers[n])
+    finally:
+        for p in peers.values():
+            if p.proc.poll() is None:
+                p.proc.kill()
+                p.proc.wait()
+        with contextlib.suppress(OSError):
+            bf.unlink()
+    if codes.get("hal", 0) != 0:
+        log.error("hal exited with %s:\n%s", codes["hal"], peers["hal"].tail())
+    wall = time.monotonic() - t0
+    if interrupted:
+        codes["run"] = 130
+    return RunResult(record, last["tick"] + 1, wall, codes, log_dir)

@@ -1,0 +1,1 @@
+"""Vision: colour segmentation of the goal and the ball (OpenCV)."""
