@@ -1,0 +1,79 @@
+"""Cost of one simulator tick: physics, wide render, omni render (+ remap).
+
+Prints ms per tick for each part and the backend's own steps/s (SimHardware.advance
+plus reading both cameras, as the hal peer does each tick). Usage:
+
+    python bench/sim_step.py [--ticks 300] [--world FILE.toml] [--truth]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from controller.config import load_config  # noqa: E402
+from sim_backend.hardware import SimHardware  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ticks", type=int, default=300)
+    ap.add_argument("--world", default="", help="world TOML merged over sim_backend/world.toml")
+    ap.add_argument("--truth", action="store_true", help="also time ground_truth(vision=True)")
+    args = ap.parse_args()
+    cfg = load_config(overrides={"sim": {"world": args.world}})
+    hw = SimHardware(cfg, seed=0)
+    rng = np.random.default_rng(0)
+    with hw:
+        w = hw.world
+        m = w.camera_models()
+        print(f"wide {m['wide'].width}x{m['wide'].height}, omni {m['omni'].width}x{m['omni'].height} "
+              f"from {w._omni.n} views of {w._omni.view_w}x{w._omni.view_h}")
+        t_phys = t_wide = t_omni = 0.0
+        torque = (0.0, 0.0)
+        for i in range(args.ticks):
+            if i % 30 == 0:  # random motion, torques held a second
+                torque = tuple(float(x) for x in rng.uniform(-0.6, 0.6, 2))
+            hw.drive.apply(*torque)
+            t0 = time.perf_counter()
+            hw.advance()
+            t1 = time.perf_counter()
+            hw.cameras["wide"].read()
+            t2 = time.perf_counter()
+            hw.cameras["omni"].read()
+            t3 = time.perf_counter()
+            t_phys += t1 - t0
+            t_wide += t2 - t1
+            t_omni += t3 - t2
+        n = args.ticks
+        total = t_phys + t_wide + t_omni
+        print(f"physics      {1e3 * t_phys / n:6.2f} ms/tick")
+        print(f"wide render  {1e3 * t_wide / n:6.2f} ms/tick")
+        print(f"omni render  {1e3 * t_omni / n:6.2f} ms/tick (views + remap)")
+        t0 = time.perf_counter()
+        atlas = w._render_omni_views()[0]
+        t_views = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for _ in range(100):
+            w._omni.remap(atlas)
+        print(f"  of which remap {1e3 * (time.perf_counter() - t0) / 100:6.3f} ms "
+              f"(views {1e3 * t_views:.2f} ms)")
+        print(f"backend alone {n / total:7.1f} steps/s ({1e3 * total / n:.2f} ms/tick)")
+        if args.truth:
+            t0 = time.perf_counter()
+            for _ in range(20):
+                w.ground_truth(vision=True)
+            print(f"ground_truth(vision=True) {1e3 * (time.perf_counter() - t0) / 20:.2f} ms")
+        g = hw.ground_truth()
+        assert math.isfinite(g["robot"]["x"])
+
+
+if __name__ == "__main__":
+    main()

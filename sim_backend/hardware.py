@@ -1,0 +1,70 @@
+"""The simulated robot as a :class:`hal.hardware.Hardware` bundle (lockstep)."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from typing import Any
+
+from hal.drive import DriveConfig
+from hal.errors import ConfigError
+from hal.hardware import Hardware
+from sim_backend.camera import SimCamera, make_sim_cameras
+from sim_backend.drive import SimDrive
+from sim_backend.world import SimWorld, load_world_config
+
+__all__ = ["SimHardware", "make_sim_cameras"]
+
+log = logging.getLogger(__name__)
+
+
+class SimHardware(Hardware):
+    """Both sim cameras and the sim drive on one :class:`SimWorld`.
+
+    ``config`` is the whole merged Strata config (``controller.config.load_config()``):
+    ``hal.period_s``, ``hal.drive`` and ``sim.world`` are read. Lockstep: time moves
+    only by :meth:`advance`, one control period of physics per call.
+
+    The drive's command timeout is measured in simulated time and checked once per
+    :meth:`advance` (its watchdog thread is off), so a run is the same however fast
+    the host is: a command older than ``command_timeout_s`` of sim time stops the
+    wheels at the next tick, idling or holding as ``timeout_action`` says.
+    """
+
+    lockstep = True
+
+    def __init__(self, config: dict[str, Any], seed: int) -> None:
+        try:
+            period_s = float(config["hal"]["period_s"])
+            drive_dict = dict(config["hal"]["drive"])
+            world_path = config.get("sim", {}).get("world", "")
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(f"sim hardware needs hal.period_s, hal.drive and sim.world: {exc}") from None
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ConfigError(f"hal.period_s must be a positive number of seconds, got {period_s!r}")
+        super().__init__(period_s)
+        drive_cfg = dataclasses.replace(DriveConfig.from_dict(drive_dict), watchdog_period_s=0.0)
+        self.world = SimWorld(load_world_config(world_path or None), seed)
+        self.cameras: dict[str, SimCamera] = make_sim_cameras(self.world)
+        self.drive: SimDrive = SimDrive(self.world, drive_cfg, clock=lambda: self.world.sim_time_s)
+
+    def connect(self) -> None:
+        self.world.connect()
+        super().connect()
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            self.world.close()
+
+    def advance(self) -> None:
+        """Check the command timeout, then step the world by one control period."""
+        self.drive.poll()
+        self.world.step(self.period_s)
+        self.tick += 1
+
+    def ground_truth(self, vision: bool = False) -> dict[str, Any]:
+        """Robot, ball and goal poses (see :meth:`SimWorld.ground_truth`)."""
+        return self.world.ground_truth(vision=vision)
