@@ -43,6 +43,10 @@ def _projection_matrix(w: int, h: int, fx: float, fy: float, near: float, far: f
     m = [0.0] * 16
     m[0] = 2.0 * fx / w
     m[5] = 2.0 * fy / h
+    # TinyRenderer samples each pixel at its corner, not its centre: shift the image
+    # half a pixel so pixel (j, i) shows the ray through (j + 0.5, i + 0.5).
+    m[8] = 1.0 / w
+    m[9] = 1.0 / h
     m[10] = -(far + near) / (far - near)
     m[11] = -1.0
     m[14] = -2.0 * far * near / (far - near)
@@ -106,7 +110,7 @@ class _OmniRig:
             yc[sel] = cam[:, 1] / cam[:, 2]
         tx = float(np.max(np.abs(xc[inside])))
         ty = float(np.max(np.abs(yc[inside])))
-        # One pixel of margin keeps bilinear sampling inside a view, never its neighbour.
+        # One pixel of margin keeps every sample inside its own view of the atlas.
         self.fx = (self.view_w / 2 - 1.0) / tx
         self.fy = (self.view_h / 2 - 1.0) / ty
         map_x = self.fx * xc + self.view_w / 2 - 0.5 + sector * self.view_w
@@ -120,11 +124,14 @@ class _OmniRig:
         self.vfov_deg = math.degrees(2 * math.atan(ty))
 
     def remap(self, atlas: np.ndarray) -> np.ndarray:
-        return cv2.remap(atlas, self.map1, self.map2, cv2.INTER_LINEAR,
+        # Nearest, not bilinear: blending an orange ball's edge with the green floor
+        # gives yellow, the goal's colour. Nearest keeps every pixel a scene colour and
+        # makes the remapped segmentation mask match the image pixel for pixel.
+        return cv2.remap(atlas, self.map1, self.map2, cv2.INTER_NEAREST,
                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
     def remap_mask(self, atlas_mask: np.ndarray) -> np.ndarray:
-        return cv2.remap(atlas_mask, self.map_x, self.map_y, cv2.INTER_NEAREST,
+        return cv2.remap(atlas_mask, self.map1, self.map2, cv2.INTER_NEAREST,
                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
 

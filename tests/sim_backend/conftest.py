@@ -1,0 +1,23 @@
+"""Shared fixtures: real PyBullet worlds (DIRECT mode), connected once per module."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import pytest
+
+from sim_backend.world import SimWorld, load_world_config
+
+
+@pytest.fixture(scope="module")
+def world() -> Iterator[SimWorld]:
+    w = SimWorld(load_world_config(None), seed=0)
+    w.connect()
+    yield w
+    w.close()
+
+
+def wrap(a: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return (a + math.pi) % (2 * math.pi) - math.pi

@@ -1,0 +1,50 @@
+"""World configuration: defaults load, bad values give ConfigErrors naming the key."""
+
+from __future__ import annotations
+
+import pytest
+
+from hal.errors import ConfigError
+from sim_backend.world import load_world_config
+
+
+def test_defaults_load_with_the_issues_field() -> None:
+    cfg = load_world_config(None)
+    assert (cfg["field"]["length_m"], cfg["field"]["width_m"]) == (9.0, 6.0)
+    wide = cfg["cameras"]["wide"]
+    assert (wide["hfov_deg"], wide["vfov_deg"], wide["tilt_deg"]) == (35.0, 30.0, 23.5)
+    assert load_world_config("") == cfg
+
+
+def test_user_file_merges_over_defaults(tmp_path) -> None:
+    f = tmp_path / "w.toml"
+    f.write_text("[robot]\nmass_kg = 20\n[cameras.wide]\nwidth = 96\nheight = 72\n")
+    cfg = load_world_config(f)
+    assert cfg["robot"]["mass_kg"] == 20.0 and cfg["cameras"]["wide"]["width"] == 96
+    assert cfg["robot"]["track_m"] == load_world_config(None)["robot"]["track_m"]
+
+
+@pytest.mark.parametrize(("text", "words"), [
+    ("[field]\nlength_m = -9\n", "field.length_m"),
+    ("[field]\nlengthm = 9\n", "lengthm"),
+    ("[goal]\nrgb = [1, 2, 0]\n", "goal.rgb"),
+    ("[goal]\nrgb = [1, 0]\n", "goal.rgb"),
+    ("[cameras.omni]\nxi = 1.5\n", "cameras.omni.xi"),
+    ("[cameras.omni]\nsize = 64\n", "radius_px"),
+    ("[cameras.wide]\nwidth = 64.5\n", "cameras.wide.width"),
+    ("[start]\nmode = \"somewhere\"\n", "start.mode"),
+    ("[physics]\nmax_substep_s = \"fast\"\n", "physics.max_substep_s"),
+    ("[goal]\nwidth_m = 7\n", "goal.width_m"),
+    ("robot = 3\n", "robot"),
+    ("[field\n", "not valid TOML"),
+])
+def test_bad_values_name_the_key(tmp_path, text: str, words: str) -> None:
+    f = tmp_path / "w.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=words.replace(".", r"\.").replace("[", r"\[")):
+        load_world_config(f)
+
+
+def test_missing_file(tmp_path) -> None:
+    with pytest.raises(ConfigError, match="not found"):
+        load_world_config(tmp_path / "nope.toml")
