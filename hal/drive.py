@@ -268,6 +268,13 @@ class WheelDrive(abc.ABC):
             if last is not None and self._clock() - last > self.config.command_timeout_s:
                 self._on_timeout()
 
+    def expire_command(self) -> None:
+        """Treat the last command as timed out now (a lockstep world whose tick passed
+        without a command): the timeout action runs as if the clock had run out."""
+        with self._lock:
+            if self._connected and self._last_command is not None:
+                self._on_timeout()
+
     def state(self) -> WheelState:
         """Read both wheels now."""
         if not self._connected:

@@ -77,6 +77,8 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
         node.announce()
         if wait_for:
             missing = node.wait_for_peers(wait_for, hal_cfg["ready_timeout_s"])
+            if node.stop.is_set():
+                return 130
             if missing:
                 log.error("hal: peers %s did not come up within %.0f s; not starting",
                           sorted(missing), hal_cfg["ready_timeout_s"])
@@ -114,7 +116,7 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
                     apply(cmd)
                 else:
                     waits_timed_out += 1
-                    drive.poll()  # the command timeout decides what the wheels do
+                    drive.expire_command()  # no command this tick: the timeout action runs
             hw.advance()
         elapsed = time.monotonic() - t0
         drive.stop()
