@@ -44,7 +44,9 @@ def run_once(tmp: Path, seed: int) -> tuple[Any, dict[str, list[tuple[int, Any]]
 def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     tmp = tmp_path_factory.mktemp("pipeline")
     cfg, log_a = run_once(tmp, seed=3)
-    _, log_b = run_once(tmp / "again", seed=3) if (tmp / "again").mkdir() is None else (None, None)
+    again = tmp / "again"
+    again.mkdir()
+    _, log_b = run_once(again, seed=3)
     return {"cfg": cfg, "a": log_a, "b": log_b}
 
 
