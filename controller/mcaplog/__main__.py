@@ -1,0 +1,7 @@
+"""``python -m controller.mcaplog info|recover ...``: the ``strata log`` tools alone."""
+
+import sys
+
+from controller.mcaplog.cli import main
+
+sys.exit(main())

@@ -1,0 +1,146 @@
+"""Reading a finished log's messages, for the plot and replay tools.
+
+- :func:`iter_raw`: the recorded bytes of chosen topics in log-time order (replay
+  republishes exactly these).
+- :func:`iter_decoded`: the same, decoded to protobuf objects with
+  ``mcap_protobuf.decoder.DecoderFactory`` (the classes are built from the schema held in
+  the log, so no generated code is needed; ``foxglove.RawImage`` comes back as one).
+- :func:`read_metadata` / :func:`run_metadata`: the metadata records, and the run's
+  config, seed and software version that :class:`~controller.mcaplog.writer.LogWriter`
+  stores.
+
+An unfinished log (writer killed) raises LogTruncatedError: run ``strata log recover``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from typing import IO, Any
+
+from mcap.exceptions import McapError
+from mcap.reader import McapReader, make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from controller.mcaplog._scan import open_log, read_footer
+from controller.mcaplog.errors import LogFormatError, LogTruncatedError
+from controller.mcaplog.writer import RUN_METADATA_NAME
+
+_READ_ERRORS = (McapError, ValueError, struct.error, KeyError, EOFError, RuntimeError)
+
+
+@dataclass(frozen=True)
+class RawMessage:
+    """One recorded message; times are integer nanoseconds as recorded."""
+
+    topic: str
+    channel_id: int
+    schema_name: str
+    schema_encoding: str
+    message_encoding: str
+    log_time_ns: int
+    publish_time_ns: int
+    sequence: int
+    data: bytes
+
+
+@dataclass(frozen=True)
+class DecodedMessage:
+    """One recorded message decoded; ``message`` is a protobuf message object."""
+
+    topic: str
+    schema_name: str
+    log_time_ns: int
+    publish_time_ns: int
+    sequence: int
+    message: Any
+
+
+def _open_finished(path: str | os.PathLike[str]) -> tuple[IO[bytes], McapReader]:
+    f, size = open_log(path)
+    if read_footer(f, size) is None:
+        f.close()
+        raise LogTruncatedError(f"{path}: unfinished log (no footer); run "
+                                f"`strata log recover {path} -o FIXED.mcap` first", 0)
+    f.seek(0)
+    return f, make_reader(f, decoder_factories=[DecoderFactory()])
+
+
+def _topics(topics: Iterable[str] | str | None) -> list[str] | None:
+    if topics is None:
+        return None
+    return [topics] if isinstance(topics, str) else list(topics)
+
+
+def iter_raw(path: str | os.PathLike[str], topics: Iterable[str] | str | None = None,
+             ) -> Iterator[RawMessage]:
+    """Messages of ``topics`` (all if None) in log-time order, as the bytes recorded.
+
+    Raises:
+        LogFileError, LogFormatError, LogTruncatedError: see :mod:`controller.mcaplog.errors`.
+    """
+    f, reader = _open_finished(path)
+    with f:
+        try:
+            for schema, channel, msg in reader.iter_messages(topics=_topics(topics),
+                                                             log_time_order=True):
+                yield RawMessage(
+                    topic=channel.topic, channel_id=channel.id,
+                    schema_name=schema.name if schema else "",
+                    schema_encoding=schema.encoding if schema else "",
+                    message_encoding=channel.message_encoding, log_time_ns=msg.log_time,
+                    publish_time_ns=msg.publish_time, sequence=msg.sequence, data=msg.data)
+        except _READ_ERRORS as e:
+            raise LogFormatError(f"{path}: cannot read messages: {e}") from None
+
+
+def iter_decoded(path: str | os.PathLike[str], topics: Iterable[str] | str | None = None,
+                 ) -> Iterator[DecodedMessage]:
+    """Messages of ``topics`` in log-time order, decoded from their protobuf schema.
+
+    Raises:
+        LogFormatError: a channel is not protobuf, or a message does not decode.
+    """
+    f, reader = _open_finished(path)
+    with f:
+        try:
+            for schema, channel, msg, decoded in reader.iter_decoded_messages(
+                    topics=_topics(topics), log_time_order=True):
+                yield DecodedMessage(topic=channel.topic, schema_name=schema.name if schema else "",
+                                     log_time_ns=msg.log_time, publish_time_ns=msg.publish_time,
+                                     sequence=msg.sequence, message=decoded)
+        except _READ_ERRORS as e:
+            raise LogFormatError(f"{path}: cannot decode messages: {e}") from None
+
+
+def read_metadata(path: str | os.PathLike[str]) -> dict[str, dict[str, str]]:
+    """The log's metadata records by name (a later record of the same name wins)."""
+    f, reader = _open_finished(path)
+    with f:
+        try:
+            return {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        except _READ_ERRORS as e:
+            raise LogFormatError(f"{path}: cannot read metadata: {e}") from None
+
+
+def run_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """The run record LogWriter writes: ``config`` (dict), ``seed`` (int | None),
+    ``software_version`` (str), plus the other keys as strings.
+
+    Raises:
+        LogFormatError: the log has no ``strata.run`` metadata (not written by Strata).
+    """
+    meta = read_metadata(path)
+    if RUN_METADATA_NAME not in meta:
+        raise LogFormatError(f"{path}: no {RUN_METADATA_NAME!r} metadata; not a Strata log?")
+    run: dict[str, Any] = dict(meta[RUN_METADATA_NAME])
+    try:
+        run["config"] = json.loads(run.get("config") or "{}")
+    except json.JSONDecodeError as e:
+        raise LogFormatError(f"{path}: the run config is not valid JSON: {e}") from None
+    seed = run.get("seed", "")
+    run["seed"] = int(seed) if seed not in ("", None) else None
+    return run
