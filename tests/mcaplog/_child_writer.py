@@ -1,0 +1,65 @@
+"""A recorder stand-in run as a subprocess by the tests: writes with LogWriter.
+
+Usage: python -m tests.mcaplog._child_writer OUT MODE
+  MODE "kill":   3 batches, each flushed and reported ("flushed N"), then more messages
+                 left in memory ("pending P"), then it waits to be SIGKILLed.
+  MODE "signal": signal handlers installed, writes until a signal, reports "ready".
+Message i has sequence i and a payload derived from i (payload(i)), so the parent can
+check every recovered byte.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from controller.mcaplog.writer import LogWriter, install_signal_handlers
+
+
+def payload(i: int, size: int) -> bytes:
+    return (i.to_bytes(4, "little") * (size // 4 + 1))[:size]
+
+
+def main() -> None:
+    out, mode = sys.argv[1], sys.argv[2]
+    # Large chunks: a chunk is only finished by flush(), so what is on disk is known.
+    w = LogWriter(out, chunk_size=64 * 1024 * 1024, flush_interval_s=3600.0, seed=7,
+                  config={"mode": mode})
+    img = w.add_channel("strata/camera/front", "foxglove.RawImage", "protobuf", b"\x01\x02",
+                        "protobuf")
+    odo = w.add_channel("strata/odometry", "strata.Odometry", "protobuf", b"\x03", "protobuf")
+    i = 0
+
+    def tick() -> None:
+        nonlocal i
+        for ch, size in ((img, 30_000), (img, 30_000), (odo, 64)):
+            w.write(ch, payload(i, size), 1_000_000 * i, 1_000_000 * i, i)
+            i += 1
+
+    if mode == "kill":
+        for batch in (20, 35, 11):
+            for _ in range(batch):
+                tick()
+            st = w.flush()
+            print(f"flushed {st.messages_flushed}", flush=True)
+        for _ in range(9):
+            tick()
+        print(f"pending {i}", flush=True)
+        time.sleep(60)
+    else:
+        install_signal_handlers(w)
+        print("ready", flush=True)
+        try:
+            while True:
+                tick()
+                time.sleep(0.001)
+        except KeyboardInterrupt:
+            print(f"accepted {w.stats().messages_received}", flush=True)
+            sys.exit(130)
+        except SystemExit:
+            print(f"accepted {w.stats().messages_received}", flush=True)
+            raise
+
+
+if __name__ == "__main__":
+    main()
