@@ -107,8 +107,9 @@ def scan(f: IO[bytes], size: int, name: str, *, validate_crcs: bool = True) -> I
         except _DECODE_ERRORS as e:
             if _record_overruns(f, last_end, size):
                 raise LogTruncatedError(
-                    f"{name}: truncated MCAP file: its last record (from byte {last_end}) "
-                    f"is cut short at byte {size}, and there is no footer", last_end) from None
+                    f"{name}: truncated (or corrupt) MCAP file: the record at byte {last_end} "
+                    f"runs past the end of the file (byte {size}); there is no footer",
+                    last_end) from None
             raise LogFormatError(f"{name}: corrupt MCAP record after byte {last_end}: "
                                  f"{_short(e)}") from None
         end = f.tell()

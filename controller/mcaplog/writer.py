@@ -274,9 +274,13 @@ class LogWriter:
         """
         if channel_id not in self._channel_ids:
             raise LogUsageError(f"unknown channel id {channel_id!r}; register it with add_channel")
-        log_time_ns = _as_uint(log_time_ns, "log_time_ns", _U64_MAX)
-        publish_time_ns = _as_uint(publish_time_ns, "publish_time_ns", _U64_MAX)
-        sequence = _as_uint(sequence, "sequence", _U32_MAX)
+        # Fast path for plain ints; anything else (numpy ints, bad values) is checked fully.
+        if not (type(log_time_ns) is int and 0 <= log_time_ns <= _U64_MAX):
+            log_time_ns = _as_uint(log_time_ns, "log_time_ns", _U64_MAX)
+        if not (type(publish_time_ns) is int and 0 <= publish_time_ns <= _U64_MAX):
+            publish_time_ns = _as_uint(publish_time_ns, "publish_time_ns", _U64_MAX)
+        if not (type(sequence) is int and 0 <= sequence <= _U32_MAX):
+            sequence = _as_uint(sequence, "sequence", _U32_MAX)
         if not isinstance(data, bytes):
             # A caller may reuse its buffer once we return, so keep our own copy.
             data = bytes(data)
@@ -286,13 +290,22 @@ class LogWriter:
             return False
         item = (channel_id, data, log_time_ns, publish_time_ns, sequence)
         if self._queue is None:
-            with self._locked():
+            # The lock by hand, not through _locked(): this is the hot path.
+            self._lock.acquire()
+            self._lock_owner = threading.get_ident()
+            try:
                 if self._closing:
                     with self._count_lock:
                         self._dropped_after_close += 1
                     return False
                 self._received += 1
                 self._write_locked(*item)
+            finally:
+                self._lock_owner = None
+                self._lock.release()
+            if self._close_pending and threading.current_thread() is threading.main_thread():
+                self._close_pending = False
+                self.close()
             return True
         try:
             self._queue.put_nowait(item)
