@@ -71,9 +71,12 @@ class RecoveryReport:
                  f"metadata, {self.attachments} attachments)"]
         if self.source_finished:
             lines.append("the source was a finished file: nothing was lost")
-        if self.bytes_lost_at_end:
+        elif self.bytes_lost_at_end:
             lines.append(f"lost: the last {self.bytes_lost_at_end} bytes ({self.stop_reason}); "
                          "messages there were never complete on disk")
+        else:
+            lines.append("the source had no footer (its writer was killed) but ends on a "
+                         "whole record: no bytes lost on disk")
         if self.chunks_lost:
             lines.append(f"lost: {self.chunks_lost} damaged chunk(s), "
                          f"{self.bytes_in_lost_chunks} bytes")
