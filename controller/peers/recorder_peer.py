@@ -9,6 +9,7 @@ file; what could not be written is counted and reported on exit.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import threading
@@ -69,5 +70,5 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, out: str) -> int:
         node.stop.wait()
     stats = writer.stats()
     log.info("recorder: %s finished; %s; %d messages without envelope", path,
-             json.dumps(stats), no_envelope)
+             json.dumps(dataclasses.asdict(stats)), no_envelope)
     return 0

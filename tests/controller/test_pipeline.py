@@ -14,6 +14,7 @@ from mcap.reader import make_reader
 from controller import messages
 from controller.config import load_config
 from controller.run import run_stack
+from hal.errors import ConfigError
 from sim_backend.world import SimWorld, load_world_config
 
 TICKS = 300
@@ -84,8 +85,11 @@ def test_logged_vision_agrees_with_ground_truth_projection(runs: dict[str, Any])
     with world:
         for tick in range(0, TICKS, 10):
             p = poses[tick]
-            world.place_robot(p.robot.x, p.robot.y, p.robot.yaw)
-            world.place_ball(p.ball.x, p.ball.y)
+            try:
+                world.place_robot(p.robot.x, p.robot.y, p.robot.yaw)
+                world.place_ball(p.ball.x, p.ball.y)
+            except ConfigError:  # against a wall: place() keeps clear of walls
+                continue
             truth = world.ground_truth(vision=True)["vision"]
             for cam in messages.CAMERAS:
                 seen, gt = getattr(vision[tick], f"goal_{cam}"), truth[cam]
