@@ -57,6 +57,8 @@ class RunResult:
     wall_s: float
     exit_codes: dict[str, int] = field(default_factory=dict)
     log_dir: Path | None = None
+    #: ticks/s between the first second and the end (start-up left out); NaN if too short
+    steady_ticks_per_s: float = float("nan")
 
     @property
     def ok(self) -> bool:
@@ -134,9 +136,11 @@ def run_stack(cfg: dict[str, Any], *, seconds: float, record: Path | None,
     watcher = busmod.Node("run", robot, buses["run"])
     bar = Progress(ticks, "ticks", enabled=progress)
     last = {"tick": -1}
+    arrivals: list[tuple[int, float]] = []
 
     def on_clock(msg: Any, seq: int, stamp: int) -> None:
         last["tick"] = int(msg.tick)
+        arrivals.append((int(msg.tick), time.monotonic()))
         bar.update(int(msg.tick) + 1)
 
     try:
@@ -177,4 +181,13 @@ def run_stack(cfg: dict[str, Any], *, seconds: float, record: Path | None,
     wall = time.monotonic() - t0
     if interrupted:
         codes["run"] = 130
-    return RunResult(record, last["tick"] + 1, wall, codes, log_dir)
+    return RunResult(record, last["tick"] + 1, wall, codes, log_dir, _steady_rate(arrivals))
+
+
+def _steady_rate(arrivals: list[tuple[int, float]], skip_s: float = 1.0) -> float:
+    if len(arrivals) < 2:
+        return float("nan")
+    t_start = arrivals[0][1] + skip_s
+    steady = [a for a in arrivals if a[1] >= t_start] or arrivals
+    (k0, t0), (k1, t1) = steady[0], arrivals[-1]
+    return (k1 - k0) / (t1 - t0) if t1 > t0 else float("nan")
