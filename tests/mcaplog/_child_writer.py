@@ -3,6 +3,8 @@
 Usage: python -m tests.mcaplog._child_writer OUT MODE
   MODE "kill":   3 batches, each flushed and reported ("flushed N"), then more messages
                  left in memory ("pending P"), then it waits to be SIGKILLed.
+  MODE "run":    writes OUT.run.mcap freely (chunks finished by size in the writer
+                 thread), reporting "flushed N" whenever it grows, until killed.
   MODE "signal": signal handlers installed, writes until a signal, reports "ready".
 Message i has sequence i and a payload derived from i (payload(i)), so the parent can
 check every recovered byte.
@@ -46,6 +48,23 @@ def main() -> None:
             tick()
         print(f"pending {i}", flush=True)
         time.sleep(60)
+    elif mode == "run":
+        # Free-running, chunks finished by size (~64 kB) in the writer thread: the
+        # parent kills it at an arbitrary moment.
+        w2 = LogWriter(out + ".run.mcap", chunk_size=64 * 1024)
+        img = w2.add_channel("strata/camera/front", "foxglove.RawImage", "protobuf",
+                             b"\x01\x02", "protobuf")
+        odo = w2.add_channel("strata/odometry", "strata.Odometry", "protobuf", b"\x03",
+                             "protobuf")
+        w, last = w2, -1
+        print("ready", flush=True)
+        while True:
+            tick()
+            flushed = w.stats().messages_flushed
+            if flushed != last:
+                print(f"flushed {flushed}", flush=True)
+                last = flushed
+            time.sleep(0.0005)
     else:
         install_signal_handlers(w)
         print("ready", flush=True)

@@ -6,10 +6,13 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
 
 from controller.mcaplog.errors import LogFileError, LogFormatError, LogTruncatedError
 from controller.mcaplog.info import describe
@@ -51,6 +54,7 @@ def test_sigkilled_writer_recovers_exactly_the_flushed_messages(tmp_path: Path) 
     with pytest.raises(LogTruncatedError) as err:
         describe(log)
     assert err.value.partial.message_count == 198  # type: ignore[attr-defined]
+    assert _stream_reader_count(log) == 198
     with pytest.raises(LogTruncatedError):
         list(iter_raw(log))
 
@@ -71,6 +75,46 @@ def test_sigkilled_writer_recovers_exactly_the_flushed_messages(tmp_path: Path) 
     assert run["seed"] == 7 and run["config"] == {"mode": "kill"}
     info = describe(out)
     assert info.finished and info.channel_counts() == {1: 132, 2: 66}
+
+
+def _stream_reader_count(path: Path) -> int:
+    """Messages the mcap library's own streaming reader yields before the file breaks."""
+    n = 0
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f).records:
+                n += isinstance(record, Message)
+        except Exception:  # noqa: BLE001 - the torn end of the file, expected here
+            pass
+    return n
+
+
+def test_sigkill_at_an_arbitrary_moment(tmp_path: Path) -> None:
+    base = tmp_path / "free.mcap"
+    log = Path(str(base) + ".run.mcap")
+    child = subprocess.Popen([sys.executable, "-m", "tests.mcaplog._child_writer", str(base),
+                              "run"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    assert child.stdout is not None
+    last_reported = 0
+    try:
+        assert child.stdout.readline().strip() == "ready"
+        for line in child.stdout:
+            last_reported = int(line.split()[1])
+            if last_reported >= 300:
+                break
+        time.sleep(0.137)  # keep writing a while after the last report we read
+        child.send_signal(signal.SIGKILL)
+    finally:
+        child.wait(10)
+    report = recover(log, tmp_path / "out.mcap")
+    k = report.messages_recovered
+    # Everything the writer had reported on disk is back, and exactly what the mcap
+    # library's streaming reader finds in the complete chunks: no more, no less.
+    assert k >= last_reported >= 300
+    assert k == _stream_reader_count(log)
+    msgs = list(iter_raw(tmp_path / "out.mcap"))
+    assert [m.sequence for m in msgs] == list(range(k))
+    assert all(m.data == payload(m.sequence, _sizes(m.sequence)) for m in msgs)
 
 
 def _finished_log(path: Path, n: int, chunk_size: int) -> None:
