@@ -83,6 +83,7 @@ class LogInfo:
     metadata: list[str] = field(default_factory=list)
     attachments: list[AttachmentInfo] = field(default_factory=list)
     truncated_at: int | None = None
+    notes: list[str] = field(default_factory=list)
 
     @property
     def duration_s(self) -> float:
@@ -119,7 +120,12 @@ def describe(path: str | os.PathLike[str], *, scan_all: bool = False) -> LogInfo
         info = LogInfo(path=name, size_bytes=size)
         footer = read_footer(f, size)
         if footer is not None and footer.summary_start != 0 and not scan_all:
-            summary = read_summary_records(f, size, footer, name)
+            try:
+                summary = read_summary_records(f, size, footer, name)
+            except LogFormatError as e:
+                # A damaged summary must not hide intact data: count from the records.
+                info.notes.append(f"summary ignored: {e}")
+                summary = []
             if _from_summary(info, summary):
                 info.finished = True
                 info.has_summary = True
@@ -127,7 +133,7 @@ def describe(path: str | os.PathLike[str], *, scan_all: bool = False) -> LogInfo
                 _read_header(f, size, name, info)
                 _finish(info)
                 return info
-        _from_scan(f, size, name, info)
+        _from_scan(f, size, name, info, footer)
         _finish(info)
         return info
 
@@ -189,7 +195,7 @@ def _from_summary(info: LogInfo, records: list[Any]) -> bool:
     return True
 
 
-def _from_scan(f: Any, size: int, name: str, info: LogInfo) -> None:
+def _from_scan(f: Any, size: int, name: str, info: LogInfo, footer: Footer | None) -> None:
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     counts: dict[int, int] = {}
@@ -235,13 +241,26 @@ def _from_scan(f: Any, size: int, name: str, info: LogInfo) -> None:
                 info.has_summary = r.summary_start != 0
             else:
                 take(r)
-    except LogTruncatedError as e:
-        info.truncated_at = e.offset
-        _fill_channels(info, schemas, channels, counts, compressions)
-        _finish(info)
-        e.partial = info  # type: ignore[attr-defined]
-        raise
+    except LogFormatError as e:
+        if in_data or footer is None:
+            if not isinstance(e, LogTruncatedError):
+                raise
+            _partial(info, e, schemas, channels, counts, compressions)
+            raise
+        # The data section ended well (DataEnd) and the file has a footer: only the
+        # summary is damaged, the counts stand.
+        info.notes.append(f"summary section unreadable: {e}")
+        info.finished = True
+        info.has_summary = footer.summary_start != 0
     _fill_channels(info, schemas, channels, counts, compressions)
+
+
+def _partial(info: LogInfo, e: LogTruncatedError, schemas: dict[int, Schema],
+             channels: dict[int, Channel], counts: dict[int, int], compressions: set[str]) -> None:
+    info.truncated_at = e.offset
+    _fill_channels(info, schemas, channels, counts, compressions)
+    _finish(info)
+    e.partial = info  # type: ignore[attr-defined]
 
 
 def _fill_channels(info: LogInfo, schemas: dict[int, Schema], channels: dict[int, Channel],
@@ -316,6 +335,8 @@ def format_info(info: LogInfo) -> str:
     lines.append(f"attachments: {len(info.attachments)}")
     for a in info.attachments:
         lines.append(f"  {a.name} ({a.media_type or '-'}, {a.size_bytes} B)")
+    for note in info.notes:
+        lines.append(f"note:        {note}")
     return "\n".join(lines)
 
 

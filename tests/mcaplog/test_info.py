@@ -108,6 +108,21 @@ def test_ros2_style_bag(tmp_path: Path) -> None:
     assert info.metadata == ["rosbag2"]
 
 
+def test_damaged_summary_falls_back_to_the_data(tmp_path: Path) -> None:
+    log = tmp_path / "ours.mcap"
+    with LogWriter(log, chunk_size=5000) as w:
+        ch = w.add_channel("t", "", "", b"", "raw")
+        for i in range(300):
+            w.write(ch, bytes(100), i, i, i)
+    data = bytearray(log.read_bytes())
+    data[-60] ^= 0xFF  # inside the summary section: its CRC no longer matches
+    bad = tmp_path / "bad_summary.mcap"
+    bad.write_bytes(bytes(data))
+    info = describe(bad)
+    assert info.source == "scan" and info.channel_counts() == {1: 300}
+    assert any("CRC" in n for n in info.notes)
+
+
 def _run_cli(*args: str) -> subprocess.CompletedProcess[str]:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     return subprocess.run([sys.executable, "-m", "controller.mcaplog", *args], cwd=ROOT,
