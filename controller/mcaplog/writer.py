@@ -113,6 +113,8 @@ class LogWriter:
         chunk_size: message bytes per chunk before it is compressed and written, in bytes.
         compression: ``"zstd"`` (default), ``"lz4"`` or ``"none"``.
         queue_size: capacity of the write queue in messages; 0 writes synchronously.
+        queue_max_bytes: the queue also refuses a message that would take the payload
+            bytes it holds past this (bytes), so a stalled disk cannot exhaust memory.
         flush_interval_s: a chunk older than this (seconds) is written even if small.
         config: the run's merged configuration, stored as JSON in the run metadata.
         seed: the run's seed, stored in the run metadata.
@@ -132,6 +134,7 @@ class LogWriter:
         chunk_size: int = 1024 * 1024,
         compression: str = "zstd",
         queue_size: int = 4096,
+        queue_max_bytes: int = 256 * 1024 * 1024,
         flush_interval_s: float = 1.0,
         config: Mapping[str, Any] | None = None,
         seed: int | None = None,
@@ -146,6 +149,8 @@ class LogWriter:
                 f"compression must be one of zstd, lz4, none; got {compression!r}")
         if not isinstance(queue_size, int) or queue_size < 0:
             raise LogUsageError(f"queue_size must be an int >= 0, got {queue_size!r}")
+        if not isinstance(queue_max_bytes, int) or queue_max_bytes <= 0:
+            raise LogUsageError(f"queue_max_bytes must be a positive int, got {queue_max_bytes!r}")
         if not flush_interval_s > 0:
             raise LogUsageError(f"flush_interval_s must be > 0 s, got {flush_interval_s!r}")
         self.path = Path(path)
@@ -182,6 +187,8 @@ class LogWriter:
         self._dropped_by_channel: dict[int, int] = {}
         self._chunks = 0
         self._high_water = 0
+        self._queued_bytes = 0
+        self._queue_max_bytes = queue_max_bytes
         try:
             self._mcap.start(profile=profile,
                              library=f"strata/{software_version()} {LIBRARY_IDENTIFIER}")
@@ -307,10 +314,19 @@ class LogWriter:
                 self._close_pending = False
                 self.close()
             return True
+        n_bytes = len(data)
+        with self._count_lock:
+            over = self._queued_bytes + n_bytes > self._queue_max_bytes
+            if not over:
+                self._queued_bytes += n_bytes
         try:
+            if over:
+                raise queue.Full
             self._queue.put_nowait(item)
         except queue.Full:
             with self._count_lock:
+                if not over:
+                    self._queued_bytes -= n_bytes
                 self._dropped += 1
                 self._dropped_by_channel[channel_id] = self._dropped_by_channel.get(channel_id, 0) + 1
                 n = self._dropped
@@ -485,6 +501,9 @@ class LogWriter:
                 except queue.Empty:
                     break
             stop = False
+            taken = sum(len(it[1]) for it in batch if isinstance(it, tuple))
+            with self._count_lock:
+                self._queued_bytes -= taken
             with self._locked():
                 for it in batch:
                     if it is _STOP:

@@ -102,6 +102,19 @@ def test_full_queue_drops_and_counts(tmp_path: Path) -> None:
     assert w.stats().dropped_after_close == 1
 
 
+def test_queue_bytes_bound(tmp_path: Path) -> None:
+    w = LogWriter(tmp_path / "b.mcap", queue_size=1000, queue_max_bytes=100_000)
+    ch = w.add_channel("t", "", "", b"", "raw")
+    w._lock.acquire()
+    try:
+        accepted = sum(w.write(ch, bytes(30_000), i, i, i) for i in range(20))
+    finally:
+        w._lock.release()
+    # At most 3 payloads of 30 kB wait in the queue (plus the one the thread holds).
+    assert 3 <= accepted <= 7
+    assert w.close().messages_flushed == accepted
+
+
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 128 + 15), (signal.SIGINT, 130)])
 def test_signal_finishes_the_file(tmp_path: Path, sig: signal.Signals, code: int) -> None:
     log = tmp_path / "sig.mcap"
