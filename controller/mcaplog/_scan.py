@@ -103,7 +103,7 @@ def scan(f: IO[bytes], size: int, name: str, *, validate_crcs: bool = True) -> I
             where = f"after byte {at} of {size}" if at < size else f"at its end ({size} bytes)"
             raise LogTruncatedError(
                 f"{name}: truncated MCAP file: it stops {where} without a footer "
-                f"(writer killed, or an incomplete copy)", at) from e
+                f"(writer killed or still running, or an incomplete copy)", at) from e
         except _DECODE_ERRORS as e:
             if _record_overruns(f, last_end, size):
                 raise LogTruncatedError(
