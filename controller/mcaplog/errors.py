@@ -34,3 +34,7 @@ class LogTruncatedError(LogFormatError):
 
 class LogWriterClosedError(LogError, RuntimeError):
     """A channel was added to a :class:`~controller.mcaplog.writer.LogWriter` after close()."""
+
+
+class ReplayError(LogError, ValueError):
+    """A replay that cannot be done as asked: unknown topics, a bad rate."""

@@ -5,6 +5,7 @@
 - :func:`iter_decoded`: the same, decoded to protobuf objects with
   ``mcap_protobuf.decoder.DecoderFactory`` (the classes are built from the schema held in
   the log, so no generated code is needed; ``foxglove.RawImage`` comes back as one).
+- :func:`channel_counts`: the topics of a log and their message counts.
 - :func:`read_metadata` / :func:`run_metadata`: the metadata records, and the run's
   config, seed and software version that :class:`~controller.mcaplog.writer.LogWriter`
   stores.
@@ -114,6 +115,28 @@ def iter_decoded(path: str | os.PathLike[str], topics: Iterable[str] | str | Non
                                      sequence=msg.sequence, message=decoded)
         except _READ_ERRORS as e:
             raise LogFormatError(f"{path}: cannot decode messages: {e}") from None
+
+
+def channel_counts(path: str | os.PathLike[str]) -> dict[str, int]:
+    """Topic -> message count of a finished log, from its summary's statistics (one
+    streaming pass over the records when the summary has none). Topics with several
+    channels are summed."""
+    f, reader = _open_finished(path)
+    with f:
+        try:
+            summary = reader.get_summary()
+            counts: dict[str, int] = {}
+            if summary is not None and summary.statistics is not None:
+                for cid, ch in summary.channels.items():
+                    n = summary.statistics.channel_message_counts.get(cid, 0)
+                    counts[ch.topic] = counts.get(ch.topic, 0) + n
+                return counts
+            f.seek(0)
+            for _schema, channel, _msg in make_reader(f).iter_messages(log_time_order=False):
+                counts[channel.topic] = counts.get(channel.topic, 0) + 1
+            return counts
+        except _READ_ERRORS as e:
+            raise LogFormatError(f"{path}: cannot read the channels: {e}") from None
 
 
 def read_metadata(path: str | os.PathLike[str]) -> dict[str, dict[str, str]]:
