@@ -429,22 +429,28 @@ def fig_goals(data: LogData) -> Any:
 
 def make_figures(data: LogData) -> dict[str, Any]:
     """name -> matplotlib Figure of every plot the log's data allows, in a fixed order:
-    path, wheels, vision_time, vision_image, then activations and goals if the learner
-    was logged. ``plot_log`` writes each as ``log_<name>.png``."""
-    figs = {"path": fig_path(data), "wheels": fig_wheels(data),
-            "vision_time": fig_vision_time(data), "vision_image": fig_vision_image(data)}
-    if data.msgs["learner/activations"]:
-        figs["activations"] = fig_activations(data)
-    if data.msgs["learner/events"]:
-        figs["goals"] = fig_goals(data)
+    path, wheels, vision_time, vision_image, activations, goals; a plot whose topics
+    the log lacks is left out. ``plot_log`` writes each as ``log_<name>.png``."""
+    makers = [("path", ("sim/pose",), fig_path),
+              ("wheels", ("wheels/state", "wheels/command"), fig_wheels),
+              ("vision_time", ("vision/goal",), fig_vision_time),
+              ("vision_image", ("vision/goal",), fig_vision_image),
+              ("activations", ("learner/activations",), fig_activations),
+              ("goals", ("learner/events",), fig_goals)]
+    figs: dict[str, Any] = {}
+    for name, topics, make in makers:
+        if any(data.msgs[t] for t in topics):
+            figs[name] = make(data)
+        else:
+            log.info("no %s in %s: no %s plot", " / ".join(topics), data.path.name, name)
     return figs
 
 
 def plot_log(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]) -> list[Path]:
     """Write the PNGs of a finished Strata log into ``out_dir`` (created if needed).
 
-    Returns the files written, in a fixed order. The learner's plots are made only if
-    the log holds ``learner/activations`` / ``learner/events`` messages.
+    Returns the files written, in a fixed order. A plot is made only if the log holds
+    its topics (the learner's only with ``learner/activations`` / ``learner/events``).
 
     Raises:
         LogFileError: the log is missing or ``out_dir`` cannot be made.
