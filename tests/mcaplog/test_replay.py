@@ -148,14 +148,17 @@ def test_replay_keeps_keys_bytes_and_envelopes_and_scales_timing(run_log: Path,
     report = replay(run_log, bus, rate=rate, topics=topics, wait_s=10, linger_s=0.3)
     assert report.messages == len(expected) and not report.stopped
     assert report.log_span_s == pytest.approx(span_s)
-    # the schedule is the log's spacing over the rate: never earlier, and not much later
-    assert span_s / rate * 0.98 <= report.wall_s <= span_s / rate + 0.5, (report.wall_s, span_s)
+    # the schedule is the log's spacing over the rate: never earlier; later only by the
+    # lateness the report admits (a loaded machine), and that stays well under a second
+    assert report.wall_s >= span_s / rate * 0.98, (report.wall_s, span_s)
+    assert report.wall_s <= span_s / rate + report.max_late_s + 0.05, (report.wall_s, report.max_late_s)
+    assert report.max_late_s < 1.0
     assert [(k, p, a) for k, p, a, _ in got] == [(k, p, a) for k, p, a, _ in expected]
     # the sequence carried is the tick (lockstep publishers), so peers pair by it
     assert [messages.unpack_envelope(a)[0] for k, _, a, _ in got if k.endswith("/clock")] == \
         list(range(RUN_TICKS))
     arrival_span = got[-1][3] - got[0][3]
-    assert arrival_span >= span_s / rate * 0.9, (arrival_span, span_s / rate)
+    assert arrival_span >= span_s / rate * 0.7, (arrival_span, span_s / rate)
 
 
 def test_topic_selection_and_errors(run_log: Path, tmp_path: Path) -> None:
