@@ -122,3 +122,48 @@ def test_wrong_password_and_no_credentials_get_no_link() -> None:
         finally:
             for s in (wrong, anonymous, unknown):
                 s.close()
+
+
+def test_the_shipped_topology_carries_every_flow() -> None:
+    """hal <- controller <- vision, recorder -> all: each link opened the way
+    docs/security.md says, each accepted by the acceptor's shipped dictionary."""
+    with Hal() as hal:
+        controller = Node("explorer", "r0", bus("controller", [hal.endpoint]))
+        with controller:
+            vision = Node("vision", "r0", bus("vision", [hal.endpoint, controller.bus.listen[0]]))
+            with vision:
+                recorder = Node("recorder", "r0", bus(
+                    "recorder", [hal.endpoint, controller.bus.listen[0], vision.bus.listen[0]]))
+                with recorder:
+                    heard: Counter[str] = Counter()
+                    lock = threading.Lock()
+
+                    def on_any(sample: zenoh.Sample) -> None:
+                        with lock:
+                            heard[str(sample.key_expr)] += 1
+
+                    recorder.subscribe_raw("strata/**", on_any)
+                    goals: list[int] = []
+                    controller.subscribe("vision/goal", lambda msg, seq, st: goals.append(msg.tick))
+                    assert wait_until(lambda: hal.links() == 3)
+                    pubs = {"goal": vision.publisher("vision/goal"),
+                            "cmd": controller.publisher("wheels/command"),
+                            "state": hal.node.publisher("wheels/state")}
+                    assert wait_until(lambda: all(p.matched for p in pubs.values()))
+                    # A subscription reaches each publisher on its own link and in its own
+                    # time (matched may already be true thanks to another subscriber):
+                    # publish until every subscriber has heard.
+                    want = {m.key("r0", t) for t in ("vision/goal", "wheels/command",
+                                                     "wheels/state")}
+
+                    def publish_round() -> bool:
+                        pubs["goal"].put(m.VisionGoal(tick=5))
+                        pubs["cmd"].put(m.WheelCommand(tick=5, source="controller"))
+                        pubs["state"].put(m.WheelStateMsg(tick=5))
+                        time.sleep(0.05)
+                        with lock:
+                            return (set(heard) == want and bool(goals)
+                                    and hal.commands["controller"] >= 1)
+
+                    assert wait_until(publish_round), (dict(heard), goals, hal.commands)
+                    assert set(goals) == {5} and set(hal.commands) == {"controller"}
