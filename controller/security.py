@@ -100,13 +100,16 @@ def _endpoints(value: Any) -> tuple[str, ...]:
     return ()
 
 
-def _resolve(path: str, config_file: str) -> Path:
-    """Zenoh opens relative paths from the working directory; so do we, and fall back
-    to the config file's directory only to be helpful in a report."""
+def _local_file(path: str, what: str, problems: list[str]) -> Path | None:
+    """``path`` as the peer's Zenoh will open it: relative to the working directory
+    (not to the config file). None, with the problem said, if it is not there."""
     p = Path(path)
-    if p.is_absolute() or p.exists():
+    if p.is_file():
         return p
-    return Path(config_file).resolve().parent / p
+    problems.append(f"{what} {path} not found"
+                    + ("" if p.is_absolute() else " (relative paths are opened from the "
+                       "working directory, as Zenoh does)"))
+    return None
 
 
 def cert_common_name(cert_file: str | Path) -> str | None:
@@ -118,10 +121,14 @@ def cert_common_name(cert_file: str | Path) -> str | None:
     path = Path(cert_file)
     if not path.is_file():
         raise ConfigError(f"certificate file not found: {path}")
+    # CPython's own PEM decoder (its test suite's); the public ssl API only decodes the
+    # certificates of live connections, and this needs no extra dependency.
+    decode = getattr(getattr(ssl, "_ssl", None), "_test_decode_cert", None)
+    if decode is None:
+        raise ConfigError("this Python cannot decode certificates offline "
+                          "(ssl._ssl._test_decode_cert is missing)")
     try:
-        # ssl._ssl._test_decode_cert is CPython's own PEM decoder (used by its test
-        # suite); the public API only decodes certificates of live connections.
-        decoded = ssl._ssl._test_decode_cert(str(path))  # type: ignore[attr-defined]
+        decoded = decode(str(path))
     except Exception as exc:
         raise ConfigError(f"{path} is not a PEM certificate: {exc}") from None
     for rdn in decoded.get("subject", ()):
@@ -168,24 +175,26 @@ def describe(config_file: str) -> Identity:
 
     dict_file = usrpwd.get("dictionary_file") or None
     accepts: tuple[str, ...] = ()
-    if dict_file:
+    dict_path = _local_file(dict_file, "dictionary_file", problems) if dict_file else None
+    if dict_path is not None:
         try:
-            accepts = dictionary_users(_resolve(dict_file, config_file))
+            accepts = dictionary_users(dict_path)
         except ConfigError as exc:
             problems.append(str(exc))
 
     tls = _get(cfg, "transport/link/tls") or {}
     cert = tls.get("connect_certificate") or tls.get("listen_certificate") or None
     cn = None
-    if cert:
+    cert_path = _local_file(cert, "certificate", problems) if cert else None
+    if cert_path is not None:
         try:
-            cn = cert_common_name(_resolve(cert, config_file))
+            cn = cert_common_name(cert_path)
         except ConfigError as exc:
             problems.append(str(exc))
 
     listen = _endpoints(_get(cfg, "listen/endpoints"))
     connect = _endpoints(_get(cfg, "connect/endpoints"))
-    if user and any(e.startswith("tcp/") and not e.startswith(("tcp/127.", "tcp/[::1]"))
+    if user and any(e.startswith("tcp/") and not e.startswith(("tcp/127.", "tcp/[::1]", "tcp/localhost"))
                     for e in (*listen, *connect)):
         problems.append("usrpwd over plain tcp off this machine: traffic is readable and "
                         "a man in the middle can take over the session (use tls/)")

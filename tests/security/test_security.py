@@ -117,6 +117,13 @@ def test_bad_input_gives_config_errors(tmp_path: Path) -> None:
     ident = describe(cfg)
     assert ident.user == "u" and not ident.placeholder_password
     assert any("users.txt:1" in p for p in ident.problems)
+    # Zenoh opens a relative dictionary from the working directory, not the file's.
+    rel = _write(tmp_path, "rel.json5", {"transport": {"auth": {"usrpwd": {
+        "user": "u", "password": "p", "dictionary_file": "users-nowhere.txt"}}},
+        "connect": {"endpoints": ["tcp/192.168.1.20:7447"]}})
+    problems = "\n".join(describe(rel).problems)
+    assert "users-nowhere.txt not found (relative paths" in problems
+    assert "usrpwd over plain tcp" in problems
 
 
 def _usrpwd(name: str) -> dict:
