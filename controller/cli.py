@@ -140,6 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     _config_args(d)
     _bus_args(d)
     d.add_argument("--seconds", type=float, default=2.0, help="how long to listen (default 2)")
+    d.add_argument("--acl", help="with --zenoh-config: the ACL config (e.g. the hal's) to check "
+                                 "what this identity may publish")
     d.set_defaults(func=cmd_doctor)
 
     lg = sub.add_parser("log", help="MCAP log tools")

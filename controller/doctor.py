@@ -39,6 +39,11 @@ def _endpoints(cfg: dict[str, Any], args: argparse.Namespace) -> BusOptions | No
 def doctor(cfg: dict[str, Any], args: argparse.Namespace, out: Any = None) -> int:
     out = out or sys.stdout
     robot = cfg["robot"]["id"]
+    if args.zenoh_config:
+        from controller.security import report
+
+        for line in report(args.zenoh_config, getattr(args, "acl", None)):
+            print(line, file=out)
     bus = _endpoints(cfg, args)
     if bus is None:
         print(f"no running strata found for robot {robot!r} (no {bus_file(robot)});\n"
