@@ -38,6 +38,7 @@ def main() -> None:
               f"from {w._omni.n} views of {w._omni.view_w}x{w._omni.view_h}")
         t_phys = t_wide = t_omni = 0.0
         torque = (0.0, 0.0)
+        cpu0 = time.process_time()
         for i in range(args.ticks):
             if i % 30 == 0:  # random motion, torques held a second
                 torque = tuple(float(x) for x in rng.uniform(-0.6, 0.6, 2))
@@ -53,6 +54,7 @@ def main() -> None:
             t_wide += t2 - t1
             t_omni += t3 - t2
         n = args.ticks
+        cpu = time.process_time() - cpu0
         total = t_phys + t_wide + t_omni
         print(f"physics      {1e3 * t_phys / n:6.2f} ms/tick")
         print(f"wide render  {1e3 * t_wide / n:6.2f} ms/tick")
@@ -65,7 +67,8 @@ def main() -> None:
             w._omni.remap(atlas)
         print(f"  of which remap {1e3 * (time.perf_counter() - t0) / 100:6.3f} ms "
               f"(views {1e3 * t_views:.2f} ms)")
-        print(f"backend alone {n / total:7.1f} steps/s ({1e3 * total / n:.2f} ms/tick)")
+        print(f"backend alone {n / total:7.1f} steps/s ({1e3 * total / n:.2f} ms/tick wall, "
+              f"{1e3 * cpu / n:.2f} ms/tick CPU: on a shared machine CPU is the steadier figure)")
         if args.truth:
             t0 = time.perf_counter()
             for _ in range(20):

@@ -505,6 +505,21 @@ class SimWorld:
         atlas = np.ascontiguousarray(np.concatenate(rgbs, axis=1))
         return atlas, (np.concatenate(segs, axis=1) if segmentation else None)
 
+    def render_overview(self, width: int = 640, height: int = 400) -> np.ndarray:
+        """A bird's-eye view of the whole field from above its -x, -y corner (for
+        documentation and debugging), H x W x 3 uint8 RGB."""
+        f, rd = self.cfg["field"], self.cfg["render"]
+        target = np.array([0.3, 0.0, 0.0])
+        eye = np.array([-0.45 * f["length_m"], -0.9 * f["width_m"], 0.8 * f["length_m"]])
+        z = (target - eye) / np.linalg.norm(target - eye)
+        x = np.cross(z, [0.0, 0.0, 1.0])
+        x /= np.linalg.norm(x)
+        axes = np.stack([x, np.cross(z, x), z])
+        fy = (height / 2) / math.tan(math.radians(22))
+        proj = _projection_matrix(width, height, fy, fy, rd["near_m"], 4 * rd["far_m"])
+        return np.ascontiguousarray(self._get_image(width, height, _view_matrix(eye, axes), proj,
+                                                    False)[0])
+
     def render(self, camera: str) -> np.ndarray:
         """The camera's current image, H x W x 3 uint8 RGB."""
         if camera == "wide":
