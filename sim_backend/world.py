@@ -10,19 +10,21 @@ midpoint; yaw is counter-clockwise from world x, radians. Lockstep: time moves o
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
+import operator
+import threading
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 import pybullet as p
-from pybullet_utils.bullet_client import BulletClient
 
 from hal.camera import CameraModel, OmniMirrorModel, PinholeModel
 from hal.drive import WheelSample
-from hal.errors import ConfigError, NotConnectedError
+from hal.errors import ConfigError, InvalidCommandError, NotConnectedError, StrataError
 from sim_backend.config import DEFAULT_WORLD_PATH, load_world_config
 
 __all__ = ["CAMERAS", "DEFAULT_WORLD_PATH", "SimWorld", "load_world_config"]
@@ -31,6 +33,37 @@ log = logging.getLogger(__name__)
 
 #: The cameras every sim world has.
 CAMERAS = ("wide", "omni")
+
+
+class _Bullet:
+    """One PyBullet physics client: every ``pybullet`` function, bound to it.
+
+    Like ``pybullet_utils.bullet_client.BulletClient``, but that one connects with
+    ``options=""``, which makes PyBullet print "argv[0]=" on stdout.
+    """
+
+    def __init__(self) -> None:
+        self.client_id = p.connect(p.DIRECT)
+        if self.client_id < 0:
+            raise StrataError("could not start a PyBullet DIRECT client")
+
+    def __getattr__(self, name: str) -> Any:
+        attr = getattr(p, name)
+        if callable(attr):
+            return functools.partial(attr, physicsClientId=self.client_id)
+        return attr
+
+
+def _locked(method: Any) -> Any:
+    """Serialise a SimWorld method: PyBullet clients are not thread-safe, and a hal
+    peer reads the wheels from one thread while another steps the world."""
+
+    @functools.wraps(method)
+    def wrapper(self: SimWorld, *args: Any, **kwargs: Any) -> Any:
+        with self._lock:
+            return method(self, *args, **kwargs)
+
+    return wrapper
 
 
 def _rgba(rgb: list[float]) -> list[float]:
@@ -144,12 +177,18 @@ class SimWorld:
     """
 
     def __init__(self, world_cfg: dict[str, Any], seed: int) -> None:
-        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        try:  # ints and numpy integers, not floats, strings or bools
+            index = -1 if isinstance(seed, bool) else operator.index(seed)
+        except TypeError:
+            index = -1
+        if index < 0:
             raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
+        seed = index
         self.cfg = world_cfg
         self.seed = seed
+        self._lock = threading.RLock()
         self._rng = np.random.default_rng(seed)
-        self._bc: BulletClient | None = None
+        self._bc: _Bullet | None = None
         self._cmd = (0.0, 0.0)  # commanded wheel torques, N m
         self._engaged = False  # an idle motor makes no torque
         self._time_ns = 0
@@ -175,11 +214,12 @@ class SimWorld:
     def sim_time_ns(self) -> int:
         return self._time_ns
 
+    @_locked
     def connect(self) -> None:
         """Start PyBullet (DIRECT), build the world, place robot and ball."""
         if self._bc is not None:
             return
-        bc = BulletClient(connection_mode=p.DIRECT)
+        bc = _Bullet()
         self._bc = bc
         ph = self.cfg["physics"]
         bc.setGravity(0, 0, -ph["gravity_m_s2"])
@@ -200,6 +240,7 @@ class SimWorld:
                  self.seed, self._omni.n, self._omni.view_w, self._omni.view_h,
                  self._omni.hfov_deg, self._omni.vfov_deg)
 
+    @_locked
     def close(self) -> None:
         if self._bc is not None:
             try:
@@ -214,7 +255,7 @@ class SimWorld:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _client(self) -> BulletClient:
+    def _client(self) -> _Bullet:
         if self._bc is None:
             raise NotConnectedError("sim world is not connected; call connect() first")
         return self._bc
@@ -300,7 +341,10 @@ class SimWorld:
     def set_wheel_torques(self, left_nm: float, right_nm: float) -> None:
         """Command wheel torques (N m, positive drives forward). They act while the
         motors are engaged, up to the motor's torque-speed line (world.toml [robot])."""
-        self._cmd = (float(left_nm), float(right_nm))
+        cmd = (float(left_nm), float(right_nm))
+        if not all(math.isfinite(t) for t in cmd):
+            raise InvalidCommandError(f"wheel torques must be finite, got {left_nm!r}, {right_nm!r}")
+        self._cmd = cmd
 
     def set_wheels_engaged(self, on: bool) -> None:
         """Engage the motors (torque acts) or idle them (no torque, wheels free)."""
@@ -312,6 +356,7 @@ class SimWorld:
     def wheels_engaged(self) -> bool:
         return self._engaged
 
+    @_locked
     def wheel_states(self) -> tuple[WheelSample, WheelSample]:
         """(left, right): angle rad, velocity rad/s (positive forward), commanded torque N m."""
         bc = self._client()
@@ -333,6 +378,7 @@ class SimWorld:
             out.append(tau - visc * w)
         return out
 
+    @_locked
     def step(self, period_s: float) -> None:
         """Advance physics by ``period_s`` seconds, in equal substeps no longer than
         ``[physics] max_substep_s``. Physics only; nothing is rendered."""
@@ -365,6 +411,7 @@ class SimWorld:
         r = self.cfg["robot"]
         return math.hypot(r["body_length_m"] / 2, r["track_m"] / 2 + r["wheel_width_m"] / 2)
 
+    @_locked
     def place_robot(self, x: float, y: float, yaw: float) -> None:
         """Put the robot at world (x, y) metres facing ``yaw`` radians, at rest."""
         x, y, yaw = float(x), float(y), float(yaw)
@@ -378,6 +425,7 @@ class SimWorld:
         for j in self.wheel_joints:
             bc.resetJointState(self.robot_id, j, bc.getJointState(self.robot_id, j)[0], 0.0)
 
+    @_locked
     def place_ball(self, x: float, y: float) -> None:
         """Put the ball at rest on the floor at world (x, y) metres."""
         x, y = float(x), float(y)
@@ -387,6 +435,7 @@ class SimWorld:
         bc.resetBasePositionAndOrientation(self.ball_id, [x, y, rad], [0, 0, 0, 1])
         bc.resetBaseVelocity(self.ball_id, [0, 0, 0], [0, 0, 0])
 
+    @_locked
     def place_random(self) -> None:
         """Robot and ball at random (from the world's seeded generator), apart from
         each other and the walls by ``[start] margin_m``."""
@@ -418,12 +467,14 @@ class SimWorld:
         w, h = g["width_m"] / 2, g["height_m"]
         return np.array([[x, w, 0.0], [x, -w, 0.0], [x, -w, h], [x, w, h]])
 
+    @_locked
     def ground_truth(self, vision: bool = False) -> dict[str, Any]:
         """Poses in the world frame: robot {x, y, yaw (rad)}, ball {x, y}, goal {x, y}
         (centre of the goal's face on the floor), time_s. With ``vision=True`` also
         ``vision[camera] = {visible, u, v, area_px}``: centroid (normalised to [0, 1]
         of width / height) and pixel area of the goal's visible part in each camera,
-        from a fresh segmentation render (slow; for tests and recording targets)."""
+        and the same for the ball in ``vision_ball[camera]``, from a fresh segmentation
+        render (slow; for tests and recording targets)."""
         bc = self._client()
         pos, orn = bc.getBasePositionAndOrientation(self.robot_id)
         yaw = p.getEulerFromQuaternion(orn)[2]
@@ -436,28 +487,37 @@ class SimWorld:
             "goal": {"x": float(f["length_m"] / 2 - g["depth_m"]), "y": 0.0},
         }
         if vision:
-            out["vision"] = {name: self._goal_blob(name) for name in CAMERAS}
+            blobs = {name: self._blobs(name) for name in CAMERAS}
+            out["vision"] = {name: blobs[name][self.goal_id] for name in CAMERAS}
+            out["vision_ball"] = {name: blobs[name][self.ball_id] for name in CAMERAS}
         return out
 
-    def _goal_blob(self, camera: str) -> dict[str, Any]:
+    def _blobs(self, camera: str) -> dict[int, dict[str, Any]]:
+        """Visible part of the goal and of the ball in ``camera``: body id -> blob."""
         if camera == "wide":
             seg = self._render_wide(segmentation=True)[1]
-            mask = (seg == self.goal_id).astype(np.uint8)
         else:
             seg = self._render_omni_views(segmentation=True)[1]
-            mask = self._omni.remap_mask((seg == self.goal_id).astype(np.uint8))
-        ii, jj = np.nonzero(mask)
-        h, w = mask.shape
-        if ii.size == 0:
-            return {"visible": False, "u": None, "v": None, "area_px": 0}
-        return {"visible": True, "u": float((jj.mean() + 0.5) / w), "v": float((ii.mean() + 0.5) / h),
-                "area_px": int(ii.size)}
+        out = {}
+        for body in (self.goal_id, self.ball_id):
+            mask = (seg == body).astype(np.uint8)
+            if camera == "omni":
+                mask = self._omni.remap_mask(mask)
+            ii, jj = np.nonzero(mask)
+            h, w = mask.shape
+            if ii.size == 0:
+                out[body] = {"visible": False, "u": None, "v": None, "area_px": 0}
+            else:
+                out[body] = {"visible": True, "u": float((jj.mean() + 0.5) / w),
+                             "v": float((ii.mean() + 0.5) / h), "area_px": int(ii.size)}
+        return out
 
     # -- cameras --------------------------------------------------------------------
     def camera_models(self) -> dict[str, CameraModel]:
         """The model each camera's frames carry (known before connect())."""
         return {"wide": self._wide, "omni": self._omni.model}
 
+    @_locked
     def camera_pose(self, camera: str) -> tuple[np.ndarray, np.ndarray]:
         """World position (metres) of a camera's centre of projection and its axes as
         rows (x right, y down, z forward; for the omni camera, robot x forward, y left,
@@ -505,6 +565,7 @@ class SimWorld:
         atlas = np.ascontiguousarray(np.concatenate(rgbs, axis=1))
         return atlas, (np.concatenate(segs, axis=1) if segmentation else None)
 
+    @_locked
     def render_overview(self, width: int = 640, height: int = 400) -> np.ndarray:
         """A bird's-eye view of the whole field from above its -x, -y corner (for
         documentation and debugging), H x W x 3 uint8 RGB."""
@@ -520,6 +581,7 @@ class SimWorld:
         return np.ascontiguousarray(self._get_image(width, height, _view_matrix(eye, axes), proj,
                                                     False)[0])
 
+    @_locked
     def render(self, camera: str) -> np.ndarray:
         """The camera's current image, H x W x 3 uint8 RGB."""
         if camera == "wide":

@@ -117,3 +117,7 @@ def test_ball_seen_at_its_true_bearing(world: SimWorld, bearing_deg: float) -> N
     m = world.camera_models()["omni"]
     seen = float(m.bearing_of_pixel(jj.mean() + 0.5, ii.mean() + 0.5))
     assert math.degrees(abs(wrap(seen - math.radians(bearing_deg)))) < 1.0
+    truth = world.ground_truth(vision=True)["vision_ball"]["omni"]
+    assert truth["area_px"] == ii.size  # nearest remap: the image is its segmentation
+    assert truth["u"] * m.width == pytest.approx(jj.mean() + 0.5)
+    assert truth["v"] * m.height == pytest.approx(ii.mean() + 0.5)

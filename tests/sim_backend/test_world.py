@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 import pytest
 
-from hal.errors import ConfigError, NotConnectedError
+from hal.errors import ConfigError, InvalidCommandError, NotConnectedError
 from sim_backend.world import SimWorld, load_world_config
 from tests.sim_backend.conftest import wrap
 
@@ -131,6 +132,43 @@ def test_random_starts_stay_inside_and_apart() -> None:
             r, b = g["robot"], g["ball"]
             assert abs(r["x"]) < 4.5 - 0.5 and abs(r["y"]) < 3.0 - 0.5
             assert math.hypot(r["x"] - b["x"], r["y"] - b["y"]) > 0.5
+
+
+def test_bad_torque_and_seed_types(world: SimWorld) -> None:
+    with pytest.raises(InvalidCommandError):
+        world.set_wheel_torques(float("nan"), 0.0)
+    assert SimWorld(load_world_config(None), np.int64(3)).seed == 3
+    for bad in (1.5, True, "1"):
+        with pytest.raises(ConfigError):
+            SimWorld(load_world_config(None), bad)
+
+
+def test_concurrent_wheel_reads_while_stepping(world: SimWorld) -> None:
+    """A hal peer reads the wheels from its receive thread while the main thread steps."""
+    world.set_wheels_engaged(True)
+    world.set_wheel_torques(0.2, -0.2)
+    errors: list[BaseException] = []
+    stop = threading.Event()
+
+    def reader() -> None:
+        try:
+            while not stop.is_set():
+                world.wheel_states()
+                world.ground_truth()
+        except BaseException as exc:  # reported below
+            errors.append(exc)
+
+    t = threading.Thread(target=reader)
+    t.start()
+    try:
+        for _ in range(60):
+            world.step(PERIOD)
+            world.render("omni")
+    finally:
+        stop.set()
+        t.join()
+    assert not errors
+    world.set_wheels_engaged(False)
 
 
 def test_use_before_connect_and_bad_period() -> None:
