@@ -163,9 +163,11 @@ class _OmniRig:
         return cv2.remap(atlas, self.map1, self.map2, cv2.INTER_NEAREST,
                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
-    def remap_mask(self, atlas_mask: np.ndarray) -> np.ndarray:
-        return cv2.remap(atlas_mask, self.map1, self.map2, cv2.INTER_NEAREST,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    def remap_ids(self, atlas_seg: np.ndarray) -> np.ndarray:
+        """Body ids of the views remapped like the image; -1 outside the mirror."""
+        ids = cv2.remap(atlas_seg.astype(np.int16), self.map1, self.map2, cv2.INTER_NEAREST,
+                        borderMode=cv2.BORDER_CONSTANT, borderValue=-1)
+        return ids.astype(np.int32)
 
 
 class SimWorld:
@@ -494,17 +496,11 @@ class SimWorld:
 
     def _blobs(self, camera: str) -> dict[int, dict[str, Any]]:
         """Visible part of the goal and of the ball in ``camera``: body id -> blob."""
-        if camera == "wide":
-            seg = self._render_wide(segmentation=True)[1]
-        else:
-            seg = self._render_omni_views(segmentation=True)[1]
+        seg = self.segmentation(camera)
+        h, w = seg.shape
         out = {}
         for body in (self.goal_id, self.ball_id):
-            mask = (seg == body).astype(np.uint8)
-            if camera == "omni":
-                mask = self._omni.remap_mask(mask)
-            ii, jj = np.nonzero(mask)
-            h, w = mask.shape
+            ii, jj = np.nonzero(seg == body)
             if ii.size == 0:
                 out[body] = {"visible": False, "u": None, "v": None, "area_px": 0}
             else:
@@ -580,6 +576,22 @@ class SimWorld:
         proj = _projection_matrix(width, height, fy, fy, rd["near_m"], 4 * rd["far_m"])
         return np.ascontiguousarray(self._get_image(width, height, _view_matrix(eye, axes), proj,
                                                     False)[0])
+
+    @_locked
+    def segmentation(self, camera: str) -> np.ndarray:
+        """H x W int32 PyBullet body id seen at each pixel of ``camera`` (-1: nothing,
+        or outside the omni mirror), aligned pixel for pixel with :meth:`render`.
+        Bodies: ``goal_id``, ``ball_id``, ``robot_id``, ``floor_id``, ``wall_ids``.
+        Costs a render; for tests and ground truth."""
+        if camera == "wide":
+            seg = self._render_wide(segmentation=True)[1]
+            assert seg is not None
+            return seg.astype(np.int32)
+        if camera == "omni":
+            seg = self._render_omni_views(segmentation=True)[1]
+            assert seg is not None
+            return self._omni.remap_ids(seg)
+        raise ConfigError(f"no sim camera {camera!r}; known: {', '.join(CAMERAS)}")
 
     @_locked
     def render(self, camera: str) -> np.ndarray:

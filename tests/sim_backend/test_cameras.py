@@ -62,6 +62,9 @@ def test_omni_outside_mirror_circle_is_black(world: SimWorld) -> None:
     jj, ii = np.meshgrid(np.arange(m.width), np.arange(m.height))
     r = np.hypot(jj + 0.5 - m.cx, ii + 0.5 - m.cy)
     assert not img[r > m.radius_px + 1].any()
+    seg = world.segmentation("omni")
+    assert (seg[r > m.radius_px + 1] == -1).all()
+    assert (seg == world.floor_id).mean() > 0.3 and (seg == world.robot_id).any()
     assert (img[(r < m.radius_px - 2) & (r > m.radius_px - 10)].sum(axis=-1) > 0).mean() > 0.99
 
 
@@ -75,17 +78,15 @@ def test_only_goal_in_goal_colours_only_ball_in_ball_colours(world: SimWorld, po
     else is; likewise for the ball, in the wide camera where pixels are unmixed."""
     world.place_robot(*pose)
     world.place_ball(pose[0] + 1.0 * math.cos(pose[2]), pose[1] + 1.0 * math.sin(pose[2]))
-    rgb, seg = world._render_wide(segmentation=True)
+    rgb, seg = world.render("wide"), world.segmentation("wide")
     goal = _hsv_mask(rgb, VISION["goal_hsv_lo"], VISION["goal_hsv_hi"])
     ball = _hsv_mask(rgb, VISION["ball_hsv_lo"], VISION["ball_hsv_hi"])
     np.testing.assert_array_equal(goal, seg == world.goal_id)
     np.testing.assert_array_equal(ball, seg == world.ball_id)
     assert ball.any()
     # omni: the remap is nearest-neighbour, so the same holds pixel for pixel.
-    omni = world.render("omni")
-    atlas_seg = world._render_omni_views(segmentation=True)[1]
-    goal_truth = world._omni.remap_mask((atlas_seg == world.goal_id).astype(np.uint8)) > 0
-    ball_truth = world._omni.remap_mask((atlas_seg == world.ball_id).astype(np.uint8)) > 0
+    omni, seg = world.render("omni"), world.segmentation("omni")
+    goal_truth, ball_truth = seg == world.goal_id, seg == world.ball_id
     np.testing.assert_array_equal(_hsv_mask(omni, VISION["goal_hsv_lo"], VISION["goal_hsv_hi"]),
                                   goal_truth)
     np.testing.assert_array_equal(_hsv_mask(omni, VISION["ball_hsv_lo"], VISION["ball_hsv_hi"]),
