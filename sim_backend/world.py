@@ -223,6 +223,10 @@ class SimWorld:
             return
         bc = _Bullet()
         self._bc = bc
+        # A reconnect starts over: same seed, same start, time zero.
+        self._rng = np.random.default_rng(self.seed)
+        self._time_ns, self._substep_s = 0, None
+        self._cmd, self._engaged = (0.0, 0.0), False
         ph = self.cfg["physics"]
         bc.setGravity(0, 0, -ph["gravity_m_s2"])
         bc.setPhysicsEngineParameter(numSolverIterations=ph["solver_iterations"],

@@ -46,6 +46,19 @@ def test_other_commands_or_seed_give_other_poses() -> None:
     assert _run(8, COMMANDS[:1])[0]["robot"] != a[0]["robot"]  # the seed draws the start
 
 
+def test_reconnect_starts_over() -> None:
+    w = SimWorld(load_world_config(None), 4)
+    with w:
+        first = w.ground_truth()
+        w.set_wheels_engaged(True)
+        w.set_wheel_torques(0.5, 0.2)
+        for _ in range(10):
+            w.step(PERIOD)
+        assert w.ground_truth() != first
+    with w:
+        assert w.ground_truth() == first and not w.wheels_engaged
+
+
 def test_forward_torque_moves_forward(world: SimWorld) -> None:
     for yaw in (0.0, 2.0, -2.5):
         world.place_robot(-1.0, 0.0, yaw)
