@@ -21,7 +21,8 @@ DEFAULT_WORLD_PATH = Path(__file__).with_name("world.toml")
 # "xi" ((0, 1)), or a tuple of allowed strings.
 _SCHEMA: dict[str, dict[str, Any]] = {
     "field": {"length_m": "pos", "width_m": "pos", "wall_height_m": "pos",
-              "wall_thickness_m": "pos", "floor_rgb": "rgb", "wall_rgb": "rgb"},
+              "wall_thickness_m": "pos", "floor_rgb": "rgb", "wall_rgb": "rgb",
+              "friction": "nonneg", "restitution": "unit"},
     "goal": {"width_m": "pos", "height_m": "pos", "depth_m": "pos", "rgb": "rgb"},
     "ball": {"radius_m": "pos", "mass_kg": "pos", "rgb": "rgb", "lateral_friction": "nonneg",
              "rolling_friction": "nonneg", "restitution": "unit"},
@@ -29,7 +30,7 @@ _SCHEMA: dict[str, dict[str, Any]] = {
               "body_height_m": "pos", "ground_clearance_m": "nonneg", "rgb": "rgb",
               "wheel_radius_m": "pos", "wheel_width_m": "pos", "wheel_mass_kg": "pos",
               "track_m": "pos", "wheel_friction": "nonneg", "caster_radius_m": "pos",
-              "caster_offset_m": "pos", "motor_max_torque_nm": "pos",
+              "caster_offset_m": "pos", "caster_mass_kg": "pos", "motor_max_torque_nm": "pos",
               "motor_free_speed_rad_s": "pos", "wheel_viscous_nm_s": "nonneg"},
     "physics": {"max_substep_s": "pos", "solver_iterations": "int+", "gravity_m_s2": "nonneg"},
     "start": {"mode": ("random", "fixed"), "robot": "vec3", "ball": "vec2", "margin_m": "nonneg"},

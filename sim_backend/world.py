@@ -287,7 +287,7 @@ class SimWorld:
                                         [hl - d / 2, 0, g["height_m"] / 2], g["rgb"])
         bc = self._client()
         for body in [self.floor_id, *self.wall_ids, self.goal_id]:
-            bc.changeDynamics(body, -1, lateralFriction=1.0, restitution=0.5)
+            bc.changeDynamics(body, -1, lateralFriction=f["friction"], restitution=f["restitution"])
 
     def _build_ball(self) -> None:
         b, bc = self.cfg["ball"], self._client()
@@ -319,7 +319,7 @@ class SimWorld:
         self.robot_id = bc.createMultiBody(
             baseMass=r["mass_kg"], baseCollisionShapeIndex=body_col,
             baseVisualShapeIndex=body_vis, basePosition=[0, 0, zb],
-            linkMasses=[r["wheel_mass_kg"], r["wheel_mass_kg"], 0.05, 0.05],
+            linkMasses=[r["wheel_mass_kg"], r["wheel_mass_kg"], r["caster_mass_kg"], r["caster_mass_kg"]],
             linkCollisionShapeIndices=[wheel_col, wheel_col, caster_col, caster_col],
             linkVisualShapeIndices=[wheel_vis, wheel_vis, caster_vis, caster_vis],
             linkPositions=[[0, ty, wheel_z], [0, -ty, wheel_z], [cx, 0, caster_z], [-cx, 0, caster_z]],
