@@ -11,7 +11,7 @@ import pytest
 
 from controller.config import load_config
 from sim_backend.world import SimWorld
-from tests.sim_backend.conftest import wrap
+from tests.sim_backend.helpers import wrap
 
 VISION = load_config()["vision"]
 

@@ -10,7 +10,7 @@ import pytest
 
 from hal.errors import ConfigError, InvalidCommandError, NotConnectedError
 from sim_backend.world import SimWorld, load_world_config
-from tests.sim_backend.conftest import wrap
+from tests.sim_backend.helpers import wrap
 
 PERIOD = 1 / 30
 
