@@ -65,6 +65,14 @@ class SimHardware(Hardware):
         self.world.step(self.period_s)
         self.tick += 1
 
+    def place_robot(self, x: float, y: float, yaw: float) -> None:
+        """Put the robot at rest at world (x, y) metres, heading ``yaw`` radians."""
+        self.world.place_robot(x, y, yaw)
+
+    def place_ball(self, x: float, y: float) -> None:
+        """Put the ball at rest at world (x, y) metres."""
+        self.world.place_ball(x, y)
+
     def ground_truth(self, vision: bool = False) -> dict[str, Any]:
         """Robot, ball and goal poses (see :meth:`SimWorld.ground_truth`)."""
         return self.world.ground_truth(vision=vision)

@@ -42,7 +42,11 @@ def test_bundle_shape_and_registry(tmp_path) -> None:
         for _ in range(3):
             hw.advance()
         assert hw.tick == 3 and hw.world.sim_time_ns == 3 * round(1e9 * hw.period_s)
+        hw.place_robot(1.0, -1.0, 0.5)
+        hw.place_ball(2.0, 1.0)
         truth = hw.ground_truth(vision=True)
+        assert truth["robot"] == pytest.approx({"x": 1.0, "y": -1.0, "yaw": 0.5})
+        assert truth["ball"] == pytest.approx({"x": 2.0, "y": 1.0})
         json.dumps(truth)  # JSON-serialisable as promised
         assert set(truth) >= {"robot", "ball", "goal", "vision"}
     assert hw.drive.health is DriveHealth.STOPPED and not hw.world.is_connected
