@@ -10,19 +10,21 @@ midpoint; yaw is counter-clockwise from world x, radians. Lockstep: time moves o
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
+import operator
+import threading
 from pathlib import Path
 from typing import Any
 
 import cv2
 import numpy as np
 import pybullet as p
-from pybullet_utils.bullet_client import BulletClient
 
 from hal.camera import CameraModel, OmniMirrorModel, PinholeModel
 from hal.drive import WheelSample
-from hal.errors import ConfigError, NotConnectedError
+from hal.errors import ConfigError, InvalidCommandError, NotConnectedError, StrataError
 from sim_backend.config import DEFAULT_WORLD_PATH, load_world_config
 
 __all__ = ["CAMERAS", "DEFAULT_WORLD_PATH", "SimWorld", "load_world_config"]
@@ -31,6 +33,37 @@ log = logging.getLogger(__name__)
 
 #: The cameras every sim world has.
 CAMERAS = ("wide", "omni")
+
+
+class _Bullet:
+    """One PyBullet physics client: every ``pybullet`` function, bound to it.
+
+    Like ``pybullet_utils.bullet_client.BulletClient``, but that one connects with
+    ``options=""``, which makes PyBullet print "argv[0]=" on stdout.
+    """
+
+    def __init__(self) -> None:
+        self.client_id = p.connect(p.DIRECT)
+        if self.client_id < 0:
+            raise StrataError("could not start a PyBullet DIRECT client")
+
+    def __getattr__(self, name: str) -> Any:
+        attr = getattr(p, name)
+        if callable(attr):
+            return functools.partial(attr, physicsClientId=self.client_id)
+        return attr
+
+
+def _locked(method: Any) -> Any:
+    """Serialise a SimWorld method: PyBullet clients are not thread-safe, and a hal
+    peer reads the wheels from one thread while another steps the world."""
+
+    @functools.wraps(method)
+    def wrapper(self: SimWorld, *args: Any, **kwargs: Any) -> Any:
+        with self._lock:
+            return method(self, *args, **kwargs)
+
+    return wrapper
 
 
 def _rgba(rgb: list[float]) -> list[float]:
@@ -130,9 +163,11 @@ class _OmniRig:
         return cv2.remap(atlas, self.map1, self.map2, cv2.INTER_NEAREST,
                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
-    def remap_mask(self, atlas_mask: np.ndarray) -> np.ndarray:
-        return cv2.remap(atlas_mask, self.map1, self.map2, cv2.INTER_NEAREST,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    def remap_ids(self, atlas_seg: np.ndarray) -> np.ndarray:
+        """Body ids of the views remapped like the image; -1 outside the mirror."""
+        ids = cv2.remap(atlas_seg.astype(np.int16), self.map1, self.map2, cv2.INTER_NEAREST,
+                        borderMode=cv2.BORDER_CONSTANT, borderValue=-1)
+        return ids.astype(np.int32)
 
 
 class SimWorld:
@@ -144,12 +179,18 @@ class SimWorld:
     """
 
     def __init__(self, world_cfg: dict[str, Any], seed: int) -> None:
-        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
+        try:  # ints and numpy integers, not floats, strings or bools
+            index = -1 if isinstance(seed, bool) else operator.index(seed)
+        except TypeError:
+            index = -1
+        if index < 0:
             raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
+        seed = index
         self.cfg = world_cfg
         self.seed = seed
+        self._lock = threading.RLock()
         self._rng = np.random.default_rng(seed)
-        self._bc: BulletClient | None = None
+        self._bc: _Bullet | None = None
         self._cmd = (0.0, 0.0)  # commanded wheel torques, N m
         self._engaged = False  # an idle motor makes no torque
         self._time_ns = 0
@@ -175,12 +216,17 @@ class SimWorld:
     def sim_time_ns(self) -> int:
         return self._time_ns
 
+    @_locked
     def connect(self) -> None:
         """Start PyBullet (DIRECT), build the world, place robot and ball."""
         if self._bc is not None:
             return
-        bc = BulletClient(connection_mode=p.DIRECT)
+        bc = _Bullet()
         self._bc = bc
+        # A reconnect starts over: same seed, same start, time zero.
+        self._rng = np.random.default_rng(self.seed)
+        self._time_ns, self._substep_s = 0, None
+        self._cmd, self._engaged = (0.0, 0.0), False
         ph = self.cfg["physics"]
         bc.setGravity(0, 0, -ph["gravity_m_s2"])
         bc.setPhysicsEngineParameter(numSolverIterations=ph["solver_iterations"],
@@ -200,6 +246,7 @@ class SimWorld:
                  self.seed, self._omni.n, self._omni.view_w, self._omni.view_h,
                  self._omni.hfov_deg, self._omni.vfov_deg)
 
+    @_locked
     def close(self) -> None:
         if self._bc is not None:
             try:
@@ -214,7 +261,7 @@ class SimWorld:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _client(self) -> BulletClient:
+    def _client(self) -> _Bullet:
         if self._bc is None:
             raise NotConnectedError("sim world is not connected; call connect() first")
         return self._bc
@@ -240,7 +287,7 @@ class SimWorld:
                                         [hl - d / 2, 0, g["height_m"] / 2], g["rgb"])
         bc = self._client()
         for body in [self.floor_id, *self.wall_ids, self.goal_id]:
-            bc.changeDynamics(body, -1, lateralFriction=1.0, restitution=0.5)
+            bc.changeDynamics(body, -1, lateralFriction=f["friction"], restitution=f["restitution"])
 
     def _build_ball(self) -> None:
         b, bc = self.cfg["ball"], self._client()
@@ -272,7 +319,7 @@ class SimWorld:
         self.robot_id = bc.createMultiBody(
             baseMass=r["mass_kg"], baseCollisionShapeIndex=body_col,
             baseVisualShapeIndex=body_vis, basePosition=[0, 0, zb],
-            linkMasses=[r["wheel_mass_kg"], r["wheel_mass_kg"], 0.05, 0.05],
+            linkMasses=[r["wheel_mass_kg"], r["wheel_mass_kg"], r["caster_mass_kg"], r["caster_mass_kg"]],
             linkCollisionShapeIndices=[wheel_col, wheel_col, caster_col, caster_col],
             linkVisualShapeIndices=[wheel_vis, wheel_vis, caster_vis, caster_vis],
             linkPositions=[[0, ty, wheel_z], [0, -ty, wheel_z], [cx, 0, caster_z], [-cx, 0, caster_z]],
@@ -300,7 +347,10 @@ class SimWorld:
     def set_wheel_torques(self, left_nm: float, right_nm: float) -> None:
         """Command wheel torques (N m, positive drives forward). They act while the
         motors are engaged, up to the motor's torque-speed line (world.toml [robot])."""
-        self._cmd = (float(left_nm), float(right_nm))
+        cmd = (float(left_nm), float(right_nm))
+        if not all(math.isfinite(t) for t in cmd):
+            raise InvalidCommandError(f"wheel torques must be finite, got {left_nm!r}, {right_nm!r}")
+        self._cmd = cmd
 
     def set_wheels_engaged(self, on: bool) -> None:
         """Engage the motors (torque acts) or idle them (no torque, wheels free)."""
@@ -312,6 +362,7 @@ class SimWorld:
     def wheels_engaged(self) -> bool:
         return self._engaged
 
+    @_locked
     def wheel_states(self) -> tuple[WheelSample, WheelSample]:
         """(left, right): angle rad, velocity rad/s (positive forward), commanded torque N m."""
         bc = self._client()
@@ -333,6 +384,7 @@ class SimWorld:
             out.append(tau - visc * w)
         return out
 
+    @_locked
     def step(self, period_s: float) -> None:
         """Advance physics by ``period_s`` seconds, in equal substeps no longer than
         ``[physics] max_substep_s``. Physics only; nothing is rendered."""
@@ -365,6 +417,7 @@ class SimWorld:
         r = self.cfg["robot"]
         return math.hypot(r["body_length_m"] / 2, r["track_m"] / 2 + r["wheel_width_m"] / 2)
 
+    @_locked
     def place_robot(self, x: float, y: float, yaw: float) -> None:
         """Put the robot at world (x, y) metres facing ``yaw`` radians, at rest."""
         x, y, yaw = float(x), float(y), float(yaw)
@@ -378,6 +431,7 @@ class SimWorld:
         for j in self.wheel_joints:
             bc.resetJointState(self.robot_id, j, bc.getJointState(self.robot_id, j)[0], 0.0)
 
+    @_locked
     def place_ball(self, x: float, y: float) -> None:
         """Put the ball at rest on the floor at world (x, y) metres."""
         x, y = float(x), float(y)
@@ -387,6 +441,7 @@ class SimWorld:
         bc.resetBasePositionAndOrientation(self.ball_id, [x, y, rad], [0, 0, 0, 1])
         bc.resetBaseVelocity(self.ball_id, [0, 0, 0], [0, 0, 0])
 
+    @_locked
     def place_random(self) -> None:
         """Robot and ball at random (from the world's seeded generator), apart from
         each other and the walls by ``[start] margin_m``."""
@@ -418,12 +473,14 @@ class SimWorld:
         w, h = g["width_m"] / 2, g["height_m"]
         return np.array([[x, w, 0.0], [x, -w, 0.0], [x, -w, h], [x, w, h]])
 
+    @_locked
     def ground_truth(self, vision: bool = False) -> dict[str, Any]:
         """Poses in the world frame: robot {x, y, yaw (rad)}, ball {x, y}, goal {x, y}
         (centre of the goal's face on the floor), time_s. With ``vision=True`` also
         ``vision[camera] = {visible, u, v, area_px}``: centroid (normalised to [0, 1]
         of width / height) and pixel area of the goal's visible part in each camera,
-        from a fresh segmentation render (slow; for tests and recording targets)."""
+        and the same for the ball in ``vision_ball[camera]``, from a fresh segmentation
+        render (slow; for tests and recording targets)."""
         bc = self._client()
         pos, orn = bc.getBasePositionAndOrientation(self.robot_id)
         yaw = p.getEulerFromQuaternion(orn)[2]
@@ -436,28 +493,31 @@ class SimWorld:
             "goal": {"x": float(f["length_m"] / 2 - g["depth_m"]), "y": 0.0},
         }
         if vision:
-            out["vision"] = {name: self._goal_blob(name) for name in CAMERAS}
+            blobs = {name: self._blobs(name) for name in CAMERAS}
+            out["vision"] = {name: blobs[name][self.goal_id] for name in CAMERAS}
+            out["vision_ball"] = {name: blobs[name][self.ball_id] for name in CAMERAS}
         return out
 
-    def _goal_blob(self, camera: str) -> dict[str, Any]:
-        if camera == "wide":
-            seg = self._render_wide(segmentation=True)[1]
-            mask = (seg == self.goal_id).astype(np.uint8)
-        else:
-            seg = self._render_omni_views(segmentation=True)[1]
-            mask = self._omni.remap_mask((seg == self.goal_id).astype(np.uint8))
-        ii, jj = np.nonzero(mask)
-        h, w = mask.shape
-        if ii.size == 0:
-            return {"visible": False, "u": None, "v": None, "area_px": 0}
-        return {"visible": True, "u": float((jj.mean() + 0.5) / w), "v": float((ii.mean() + 0.5) / h),
-                "area_px": int(ii.size)}
+    def _blobs(self, camera: str) -> dict[int, dict[str, Any]]:
+        """Visible part of the goal and of the ball in ``camera``: body id -> blob."""
+        seg = self.segmentation(camera)
+        h, w = seg.shape
+        out = {}
+        for body in (self.goal_id, self.ball_id):
+            ii, jj = np.nonzero(seg == body)
+            if ii.size == 0:
+                out[body] = {"visible": False, "u": None, "v": None, "area_px": 0}
+            else:
+                out[body] = {"visible": True, "u": float((jj.mean() + 0.5) / w),
+                             "v": float((ii.mean() + 0.5) / h), "area_px": int(ii.size)}
+        return out
 
     # -- cameras --------------------------------------------------------------------
     def camera_models(self) -> dict[str, CameraModel]:
         """The model each camera's frames carry (known before connect())."""
         return {"wide": self._wide, "omni": self._omni.model}
 
+    @_locked
     def camera_pose(self, camera: str) -> tuple[np.ndarray, np.ndarray]:
         """World position (metres) of a camera's centre of projection and its axes as
         rows (x right, y down, z forward; for the omni camera, robot x forward, y left,
@@ -505,6 +565,39 @@ class SimWorld:
         atlas = np.ascontiguousarray(np.concatenate(rgbs, axis=1))
         return atlas, (np.concatenate(segs, axis=1) if segmentation else None)
 
+    @_locked
+    def render_overview(self, width: int = 640, height: int = 400) -> np.ndarray:
+        """A bird's-eye view of the whole field from above its -x, -y corner (for
+        documentation and debugging), H x W x 3 uint8 RGB."""
+        f, rd = self.cfg["field"], self.cfg["render"]
+        target = np.array([0.3, 0.0, 0.0])
+        eye = np.array([-0.45 * f["length_m"], -0.9 * f["width_m"], 0.8 * f["length_m"]])
+        z = (target - eye) / np.linalg.norm(target - eye)
+        x = np.cross(z, [0.0, 0.0, 1.0])
+        x /= np.linalg.norm(x)
+        axes = np.stack([x, np.cross(z, x), z])
+        fy = (height / 2) / math.tan(math.radians(22))
+        proj = _projection_matrix(width, height, fy, fy, rd["near_m"], 4 * rd["far_m"])
+        return np.ascontiguousarray(self._get_image(width, height, _view_matrix(eye, axes), proj,
+                                                    False)[0])
+
+    @_locked
+    def segmentation(self, camera: str) -> np.ndarray:
+        """H x W int32 PyBullet body id seen at each pixel of ``camera`` (-1: nothing,
+        or outside the omni mirror), aligned pixel for pixel with :meth:`render`.
+        Bodies: ``goal_id``, ``ball_id``, ``robot_id``, ``floor_id``, ``wall_ids``.
+        Costs a render; for tests and ground truth."""
+        if camera == "wide":
+            seg = self._render_wide(segmentation=True)[1]
+            assert seg is not None
+            return seg.astype(np.int32)
+        if camera == "omni":
+            seg = self._render_omni_views(segmentation=True)[1]
+            assert seg is not None
+            return self._omni.remap_ids(seg)
+        raise ConfigError(f"no sim camera {camera!r}; known: {', '.join(CAMERAS)}")
+
+    @_locked
     def render(self, camera: str) -> np.ndarray:
         """The camera's current image, H x W x 3 uint8 RGB."""
         if camera == "wide":
