@@ -241,6 +241,9 @@ class SimWorld:
             self.place_ball(*st["ball"])
         else:
             self.place_random()
+        # The whole physics state at the start, so that an episode can begin from
+        # exactly it (contacts, wheel angles and all): same start, same episode.
+        self._start_state = bc.saveState()
         log.info("sim world up: field %.1f x %.1f m, seed %d, omni views %d x %dx%d "
                  "(%.0f x %.0f deg)", self.cfg["field"]["length_m"], self.cfg["field"]["width_m"],
                  self.seed, self._omni.n, self._omni.view_w, self._omni.view_h,
@@ -430,6 +433,13 @@ class SimWorld:
         bc.resetBaseVelocity(self.robot_id, [0, 0, 0], [0, 0, 0])
         for j in self.wheel_joints:
             bc.resetJointState(self.robot_id, j, bc.getJointState(self.robot_id, j)[0], 0.0)
+
+    @_locked
+    def restore_start(self) -> None:
+        """Put the whole world back to its state right after :meth:`connect` (robot,
+        ball, wheels, contacts), torques off. Time keeps running."""
+        self._client().restoreState(stateId=self._start_state)
+        self._cmd, self._engaged = (0.0, 0.0), False
 
     @_locked
     def place_ball(self, x: float, y: float) -> None:

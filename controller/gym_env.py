@@ -1,0 +1,98 @@
+"""A Gymnasium environment over the simulator: the paper's navigation task, for
+users' own baselines on the same robot, cameras and vision.
+
+Observation ``"features"`` (default): float32 [visible_w, u_w, v_w, visible_o, u_o,
+v_o], the goal as the vision peer reports it (u, v in [0, 1], zero where not seen).
+Observation ``"image"``: ``{"wide": H x W x 3 uint8, "omni": ...}``. Action:
+normalised wheel torques (left, right) in [-1, 1]^2. Reward 1 on the step that
+reaches the target state (then terminated), else 0; truncated after ``max_s`` of
+robot time. Episodes start far from the goal facing away from it (paper 3.2), from
+the ``reset`` seed, or at ``options["pose"] = (x, y, yaw)``.
+
+    env = gymnasium.make("Strata/Nav-v0")      # or StrataNavEnv(...)
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from controller.config import load_config
+from controller.simsession import SimSession
+from controller.task import DEFAULT_TOL, Target, far_start, reached
+
+
+class StrataNavEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(self, cfg: dict[str, Any] | None = None, *, obs: str = "features",
+                 target: str | Target = "front", max_s: float = 60.0, tol: float = DEFAULT_TOL,
+                 render_mode: str | None = None) -> None:
+        if obs not in ("features", "image"):
+            raise ValueError(f"obs must be 'features' or 'image', got {obs!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.cfg = cfg or load_config()
+        self.obs_kind, self.max_s, self.tol, self.render_mode = obs, float(max_s), float(tol), render_mode
+        self.sim = SimSession(self.cfg).__enter__()
+        self.target = target if isinstance(target, Target) else self.sim.record_target(target)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        if obs == "features":
+            self.observation_space = spaces.Box(0.0, 1.0, shape=(6,), dtype=np.float32)
+        else:
+            models = self.sim.world.camera_models()
+            self.observation_space = spaces.Dict({
+                name: spaces.Box(0, 255, shape=(m.height, m.width, 3), dtype=np.uint8)
+                for name, m in models.items()})
+        self._ticks = 0
+        self._last: Any = None
+        f = self.sim.world.cfg["field"]
+        self._field = (f["length_m"], f["width_m"])
+
+    def _observe(self) -> Any:
+        self._last = self.sim.observe()
+        if self.obs_kind == "features":
+            return self._last.features.as_vector()
+        return {k: v.copy() for k, v in self._last.images.items()}
+
+    def _info(self) -> dict[str, Any]:
+        x, y, yaw = self.sim.pose()
+        return {"pose": (x, y, yaw), "time_s": self._ticks * self.sim.period_s}
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        pose = (options or {}).get("pose")
+        if pose is None:
+            pose = far_start(self.np_random, *self._field, goal_xy=self.sim.goal_xy())
+        self.sim.place(*pose)
+        self._ticks = 0
+        return self._observe(), self._info()
+
+    def step(self, action: Any):
+        a = np.asarray(action, dtype=np.float64).reshape(2)
+        self.sim.act(float(a[0]), float(a[1]))
+        self.sim.advance()
+        self._ticks += 1
+        obs = self._observe()
+        done = reached(self._last.features, self.target.features, self.tol)
+        truncated = (not done) and self._ticks * self.sim.period_s >= self.max_s
+        return obs, 1.0 if done else 0.0, done, truncated, self._info()
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array" or self._last is None:
+            return None
+        wide, omni = self._last.images["wide"], self._last.images["omni"]
+        h = max(wide.shape[0], omni.shape[0])
+        pad = [np.pad(im, ((0, h - im.shape[0]), (0, 0), (0, 0))) for im in (wide, omni)]
+        return np.hstack(pad)
+
+    def close(self) -> None:
+        if getattr(self, "sim", None) is not None:
+            self.sim.__exit__(None, None, None)
+            self.sim = None  # type: ignore[assignment]
+
+
+gym.register(id="Strata/Nav-v0", entry_point="controller.gym_env:StrataNavEnv")
