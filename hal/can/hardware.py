@@ -1,0 +1,172 @@
+"""The hardware backend ``can``: two ODrive axes over CAN plus OpenCV cameras, or the
+whole CAN path against the simulator.
+
+* Real robot (``emulate = false``): :class:`~hal.can.drive.CanWheelDrive` on
+  ``can.interface``/``can.channel``, cameras from ``[can.cameras.<name>]`` through
+  :class:`hal.opencv_camera.OpenCVCamera`; ``advance()`` sleeps to the next period.
+* Emulated (``interface = "virtual"``, ``emulate = true``): an
+  :class:`~hal.can.emulator.EmulatedODrive` answers on the same virtual channel in this
+  process. With ``emulate_plant = "sim"`` (default) its motors are the simulated
+  robot's wheels: ``advance()`` hands the torques the emulated ODrive received to the
+  PyBullet world, steps it one period (lockstep) and gives the wheel encoders back to
+  the emulator, whose frames and the drive's setpoint loop run on their own threads in
+  wall time; cameras are the simulator's. ``emulate_plant = "motor"`` uses plain motor
+  dynamics instead (no PyBullet), for tests and the bench.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import signal
+import threading
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from hal.can.drive import CanDriveConfig, CanWheelDrive
+from hal.can.emulator import EmulatedODrive, ExternalPlant, MotorPlant
+from hal.drive import DriveConfig
+from hal.errors import ConfigError
+from hal.hardware import Hardware
+
+log = logging.getLogger(__name__)
+
+TWO_PI = 2.0 * math.pi
+
+#: keys of [can] this backend reads besides :class:`CanDriveConfig`'s
+EXTRA_KEYS = {"emulate", "emulate_plant", "camera_backend", "cameras", "emulator_watchdog_s"}
+
+
+class CanHardware(Hardware):
+    """``CanHardware(config, seed)`` from the whole merged config (see module doc)."""
+
+    def __init__(self, config: dict[str, Any], seed: int) -> None:
+        hal_cfg = config.get("hal", {})
+        super().__init__(float(hal_cfg.get("period_s", 1 / 30)))
+        can_cfg = dict(config.get("can", {}))
+        known = EXTRA_KEYS | set(CanDriveConfig.__dataclass_fields__)
+        unknown = set(can_cfg) - known
+        if unknown:
+            raise ConfigError(f"unknown [can] settings {sorted(unknown)}; expected some of {sorted(known)}")
+        self.can_config = cc = CanDriveConfig.from_dict(can_cfg)
+        self.seed = int(seed)
+        self.emulate = bool(can_cfg.get("emulate", False))
+        self.emulator: EmulatedODrive | None = None
+        self.world: Any = None
+        self._plant: ExternalPlant | None = None
+        self._sim_hw: Any = None
+        if self.emulate:
+            if cc.interface != "virtual":
+                raise ConfigError(f"can.emulate needs can.interface = 'virtual' (got {cc.interface!r}): "
+                                  "an emulated ODrive on a real bus would fight the real ones")
+            plant_kind = can_cfg.get("emulate_plant", "sim")
+            if plant_kind not in ("sim", "motor"):
+                raise ConfigError(f"can.emulate_plant must be 'sim' or 'motor', got {plant_kind!r}")
+            if plant_kind == "sim":
+                self._plant = ExternalPlant(2)
+                self._make_world(config)
+                self.lockstep = True
+            plant = self._plant or MotorPlant(2)
+            self.emulator = EmulatedODrive(
+                cc.channel, cc.node_ids, interface="virtual", plant=plant,
+                heartbeat_period_s=cc.heartbeat_period_s,
+                watchdog_timeout_s=float(can_cfg.get("emulator_watchdog_s", 0.5)), seed=self.seed)
+        self.drive = CanWheelDrive(cc, DriveConfig.from_dict(dict(hal_cfg.get("drive", {}))))
+        if not self.cameras:
+            self.cameras = self._make_cameras(can_cfg)
+        self._old_sigterm: Any = None
+
+    # -- life cycle ---------------------------------------------------------------------
+    def connect(self) -> None:
+        """Start the emulator (if any) and the world, then cameras and drive. In the main
+        thread, SIGTERM is turned into SystemExit so that ``with`` blocks and ``close()``
+        run (zero torque, then idle) when systemd stops the peer."""
+        if self.world is not None:
+            self.world.connect()
+        if self.emulator is not None:
+            self.emulator.start()
+        try:
+            super().connect()
+        except BaseException:
+            self._close_emulation()
+            raise
+        if threading.current_thread() is threading.main_thread():
+            self._old_sigterm = signal.signal(signal.SIGTERM, _sigterm_to_exit)
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            self._close_emulation()
+            if self._old_sigterm is not None and threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGTERM, self._old_sigterm)
+                self._old_sigterm = None
+
+    def advance(self) -> None:
+        """Coupled to the simulator: torques the emulated ODrive applies -> wheel torques
+        -> one world step of ``period_s`` -> wheel encoders back to the emulator. Else
+        sleep to the next period."""
+        if self._plant is None:
+            super().advance()
+            return
+        cc = self.can_config
+        motor = self._plant.torques()
+        # motor torque = direction * wheel torque / gear ratio, so wheel = motor * d * G
+        wheel = [motor[i] * cc.direction[i] * cc.gear_ratio for i in range(2)]
+        self.world.set_wheel_torques(wheel[0], wheel[1])
+        self.world.step(self.period_s)
+        for i, ws in enumerate(self.world.wheel_states()):
+            k = cc.direction[i] * cc.gear_ratio / TWO_PI
+            self._plant.set_estimate(i, ws.angle_rad * k, ws.velocity_rad_s * k)
+        self.tick += 1
+
+    def ground_truth(self) -> dict[str, Any] | None:
+        if self.world is None:
+            return None
+        gt = getattr(self.world, "ground_truth", None)
+        return gt() if callable(gt) else None
+
+    # -- internals ----------------------------------------------------------------------
+    def _make_world(self, config: dict[str, Any]) -> None:
+        try:
+            from sim_backend.hardware import make_sim_cameras
+
+            from sim_backend import world as sim_world
+        except ImportError as exc:
+            raise ConfigError("can.emulate_plant = 'sim' needs the simulator (sim_backend): "
+                              f"{exc}; use emulate_plant = 'motor' without it") from exc
+        path = config.get("sim", {}).get("world") or Path(sim_world.__file__).with_name("world.toml")
+        self.world = sim_world.SimWorld(sim_world.load_world_config(path), self.seed)
+        self.cameras = make_sim_cameras(self.world)
+
+    def _make_cameras(self, can_cfg: dict[str, Any]) -> dict[str, Any]:
+        cams = can_cfg.get("cameras", {}) or {}
+        if not isinstance(cams, dict):
+            raise ConfigError(f"can.cameras must be a table of camera tables, got {cams!r}")
+        backend = can_cfg.get("camera_backend", "opencv")
+        if backend != "opencv":
+            raise ConfigError(f"can.camera_backend must be 'opencv', got {backend!r}")
+        from hal.opencv_camera import OpenCVCamera
+
+        out = {}
+        for name, d in cams.items():
+            if not isinstance(d, dict):
+                raise ConfigError(f"can.cameras.{name} must be a table, got {d!r}")
+            if str(d.get("source", "")).strip() == "":
+                continue  # an empty source leaves that camera out
+            out[name] = OpenCVCamera.from_config(name, d)
+        return out
+
+    def _close_emulation(self) -> None:
+        if self.emulator is not None:
+            self.emulator.stop()
+        if self.world is not None:
+            try:
+                self.world.close()
+            except Exception:
+                log.exception("closing the simulated world failed")
+
+
+def _sigterm_to_exit(signum: int, frame: FrameType | None) -> None:
+    raise SystemExit(128 + signum)
