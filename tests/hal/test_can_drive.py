@@ -91,10 +91,14 @@ def test_command_timeout_zeroes_torque_within_200_ms(channel, emulator, sniffer)
             time.sleep(0.01)
         last = time.monotonic()
         assert wait_for(lambda: not drive.state().engaged, 0.5)
-        zeros = [t for t, m in sniffer.sent_by_host(p.SET_INPUT_TORQUE)
-                 if t > last and bytes(m.data) == bytes(4)]
-        idles = [t for t, m in sniffer.sent_by_host(p.SET_AXIS_STATE)
-                 if t > last and bytes(m.data) == bytes.fromhex("01000000")]
+
+        def after(cmd, data):
+            return [t for t, m in sniffer.sent_by_host(cmd) if t > last and bytes(m.data) == data]
+
+        # the frames are on their way when the drive says so; give them time to arrive
+        assert wait_for(lambda: after(p.SET_AXIS_STATE, bytes.fromhex("01000000")), 0.5)
+        zeros = after(p.SET_INPUT_TORQUE, bytes(4))
+        idles = after(p.SET_AXIS_STATE, bytes.fromhex("01000000"))
         assert zeros and idles
         assert zeros[0] - last < 0.200, f"zero torque came {1e3 * (zeros[0] - last):.0f} ms late"
         assert zeros[0] <= idles[0]
