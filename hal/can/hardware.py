@@ -20,12 +20,12 @@ import logging
 import math
 import signal
 import threading
-from pathlib import Path
 from types import FrameType
 from typing import Any
 
 from hal.can.drive import CanDriveConfig, CanWheelDrive
 from hal.can.emulator import EmulatedODrive, ExternalPlant, MotorPlant
+from hal.can.protocol import AxisState
 from hal.drive import DriveConfig
 from hal.errors import ConfigError
 from hal.hardware import Hardware
@@ -114,6 +114,13 @@ class CanHardware(Hardware):
         motor = self._plant.torques()
         # motor torque = direction * wheel torque / gear ratio, so wheel = motor * d * G
         wheel = [motor[i] * cc.direction[i] * cc.gear_ratio for i in range(2)]
+        assert self.emulator is not None
+        # An idle ODrive axis makes no torque and lets the wheel turn freely: the sim's
+        # disengaged motors. An idle axis's torque is already 0 in the plant.
+        engaged = any(self.emulator.axis(n).state == AxisState.CLOSED_LOOP_CONTROL
+                      for n in cc.node_ids)
+        if engaged != self.world.wheels_engaged:
+            self.world.set_wheels_engaged(engaged)
         self.world.set_wheel_torques(wheel[0], wheel[1])
         self.world.step(self.period_s)
         for i, ws in enumerate(self.world.wheel_states()):
@@ -121,23 +128,23 @@ class CanHardware(Hardware):
             self._plant.set_estimate(i, ws.angle_rad * k, ws.velocity_rad_s * k)
         self.tick += 1
 
-    def ground_truth(self) -> dict[str, Any] | None:
+    def ground_truth(self, vision: bool = False) -> dict[str, Any] | None:
+        """Poses from the simulated world (see ``SimWorld.ground_truth``); None on a
+        real robot or with the plain motor plant."""
         if self.world is None:
             return None
-        gt = getattr(self.world, "ground_truth", None)
-        return gt() if callable(gt) else None
+        return self.world.ground_truth(vision=vision)
 
     # -- internals ----------------------------------------------------------------------
     def _make_world(self, config: dict[str, Any]) -> None:
         try:
             from sim_backend.hardware import make_sim_cameras
-
-            from sim_backend import world as sim_world
+            from sim_backend.world import SimWorld, load_world_config
         except ImportError as exc:
             raise ConfigError("can.emulate_plant = 'sim' needs the simulator (sim_backend): "
                               f"{exc}; use emulate_plant = 'motor' without it") from exc
-        path = config.get("sim", {}).get("world") or Path(sim_world.__file__).with_name("world.toml")
-        self.world = sim_world.SimWorld(sim_world.load_world_config(path), self.seed)
+        path = config.get("sim", {}).get("world") or None  # None: sim_backend/world.toml
+        self.world = SimWorld(load_world_config(path), self.seed)
         self.cameras = make_sim_cameras(self.world)
 
     def _make_cameras(self, can_cfg: dict[str, Any]) -> dict[str, Any]:
