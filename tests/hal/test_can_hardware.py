@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -105,3 +106,32 @@ def test_sigterm_stops_with_zero_torque_then_idle(channel, tmp_path):
     zero_at = max(i for i, c in enumerate(names) if c[1] == "Set_Input_Torque" and c[2] == 0.0)
     idle = [i for i, c in enumerate(names) if c[1] == "Set_Axis_State" and c[2] == 1]
     assert len(idle) == 2 and zero_at < min(idle), names
+
+
+def test_coupled_to_the_simulator_the_can_path_drives_the_pybullet_robot(channel):
+    pytest.importorskip("pybullet")
+    cfg = load_config()
+    cfg["can"].update(interface="virtual", channel=channel, emulate=True)  # plant "sim"
+    hw = CanHardware(cfg, seed=1)
+    assert hw.lockstep and set(hw.cameras) == {"wide", "omni"}
+    with hw:
+        g0 = hw.ground_truth()["robot"]
+        for _ in range(45):  # 1.5 s of sim time, forward on both wheels
+            hw.drive.apply(0.3, 0.3)
+            hw.advance()
+            time.sleep(0.003)  # let the encoder frames of this tick cross the bus
+        time.sleep(0.03)
+        st = hw.drive.state()
+        world_l, world_r = hw.world.wheel_states()
+        g1 = hw.ground_truth()["robot"]
+        assert hw.cameras["omni"].read().image.ndim == 3
+    # the encoders the drive decoded are the simulated wheels' (through direction -1
+    # on the right motor), within the one-tick lag of the CAN path
+    assert st.left.velocity_rad_s > 5 and st.right.velocity_rad_s > 5
+    assert st.left.velocity_rad_s == pytest.approx(world_l.velocity_rad_s, rel=0.1)
+    assert st.right.angle_rad == pytest.approx(world_r.angle_rad, rel=0.1)
+    # and the robot went forward along its heading
+    dx, dy = g1["x"] - g0["x"], g1["y"] - g0["y"]
+    assert math.hypot(dx, dy) > 0.3
+    assert dx * math.cos(g0["yaw"]) + dy * math.sin(g0["yaw"]) > 0.9 * math.hypot(dx, dy)
+    assert hw.emulator.axis(0).state == p.AxisState.IDLE  # closed: zero torque, then idle
