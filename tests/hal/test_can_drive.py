@@ -285,3 +285,22 @@ def test_bus_error_is_reported_faults_and_the_bus_is_reopened(channel, emulator)
         drive.apply(0.1, 0.1)
         assert wait_for(lambda: emulator.axis(1).input_torque == pytest.approx(-0.1))
         assert drive.health is DriveHealth.READY and len(buses) == 2
+
+
+def test_a_dead_receive_thread_is_noticed_and_restarted(channel, emulator):
+    with make_drive(channel) as drive:
+        real = drive._on_frame
+        calls = {"n": 0}
+
+        def crash_once(msg):
+            calls["n"] += 1
+            if calls["n"] == 1:
+                raise RuntimeError("decoder bug")
+            real(msg)
+
+        drive._on_frame = crash_once  # the next frame kills the rx thread
+        assert wait_for(lambda: drive.health is DriveHealth.FAULT, 0.5)
+        assert drive.fault_reason == "CAN bus error: receive thread died"
+        assert wait_for(lambda: drive.stats["bus_reopens"] == 1 and drive.state().bus == "ok", 1.0)
+        drive.rearm()
+        assert drive.health is DriveHealth.READY
