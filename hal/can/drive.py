@@ -361,14 +361,18 @@ class CanWheelDrive(WheelDrive):
         self._bus_broken.set()
 
     def _rx_loop(self, bus: can.BusABC) -> None:
-        while not self._stop.is_set() and not self._bus_broken.is_set():
-            try:
-                msg = bus.recv(timeout=0.05)
-            except (can.CanError, OSError, ValueError) as exc:
-                self._bus_error(f"receive failed: {exc}")
-                return
-            if msg is not None:
-                self._on_frame(msg)
+        try:
+            while not self._stop.is_set() and not self._bus_broken.is_set():
+                try:
+                    msg = bus.recv(timeout=0.05)
+                except (can.CanError, OSError, ValueError) as exc:
+                    self._bus_error(f"receive failed: {exc}")
+                    return
+                if msg is not None:
+                    self._on_frame(msg)
+        except Exception as exc:  # a bug must not kill the receive side silently
+            log.exception("CAN drive: receive thread died")
+            self._bus_error(f"receive thread died: {exc}")
 
     def _on_frame(self, msg: can.Message) -> None:
         if msg.is_error_frame:

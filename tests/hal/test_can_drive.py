@@ -300,7 +300,7 @@ def test_a_dead_receive_thread_is_noticed_and_restarted(channel, emulator):
 
         drive._on_frame = crash_once  # the next frame kills the rx thread
         assert wait_for(lambda: drive.health is DriveHealth.FAULT, 0.5)
-        assert drive.fault_reason == "CAN bus error: receive thread died"
+        assert drive.fault_reason == "CAN bus error: receive thread died: decoder bug"
         assert wait_for(lambda: drive.stats["bus_reopens"] == 1 and drive.state().bus == "ok", 1.0)
         drive.rearm()
         assert drive.health is DriveHealth.READY
