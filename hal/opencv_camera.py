@@ -67,17 +67,31 @@ class OpenCVCamera(Camera):
     """``cv2.VideoCapture`` behind the :class:`hal.camera.Camera` contract.
 
     source: device index, file path or URL. The delivered image must match the model's
-    size (the device is asked for it on connect); a mismatch is a :class:`CameraError`
-    rather than a silent resize, because the model's geometry (mirror centre and radius,
-    focal lengths) is in the pixels of that size.
+    size (a device is asked for it on connect); a mismatch is a :class:`CameraError`,
+    not a silent resize, because the model's geometry (mirror centre and radius, focal
+    lengths) is in the pixels of that size. With ``resize`` set, frames are scaled to the
+    model's size instead (area averaging) and the model's pixels are the scaled ones.
+    ``crop = (x, y, w, h)`` (capture pixels) is cut out first: a square around an omni
+    mirror keeps the mirror round when a 4:3 image is scaled to a square model.
     """
 
     def __init__(self, name: str, model: CameraModel, source: int | str, *,
-                 loop: bool = False, fps: float | None = None,
+                 loop: bool = False, fps: float | None = None, resize: bool = False,
+                 crop: tuple[int, int, int, int] | None = None,
                  reconnect_timeout_s: float = 2.0, reconnect_backoff_s: float = 0.05) -> None:
         super().__init__(name, model)
         self.source = parse_source(source)
         self.loop = loop
+        self.resize = resize
+        if crop is not None:
+            try:
+                x, y, w, h = (int(v) for v in crop)
+            except (TypeError, ValueError):
+                raise ConfigError(f"camera {name!r}: crop must be [x, y, w, h], got {crop!r}") from None
+            if x < 0 or y < 0 or w <= 0 or h <= 0:
+                raise ConfigError(f"camera {name!r}: crop must be inside the image, got {crop!r}")
+            crop = (x, y, w, h)
+        self.crop = crop
         self.fps = fps
         if reconnect_timeout_s < 0 or reconnect_backoff_s <= 0:
             raise ConfigError("reconnect_timeout_s must be >= 0 and reconnect_backoff_s > 0")
@@ -89,11 +103,14 @@ class OpenCVCamera(Camera):
     @classmethod
     def from_config(cls, name: str, d: dict[str, Any]) -> OpenCVCamera:
         """From a config table: ``source`` plus the model keys of
-        :func:`model_from_config`, optional ``loop``, ``fps``, ``reconnect_timeout_s``."""
+        :func:`model_from_config`, optional ``loop``, ``fps``, ``resize``,
+        ``crop``, ``reconnect_timeout_s``."""
         if "source" not in d:
             raise ConfigError(f"camera {name!r} needs a 'source' (device index, file or URL)")
         return cls(name, model_from_config(d), d["source"], loop=bool(d.get("loop", False)),
-                   fps=d.get("fps"), reconnect_timeout_s=float(d.get("reconnect_timeout_s", 2.0)))
+                   fps=d.get("fps") or None, resize=bool(d.get("resize", False)),
+                   crop=d.get("crop") or None,
+                   reconnect_timeout_s=float(d.get("reconnect_timeout_s", 2.0)))
 
     # -- hooks ------------------------------------------------------------------------
     def _connect(self) -> None:
@@ -114,6 +131,14 @@ class OpenCVCamera(Camera):
         if image is None:
             image, stamp = self._reconnect()
         m = self.model
+        if self.crop is not None:
+            x, y, w, h = self.crop
+            if y + h > image.shape[0] or x + w > image.shape[1]:
+                raise CameraError(f"camera {self.name!r}: crop {list(self.crop)} is outside the "
+                                  f"{image.shape[1]}x{image.shape[0]} image")
+            image = image[y:y + h, x:x + w]
+        if self.resize and image.shape[:2] != (m.height, m.width):
+            image = cv2.resize(image, (m.width, m.height), interpolation=cv2.INTER_AREA)
         if image.shape[:2] != (m.height, m.width):
             raise CameraError(f"camera {self.name!r} delivers {image.shape[1]}x{image.shape[0]}, "
                               f"its model says {m.width}x{m.height}; fix the model or the device")
@@ -129,7 +154,7 @@ class OpenCVCamera(Camera):
         if not cap.isOpened():
             cap.release()
             return None
-        if isinstance(self.source, int):  # a device: ask for the model's size
+        if isinstance(self.source, int) and not self.resize:  # a device: ask for the model's size
             cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.model.width)
             cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.model.height)
             if self.fps:

@@ -123,6 +123,24 @@ def test_missing_source_and_wrong_size_are_clear_errors(video, tmp_path):
                                            "cy": 120, "source": str(video)})
     with wrong, pytest.raises(CameraError, match="160x120"):
         wrong.read()
+    half = OpenCVCamera.from_config("x", {**OMNI, "width": 80, "height": 60, "cx": 42,
+                                          "cy": 29, "radius_px": 25, "source": str(video),
+                                          "resize": True})
+    with half:
+        assert half.read().image.shape == (60, 80, 3)
+
+
+def test_crop_then_resize_keeps_the_mirror_centred(video):
+    # a 100 x 100 square around the mirror centre (84, 58), scaled to 50 x 50
+    cfg = {**OMNI, "width": 50, "height": 50, "cx": 25.0, "cy": 25.0, "radius_px": 25.0,
+           "f_px": 20.0, "source": str(video), "resize": True, "crop": [34, 8, 100, 100]}
+    with OpenCVCamera.from_config("omni", cfg) as cam:
+        img = cam.read().image.astype(int)
+    grey = (abs(img[..., 0] - 90) < 25) & (abs(img[..., 1] - img[..., 2]) < 20)
+    vs, us = np.nonzero(grey)
+    assert us.mean() == pytest.approx(25, abs=1.5) and vs.mean() == pytest.approx(25, abs=1.5)
+    with pytest.raises(ConfigError, match="crop"):
+        OpenCVCamera.from_config("omni", {**cfg, "crop": [0, 0, -1, 5]})
 
 
 def test_config_errors():
