@@ -80,8 +80,9 @@ class CanHardware(Hardware):
     # -- life cycle ---------------------------------------------------------------------
     def connect(self) -> None:
         """Start the emulator (if any) and the world, then cameras and drive. In the main
-        thread, SIGTERM is turned into SystemExit so that ``with`` blocks and ``close()``
-        run (zero torque, then idle) when systemd stops the peer."""
+        thread, if SIGTERM has no handler yet, it is turned into SystemExit so that
+        ``with`` blocks and ``close()`` run (zero torque, then idle) when systemd stops
+        the peer."""
         if self.world is not None:
             self.world.connect()
         if self.emulator is not None:
@@ -91,7 +92,10 @@ class CanHardware(Hardware):
         except BaseException:
             self._close_emulation()
             raise
-        if threading.current_thread() is threading.main_thread():
+        # Only where nobody handles SIGTERM yet: a peer that installs its own handler
+        # (to stop its loop and leave its ``with`` block) keeps it.
+        if (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL):
             self._old_sigterm = signal.signal(signal.SIGTERM, _sigterm_to_exit)
 
     def close(self) -> None:
