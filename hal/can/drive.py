@@ -240,7 +240,7 @@ class CanWheelDrive(WheelDrive):
         out = []
         for i, n in enumerate(self._nodes):
             k = self.can_config.direction[i] * TWO_PI / self.can_config.gear_ratio
-            out.append(WheelSample(n.pos_rev * k, n.vel_rev_s * k, self._applied[i]))
+            out.append(WheelSample(n.pos_rev * k + 0.0, n.vel_rev_s * k + 0.0, self._applied[i]))
         return out[0], out[1]
 
     def _bus_state(self) -> str:
