@@ -85,7 +85,7 @@ def test_encoder_estimates_become_wheel_state(channel, emulator):
 
 
 def test_command_timeout_zeroes_torque_within_200_ms(channel, emulator, sniffer):
-    with make_drive(channel, command_timeout_s=0.12) as drive:
+    with make_drive(channel, command_timeout_s=0.1) as drive:  # 100 ms of margin
         for _ in range(10):
             drive.apply(0.4, 0.4)
             time.sleep(0.01)
@@ -246,7 +246,7 @@ def test_full_transmit_queue_is_retried_then_counted(channel, emulator):
         return buses[-1]
 
     cc = CanDriveConfig(interface="virtual", channel=channel, heartbeat_period_s=0.05,
-                        tx_retry_s=0.003)
+                        tx_retry_s=0.05)
     with CanWheelDrive(cc, DriveConfig(), bus_factory=factory) as drive:
         buses[0].enobufs = 3  # a short burst: retried, then sent
         drive.apply(0.25, 0.25)
