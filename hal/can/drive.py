@@ -39,7 +39,7 @@ import can
 
 from hal.can import protocol as p
 from hal.drive import DriveConfig, WheelDrive, WheelSample
-from hal.errors import ConfigError, DriveTimeoutError
+from hal.errors import ConfigError, DriveError, DriveTimeoutError
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +59,8 @@ class CanDriveConfig:
     gear_ratio: motor turns per wheel turn. wheel_radius_m: for the linear speeds.
     heartbeat_period_s: the ODrives' heartbeat period (heartbeat_msg_rate_ms / 1000).
     heartbeat_missing_periods: heartbeats missed before the drive faults.
+    encoder_timeout_s: encoder estimates older than this fault the drive (the wheel
+        state would be frozen; the ODrives send them every encoder_msg_rate_ms).
     setpoint_period_s: resend period of the torque setpoint while engaged.
     startup_timeout_s: how long connect() waits for heartbeats and closed loop.
     tx_retry_s: how long a send into a full queue is retried before it is dropped.
@@ -74,6 +76,7 @@ class CanDriveConfig:
     wheel_radius_m: float = 0.05
     heartbeat_period_s: float = 0.1
     heartbeat_missing_periods: float = 3.0
+    encoder_timeout_s: float = 0.5
     setpoint_period_s: float = 0.01
     startup_timeout_s: float = 3.0
     tx_retry_s: float = 0.01
@@ -96,7 +99,7 @@ class CanDriveConfig:
         if not all(d in (1, -1) for d in pair("direction")):
             raise ConfigError(f"can.direction must be +1 or -1 per wheel, got {list(self.direction)}")
         for name in ("gear_ratio", "wheel_radius_m", "heartbeat_period_s", "heartbeat_missing_periods",
-                     "setpoint_period_s", "startup_timeout_s", "reopen_backoff_s",
+                     "encoder_timeout_s", "setpoint_period_s", "startup_timeout_s", "reopen_backoff_s",
                      "reopen_backoff_max_s"):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
@@ -171,13 +174,21 @@ class CanWheelDrive(WheelDrive):
     def _connect(self) -> None:
         cc = self.can_config
         self._stop.clear()
-        self._open_bus()
+        try:
+            self._open_bus()
+        except Exception as exc:  # python-can raises CanError, OSError or ValueError here
+            raise DriveError(f"cannot open CAN bus {cc.interface}/{cc.channel}: {exc} "
+                             "(is the interface up? deploy/can-up.sh)") from exc
         self._start("tx", self._tx_loop)
         self._start("supervisor", self._supervise)
         try:
             self._wait(lambda: all(n.hb_time is not None for n in self._nodes), cc.startup_timeout_s,
                        lambda: "no heartbeat at start-up from " + ", ".join(
                            self._name(i) for i, n in enumerate(self._nodes) if n.hb_time is None))
+            self._wait(lambda: all(n.enc_time is not None for n in self._nodes), cc.encoder_timeout_s,
+                       lambda: "no encoder estimates at start-up from " + ", ".join(
+                           self._name(i) for i, n in enumerate(self._nodes) if n.enc_time is None)
+                       + " (set axis.config.can.encoder_msg_rate_ms on the ODrive, e.g. 10)")
             self._send_all(p.encode_clear_errors)
             self._configure_and_engage()
             self._wait(lambda: all(self._fresh_closed_loop()), cc.startup_timeout_s,
@@ -219,6 +230,10 @@ class CanWheelDrive(WheelDrive):
             if n.hb_time is None or now - n.hb_time > limit:
                 age = "ever" if n.hb_time is None else f"{now - n.hb_time:.2f} s"
                 return f"no heartbeat from {self._name(i)} for {age} (limit {limit:.2f} s)"
+        for i, n in enumerate(self._nodes):
+            if n.enc_time is None or now - n.enc_time > cc.encoder_timeout_s:
+                age = "ever" if n.enc_time is None else f"{now - n.enc_time:.2f} s"
+                return f"no encoder estimates from {self._name(i)} for {age}"
         for i, n in enumerate(self._nodes):
             if n.axis_error:
                 return f"{self._name(i)} axis error {p.describe_error(n.axis_error)}"

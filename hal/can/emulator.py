@@ -305,7 +305,7 @@ class EmulatedODrive:
     def _tx_loop(self) -> None:
         last = time.monotonic()
         next_hb = last
-        next_enc = last
+        next_enc = last + self.encoder_period_s
         while not self._stop.wait(self.tick_s):
             now = time.monotonic()
             self.plant.step(now - last)

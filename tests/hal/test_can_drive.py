@@ -12,7 +12,13 @@ import pytest
 from hal.can import protocol as p
 from hal.can.drive import CanDriveConfig, CanWheelDrive
 from hal.drive import DriveConfig, DriveHealth
-from hal.errors import ConfigError, DriveFaultError, DriveTimeoutError, InvalidCommandError
+from hal.errors import (
+    ConfigError,
+    DriveError,
+    DriveFaultError,
+    DriveTimeoutError,
+    InvalidCommandError,
+)
 from tests.hal.conftest import make_drive, wait_for
 
 
@@ -202,6 +208,27 @@ def test_startup_without_odrive_times_out_clearly(channel):
     with pytest.raises(DriveTimeoutError, match="no heartbeat at start-up from left wheel"):
         drive.connect()
     assert not drive.is_connected
+
+
+def test_startup_without_encoder_estimates_says_what_to_set(channel):
+    from hal.can.emulator import EmulatedODrive
+
+    with EmulatedODrive(channel, (0, 1), heartbeat_period_s=0.05, encoder_period_s=60.0) as emu:
+        cc = CanDriveConfig(interface="virtual", channel=channel, heartbeat_period_s=0.05,
+                            encoder_timeout_s=0.3)
+        drive = CanWheelDrive(cc, DriveConfig())
+        try:
+            with pytest.raises(DriveTimeoutError, match="encoder_msg_rate_ms"):
+                drive.connect()
+        finally:
+            drive.close()
+        assert emu.axis(0).state == p.AxisState.IDLE  # never engaged
+
+
+def test_a_bus_that_cannot_open_is_a_drive_error():
+    cc = CanDriveConfig(interface="socketcan", channel="nosuchcan9")
+    with pytest.raises(DriveError, match="cannot open CAN bus socketcan/nosuchcan9"):
+        CanWheelDrive(cc, DriveConfig()).connect()
 
 
 def test_bad_can_settings_are_config_errors():
