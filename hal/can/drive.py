@@ -167,8 +167,6 @@ class CanWheelDrive(WheelDrive):
         self._stop = threading.Event()
         self._threads: dict[str, threading.Thread] = {}
         self._rx_thread: threading.Thread | None = None
-        #: Frames sent, as (monotonic time, message) - only while ``trace`` is a list.
-        self.trace: list[tuple[float, can.Message]] | None = None
 
     # -- WheelDrive hooks -----------------------------------------------------------------
     def _connect(self) -> None:
@@ -510,6 +508,4 @@ class CanWheelDrive(WheelDrive):
                 self._bus_error(f"send failed: {exc}")
                 return False
             self._stats["tx_frames"] += 1
-            if self.trace is not None:
-                self.trace.append((time.monotonic(), msg))
             return True

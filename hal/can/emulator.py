@@ -13,6 +13,7 @@ simulator coupling in :mod:`hal.can.hardware`) reads and writes.
 
 from __future__ import annotations
 
+import collections
 import logging
 import random
 import threading
@@ -116,15 +117,16 @@ class _Axis:
 class EmulatedODrive:
     """Two (or more) ODrive axes answering on ``channel``.
 
-    The emulator keeps a log of every command it accepted, ``(monotonic time, node,
-    command name, value)``, so tests can check sequences. Use as a context manager or
+    The emulator keeps a log of the last ``log_size`` commands it accepted,
+    ``(monotonic time, node, command name, value)``, so tests can check sequences. Use as a context manager or
     call :meth:`start` / :meth:`stop`.
     """
 
     def __init__(self, channel: str = "strata-can", node_ids: tuple[int, ...] = (0, 1), *,
                  interface: str = "virtual", plant: Plant | None = None,
                  heartbeat_period_s: float = 0.1, encoder_period_s: float = 0.01,
-                 watchdog_timeout_s: float = 0.5, tick_s: float = 0.002, seed: int = 0) -> None:
+                 watchdog_timeout_s: float = 0.5, tick_s: float = 0.002, seed: int = 0,
+                 log_size: int = 20000) -> None:
         if len(set(node_ids)) != len(node_ids):
             raise ConfigError(f"node ids must differ, got {node_ids}")
         if heartbeat_period_s <= 0 or encoder_period_s <= 0:
@@ -142,7 +144,8 @@ class EmulatedODrive:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._bus: can.BusABC | None = None
-        self.log: list[tuple[float, int, str, float]] = []
+        # bounded: a long emulated run receives 200 setpoints a second
+        self.log: collections.deque[tuple[float, int, str, float]] = collections.deque(maxlen=log_size)
         self.rx_count = 0
         self.rx_malformed = 0
 
