@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
+from controller.config import load_config
 from hal.camera import Frame, OmniMirrorModel
 from hal.errors import CameraError, ConfigError, NotConnectedError
 from hal.opencv_camera import OpenCVCamera, model_from_config, parse_source
@@ -74,6 +75,39 @@ def test_frames_have_the_models_shape_rising_seq_and_stamps(video):
         assert f.model == cam.model
     stamps = [f.stamp_ns for f in frames]
     assert before <= stamps[0] and stamps == sorted(stamps) and stamps[-1] <= after
+
+
+def test_camera_contract(video):
+    """The checks tests/sim_backend/test_cameras.py makes of a sim camera."""
+    cam = _camera(video)
+    assert isinstance(cam.model, OmniMirrorModel)
+    with pytest.raises(NotConnectedError):
+        cam.read()
+    cam.connect()
+    assert cam.is_connected
+    t0 = time.time_ns()
+    frames = [cam.read() for _ in range(3)]
+    m = cam.model
+    for i, f in enumerate(frames):
+        assert f.image.shape == (m.height, m.width, 3) and f.image.dtype == np.uint8
+        assert f.seq == i and f.camera == "omni" and f.model is m
+        assert t0 <= f.stamp_ns <= time.time_ns()
+    assert frames[0].image.std() > 5  # a real picture, not a blank
+    cam.close()
+    with pytest.raises(NotConnectedError):
+        cam.read()
+
+
+def test_the_vision_hsv_range_finds_the_goal_in_the_donut(video):
+    vision = load_config()["vision"]
+    with _camera(video) as cam:
+        rgb = cam.read().image
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    mask = cv2.inRange(hsv, np.array(vision["goal_hsv_lo"], np.uint8),
+                       np.array(vision["goal_hsv_hi"], np.uint8)) > 0
+    vs, us = np.nonzero(mask)
+    assert len(us) >= vision["min_area_px"]
+    assert float(cam.model.bearing_of_pixel(us.mean(), vs.mean())) == pytest.approx(GOAL_BEARING, abs=0.05)
 
 
 def test_frames_are_rgb_and_the_goal_is_at_its_bearing(video):
