@@ -274,6 +274,16 @@ class CanWheelDrive(WheelDrive):
                  "axis_state": p.describe_state(n.axis_state),
                  "axis_error": p.describe_error(n.axis_error)} for i, n in enumerate(self._nodes)]
 
+    @property
+    def motor_setpoint_nm(self) -> tuple[float, float]:
+        """The torque setpoint the tx loop sends, N m at each motor."""
+        with self._tx_lock:
+            return self._setpoint
+
+    def encoder_estimates(self) -> list[tuple[float, float]]:
+        """The last encoder estimates per wheel as received: motor rev, motor rev/s."""
+        return [(n.pos_rev, n.vel_rev_s) for n in self._nodes]
+
     def wheel_speeds_m_s(self) -> tuple[float, float]:
         """Ground speed of each wheel, m/s (positive forward)."""
         left, right = self._read_state()

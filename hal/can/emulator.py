@@ -219,6 +219,21 @@ class EmulatedODrive:
             a = self.axes[self._by_node[node_id]]
             return _Axis(**a.__dict__)
 
+    def input_torques(self) -> list[float]:
+        """The last Set_Input_Torque each axis received, N m at the motor (whether or not
+        the axis is in closed loop)."""
+        with self._lock:
+            return [a.input_torque for a in self.axes]
+
+    def publish_encoders(self) -> None:
+        """Send every axis's encoder estimates now (besides the periodic ones): the
+        simulator coupling calls it right after a world step."""
+        with self._lock:
+            frames = [p.encode_encoder_estimates(a.node_id, *self.plant.estimate(i))
+                      for i, a in enumerate(self.axes) if not a.silent]
+        for f in frames:
+            self._send(f)
+
     def commands(self, name: str | None = None) -> list[tuple[float, int, str, float]]:
         with self._lock:
             return [e for e in self.log if name is None or e[2] == name]

@@ -19,7 +19,10 @@ from __future__ import annotations
 import logging
 import math
 import signal
+import struct
 import threading
+import time
+from collections.abc import Callable
 from types import FrameType
 from typing import Any
 
@@ -33,6 +36,8 @@ from hal.hardware import Hardware
 log = logging.getLogger(__name__)
 
 TWO_PI = 2.0 * math.pi
+#: how long a coupled advance() waits for the frames of this tick to cross the bus
+SYNC_TIMEOUT_S = 0.05
 
 #: keys of [can] this backend reads besides :class:`CanDriveConfig`'s
 EXTRA_KEYS = {"emulate", "emulate_plant", "camera_backend", "cameras", "emulator_watchdog_s"}
@@ -76,6 +81,8 @@ class CanHardware(Hardware):
         if not self.cameras:
             self.cameras = self._make_cameras(can_cfg)
         self._old_sigterm: Any = None
+        #: coupled ticks whose frames did not cross within SYNC_TIMEOUT_S
+        self.sync_misses = 0
 
     # -- life cycle ---------------------------------------------------------------------
     def connect(self) -> None:
@@ -115,10 +122,16 @@ class CanHardware(Hardware):
             super().advance()
             return
         cc = self.can_config
+        assert self.emulator is not None and isinstance(self.drive, CanWheelDrive)
+        # Lockstep through the CAN path: the step uses the setpoint that is on its way,
+        # and the next tick reads the encoders of this step, not whatever frame the
+        # threads happened to deliver in time. So a run repeats with the same seed.
+        want = [_f32(t) for t in self.drive.motor_setpoint_nm]
+        if not _wait_until(lambda: self.emulator.input_torques() == want, SYNC_TIMEOUT_S):
+            self.sync_misses += 1
         motor = self._plant.torques()
         # motor torque = direction * wheel torque / gear ratio, so wheel = motor * d * G
         wheel = [motor[i] * cc.direction[i] * cc.gear_ratio for i in range(2)]
-        assert self.emulator is not None
         # An idle ODrive axis makes no torque and lets the wheel turn freely: the sim's
         # disengaged motors. An idle axis's torque is already 0 in the plant.
         engaged = any(self.emulator.axis(n).state == AxisState.CLOSED_LOOP_CONTROL
@@ -127,9 +140,14 @@ class CanHardware(Hardware):
             self.world.set_wheels_engaged(engaged)
         self.world.set_wheel_torques(wheel[0], wheel[1])
         self.world.step(self.period_s)
+        est = []
         for i, ws in enumerate(self.world.wheel_states()):
             k = cc.direction[i] * cc.gear_ratio / TWO_PI
             self._plant.set_estimate(i, ws.angle_rad * k, ws.velocity_rad_s * k)
+            est.append((_f32(ws.angle_rad * k), _f32(ws.velocity_rad_s * k)))
+        self.emulator.publish_encoders()
+        if not _wait_until(lambda: self.drive.encoder_estimates() == est, SYNC_TIMEOUT_S):
+            self.sync_misses += 1
         self.tick += 1
 
     def ground_truth(self, vision: bool = False) -> dict[str, Any] | None:
@@ -177,6 +195,20 @@ class CanHardware(Hardware):
                 self.world.close()
             except Exception:
                 log.exception("closing the simulated world failed")
+
+
+def _f32(x: float) -> float:
+    """``x`` as it comes out of a CAN frame (IEEE-754 single precision)."""
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def _wait_until(cond: Callable[[], bool], timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.0002)  # sleeping releases the GIL for the threads that deliver
+    return True
 
 
 def _sigterm_to_exit(signum: int, frame: FrameType | None) -> None:

@@ -108,6 +108,30 @@ def test_sigterm_stops_with_zero_torque_then_idle(channel, tmp_path):
     assert len(idle) == 2 and zero_at < min(idle), names
 
 
+def _coupled_run(channel: str, seed: int) -> tuple[list, list, int]:
+    cfg = load_config()
+    cfg["can"].update(interface="virtual", channel=channel, emulate=True)
+    hw = CanHardware(cfg, seed=seed)
+    poses, wheels = [], []
+    with hw:
+        for k in range(30):
+            hw.drive.apply(0.3 if k < 20 else -0.2, 0.1 if k < 10 else 0.4)
+            hw.advance()
+            st = hw.drive.state()
+            wheels.append((st.left.angle_rad, st.right.velocity_rad_s))
+            poses.append(hw.ground_truth()["robot"])
+    return poses, wheels, hw.sync_misses
+
+
+def test_the_coupled_can_path_repeats_with_the_same_seed(channel):
+    pytest.importorskip("pybullet")
+    a = _coupled_run(channel + "-a", seed=5)
+    b = _coupled_run(channel + "-b", seed=5)
+    assert a[2] == 0 and b[2] == 0  # every tick's frames crossed in time
+    assert a[0] == b[0] and a[1] == b[1]
+    assert a[0][-1] != a[0][0]  # and the robot did move
+
+
 def test_coupled_to_the_simulator_the_can_path_drives_the_pybullet_robot(channel):
     pytest.importorskip("pybullet")
     cfg = load_config()
@@ -119,17 +143,16 @@ def test_coupled_to_the_simulator_the_can_path_drives_the_pybullet_robot(channel
         for _ in range(45):  # 1.5 s of sim time, forward on both wheels
             hw.drive.apply(0.3, 0.3)
             hw.advance()
-            time.sleep(0.003)  # let the encoder frames of this tick cross the bus
-        time.sleep(0.03)
         st = hw.drive.state()
         world_l, world_r = hw.world.wheel_states()
         g1 = hw.ground_truth()["robot"]
         assert hw.cameras["omni"].read().image.ndim == 3
-    # the encoders the drive decoded are the simulated wheels' (through direction -1
-    # on the right motor), within the one-tick lag of the CAN path
+    # after advance() the encoders the drive decoded are this step's simulated wheels
+    # (through direction -1 on the right motor), to float32 precision
     assert st.left.velocity_rad_s > 5 and st.right.velocity_rad_s > 5
-    assert st.left.velocity_rad_s == pytest.approx(world_l.velocity_rad_s, rel=0.1)
-    assert st.right.angle_rad == pytest.approx(world_r.angle_rad, rel=0.1)
+    assert st.left.velocity_rad_s == pytest.approx(world_l.velocity_rad_s, rel=1e-6)
+    assert st.right.angle_rad == pytest.approx(world_r.angle_rad, rel=1e-6)
+    assert hw.sync_misses == 0
     # and the robot went forward along its heading
     dx, dy = g1["x"] - g0["x"], g1["y"] - g0["y"]
     assert math.hypot(dx, dy) > 0.3
