@@ -15,14 +15,17 @@ from hal.errors import ConfigError
 
 DEFAULTS_PATH = Path(__file__).with_name("strata.toml")
 
+#: tables whose keys belong to a backend that validates them itself (camera models)
+OPEN_TABLES = {"can.cameras.wide", "can.cameras.omni"}
+
 
 def _merge(base: dict[str, Any], over: dict[str, Any], where: str = "") -> dict[str, Any]:
     out = copy.deepcopy(base)
     for key, value in over.items():
         path = f"{where}.{key}" if where else key
-        if key not in base:
+        if key not in base and where not in OPEN_TABLES:
             raise ConfigError(f"unknown config key {path!r}; known here: {', '.join(sorted(base))}")
-        if isinstance(base[key], dict):
+        if isinstance(base.get(key), dict):
             if not isinstance(value, dict):
                 raise ConfigError(f"config key {path!r} must be a table, got {value!r}")
             out[key] = _merge(base[key], value, path)
