@@ -1,0 +1,33 @@
+"""`strata run --backend can --can-interface virtual`: learner-side commands travel as
+CANSimple frames to the emulated ODrive, which turns the simulated robot's wheels and
+reports their encoders back as wheel state; everything lands in the log."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from controller.config import load_config
+from controller.run import run_stack
+from tests.controller.test_pipeline import read_log
+
+
+def test_can_virtual_run_logs_commands_and_both_wheels(tmp_path: Path) -> None:
+    cfg = load_config(seed=2)
+    cfg["hal"]["backend"] = "can"
+    cfg["can"].update(interface="virtual", emulate=True, channel="strata-test-run")
+    rec = tmp_path / "can.mcap"
+    res = run_stack(cfg, seconds=4.0, record=rec, progress=False)
+    assert res.ok, res.exit_codes
+    log = read_log(rec)
+    n = round(4.0 / cfg["hal"]["period_s"])
+    assert len(log["wheels/command"]) == n and len(log["wheels/state"]) == n
+    states = [m for _, m in log["wheels/state"]]
+    assert all(s.health == "ready" and s.bus == "ok" for s in states)
+    # torque reached both wheels (through the CAN frames), and they turned
+    for side in ("left", "right"):
+        assert max(abs(getattr(s, side).torque_nm) for s in states) > 0.05, side
+        angle = [getattr(s, side).angle_rad for s in states]
+        assert max(angle) - min(angle) > 0.1, side
+    poses = [(m.robot.x, m.robot.y) for _, m in log["sim/pose"]]
+    assert sum(math.dist(a, b) for a, b in zip(poses, poses[1:], strict=False)) > 0.1
