@@ -254,6 +254,19 @@ class Node:
         sub = self.session.declare_subscriber(key_expr, _on_sample)
         self._entities.append(sub)
 
+    def queryable(self, topic: str, callback: Callable[[zenoh.Query], None]) -> None:
+        """Answer queries on ``strata/<robot>/<topic>``; a failing callback is logged
+        and counted, the query goes unanswered (the caller times out)."""
+        def _on_query(query: zenoh.Query) -> None:
+            try:
+                callback(query)
+            except Exception:
+                log.exception("%s: query handler for %s failed", self.name, topic)
+                self._drop(topic, "handler_error", "")
+
+        q = self.session.declare_queryable(self.key(topic), _on_query)
+        self._entities.append(q)
+
     def _drop(self, topic: str, reason: str, detail: str) -> None:
         with self._lock:
             self.drops[(topic, reason)] += 1

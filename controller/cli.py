@@ -109,6 +109,31 @@ def cmd_doctor(args: argparse.Namespace) -> int:
     return doctor(cfg, args)
 
 
+def cmd_rearm(args: argparse.Namespace) -> int:
+    """Ask the hal peer to clear its drive's faults (a user action, nothing restarts)."""
+    import json as _json
+
+    from controller.bus import Node
+    from controller.doctor import _endpoints
+
+    _setup_logging(args.verbose)
+    cfg = _load_cfg(args)
+    bus = _endpoints(cfg, args)
+    if bus is None:
+        raise StrataError("no running strata found; pass --connect tcp/HOST:PORT or --zenoh-config FILE")
+    with Node("rearm", cfg["robot"]["id"], bus) as node:
+        for reply in node.session.get(node.key("wheels/rearm"), timeout=args.timeout):
+            ok = getattr(reply, "ok", None)
+            if ok is None:
+                continue
+            answer = _json.loads(ok.payload.to_bytes())
+            print(f"drive: {answer['health']}" + (f", fault: {answer['fault']}" if answer["fault"] else "")
+                  + (f"; rearm failed: {answer['error']}" if answer["error"] else ""))
+            return 0 if not answer["error"] and answer["health"] == "ready" else 1
+    print(f"no hal peer answered on {node.key('wheels/rearm')} within {args.timeout:g} s", file=sys.stderr)
+    return 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="strata", description=__doc__ or "")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
@@ -143,6 +168,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--acl", help="with --zenoh-config: the ACL config (e.g. the hal's) to check "
                                  "what this identity may publish")
     d.set_defaults(func=cmd_doctor)
+
+    ra = sub.add_parser("rearm", help="clear the wheel drive's faults (after fixing their cause)")
+    _config_args(ra)
+    _bus_args(ra)
+    ra.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the hal peer")
+    ra.set_defaults(func=cmd_rearm)
 
     lg = sub.add_parser("log", help="MCAP log tools")
     try:

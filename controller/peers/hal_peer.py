@@ -11,6 +11,7 @@ and commands are applied the moment they arrive.
 
 from __future__ import annotations
 
+import json
 import logging
 import threading
 import time
@@ -73,7 +74,20 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
                 else:
                     node._drop("wheels/command", "future", f"tick {cmd.tick} > {slot.tick}")
 
+        def on_rearm(query: Any) -> None:
+            """``strata rearm``: clear the drive's faults without restarting anything."""
+            with drive_lock:
+                try:
+                    drive.rearm()
+                    error = ""
+                except Exception as exc:  # reported to the caller, the peer runs on
+                    error = str(exc)
+            reply = {"health": drive.health.value, "fault": drive.fault_reason, "error": error}
+            log.warning("hal: rearm requested: %s", reply)
+            query.reply(query.key_expr, json.dumps(reply))
+
         node.subscribe("wheels/command", on_command)
+        node.queryable("wheels/rearm", on_rearm)
         node.announce()
         if wait_for:
             missing = node.wait_for_peers(wait_for, hal_cfg["ready_timeout_s"])

@@ -37,7 +37,7 @@ def test_bad_config_is_a_clear_error(tmp_path: Path) -> None:
     assert "unknown config key 'hal.no_such_key'" in out.stderr and "Traceback" not in out.stderr
 
 
-def test_doctor_sees_a_live_run(tmp_path: Path) -> None:
+def test_doctor_and_rearm_on_a_live_run(tmp_path: Path) -> None:
     cfg = load_config(seed=1)
     cfg["robot"]["id"] = "doc"
     t = threading.Thread(target=run_stack, args=(cfg,), daemon=True,
@@ -52,7 +52,10 @@ def test_doctor_sees_a_live_run(tmp_path: Path) -> None:
     args = argparse.Namespace(connect=None, zenoh_config=None, seconds=1.0, acl=None)
     assert doctor(cfg, args, out=out) == 0
     text = out.getvalue()
+    rearm = subprocess.run([sys.executable, "-m", "controller", "rearm", "--robot", "doc"],
+                           capture_output=True, text=True, timeout=30, env=peer_env(), cwd=PACKAGE_ROOT)
     t.join(timeout=60)
+    assert rearm.returncode == 0 and "drive: ready" in rearm.stdout, rearm.stderr
     assert "bus: reachable" in text
     for peer in ("hal", "vision", "explorer"):
         assert f"doc  {peer}" in text.replace("   ", " "), text
