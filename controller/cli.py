@@ -13,7 +13,7 @@ from hal.errors import StrataError
 
 log = logging.getLogger("strata")
 
-NODES = ("hal", "vision", "explorer", "recorder")
+NODES = ("hal", "vision", "explorer", "learner", "recorder")
 
 
 def _setup_logging(verbose: int, name: str = "strata") -> None:
@@ -65,6 +65,10 @@ def cmd_node(args: argparse.Namespace) -> int:
         from controller.peers import explorer_peer
 
         return explorer_peer.run(cfg, bus)
+    if args.name == "learner":
+        from controller.peers import learner_peer
+
+        return learner_peer.run(cfg, bus, args)
     if args.name == "recorder":
         from controller.peers import recorder_peer
 
@@ -159,6 +163,12 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--ticks", type=int, help="hal: stop after this many ticks")
     n.add_argument("--wait-for", help="hal: comma-separated peers to wait for before the first tick")
     n.add_argument("--out", help="recorder: the MCAP file to write")
+    try:  # the learner peer's own flags (--mode, --hierarchy, ...)
+        from controller.peers import learner_peer
+    except ImportError:
+        learner_peer = None  # type: ignore[assignment]
+    if learner_peer is not None:
+        learner_peer.add_arguments(n)
     n.set_defaults(func=cmd_node)
 
     d = sub.add_parser("doctor", help="which peers are alive, what they publish and how fast")
@@ -174,6 +184,16 @@ def build_parser() -> argparse.ArgumentParser:
     _bus_args(ra)
     ra.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the hal peer")
     ra.set_defaults(func=cmd_rearm)
+
+    # Commands that live with their feature: each module has register(subparsers).
+    import importlib
+
+    for mod in ("controller.demo.cli", "controller.evaluate"):
+        try:
+            importlib.import_module(mod).register(sub)
+        except ModuleNotFoundError as exc:  # a feature not in this checkout yet
+            if exc.name is None or not mod.startswith(exc.name):
+                raise
 
     lg = sub.add_parser("log", help="MCAP log tools")
     try:

@@ -86,8 +86,44 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
             log.warning("hal: rearm requested: %s", reply)
             query.reply(query.key_expr, json.dumps(reply))
 
+        place_requests: list[tuple[Any, dict[str, Any]]] = []
+        place_lock = threading.Lock()
+
+        def on_place(query: Any) -> None:
+            """``sim/place``: {"x", "y", "yaw" (m, rad), optional "ball": [x, y]}; done
+            at the next tick boundary, answered then (the simulator only)."""
+            try:
+                req = json.loads(query.payload.to_bytes()) if query.payload is not None else {}
+                pose = {k: float(req[k]) for k in ("x", "y", "yaw")}
+                if "ball" in req:
+                    pose["ball"] = [float(v) for v in req["ball"]]
+            except (ValueError, KeyError, TypeError) as exc:
+                query.reply(query.key_expr, json.dumps({"error": f"bad place request: {exc}"}))
+                return
+            if not hasattr(hw, "place_robot"):
+                query.reply(query.key_expr, json.dumps({"error": "this hardware cannot be placed"}))
+                return
+            with place_lock:
+                place_requests.append((query, pose))
+
+        def do_places() -> None:
+            with place_lock:
+                todo = list(place_requests)
+                place_requests.clear()
+            for query, pose in todo:
+                try:
+                    drive.stop()
+                    hw.place_robot(pose["x"], pose["y"], pose["yaw"])  # type: ignore[attr-defined]
+                    if "ball" in pose:
+                        hw.place_ball(*pose["ball"])  # type: ignore[attr-defined]
+                    answer = {"ok": True, "tick": hw.tick}
+                except Exception as exc:  # e.g. a pose outside the field: say so, run on
+                    answer = {"error": str(exc)}
+                query.reply(query.key_expr, json.dumps(answer))
+
         node.subscribe("wheels/command", on_command)
         node.queryable("wheels/rearm", on_rearm)
+        node.queryable("sim/place", on_place)
         node.announce()
         if wait_for:
             missing = node.wait_for_peers(wait_for, hal_cfg["ready_timeout_s"])
@@ -105,6 +141,8 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
         waits_timed_out = 0
         t0 = time.monotonic()
         while not node.stop.is_set() and (ticks is None or hw.tick < ticks):
+            if place_requests:
+                do_places()
             k = hw.tick
             with slot.cond:
                 slot.tick, slot.command = k, None
