@@ -13,7 +13,7 @@ from hal.errors import StrataError
 
 log = logging.getLogger("strata")
 
-NODES = ("hal", "vision", "explorer", "recorder")
+NODES = ("hal", "vision", "explorer", "learner", "recorder")
 
 
 def _setup_logging(verbose: int, name: str = "strata") -> None:
@@ -65,6 +65,10 @@ def cmd_node(args: argparse.Namespace) -> int:
         from controller.peers import explorer_peer
 
         return explorer_peer.run(cfg, bus)
+    if args.name == "learner":
+        from controller.peers import learner_peer
+
+        return learner_peer.run(cfg, bus, args)
     if args.name == "recorder":
         from controller.peers import recorder_peer
 
@@ -109,6 +113,31 @@ def cmd_doctor(args: argparse.Namespace) -> int:
     return doctor(cfg, args)
 
 
+def cmd_rearm(args: argparse.Namespace) -> int:
+    """Ask the hal peer to clear its drive's faults (a user action, nothing restarts)."""
+    import json as _json
+
+    from controller.bus import Node
+    from controller.doctor import _endpoints
+
+    _setup_logging(args.verbose)
+    cfg = _load_cfg(args)
+    bus = _endpoints(cfg, args)
+    if bus is None:
+        raise StrataError("no running strata found; pass --connect tcp/HOST:PORT or --zenoh-config FILE")
+    with Node("rearm", cfg["robot"]["id"], bus) as node:
+        for reply in node.session.get(node.key("wheels/rearm"), timeout=args.timeout):
+            ok = getattr(reply, "ok", None)
+            if ok is None:
+                continue
+            answer = _json.loads(ok.payload.to_bytes())
+            print(f"drive: {answer['health']}" + (f", fault: {answer['fault']}" if answer["fault"] else "")
+                  + (f"; rearm failed: {answer['error']}" if answer["error"] else ""))
+            return 0 if not answer["error"] and answer["health"] == "ready" else 1
+    print(f"no hal peer answered on {node.key('wheels/rearm')} within {args.timeout:g} s", file=sys.stderr)
+    return 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="strata", description=__doc__ or "")
     p.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
@@ -134,13 +163,37 @@ def build_parser() -> argparse.ArgumentParser:
     n.add_argument("--ticks", type=int, help="hal: stop after this many ticks")
     n.add_argument("--wait-for", help="hal: comma-separated peers to wait for before the first tick")
     n.add_argument("--out", help="recorder: the MCAP file to write")
+    try:  # the learner peer's own flags (--mode, --hierarchy, ...)
+        from controller.peers import learner_peer
+    except ImportError:
+        learner_peer = None  # type: ignore[assignment]
+    if learner_peer is not None:
+        learner_peer.add_arguments(n)
     n.set_defaults(func=cmd_node)
 
     d = sub.add_parser("doctor", help="which peers are alive, what they publish and how fast")
     _config_args(d)
     _bus_args(d)
     d.add_argument("--seconds", type=float, default=2.0, help="how long to listen (default 2)")
+    d.add_argument("--acl", help="with --zenoh-config: the ACL config (e.g. the hal's) to check "
+                                 "what this identity may publish")
     d.set_defaults(func=cmd_doctor)
+
+    ra = sub.add_parser("rearm", help="clear the wheel drive's faults (after fixing their cause)")
+    _config_args(ra)
+    _bus_args(ra)
+    ra.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the hal peer")
+    ra.set_defaults(func=cmd_rearm)
+
+    # Commands that live with their feature: each module has register(subparsers).
+    import importlib
+
+    for mod in ("controller.demo.cli", "controller.evaluate"):
+        try:
+            importlib.import_module(mod).register(sub)
+        except ModuleNotFoundError as exc:  # a feature not in this checkout yet
+            if exc.name is None or not mod.startswith(exc.name):
+                raise
 
     lg = sub.add_parser("log", help="MCAP log tools")
     try:

@@ -1,0 +1,215 @@
+"""The hardware backend ``can``: two ODrive axes over CAN plus OpenCV cameras, or the
+whole CAN path against the simulator.
+
+* Real robot (``emulate = false``): :class:`~hal.can.drive.CanWheelDrive` on
+  ``can.interface``/``can.channel``, cameras from ``[can.cameras.<name>]`` through
+  :class:`hal.opencv_camera.OpenCVCamera`; ``advance()`` sleeps to the next period.
+* Emulated (``interface = "virtual"``, ``emulate = true``): an
+  :class:`~hal.can.emulator.EmulatedODrive` answers on the same virtual channel in this
+  process. With ``emulate_plant = "sim"`` (default) its motors are the simulated
+  robot's wheels: ``advance()`` hands the torques the emulated ODrive received to the
+  PyBullet world, steps it one period (lockstep) and gives the wheel encoders back to
+  the emulator, whose frames and the drive's setpoint loop run on their own threads in
+  wall time; cameras are the simulator's. ``emulate_plant = "motor"`` uses plain motor
+  dynamics instead (no PyBullet), for tests and the bench.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import signal
+import struct
+import threading
+import time
+from collections.abc import Callable
+from types import FrameType
+from typing import Any
+
+from hal.can.drive import CanDriveConfig, CanWheelDrive
+from hal.can.emulator import EmulatedODrive, ExternalPlant, MotorPlant
+from hal.can.protocol import AxisState
+from hal.drive import DriveConfig
+from hal.errors import ConfigError
+from hal.hardware import Hardware
+
+log = logging.getLogger(__name__)
+
+TWO_PI = 2.0 * math.pi
+#: how long a coupled advance() waits for the frames of this tick to cross the bus
+SYNC_TIMEOUT_S = 0.05
+
+#: keys of [can] this backend reads besides :class:`CanDriveConfig`'s
+EXTRA_KEYS = {"emulate", "emulate_plant", "camera_backend", "cameras", "emulator_watchdog_s"}
+
+
+class CanHardware(Hardware):
+    """``CanHardware(config, seed)`` from the whole merged config (see module doc)."""
+
+    def __init__(self, config: dict[str, Any], seed: int) -> None:
+        hal_cfg = config.get("hal", {})
+        super().__init__(float(hal_cfg.get("period_s", 1 / 30)))
+        can_cfg = dict(config.get("can", {}))
+        known = EXTRA_KEYS | set(CanDriveConfig.__dataclass_fields__)
+        unknown = set(can_cfg) - known
+        if unknown:
+            raise ConfigError(f"unknown [can] settings {sorted(unknown)}; expected some of {sorted(known)}")
+        self.can_config = cc = CanDriveConfig.from_dict(can_cfg)
+        self.seed = int(seed)
+        self.emulate = bool(can_cfg.get("emulate", False))
+        self.emulator: EmulatedODrive | None = None
+        self.world: Any = None
+        self._plant: ExternalPlant | None = None
+        self._sim_hw: Any = None
+        if self.emulate:
+            if cc.interface != "virtual":
+                raise ConfigError(f"can.emulate needs can.interface = 'virtual' (got {cc.interface!r}): "
+                                  "an emulated ODrive on a real bus would fight the real ones")
+            plant_kind = can_cfg.get("emulate_plant", "sim")
+            if plant_kind not in ("sim", "motor"):
+                raise ConfigError(f"can.emulate_plant must be 'sim' or 'motor', got {plant_kind!r}")
+            if plant_kind == "sim":
+                self._plant = ExternalPlant(2)
+                self._make_world(config)
+                self.lockstep = True
+            plant = self._plant or MotorPlant(2)
+            self.emulator = EmulatedODrive(
+                cc.channel, cc.node_ids, interface="virtual", plant=plant,
+                heartbeat_period_s=cc.heartbeat_period_s,
+                watchdog_timeout_s=float(can_cfg.get("emulator_watchdog_s", 0.5)), seed=self.seed)
+        self.drive = CanWheelDrive(cc, DriveConfig.from_dict(dict(hal_cfg.get("drive", {}))))
+        if not self.cameras:
+            self.cameras = self._make_cameras(can_cfg)
+        self._old_sigterm: Any = None
+        #: coupled ticks whose frames did not cross within SYNC_TIMEOUT_S
+        self.sync_misses = 0
+
+    # -- life cycle ---------------------------------------------------------------------
+    def connect(self) -> None:
+        """Start the emulator (if any) and the world, then cameras and drive. In the main
+        thread, if SIGTERM has no handler yet, it is turned into SystemExit so that
+        ``with`` blocks and ``close()`` run (zero torque, then idle) when systemd stops
+        the peer."""
+        if self.world is not None:
+            self.world.connect()
+        if self.emulator is not None:
+            self.emulator.start()
+        try:
+            super().connect()
+        except BaseException:
+            self._close_emulation()
+            raise
+        # Only where nobody handles SIGTERM yet: a peer that installs its own handler
+        # (to stop its loop and leave its ``with`` block) keeps it.
+        if (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL):
+            self._old_sigterm = signal.signal(signal.SIGTERM, _sigterm_to_exit)
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            self._close_emulation()
+            if self._old_sigterm is not None and threading.current_thread() is threading.main_thread():
+                signal.signal(signal.SIGTERM, self._old_sigterm)
+                self._old_sigterm = None
+
+    def advance(self) -> None:
+        """Coupled to the simulator: torques the emulated ODrive applies -> wheel torques
+        -> one world step of ``period_s`` -> wheel encoders back to the emulator. Else
+        sleep to the next period."""
+        if self._plant is None:
+            super().advance()
+            return
+        cc = self.can_config
+        assert self.emulator is not None and isinstance(self.drive, CanWheelDrive)
+        # Lockstep through the CAN path: the step uses the setpoint that is on its way,
+        # and the next tick reads the encoders of this step, not whatever frame the
+        # threads happened to deliver in time. So a run repeats with the same seed.
+        want = [_f32(t) for t in self.drive.motor_setpoint_nm]
+        if not _wait_until(lambda: self.emulator.input_torques() == want, SYNC_TIMEOUT_S):
+            self.sync_misses += 1
+        motor = self._plant.torques()
+        # motor torque = direction * wheel torque / gear ratio, so wheel = motor * d * G
+        wheel = [motor[i] * cc.direction[i] * cc.gear_ratio for i in range(2)]
+        # An idle ODrive axis makes no torque and lets the wheel turn freely: the sim's
+        # disengaged motors. An idle axis's torque is already 0 in the plant.
+        engaged = any(self.emulator.axis(n).state == AxisState.CLOSED_LOOP_CONTROL
+                      for n in cc.node_ids)
+        if engaged != self.world.wheels_engaged:
+            self.world.set_wheels_engaged(engaged)
+        self.world.set_wheel_torques(wheel[0], wheel[1])
+        self.world.step(self.period_s)
+        est = []
+        for i, ws in enumerate(self.world.wheel_states()):
+            k = cc.direction[i] * cc.gear_ratio / TWO_PI
+            self._plant.set_estimate(i, ws.angle_rad * k, ws.velocity_rad_s * k)
+            est.append((_f32(ws.angle_rad * k), _f32(ws.velocity_rad_s * k)))
+        self.emulator.publish_encoders()
+        if not _wait_until(lambda: self.drive.encoder_estimates() == est, SYNC_TIMEOUT_S):
+            self.sync_misses += 1
+        self.tick += 1
+
+    def ground_truth(self, vision: bool = False) -> dict[str, Any] | None:
+        """Poses from the simulated world (see ``SimWorld.ground_truth``); None on a
+        real robot or with the plain motor plant."""
+        if self.world is None:
+            return None
+        return self.world.ground_truth(vision=vision)
+
+    # -- internals ----------------------------------------------------------------------
+    def _make_world(self, config: dict[str, Any]) -> None:
+        try:
+            from sim_backend.hardware import make_sim_cameras
+            from sim_backend.world import SimWorld, load_world_config
+        except ImportError as exc:
+            raise ConfigError("can.emulate_plant = 'sim' needs the simulator (sim_backend): "
+                              f"{exc}; use emulate_plant = 'motor' without it") from exc
+        path = config.get("sim", {}).get("world") or None  # None: sim_backend/world.toml
+        self.world = SimWorld(load_world_config(path), self.seed)
+        self.cameras = make_sim_cameras(self.world)
+
+    def _make_cameras(self, can_cfg: dict[str, Any]) -> dict[str, Any]:
+        cams = can_cfg.get("cameras", {}) or {}
+        if not isinstance(cams, dict):
+            raise ConfigError(f"can.cameras must be a table of camera tables, got {cams!r}")
+        backend = can_cfg.get("camera_backend", "opencv")
+        if backend != "opencv":
+            raise ConfigError(f"can.camera_backend must be 'opencv', got {backend!r}")
+        from hal.opencv_camera import OpenCVCamera
+
+        out = {}
+        for name, d in cams.items():
+            if not isinstance(d, dict):
+                raise ConfigError(f"can.cameras.{name} must be a table, got {d!r}")
+            if str(d.get("source", "")).strip() == "":
+                continue  # an empty source leaves that camera out
+            out[name] = OpenCVCamera.from_config(name, d)
+        return out
+
+    def _close_emulation(self) -> None:
+        if self.emulator is not None:
+            self.emulator.stop()
+        if self.world is not None:
+            try:
+                self.world.close()
+            except Exception:
+                log.exception("closing the simulated world failed")
+
+
+def _f32(x: float) -> float:
+    """``x`` as it comes out of a CAN frame (IEEE-754 single precision)."""
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+
+def _wait_until(cond: Callable[[], bool], timeout_s: float) -> bool:
+    end = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.0002)  # sleeping releases the GIL for the threads that deliver
+    return True
+
+
+def _sigterm_to_exit(signum: int, frame: FrameType | None) -> None:
+    raise SystemExit(128 + signum)
