@@ -99,6 +99,8 @@ def select_topics(available: Iterable[str], wanted: Iterable[str] | None) -> lis
     keys = sorted(set(available))
     if wanted is None:
         return keys
+    if isinstance(wanted, str):  # one topic given bare, not a string to iterate
+        wanted = [wanted]
     chosen: list[str] = []
     for w in wanted:
         w = w.strip().strip("/")

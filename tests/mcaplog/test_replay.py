@@ -165,6 +165,7 @@ def test_topic_selection_and_errors(run_log: Path, tmp_path: Path) -> None:
     keys = ["strata/r0/clock", "strata/r0/camera/wide/image", "strata/r1/clock", "other/x"]
     assert select_topics(keys, None) == sorted(keys)
     assert select_topics(keys, ["clock"]) == ["strata/r0/clock", "strata/r1/clock"]
+    assert select_topics(keys, "clock") == ["strata/r0/clock", "strata/r1/clock"]
     assert select_topics(keys, ["strata/r1/clock", "other/x"]) == ["strata/r1/clock", "other/x"]
     with pytest.raises(ReplayError, match="'camera/omni/image' is not in the log"):
         select_topics(keys, ["camera/omni/image"])
