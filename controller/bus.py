@@ -211,19 +211,28 @@ class Node:
         return Publisher(pub, topic)
 
     def subscribe(self, topic: str, handler: Handler, *, robot: str | None = None) -> None:
-        """Call ``handler(msg, seq, stamp_ns)`` for every valid payload on ``topic``.
+        """Call ``handler(msg, seq, stamp_ns)`` for every valid payload on ``topic``
+        (``*`` allowed: one subscription, one callback thread, so the topics it covers
+        arrive in the order they were published).
 
         A malformed payload (no envelope, undecodable, failing its checks) and any
         exception in the handler are counted in :attr:`drops` by reason and dropped;
         the subscriber keeps running.
         """
         robot = robot or self.robot
+        wildcard = "*" in topic
 
         def _on_sample(sample: zenoh.Sample) -> None:
             try:
                 att = sample.attachment
                 seq, stamp = messages.unpack_envelope(None if att is None else att.to_bytes())
-                msg = messages.decode(topic, sample.payload.to_bytes())
+                actual = topic
+                if wildcard:  # one subscription for several topics keeps their order
+                    parsed = messages.split_key(str(sample.key_expr))
+                    if parsed is None:
+                        raise MessageError("unknown_topic", str(sample.key_expr))
+                    actual = parsed[1]
+                msg = messages.decode(actual, sample.payload.to_bytes())
             except MessageError as exc:
                 self._drop(topic, exc.reason, exc.detail)
                 return

@@ -45,25 +45,27 @@ def run(cfg: dict[str, Any], bus: BusOptions) -> int:
             pub.put(out, seq=tick, stamp_ns=out.stamp_ns)
             published += 1
 
-        def on_image(cam: str):
-            def handler(msg: Any, seq: int, stamp_ns: int) -> None:
-                with lock:
-                    slot = pending.setdefault(seq, {})
-                    if cam in slot:
-                        node._drop(f"camera/{cam}/image", "duplicate", f"seq {seq}")
-                        return
-                    slot[cam] = (msg, stamp_ns)
-                    if len(slot) < len(messages.CAMERAS):
-                        for old in [s for s in pending if s < seq - _MAX_PENDING]:
-                            del pending[old]
-                            node._drop("camera/*/image", "unpaired", f"seq {old}")
-                        return
-                    frames = pending.pop(seq)
-                process(seq, frames)
-            return handler
+        def on_image(msg: Any, seq: int, stamp_ns: int) -> None:
+            cam = msg.frame_id
+            if cam not in messages.CAMERAS:
+                raise messages.MessageError("unknown_camera", f"frame_id {cam!r}")
+            with lock:
+                slot = pending.setdefault(seq, {})
+                if cam in slot:
+                    node._drop(f"camera/{cam}/image", "duplicate", f"seq {seq}")
+                    return
+                slot[cam] = (msg, stamp_ns)
+                if len(slot) < len(messages.CAMERAS):
+                    for old in [s for s in pending if s < seq - _MAX_PENDING]:
+                        del pending[old]
+                        node._drop("camera/*/image", "unpaired", f"seq {old}")
+                    return
+                frames = pending.pop(seq)
+            process(seq, frames)
 
-        for cam in messages.CAMERAS:
-            node.subscribe(f"camera/{cam}/image", on_image(cam))
+        # One subscription for both cameras: their images arrive in publication order
+        # (two subscriptions run on two threads and can drift apart under load).
+        node.subscribe("camera/*/image", on_image)
         node.announce()
         node.stop.wait()
         log.info("vision: %d ticks processed; drops %s", published, node.drop_summary())
