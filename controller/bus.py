@@ -27,6 +27,8 @@ from pathlib import Path
 from typing import Any
 
 import zenoh
+from google.protobuf.message import Message
+from google.protobuf.unknown_fields import UnknownFieldSet
 
 from controller import messages
 from controller.messages import MessageError
@@ -92,6 +94,42 @@ def zenoh_config(bus: BusOptions) -> zenoh.Config:
 
 Handler = Callable[[Any, int, int], None]  # (decoded message, seq, stamp_ns)
 
+#: tag of the one-line JSON report every :class:`Node` logs when it closes
+EXIT_REPORT = "strata-exit-report"
+
+
+def parse_exit_reports(text: str) -> list[dict[str, Any]]:
+    """Every exit report in a peer's log text, in order (see :meth:`Node.exit_report`)."""
+    out = []
+    for line in text.splitlines():
+        _, tag, rest = line.partition(EXIT_REPORT + " ")
+        if tag:
+            try:
+                out.append(json.loads(rest))
+            except ValueError:
+                log.debug("unparseable exit report: %r", line)
+    return out
+
+
+def _has_unknown_fields(msg: Message) -> bool:
+    """True if ``msg`` or a message inside it carries fields its type does not have.
+
+    Protobuf parses the bytes of another message type without complaint when the
+    field numbers overlap: the mismatched fields land in the unknown-field set and
+    the rest read as defaults (a ``VisionGoal`` parses as a ``WheelCommand`` with
+    zero torques and a plausible tick). Every Strata peer is built from the same
+    schema table, so unknown fields mean a wrong schema, not a newer peer.
+    """
+    if len(UnknownFieldSet(msg)):
+        return True
+    for fd, value in msg.ListFields():
+        if fd.message_type is None:
+            continue
+        items = [value] if isinstance(value, Message) else value  # one or repeated
+        if any(_has_unknown_fields(v) for v in items):
+            return True
+    return False
+
 
 class Publisher:
     """A declared publisher that stamps each put with the envelope."""
@@ -135,6 +173,8 @@ class Node:
         self.stop = threading.Event()
         self.drops: Counter[tuple[str, str]] = Counter()  # (topic, reason) -> count
         self.received: Counter[str] = Counter()
+        #: extra figures for the exit report (a peer fills these in before closing)
+        self.report: dict[str, Any] = {}
         self._session: zenoh.Session | None = None
         self._token: Any = None
         self._entities: list[Any] = []
@@ -173,6 +213,16 @@ class Node:
         self._session = None
         if self.drops:
             log.warning("%s dropped: %s", self.name, self.drop_summary())
+        # One parseable line, so a supervisor or a test reads the counters from the log.
+        log.info("%s %s", EXIT_REPORT, json.dumps(self.exit_report(), sort_keys=True))
+
+    def exit_report(self) -> dict[str, Any]:
+        """node, robot, received (topic -> valid messages), drops ("topic:reason" ->
+        count) and the peer's own :attr:`report` figures."""
+        with self._lock:
+            received = dict(self.received)
+        return {"node": self.name, "robot": self.robot, "received": received,
+                "drops": self.drop_summary(), **self.report}
 
     def __enter__(self) -> Node:
         return self.open()
@@ -224,13 +274,16 @@ class Node:
                 att = sample.attachment
                 seq, stamp = messages.unpack_envelope(None if att is None else att.to_bytes())
                 msg = messages.decode(topic, sample.payload.to_bytes())
+                if _has_unknown_fields(msg):
+                    raise MessageError("wrong_schema", f"{topic}: fields its type does not have")
             except MessageError as exc:
                 self._drop(topic, exc.reason, exc.detail)
                 return
             except Exception as exc:  # nothing from the wire may crash a peer
                 self._drop(topic, "undecodable", repr(exc))
                 return
-            self.received[topic] += 1
+            with self._lock:
+                self.received[topic] += 1
             try:
                 handler(msg, seq, stamp)
             except MessageError as exc:

@@ -55,5 +55,6 @@ def run(cfg: dict[str, Any], bus: BusOptions) -> int:
         node.subscribe("vision/goal", on_vision)
         node.announce()
         node.stop.wait()
+        node.report["commands"] = pub.count
         log.info("explorer: %d commands; drops %s", pub.count, node.drop_summary())
     return 0

@@ -89,6 +89,7 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
         period_ns = round(hw.period_s * 1e9)
         timeout = float(hal_cfg["lockstep_timeout_s"])
         waits_timed_out = 0
+        applied = 0
         t0 = time.monotonic()
         while not node.stop.is_set() and (ticks is None or hw.tick < ticks):
             k = hw.tick
@@ -114,12 +115,15 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
                     cmd = slot.command
                 if cmd is not None:
                     apply(cmd)
+                    applied += 1
                 else:
                     waits_timed_out += 1
                     drive.expire_command()  # no command this tick: the timeout action runs
             hw.advance()
         elapsed = time.monotonic() - t0
         drive.stop()
+        node.report.update(ticks=hw.tick, ticks_without_command=waits_timed_out,
+                           commands_applied=applied, wall_s=round(elapsed, 3), drive=drive.stats)
         log.info("hal: %d ticks in %.1f s (%.1f ticks/s); %d ticks without a command; drops %s",
                  hw.tick, elapsed, hw.tick / max(elapsed, 1e-9), waits_timed_out, node.drop_summary())
     return 0

@@ -68,6 +68,7 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, out: str) -> int:
         node.announce()
         log.info("recorder: writing %s", path)
         node.stop.wait()
+        node.report.update(no_envelope=no_envelope, channels=len(channels), out=str(path))
     stats = writer.stats()
     log.info("recorder: %s finished; %s; %d messages without envelope", path,
              json.dumps(dataclasses.asdict(stats)), no_envelope)

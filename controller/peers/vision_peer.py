@@ -66,5 +66,6 @@ def run(cfg: dict[str, Any], bus: BusOptions) -> int:
             node.subscribe(f"camera/{cam}/image", on_image(cam))
         node.announce()
         node.stop.wait()
+        node.report["published"] = published
         log.info("vision: %d ticks processed; drops %s", published, node.drop_summary())
     return 0
