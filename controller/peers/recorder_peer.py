@@ -14,6 +14,7 @@ import json
 import logging
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +34,9 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, out: str) -> int:
     node.install_signal_handlers()
     channels: dict[str, int] = {}
     lock = threading.Lock()
-    no_envelope = 0
+    # what was heard: "ours" (this robot's topics), "other_robot", "foreign" (a key
+    # that is no Strata topic), "no_envelope" (no or malformed envelope: kept anyway)
+    heard: Counter[str] = Counter()
     with LogWriter(path, config=cfg, seed=cfg["seed"]) as writer, node:
 
         def channel_for(key_expr: str) -> int:
@@ -53,14 +56,17 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, out: str) -> int:
             return ch
 
         def on_sample(sample: zenoh.Sample) -> None:
-            nonlocal no_envelope
             now = time.time_ns()
             att = sample.attachment
+            parsed = messages.split_key(str(sample.key_expr))
+            kind = "foreign" if parsed is None else "ours" if parsed[0] == node.robot else "other_robot"
             try:
                 seq, stamp = messages.unpack_envelope(None if att is None else att.to_bytes())
             except messages.MessageError:
                 seq, stamp = 0, now
-                no_envelope += 1
+                kind = "no_envelope"
+            with lock:
+                heard[kind] += 1
             writer.write(channel_for(str(sample.key_expr)), sample.payload.to_bytes(),
                          log_time_ns=now, publish_time_ns=stamp, sequence=seq & 0xFFFFFFFF)
 
@@ -68,8 +74,9 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, out: str) -> int:
         node.announce()
         log.info("recorder: writing %s", path)
         node.stop.wait()
-        node.report.update(no_envelope=no_envelope, channels=len(channels), out=str(path))
+        # the Counter itself: the report is written when the session has closed
+        node.report.update(heard=heard, channels=len(channels), out=str(path))
     stats = writer.stats()
-    log.info("recorder: %s finished; %s; %d messages without envelope", path,
-             json.dumps(dataclasses.asdict(stats)), no_envelope)
+    log.info("recorder: %s finished; %s; heard %s", path,
+             json.dumps(dataclasses.asdict(stats)), json.dumps(heard))
     return 0

@@ -176,13 +176,15 @@ class FaultStack:
         return reps[-1]
 
 
-def read_log(path: Path) -> dict[str, list[tuple[int, int, Any]]]:
-    """topic -> [(mcap sequence, log_time ns, decoded message)] in file order."""
+def read_log(path: Path, topics: tuple[str, ...] | None = None,
+             robot: str = "r0") -> dict[str, list[tuple[int, int, Any]]]:
+    """topic -> [(mcap sequence, log_time ns, decoded message)] in file order, for
+    ``robot``'s ``topics`` (default all)."""
     out: dict[str, list[tuple[int, int, Any]]] = {}
     with path.open("rb") as f:
         for _schema, channel, msg in make_reader(f).iter_messages(log_time_order=False):
             parsed = messages.split_key(channel.topic)
-            if parsed is None or parsed[0] != "r0":
+            if parsed is None or parsed[0] != robot or (topics and parsed[1] not in topics):
                 continue
             out.setdefault(parsed[1], []).append((msg.sequence, msg.log_time,
                                                    messages.decode(parsed[1], msg.data)))

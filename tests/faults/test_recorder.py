@@ -69,7 +69,7 @@ def test_killed_recorder_the_run_goes_on_and_the_log_recovers(tmp_path: Path, fi
     new = read_log(second)
     nticks = [m.tick for _, _, m in new["clock"]]
     assert nticks == list(range(nticks[0], ticks)), (nticks[:3], nticks[-3:])
-    assert st.report("recorder")["no_envelope"] == 0
+    assert st.report("recorder")["heard"].get("no_envelope", 0) == 0
     figure(f"SIGKILL recorder at tick {kill_tick}: {after_kill - kill_tick} ticks in the next 0.3 s, "
            f"all {ticks} ticks ran, {hal['ticks_without_command']} without a command; "
            f"recover kept ticks 0..{len(rticks) - 1} "
