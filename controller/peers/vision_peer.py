@@ -14,7 +14,7 @@ from controller.vision.segment import BlobResult, Segmenter
 
 log = logging.getLogger(__name__)
 
-#: frames of an incomplete tick older than this many ticks are given up
+#: at most this many ticks wait for their second camera's frame
 _MAX_PENDING = 30
 
 
@@ -30,6 +30,8 @@ def run(cfg: dict[str, Any], bus: BusOptions) -> int:
     pending: dict[int, dict[str, tuple[Any, int]]] = {}
     lock = threading.Lock()
     published = 0
+    last_done: int | None = None  # sequence number of the newest paired tick
+    pending_max = 0
     with node:
         pub = node.publisher("vision/goal")
 
@@ -45,8 +47,29 @@ def run(cfg: dict[str, Any], bus: BusOptions) -> int:
             pub.put(out, seq=tick, stamp_ns=out.stamp_ns)
             published += 1
 
+        def give_up_unpaired() -> None:
+            """Keep at most _MAX_PENDING incomplete ticks (call with ``lock`` held).
+
+            The hal's two frames of a tick arrive right after each other, in tick order,
+            so the tick to give up is the one farthest from the newest paired tick: a
+            far-future or far-past sequence number is a replay or a hostile frame, never
+            the hal's next tick. (Pruning everything older than the newest frame let one
+            frame with a huge sequence number throw away the real tick waiting for its
+            second half.) Before any tick paired: the oldest arrival.
+            """
+            nonlocal pending_max
+            pending_max = max(pending_max, len(pending))
+            while len(pending) > _MAX_PENDING:
+                if last_done is None:
+                    victim = next(iter(pending))
+                else:
+                    victim = max(pending, key=lambda s: abs(s - last_done))
+                del pending[victim]
+                node._drop("camera/*/image", "unpaired", f"seq {victim}")
+
         def on_image(cam: str):
             def handler(msg: Any, seq: int, stamp_ns: int) -> None:
+                nonlocal last_done
                 with lock:
                     slot = pending.setdefault(seq, {})
                     if cam in slot:
@@ -54,11 +77,10 @@ def run(cfg: dict[str, Any], bus: BusOptions) -> int:
                         return
                     slot[cam] = (msg, stamp_ns)
                     if len(slot) < len(messages.CAMERAS):
-                        for old in [s for s in pending if s < seq - _MAX_PENDING]:
-                            del pending[old]
-                            node._drop("camera/*/image", "unpaired", f"seq {old}")
+                        give_up_unpaired()
                         return
                     frames = pending.pop(seq)
+                    last_done = seq
                 process(seq, frames)
             return handler
 
@@ -66,6 +88,6 @@ def run(cfg: dict[str, Any], bus: BusOptions) -> int:
             node.subscribe(f"camera/{cam}/image", on_image(cam))
         node.announce()
         node.stop.wait()
-        node.report["published"] = published
+        node.report.update(published=published, pending_max=pending_max)
         log.info("vision: %d ticks processed; drops %s", published, node.drop_summary())
     return 0
