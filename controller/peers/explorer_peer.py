@@ -28,9 +28,13 @@ class RandomHold:
         self.hold = (hold_min_s, hold_max_s)
         self.until_tick = -1
         self.action = (0.0, 0.0)
+        self._max_hold_ticks = max(1, round(hold_max_s / period_s))
 
     def act(self, tick: int) -> tuple[float, float]:
-        if tick >= self.until_tick:
+        # A tick far before the hold's end (a vision message with a far-future tick,
+        # replayed or hostile, or a restarted hal) must not pin this action for ever:
+        # draw again, as at the end of a hold. Ticks that count up never do this.
+        if tick >= self.until_tick or self.until_tick - tick > self._max_hold_ticks:
             left, right = self.rng.uniform(-1.0, 1.0, size=2)
             self.action = (float(left), float(right))
             ticks = max(1, round(self.rng.uniform(*self.hold) / self.period_s))
