@@ -12,6 +12,7 @@ and commands are applied the moment they arrive.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from typing import Any
@@ -31,6 +32,35 @@ class _Lockstep:
         self.cond = threading.Condition()
         self.tick = 0
         self.command: Any = None
+
+
+class WallClockGate:
+    """Which wheel commands a wall-clock hal (a real robot) applies, by their tick.
+
+    Commands are applied the moment they arrive, so without a check a frozen
+    controller's backlog (after SIGCONT it answers every queued vision message at
+    once), a replayed or a duplicated command would drive the wheels again on torques
+    decided long ago. A command is applied only if it answers a tick no older than
+    ``max_age_ticks`` (the drive's command timeout in ticks: older is what the
+    watchdog would already have stopped), not from the future, and newer than the
+    last one applied. Returns the drop reason, or None to apply.
+    """
+
+    def __init__(self, max_age_ticks: int) -> None:
+        self.max_age_ticks = max(1, int(max_age_ticks))
+        self.last_applied: int | None = None
+        self._lock = threading.Lock()
+
+    def admit(self, cmd_tick: int, current_tick: int) -> str | None:
+        with self._lock:
+            if cmd_tick > current_tick:
+                return "future"
+            if cmd_tick < current_tick - self.max_age_ticks:
+                return "stale"
+            if self.last_applied is not None and cmd_tick <= self.last_applied:
+                return "duplicate" if cmd_tick == self.last_applied else "stale"
+            self.last_applied = cmd_tick
+            return None
 
 
 def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
@@ -58,9 +88,15 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
                 except DriveError as exc:  # fault: refused, reported on wheels/state
                     node._drop("wheels/command", "drive_refused", str(exc))
 
+        gate = WallClockGate(math.ceil(drive.config.command_timeout_s / hw.period_s))
+
         def on_command(cmd: Any, seq: int, stamp_ns: int) -> None:
             if not hw.lockstep:
-                apply(cmd)
+                reason = gate.admit(int(cmd.tick), hw.tick)
+                if reason is None:
+                    apply(cmd)
+                else:
+                    node._drop("wheels/command", reason, f"tick {cmd.tick} at tick {hw.tick}")
                 return
             with slot.cond:
                 if cmd.tick == slot.tick and slot.command is None:
