@@ -16,6 +16,8 @@ log = logging.getLogger(__name__)
 
 #: at most this many ticks wait for their second camera's frame
 _MAX_PENDING = 30
+#: a tick whose first frame came this long ago (wall, s) is not getting its second
+_PAIR_WAIT_S = 1.0
 
 
 def _fill(dst: Any, b: BlobResult) -> None:
@@ -28,6 +30,7 @@ def run(cfg: dict[str, Any], bus: BusOptions) -> int:
     node = Node("vision", cfg["robot"]["id"], bus)
     node.install_signal_handlers()
     pending: dict[int, dict[str, tuple[Any, int]]] = {}
+    born: dict[int, float] = {}  # seq -> time.monotonic() of its first frame
     lock = threading.Lock()
     published = 0
     last_done: int | None = None  # sequence number of the newest paired tick
@@ -50,28 +53,38 @@ def run(cfg: dict[str, Any], bus: BusOptions) -> int:
         def give_up_unpaired() -> None:
             """Keep at most _MAX_PENDING incomplete ticks (call with ``lock`` held).
 
-            The hal's two frames of a tick arrive right after each other, in tick order,
-            so the tick to give up is the one farthest from the newest paired tick: a
-            far-future or far-past sequence number is a replay or a hostile frame, never
-            the hal's next tick. (Pruning everything older than the newest frame let one
-            frame with a huge sequence number throw away the real tick waiting for its
-            second half.) Before any tick paired: the oldest arrival.
+            The hal's two frames of a tick arrive right after each other, in tick order.
+            So first a tick that has waited _PAIR_WAIT_S for its second frame is given
+            up (this heals whatever a burst of bad frames left behind); then, while
+            there are too many, the one farthest from the newest paired tick: a
+            far-future or far-past sequence number is a replay or a hostile frame,
+            never the hal's next tick. (Pruning everything older than the newest frame
+            let one frame with a huge sequence number throw away the real tick waiting
+            for its second half.) Before any tick paired: the oldest arrival.
             """
             nonlocal pending_max
             pending_max = max(pending_max, len(pending))
+            now = time.monotonic()
+            victims = [s for s, t in born.items() if now - t > _PAIR_WAIT_S]
+            for s in victims:
+                del pending[s], born[s]
+                node._drop("camera/*/image", "unpaired", f"seq {s}: waited {_PAIR_WAIT_S} s")
             while len(pending) > _MAX_PENDING:
                 if last_done is None:
                     victim = next(iter(pending))
                 else:
                     victim = max(pending, key=lambda s: abs(s - last_done))
-                del pending[victim]
+                del pending[victim], born[victim]
                 node._drop("camera/*/image", "unpaired", f"seq {victim}")
 
         def on_image(cam: str):
             def handler(msg: Any, seq: int, stamp_ns: int) -> None:
                 nonlocal last_done
                 with lock:
-                    slot = pending.setdefault(seq, {})
+                    slot = pending.get(seq)
+                    if slot is None:
+                        slot = pending[seq] = {}
+                        born[seq] = time.monotonic()
                     if cam in slot:
                         node._drop(f"camera/{cam}/image", "duplicate", f"seq {seq}")
                         return
@@ -80,6 +93,7 @@ def run(cfg: dict[str, Any], bus: BusOptions) -> int:
                         give_up_unpaired()
                         return
                     frames = pending.pop(seq)
+                    del born[seq]
                     last_done = seq
                 process(seq, frames)
             return handler

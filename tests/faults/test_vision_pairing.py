@@ -5,7 +5,9 @@ with a far-future sequence number used to prune every pending frame "older" than
 so one hostile frame between a tick's wide and omni image lost that tick (no
 vision/goal, no command: the wheels stop). Here a real vision process gets the
 frames of 40 ticks from the test, with hostile frames (far future, far past, a
-flood of distinct ticks) between the two halves of every tick.
+flood of distinct ticks) between the two halves of every tick, then a burst that
+makes an old tick the newest paired one (which, without the wait limit, locked the
+real ticks out for good: the fuzz test found that), then 10 clean ticks.
 """
 
 from __future__ import annotations
@@ -66,10 +68,26 @@ def test_hostile_sequence_numbers_do_not_lose_real_ticks(tmp_path: Path, figure)
                 hostile += 42
                 frame("omni", k)
                 time.sleep(0.005)
+            # A hostile pair for an old tick makes it "the newest paired", and a burst
+            # of frames near it fills the pending ticks: while that lasts the hal's
+            # ticks look like the outliers. It must heal once the burst has aged out.
+            old = base - 500
+            frame("wide", old)
+            frame("omni", old)
+            for j in range(1, 41):
+                frame("wide", old + j)
+            hostile += 42
+            time.sleep(1.3)
+            heal = range(base + TICKS, base + TICKS + 10)
+            for k in heal:
+                frame("wide", k)
+                frame("omni", k)
+                time.sleep(0.005)
+            want = set(range(base, base + TICKS)) | set(heal)
             deadline = time.monotonic() + 10
             while time.monotonic() < deadline:
                 with lock:
-                    if set(range(base, base + TICKS)) <= set(got):
+                    if want <= set(got):
                         break
                 time.sleep(0.02)
             time.sleep(0.2)
@@ -78,11 +96,14 @@ def test_hostile_sequence_numbers_do_not_lose_real_ticks(tmp_path: Path, figure)
     assert code == 0, vision.tail()
     real = sorted(t for t in got if base <= t < base + TICKS)
     assert real == list(range(base, base + TICKS)), f"lost ticks {sorted(set(range(base, base + TICKS)) - set(real))}"
+    healed = sorted(t for t in got if t in heal)
+    assert healed == list(heal), f"after the burst, lost ticks {sorted(set(heal) - set(healed))}"
     report = parse_exit_reports(vision.log_path.read_text())[-1]
     pending_cap = report["pending_max"]
     assert pending_cap <= 64, report  # bounded, however many distinct ticks arrive
     figure(f"{TICKS} real ticks with {hostile} hostile frames between their halves: all "
-           f"{len(real)} paired and published; pending ticks never above {pending_cap}; "
+           f"{len(real)} paired and published, and all {len(heal)} after a burst that took over "
+           f"the newest paired tick; pending ticks never above {pending_cap}; "
            f"drops {report['drops']}")
 
 
