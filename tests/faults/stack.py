@@ -176,18 +176,24 @@ class FaultStack:
         return reps[-1]
 
 
-def read_log(path: Path, topics: tuple[str, ...] | None = None,
-             robot: str = "r0") -> dict[str, list[tuple[int, int, Any]]]:
+def read_log(path: Path, topics: tuple[str, ...] | None = None, robot: str = "r0",
+             skip_bad: bool = False) -> dict[str, list[tuple[int, int, Any]]]:
     """topic -> [(mcap sequence, log_time ns, decoded message)] in file order, for
-    ``robot``'s ``topics`` (default all)."""
+    ``robot``'s ``topics`` (default all). ``skip_bad``: leave out what does not decode
+    (a fuzzed log holds the hostile payloads too)."""
     out: dict[str, list[tuple[int, int, Any]]] = {}
     with path.open("rb") as f:
         for _schema, channel, msg in make_reader(f).iter_messages(log_time_order=False):
             parsed = messages.split_key(channel.topic)
             if parsed is None or parsed[0] != robot or (topics and parsed[1] not in topics):
                 continue
-            out.setdefault(parsed[1], []).append((msg.sequence, msg.log_time,
-                                                   messages.decode(parsed[1], msg.data)))
+            try:
+                decoded = messages.decode(parsed[1], msg.data)
+            except messages.MessageError:
+                if not skip_bad:
+                    raise
+                continue
+            out.setdefault(parsed[1], []).append((msg.sequence, msg.log_time, decoded))
     return out
 
 

@@ -112,14 +112,19 @@ def test_fuzz_every_subscriber(tmp_path: Path, figure) -> None:
 
     # No unsafe torque, ever: every wheel state in the log is finite and within the limit.
     limit = st.cfg["hal"]["drive"]["torque_limit_nm"]
-    log = read_log(st.record, ("wheels/state",))  # only the hal puts there
-    states = [m for _, _, m in log["wheels/state"]]
+    log = read_log(st.record, ("wheels/state", "wheels/command"), skip_bad=True)
+    states = [m for _, _, m in log["wheels/state"]]  # only the hal puts there
     assert [s.tick for s in states] == list(range(TICKS))
     torques = [t for s in states for t in (s.left.torque_nm, s.right.torque_nm)]
     assert all(math.isfinite(t) and abs(t) <= limit for t in torques)
     at_limit = sum(1 for t in torques if abs(t) == limit)
     # Hostile huge torques that won the race for a tick were clamped to the limit.
     assert (hal["drive"]["clamped"] > 0) == (at_limit > 0), (hal["drive"], at_limit)
+
+    # The stack healed: once the fuzz was over the explorer answered every tick again.
+    answered = {int(m.tick) for _, _, m in log["wheels/command"] if m.source == "explorer"}
+    tail = set(range(TICKS - 100, TICKS))
+    assert len(tail - answered) <= 2, sorted(tail - answered)  # (+2: a loaded machine)
 
     figure(f"{puts} hostile puts in {fuzz_s:.1f} s during a {TICKS}-tick run; all peers alive, "
            f"all ticks ran, {hal['ticks_without_command']} ticks without a command")
