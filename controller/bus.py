@@ -214,7 +214,7 @@ class Node:
         if self.drops:
             log.warning("%s dropped: %s", self.name, self.drop_summary())
         # One parseable line, so a supervisor or a test reads the counters from the log.
-        log.info("%s %s", EXIT_REPORT, json.dumps(self.exit_report(), sort_keys=True))
+        log.info("%s %s", EXIT_REPORT, json.dumps(self.exit_report(), sort_keys=True, default=str))
 
     def exit_report(self) -> dict[str, Any]:
         """node, robot, received (topic -> valid messages), drops ("topic:reason" ->
