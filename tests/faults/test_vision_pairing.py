@@ -45,7 +45,7 @@ def test_hostile_sequence_numbers_do_not_lose_real_ticks(tmp_path: Path, figure)
             assert not cam.wait_for_peers(["vision"], 30.0), vision.tail()
             pubs = {c: cam.publisher(f"camera/{c}/image") for c in messages.CAMERAS}
             deadline = time.monotonic() + 10
-            while not pubs["wide"].matched and time.monotonic() < deadline:
+            while not all(p.matched for p in pubs.values()) and time.monotonic() < deadline:
                 time.sleep(0.01)
             img = rng.integers(0, 256, size=(48, 64, 3), dtype=np.uint8)
             base = 1000
@@ -57,6 +57,10 @@ def test_hostile_sequence_numbers_do_not_lose_real_ticks(tmp_path: Path, figure)
             # (before any, it gives up the oldest arrivals, having nothing to go by)
             frame("wide", base - 1)
             frame("omni", base - 1)
+            deadline = time.monotonic() + 10
+            while base - 1 not in got and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert base - 1 in got, "the clean tick was not paired"
             hostile = 0
             for k in range(base, base + TICKS):
                 frame("wide", k)
