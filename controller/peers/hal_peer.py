@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import threading
 import time
 from typing import Any
@@ -32,6 +33,35 @@ class _Lockstep:
         self.cond = threading.Condition()
         self.tick = 0
         self.command: Any = None
+
+
+class WallClockGate:
+    """Which wheel commands a wall-clock hal (a real robot) applies, by their tick.
+
+    Commands are applied the moment they arrive, so without a check a frozen
+    controller's backlog (after SIGCONT it answers every queued vision message at
+    once), a replayed or a duplicated command would drive the wheels again on torques
+    decided long ago. A command is applied only if it answers a tick no older than
+    ``max_age_ticks`` (the drive's command timeout in ticks: older is what the
+    watchdog would already have stopped), not from the future, and newer than the
+    last one applied. Returns the drop reason, or None to apply.
+    """
+
+    def __init__(self, max_age_ticks: int) -> None:
+        self.max_age_ticks = max(1, int(max_age_ticks))
+        self.last_applied: int | None = None
+        self._lock = threading.Lock()
+
+    def admit(self, cmd_tick: int, current_tick: int) -> str | None:
+        with self._lock:
+            if cmd_tick > current_tick:
+                return "future"
+            if cmd_tick < current_tick - self.max_age_ticks:
+                return "stale"
+            if self.last_applied is not None and cmd_tick <= self.last_applied:
+                return "duplicate" if cmd_tick == self.last_applied else "stale"
+            self.last_applied = cmd_tick
+            return None
 
 
 def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
@@ -59,9 +89,15 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
                 except DriveError as exc:  # fault: refused, reported on wheels/state
                     node._drop("wheels/command", "drive_refused", str(exc))
 
+        gate = WallClockGate(math.ceil(drive.config.command_timeout_s / hw.period_s))
+
         def on_command(cmd: Any, seq: int, stamp_ns: int) -> None:
             if not hw.lockstep:
-                apply(cmd)
+                reason = gate.admit(int(cmd.tick), hw.tick)
+                if reason is None:
+                    apply(cmd)
+                else:
+                    node._drop("wheels/command", reason, f"tick {cmd.tick} at tick {hw.tick}")
                 return
             with slot.cond:
                 if cmd.tick == slot.tick and slot.command is None:
@@ -139,6 +175,7 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
         period_ns = round(hw.period_s * 1e9)
         timeout = float(hal_cfg["lockstep_timeout_s"])
         waits_timed_out = 0
+        applied = 0
         t0 = time.monotonic()
         while not node.stop.is_set() and (ticks is None or hw.tick < ticks):
             if place_requests:
@@ -166,12 +203,15 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
                     cmd = slot.command
                 if cmd is not None:
                     apply(cmd)
+                    applied += 1
                 else:
                     waits_timed_out += 1
                     drive.expire_command()  # no command this tick: the timeout action runs
             hw.advance()
         elapsed = time.monotonic() - t0
         drive.stop()
+        node.report.update(ticks=hw.tick, ticks_without_command=waits_timed_out,
+                           commands_applied=applied, wall_s=round(elapsed, 3), drive=drive.stats)
         log.info("hal: %d ticks in %.1f s (%.1f ticks/s); %d ticks without a command; drops %s",
                  hw.tick, elapsed, hw.tick / max(elapsed, 1e-9), waits_timed_out, node.drop_summary())
     return 0
