@@ -1,0 +1,17 @@
+"""Errors of the learning package (all under :mod:`hal.errors`' tree)."""
+
+from __future__ import annotations
+
+from hal.errors import ConfigError, StrataError
+
+
+class LearningConfigError(ConfigError):
+    """A learning setting is unknown, of the wrong type or out of range."""
+
+
+class HierarchyFileError(ConfigError):
+    """A saved hierarchy file is missing, truncated, foreign or inconsistent."""
+
+
+class LearningError(StrataError, ValueError):
+    """Learning was asked something it cannot do (bad shapes, empty layer, ...)."""

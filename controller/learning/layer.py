@@ -1,0 +1,293 @@
+"""A layer of learning modules as one array: Q[module, state, action] (paper 2.1, 2.2.1).
+
+Every module of a layer shares the layer's representative states and actions and
+differs only in its goal state. Reward 1 on the step that reaches the goal, and that
+step is terminal for the module; the discount is ``gamma ** dt`` (dt in seconds, or 1
+per step). We take the reward at the end of the step (target ``gamma**dt * (r + V)``), so
+that the goal state activation is ``g ~ gamma ** (time to goal)`` and exactly
+``gamma ** d`` in a world of unit steps at distance d.
+
+Two learners, both for all modules at once:
+- online: transition by transition, eq. (4) of the paper or the per-entry "averager"
+  form ``Q_ij += alpha w_i w_j (target - Q_ij)``;
+- fitted: over stored transitions, ``Q_ij`` = the contribution-weighted mean of the
+  targets of the transitions touching it, repeated until it settles (a fitted value
+  iteration with an averager, which is a max-norm contraction and converges).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.learning.config import LayerConfig
+from controller.learning.contrib import State
+from controller.learning.errors import LearningError
+from controller.learning.transitions import Transitions
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class FitReport:
+    """What a fitted solution did: sweeps run, last largest change, whether it settled."""
+
+    iterations: int
+    max_change: float
+    converged: bool
+    n_transitions: int
+
+
+def max_q_rows(Q: np.ndarray, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Eq. (3) for one module's Q (S, A) at N states given as (N, K) indices and weights.
+
+    a* = sum_k w_k e(argmax_j Q[idx_k, j]) (eq. 2), and max Q = sum_i sum_j w_i a*_j Q_ij
+    = sum_k w_k (sum_i w_i Q[idx_i, :])[argmax_j Q[idx_k, j]].
+    """
+    pi = Q.argmax(axis=1)[idx]  # (N, K): greedy representative action at each node
+    qrow = np.einsum("nk,nka->na", w, Q[idx])  # (N, A): eq. (1) for every action
+    return (w * np.take_along_axis(qrow, pi, axis=1)).sum(axis=1)
+
+
+class Layer:
+    """The modules of one layer: ``Q`` (M, S, A), ``goals`` (M,), stable ``ids`` (M,).
+
+    ``n_updates[m]`` counts the transitions module m has learned from (a module is
+    judged by self-distribution only once it reaches ``cfg.min_updates``).
+    """
+
+    def __init__(self, n_states: int, n_actions: int, cfg: LayerConfig | None = None, level: int = 0) -> None:
+        if n_states < 1 or n_actions < 1:
+            raise LearningError(f"a layer needs states and actions, got {n_states} x {n_actions}")
+        self.n_states = int(n_states)
+        self.n_actions = int(n_actions)
+        self.cfg = cfg or LayerConfig()
+        self.level = int(level)
+        self.Q = np.zeros((0, self.n_states, self.n_actions))
+        self.goals = np.zeros(0, dtype=np.int64)
+        self.ids = np.zeros(0, dtype=np.int64)
+        self.n_updates = np.zeros(0, dtype=np.int64)
+        self.next_id = 0
+
+    # ---- modules -------------------------------------------------------------------
+    @property
+    def n_modules(self) -> int:
+        return int(self.goals.shape[0])
+
+    def add_module(self, goal: int) -> int:
+        """A new module (Q = 0) with its goal at representative state ``goal``; returns its id."""
+        self._check_state(goal)
+        if self.n_modules >= self.cfg.max_modules:
+            raise LearningError(f"layer {self.level} already holds max_modules={self.cfg.max_modules}")
+        self.Q = np.concatenate([self.Q, np.zeros((1, self.n_states, self.n_actions))])
+        self.goals = np.append(self.goals, int(goal))
+        mid = self.next_id
+        self.ids = np.append(self.ids, mid)
+        self.n_updates = np.append(self.n_updates, 0)
+        self.next_id += 1
+        return mid
+
+    def delete_module(self, m: int) -> None:
+        self.Q = np.delete(self.Q, m, axis=0)
+        self.goals = np.delete(self.goals, m)
+        self.ids = np.delete(self.ids, m)
+        self.n_updates = np.delete(self.n_updates, m)
+
+    def move_module(self, m: int, goal: int) -> None:
+        """Move module m's goal; its Q no longer holds (it is reset and must be retrained)."""
+        self._check_state(goal)
+        self.goals[m] = int(goal)
+        self.Q[m] = 0.0
+        self.n_updates[m] = 0
+
+    def index_of(self, module_id: int) -> int:
+        hit = np.flatnonzero(self.ids == module_id)
+        if hit.size == 0:
+            raise LearningError(f"layer {self.level} has no module with id {module_id}")
+        return int(hit[0])
+
+    def _check_state(self, i: int) -> None:
+        if not (0 <= int(i) < self.n_states):
+            raise LearningError(f"state {i} out of range [0, {self.n_states}) in layer {self.level}")
+
+    def discount(self, dt: np.ndarray | float) -> np.ndarray:
+        """gamma ** dt (per second) or gamma (per step)."""
+        dt = np.asarray(dt, dtype=float)
+        if self.cfg.discount_per == "step":
+            return np.full(dt.shape, self.cfg.gamma)
+        return self.cfg.gamma ** dt
+
+    # ---- eqs. (1)-(3) ---------------------------------------------------------------
+    def q_value(self, s: State, a_idx: np.ndarray, a_w: np.ndarray) -> np.ndarray:
+        """Eq. (1) for every module: (M,)."""
+        sub = self.Q[:, s.idx[:, None], np.asarray(a_idx)[None, :]]
+        return np.einsum("mij,i,j->m", sub, s.w, np.asarray(a_w, dtype=float))
+
+    def greedy(self, s: State, allowed: np.ndarray | None = None) -> np.ndarray:
+        """Eq. (2) for every module: a* as dense (M, A) contribution vectors.
+
+        ``allowed`` (A,) bool restricts the argmax to those representative actions.
+        """
+        Qg = self.Q[:, s.idx, :]
+        if allowed is not None:
+            Qg = np.where(np.asarray(allowed, dtype=bool)[None, None, :], Qg, -np.inf)
+        pi = Qg.argmax(axis=2)  # (M, K)
+        out = np.zeros((self.n_modules, self.n_actions))
+        rows = np.repeat(np.arange(self.n_modules), len(s.idx))
+        np.add.at(out, (rows, pi.ravel()), np.tile(s.w, self.n_modules))
+        return out
+
+    def max_q(self, s: State) -> np.ndarray:
+        """Eq. (3) for every module: (M,)."""
+        Qg = self.Q[:, s.idx, :]  # (M, K, A)
+        qrow = np.einsum("k,mka->ma", s.w, Qg)
+        pi = Qg.argmax(axis=2)
+        return (s.w[None, :] * np.take_along_axis(qrow, pi, axis=1)).sum(axis=1)
+
+    def activations(self, s: State) -> np.ndarray:
+        """Goal state activation g = clip(max Q, 0, 1), and 1 at the module's goal: (M,)."""
+        g = np.clip(self.max_q(s), 0.0, 1.0)
+        if s.at:
+            g[np.isin(self.goals, np.asarray(s.at))] = 1.0
+        return g
+
+    def rep_activations(self) -> np.ndarray:
+        """g of every module at every representative state (one-hot states): (M, S)."""
+        G = np.clip(self.Q.max(axis=2), 0.0, 1.0)
+        G[np.arange(self.n_modules), self.goals] = 1.0
+        return G
+
+    # ---- learning -------------------------------------------------------------------
+    def _targets(self, Qm: np.ndarray, goals: np.ndarray, tr: Transitions) -> np.ndarray:
+        """(m, N) targets gamma**dt * (r + (1 - done) V(s')) for modules with Q ``Qm``."""
+        done = tr.reached(goals).T  # (m, N)
+        disc = self.discount(tr.dt)
+        V = np.empty((Qm.shape[0], len(tr)))
+        for k in range(Qm.shape[0]):
+            V[k] = max_q_rows(Qm[k], tr.s2_idx, tr.s2_w)
+        T = disc[None, :] * np.where(done, 1.0, V)
+        if self.cfg.value_floor > 0:
+            T[self.cfg.value_floor > T] = 0.0
+        return T
+
+    def update_online(self, tr: Transitions) -> None:
+        """Learn from transitions in order, all modules at once (eq. (4) or the averager).
+
+        With ``online_batch`` = 1 each transition sees the Q left by the one before (the
+        paper's online rule). With B > 1 the targets of B transitions come from the Q
+        before them and their updates are summed (the averager's step per entry is
+        capped at 1 so it never overshoots its targets' mean).
+        """
+        if self.n_modules == 0 or len(tr) == 0:
+            return
+        tr.check(self.n_states, self.n_actions)
+        B = self.cfg.online_batch
+        if B == 1:
+            for n in range(len(tr)):
+                self._online_one(tr, n)
+        else:
+            for start in range(0, len(tr), B):
+                self._online_batch(tr.subset(slice(start, start + B)))
+        self.n_updates += len(tr)
+
+    def _online_one(self, tr: Transitions, n: int) -> None:
+        Q, alpha = self.Q, self.cfg.alpha
+        sm, am = tr.s_w[n] > 0, tr.a_w[n] > 0
+        si, sw, ai, aw = tr.s_idx[n][sm], tr.s_w[n][sm], tr.a_idx[n][am], tr.a_w[n][am]
+        s2m = tr.s2_w[n] > 0
+        s2i, s2w = tr.s2_idx[n][s2m], tr.s2_w[n][s2m]
+        Qg = Q[:, s2i, :]
+        qrow = np.einsum("k,mka->ma", s2w, Qg)
+        v = (s2w[None, :] * np.take_along_axis(qrow, Qg.argmax(axis=2), axis=1)).sum(axis=1)
+        done = np.isin(self.goals, tr.s2_at[n])
+        t = self.discount(tr.dt[n]) * np.where(done, 1.0, v)
+        if self.cfg.value_floor > 0:
+            t[t < self.cfg.value_floor] = 0.0
+        c = np.outer(sw, aw)
+        ix = (slice(None), si[:, None], ai[None, :])
+        sub = Q[ix]
+        if self.cfg.online_form == "eq4":
+            qsa = (sub * c).sum(axis=(1, 2))
+            Q[ix] = sub + alpha * c * (t - qsa)[:, None, None]
+        else:
+            Q[ix] = sub + alpha * c * (t[:, None, None] - sub)
+
+    def _online_batch(self, tr: Transitions) -> None:
+        M, SA = self.n_modules, self.n_states * self.n_actions
+        T = self._targets(self.Q, self.goals, tr)  # (M, N)
+        f, c, nrep = _pairs(tr, self.n_actions)
+        Qf = self.Q.reshape(M, SA)
+        if self.cfg.online_form == "eq4":
+            qsa = np.stack([(c * Qf[m, f]) for m in range(M)])  # (M, E)
+            qs = np.zeros((M, len(tr)))
+            for m in range(M):
+                qs[m] = np.bincount(nrep, qsa[m], minlength=len(tr))
+            delta = T - qs
+            for m in range(M):
+                Qf[m] += self.cfg.alpha * np.bincount(f, c * delta[m, nrep], minlength=SA)
+        else:
+            D = np.bincount(f, c, minlength=SA)
+            hit = D > 0
+            step = np.minimum(self.cfg.alpha * D[hit], 1.0)
+            for m in range(M):
+                mean = np.bincount(f, c * T[m, nrep], minlength=SA)[hit] / D[hit]
+                Qf[m, hit] += step * (mean - Qf[m, hit])
+
+    def fit(self, tr: Transitions, modules: np.ndarray | list[int] | None = None, *,
+            warm: bool = False) -> FitReport:
+        """Fitted solution over stored transitions for ``modules`` (default all), in place.
+
+        Starts from Q = 0 (or the current Q with ``warm``); entries no transition touches
+        stay 0 ("not experienced"). Stops when no entry moves more than ``fitted_tol``.
+        """
+        mods = np.arange(self.n_modules) if modules is None else np.asarray(modules, dtype=np.int64)
+        if mods.size == 0 or len(tr) == 0:
+            return FitReport(0, 0.0, True, len(tr))
+        tr.check(self.n_states, self.n_actions)
+        SA = self.n_states * self.n_actions
+        f, c, nrep = _pairs(tr, self.n_actions)
+        D = np.bincount(f, c, minlength=SA)
+        hit = D > 0
+        Qm = self.Q[mods].copy() if warm else np.zeros((mods.size, self.n_states, self.n_actions))
+        goals = self.goals[mods]
+        change, it, converged = np.inf, 0, False
+        for it in range(1, self.cfg.fitted_max_iter + 1):  # noqa: B007 - reported below
+            T = self._targets(Qm, goals, tr)
+            new = np.zeros((mods.size, SA))
+            for k in range(mods.size):
+                new[k] = np.bincount(f, c * T[k, nrep], minlength=SA)
+            new[:, hit] /= D[hit]
+            change = float(np.abs(new - Qm.reshape(mods.size, SA)).max())
+            Qm = new.reshape(mods.size, self.n_states, self.n_actions)
+            if change < self.cfg.fitted_tol:
+                converged = True
+                break
+        if not converged:
+            log.warning("layer %d fit: %d sweeps, last change %.2g > tol %.2g", self.level, it,
+                        change, self.cfg.fitted_tol)
+        self.Q[mods] = Qm
+        self.n_updates[mods] = len(tr)
+        return FitReport(it, change, converged, len(tr))
+
+    def learn(self, tr: Transitions, modules: np.ndarray | list[int] | None = None) -> FitReport | None:
+        """The configured learner: ``fitted`` (over ``tr``) or ``online`` (in order)."""
+        if self.cfg.learner == "fitted":
+            return self.fit(tr, modules)
+        self.update_online(tr)
+        return None
+
+    def nbytes_per_module(self) -> int:
+        """Bytes one module holds (its Q slice, goal, id, update count)."""
+        return self.n_states * self.n_actions * self.Q.itemsize + 3 * 8
+
+
+def _pairs(tr: Transitions, n_actions: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The non-zero (state, action) entries of every transition: flat index, weight, transition."""
+    N = len(tr)
+    f = (tr.s_idx[:, :, None] * n_actions + tr.a_idx[:, None, :]).reshape(N, -1)
+    c = (tr.s_w[:, :, None] * tr.a_w[:, None, :]).reshape(N, -1)
+    nrep = np.broadcast_to(np.arange(N)[:, None], f.shape)
+    keep = c > 0
+    return f[keep], c[keep], nrep[keep]
