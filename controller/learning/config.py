@@ -18,6 +18,7 @@ LEARNERS = ("fitted", "online")
 ONLINE_FORMS = ("averager", "eq4")
 DISCOUNT_UNITS = ("second", "step")
 CUTS = ("smdp", "frame")
+V_FORMS = ("eq3", "node_max")
 
 
 @dataclass
@@ -34,6 +35,9 @@ class LayerConfig:
     learner: str = "fitted"  # fitted iteration over stored transitions (measured best)
     online_form: str = "averager"  # "eq4": the paper's eq. (4); "averager": per-entry form
     alpha: float = 0.1  # online step size
+    # V(s') in the learning target: "eq3" (the paper's max Q) or "node_max"
+    # (sum_i w_i max_j Q_ij: the same for a one-hot s', and a contraction)
+    v_form: str = "eq3"
     online_batch: int = 1  # >1: targets of a mini-batch from the Q before it (throughput)
     fitted_max_iter: int = 200
     fitted_tol: float = 1e-4  # stop when no Q entry moves more than this in one sweep
@@ -52,6 +56,7 @@ class LayerConfig:
         _choice(where, "discount_per", self.discount_per, DISCOUNT_UNITS)
         _choice(where, "learner", self.learner, LEARNERS)
         _choice(where, "online_form", self.online_form, ONLINE_FORMS)
+        _choice(where, "v_form", self.v_form, V_FORMS)
         _in(where, "alpha", self.alpha, 0.0, 1.0, lo_open=True)
         _pos_int(where, "online_batch", self.online_batch)
         _pos_int(where, "fitted_max_iter", self.fitted_max_iter)

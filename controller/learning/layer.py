@@ -40,12 +40,16 @@ class FitReport:
     n_transitions: int
 
 
-def max_q_rows(Q: np.ndarray, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
+def max_q_rows(Q: np.ndarray, idx: np.ndarray, w: np.ndarray, v_form: str = "eq3") -> np.ndarray:
     """Eq. (3) for one module's Q (S, A) at N states given as (N, K) indices and weights.
 
     a* = sum_k w_k e(argmax_j Q[idx_k, j]) (eq. 2), and max Q = sum_i sum_j w_i a*_j Q_ij
-    = sum_k w_k (sum_i w_i Q[idx_i, :])[argmax_j Q[idx_k, j]].
+    = sum_k w_k (sum_i w_i Q[idx_i, :])[argmax_j Q[idx_k, j]]. ``v_form="node_max"``
+    gives sum_i w_i max_j Q_ij instead (equal for a one-hot state; a contraction, so
+    the fitted iteration always settles).
     """
+    if v_form == "node_max":
+        return (w * Q.max(axis=1)[idx]).sum(axis=1)
     pi = Q.argmax(axis=1)[idx]  # (N, K): greedy representative action at each node
     qrow = np.einsum("nk,nka->na", w, Q[idx])  # (N, A): eq. (1) for every action
     return (w * np.take_along_axis(qrow, pi, axis=1)).sum(axis=1)
@@ -166,7 +170,7 @@ class Layer:
         disc = self.discount(tr.dt)
         V = np.empty((Qm.shape[0], len(tr)))
         for k in range(Qm.shape[0]):
-            V[k] = max_q_rows(Qm[k], tr.s2_idx, tr.s2_w)
+            V[k] = max_q_rows(Qm[k], tr.s2_idx, tr.s2_w, self.cfg.v_form)
         T = disc[None, :] * np.where(done, 1.0, V)
         if self.cfg.value_floor > 0:
             T[self.cfg.value_floor > T] = 0.0
@@ -199,8 +203,11 @@ class Layer:
         s2m = tr.s2_w[n] > 0
         s2i, s2w = tr.s2_idx[n][s2m], tr.s2_w[n][s2m]
         Qg = Q[:, s2i, :]
-        qrow = np.einsum("k,mka->ma", s2w, Qg)
-        v = (s2w[None, :] * np.take_along_axis(qrow, Qg.argmax(axis=2), axis=1)).sum(axis=1)
+        if self.cfg.v_form == "node_max":
+            v = Qg.max(axis=2) @ s2w
+        else:
+            qrow = np.einsum("k,mka->ma", s2w, Qg)
+            v = (s2w[None, :] * np.take_along_axis(qrow, Qg.argmax(axis=2), axis=1)).sum(axis=1)
         done = np.isin(self.goals, tr.s2_at[n])
         t = self.discount(tr.dt[n]) * np.where(done, 1.0, v)
         if self.cfg.value_floor > 0:
@@ -215,25 +222,33 @@ class Layer:
             Q[ix] = sub + alpha * c * (t[:, None, None] - sub)
 
     def _online_batch(self, tr: Transitions) -> None:
-        M, SA = self.n_modules, self.n_states * self.n_actions
-        T = self._targets(self.Q, self.goals, tr)  # (M, N)
-        f, c, nrep = _pairs(tr, self.n_actions)
-        Qf = self.Q.reshape(M, SA)
-        if self.cfg.online_form == "eq4":
-            qsa = np.stack([(c * Qf[m, f]) for m in range(M)])  # (M, E)
-            qs = np.zeros((M, len(tr)))
-            for m in range(M):
-                qs[m] = np.bincount(nrep, qsa[m], minlength=len(tr))
-            delta = T - qs
-            for m in range(M):
-                Qf[m] += self.cfg.alpha * np.bincount(f, c * delta[m, nrep], minlength=SA)
+        M, S, A = self.Q.shape
+        N = len(tr)
+        Qf = self.Q.reshape(M, S * A)
+        # targets of the whole batch from the Q before it, all modules at once
+        if self.cfg.v_form == "node_max":
+            V = (tr.s2_w[None] * self.Q.max(axis=2)[:, tr.s2_idx]).sum(axis=2)
         else:
-            D = np.bincount(f, c, minlength=SA)
+            pi = self.Q.argmax(axis=2)[:, tr.s2_idx]  # (M, N, K): greedy action at each node of s'
+            qrow = np.einsum("nk,mnka->mna", tr.s2_w, self.Q[:, tr.s2_idx, :], optimize=True)
+            V = (tr.s2_w[None] * np.take_along_axis(qrow, pi, axis=2)).sum(axis=2)  # (M, N)
+        T = self.discount(tr.dt)[None, :] * np.where(tr.reached(self.goals).T, 1.0, V)
+        if self.cfg.value_floor > 0:
+            T[self.cfg.value_floor > T] = 0.0
+        # P[entry, n]: transition n's contribution to (state, action) entry; the entries of
+        # one transition are distinct, so plain assignment fills it
+        f, c, nrep = _pairs(tr, A)
+        P = np.zeros((S * A, N))
+        P[f, nrep] = c
+        if self.cfg.online_form == "eq4":
+            qs = Qf @ P  # (M, N): eq. (1) at every transition
+            Qf += self.cfg.alpha * ((T - qs) @ P.T)
+        else:
+            D = P.sum(axis=1)
             hit = D > 0
+            mean = (T @ P.T)[:, hit] / D[hit]
             step = np.minimum(self.cfg.alpha * D[hit], 1.0)
-            for m in range(M):
-                mean = np.bincount(f, c * T[m, nrep], minlength=SA)[hit] / D[hit]
-                Qf[m, hit] += step * (mean - Qf[m, hit])
+            Qf[:, hit] += step * (mean - Qf[:, hit])
 
     def fit(self, tr: Transitions, modules: np.ndarray | list[int] | None = None, *,
             warm: bool = False) -> FitReport:

@@ -1,0 +1,113 @@
+"""A layer's learners against known answers in grid worlds with unit steps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from controller.learning import LayerConfig, LearningError, Transitions
+from controller.learning.gridworld import GridWorld
+from controller.learning.layer import Layer
+
+GAMMA = 0.8
+
+
+def known(world: GridWorld, goal: int) -> np.ndarray:
+    return np.array([GAMMA ** world.distance(i, goal) for i in range(world.n_states)])
+
+
+def layer(world: GridWorld, goals: list[int], **kw) -> Layer:
+    L = Layer(world.n_states, 9, LayerConfig(gamma=GAMMA, **kw))
+    for g in goals:
+        L.add_module(g)
+    return L
+
+
+@pytest.mark.parametrize("shape", [(9, 1), (6, 5)])
+def test_fitted_g_is_gamma_to_the_distance_from_random_transitions(shape: tuple[int, int]) -> None:
+    world = GridWorld(*shape)
+    tr = world.random_transitions(6000, seed=3)  # random actions, one cell per step
+    goals = [0, world.n_states // 2, world.n_states - 1]
+    L = layer(world, goals, learner="fitted", fitted_tol=1e-10)
+    rep = L.fit(tr)
+    assert rep.converged
+    G = L.rep_activations()
+    for m, g in enumerate(goals):
+        np.testing.assert_allclose(G[m], known(world, g), atol=1e-9)
+
+
+@pytest.mark.parametrize("form", ["averager", "eq4"])
+def test_online_g_approaches_gamma_to_the_distance(form: str) -> None:
+    world = GridWorld(7, 1)
+    tr = world.random_transitions(2000, seed=4)
+    L = layer(world, [3], learner="online", online_form=form, alpha=0.1)
+    for _ in range(10):
+        L.update_online(tr)
+    # one-hot states: eq. (4) and the averager coincide; 0.02 is the step-size noise at alpha 0.1
+    np.testing.assert_allclose(L.rep_activations()[0], known(world, 3), atol=0.02)
+    assert L.n_updates[0] == 10 * len(tr)
+
+
+def test_online_update_matches_eq4_written_out() -> None:
+    rng = np.random.default_rng(5)
+    L = layer(GridWorld(9, 9), [10, 40], learner="online", online_form="eq4", alpha=0.3)
+    L.Q[:] = rng.uniform(0, 0.6, size=L.Q.shape)
+    from controller.learning.contrib import State
+
+    s = State(np.array([1, 2, 10, 11]), np.array([0.1, 0.2, 0.3, 0.4]), (11,))
+    s2 = State(np.array([20, 21]), np.array([0.25, 0.75]), (21,))
+    a = (np.array([4, 5]), np.array([0.6, 0.4]))
+    tr = Transitions.from_list([(s, a, s2, 0.5)])
+    before = L.Q.copy()
+    L.update_online(tr)
+    ws, wa = s.dense(81), np.zeros(9)
+    wa[a[0]] = a[1]
+    for m in range(2):
+        q = ws @ before[m] @ wa
+        ws2 = s2.dense(81)  # eq. (3) at s' with the Q before the update
+        astar = np.zeros(9)
+        for i in range(81):
+            astar[int(np.argmax(before[m, i]))] += ws2[i]
+        vmax = ws2 @ before[m] @ astar
+        target = GAMMA ** 0.5 * vmax
+        expected = before[m] + 0.3 * np.outer(ws, wa) * (target - q)
+        np.testing.assert_allclose(L.Q[m], expected, atol=1e-12)
+
+
+def test_mini_batches_of_one_equal_the_sequential_rule_and_batches_stay_bounded() -> None:
+    world = GridWorld(6, 6, speed=0.3)
+    tr = world.random_transitions(2000, seed=6, hold=(1, 5), mode="frame")
+    for form in ("averager", "eq4"):
+        a = layer(world, [0, 20], learner="online", online_form=form, online_batch=1)
+        b = layer(world, [0, 20], learner="online", online_form=form, online_batch=256)
+        a.update_online(tr)
+        b.update_online(tr)
+        assert np.isfinite(b.Q).all()
+        if form == "averager":  # the capped averager never leaves the targets' range
+            assert b.Q.min() >= 0.0 and b.Q.max() <= 1.0
+        assert np.abs(a.Q - b.Q).max() < 0.5
+
+
+def test_fit_of_some_modules_leaves_the_others_alone_and_floor_limits_the_horizon() -> None:
+    world = GridWorld(20, 1)
+    tr = world.random_transitions(5000, seed=7)
+    L = layer(world, [0, 19], learner="fitted", value_floor=0.1)
+    L.fit(tr, [1])
+    assert (L.Q[0] == 0).all()
+    G = L.rep_activations()[1]
+    d = np.array([world.distance(i, 19) for i in range(20)])
+    # beyond the horizon (gamma^d < floor) the module has learned nothing
+    assert (G[GAMMA ** d < 0.1] == 0).all()
+    np.testing.assert_allclose(G[GAMMA ** d >= 0.1], (GAMMA ** d)[GAMMA ** d >= 0.1], atol=1e-9)
+
+
+def test_bad_transitions_and_states_are_refused() -> None:
+    L = Layer(10, 9)
+    with pytest.raises(LearningError):
+        L.add_module(10)
+    L.add_module(1)
+    world = GridWorld(12, 1)
+    with pytest.raises(LearningError, match="out of range"):
+        L.fit(world.random_transitions(50, seed=0))
+    with pytest.raises(LearningError):
+        Layer(0, 9)
