@@ -138,6 +138,11 @@ class Layer:
         if allowed is not None:
             Qg = np.where(np.asarray(allowed, dtype=bool)[None, None, :], Qg, -np.inf)
         pi = Qg.argmax(axis=2)  # (M, K)
+        # A node whose Q row is flat (nothing learned there) has no preferred action: take
+        # the middle one (zero torque at the bottom) rather than whichever comes first.
+        flat = Qg.max(axis=2) == np.where(np.isfinite(Qg), Qg, np.inf).min(axis=2)
+        if flat.any() and (allowed is None or allowed[self.n_actions // 2]):
+            pi[flat] = self.n_actions // 2
         out = np.zeros((self.n_modules, self.n_actions))
         rows = np.repeat(np.arange(self.n_modules), len(s.idx))
         np.add.at(out, (rows, pi.ravel()), np.tile(s.w, self.n_modules))
