@@ -36,8 +36,9 @@ class LayerConfig:
     online_form: str = "averager"  # "eq4": the paper's eq. (4); "averager": per-entry form
     alpha: float = 0.1  # online step size
     # V(s') in the learning target: "eq3" (the paper's max Q) or "node_max"
-    # (sum_i w_i max_j Q_ij: the same for a one-hot s', and a contraction)
-    v_form: str = "eq3"
+    # (sum_i w_i max_j Q_ij: the same for a one-hot s', and a contraction, so the fitted
+    # iteration always settles; as good in the measurements and several times faster)
+    v_form: str = "node_max"
     online_batch: int = 1  # >1: targets of a mini-batch from the Q before it (throughput)
     fitted_max_iter: int = 200
     fitted_tol: float = 1e-4  # stop when no Q entry moves more than this in one sweep
@@ -109,7 +110,9 @@ class BottomConfig:
 class UpperConfig:
     """How upper-layer states are formed and how exploration steps end (ALGORITHM.md 5)."""
 
-    top_k: int = 4  # keep this many strongest lower activations, then renormalise
+    # keep this many strongest lower activations, then renormalise; 1 (the most active
+    # lower module) measured best: blended states made the upper greedy policy oscillate
+    top_k: int = 1
     activation_floor: float = 1e-3  # lower activations below this are dropped
     stall_s: float = 3.0  # a step ends when the activation has not risen for this long, s
     step_max_s: float = 30.0  # ... or after this long, s

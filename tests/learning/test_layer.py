@@ -50,7 +50,7 @@ def test_online_g_approaches_gamma_to_the_distance(form: str) -> None:
 
 def test_online_update_matches_eq4_written_out() -> None:
     rng = np.random.default_rng(5)
-    L = layer(GridWorld(9, 9), [10, 40], learner="online", online_form="eq4", alpha=0.3)
+    L = layer(GridWorld(9, 9), [10, 40], learner="online", online_form="eq4", alpha=0.3, v_form="eq3")
     L.Q[:] = rng.uniform(0, 0.6, size=L.Q.shape)
     from controller.learning.contrib import State
 
