@@ -110,7 +110,8 @@ def main() -> None:
     goals = rng.choice(162, size=n_mod, replace=False)
 
     def layer(form: str, batch: int) -> Layer:
-        L = Layer(162, 9, LayerConfig(learner="online", online_form=form, online_batch=batch, alpha=0.1))
+        L = Layer(162, 9, LayerConfig(learner="online", online_form=form, online_batch=batch, alpha=0.1,
+                                      v_form="eq3"))
         for g in goals:
             L.add_module(int(g))
         L.Q[:] = rng.uniform(0, 0.5, size=L.Q.shape)  # a learned-looking Q: argmax not trivial
@@ -143,9 +144,10 @@ def main() -> None:
     t_online = len(frame_tr) / results[("averager", 256)]
     print(f"two hours of experience ({len(frame_tr)} per-frame transitions) online, batch 256: {t_online:.1f} s")
     for name, data in (("SMDP", smdp_tr), ("per-frame", frame_tr)):
-        if args.quick and name == "per-frame":
-            data = data.subset(slice(0, 20_000))
-        L = Layer(162, 9, LayerConfig(learner="fitted", fitted_tol=1e-4, fitted_max_iter=200))
+        # per-frame steps discount by only 0.7**(1/30) = 0.988, so values creep one frame
+        # per sweep and settling takes hundreds of sweeps: time 20 of them there
+        sweeps = 200 if name == "SMDP" else 20
+        L = Layer(162, 9, LayerConfig(learner="fitted", fitted_tol=1e-4, fitted_max_iter=sweeps))
         for g in goals:
             L.add_module(int(g))
         t0 = time.perf_counter()
