@@ -8,8 +8,9 @@ per-frame transitions and as SMDP transitions cut from them. One core; no thread
 
     python bench/learner_throughput.py [--quick]
 
-The last line printed is ``transitions_per_s=N ratio_vs_loop=R`` (N: the mini-batched
-averager, the fastest online form; R: the one-at-a-time numpy update over the Python loop).
+The last line printed is ``transitions_per_s=N ratio_vs_loop=R`` (N: the averager in
+mini-batches of 256, the fastest online form; R: N over the Python loop's rate; the
+one-at-a-time ratio is printed above it).
 """
 
 from __future__ import annotations
@@ -155,7 +156,8 @@ def main() -> None:
         secs = time.perf_counter() - t0
         print(f"fitted, {name}: {len(data)} transitions x {n_mod} modules: {secs:.1f} s, "
               f"{rep.iterations} sweeps ({secs / max(rep.iterations, 1):.2f} s each), converged={rep.converged}")
-    print(f"transitions_per_s={results[('averager', 256)]:.0f} ratio_vs_loop={ratio:.0f}")
+    best = results[("averager", 256)]
+    print(f"transitions_per_s={best:.0f} ratio_vs_loop={best / r_loop:.0f}")
 
 
 if __name__ == "__main__":

@@ -53,6 +53,14 @@ class State:
         return State(np.array([int(i)], dtype=np.int64), np.array([1.0]), (int(i),))
 
 
+def member(a: np.ndarray, b: Iterable[int] | np.ndarray) -> np.ndarray:
+    """Bool mask of the entries of ``a`` found in ``b`` (np.isin, but fast for short arrays)."""
+    b = np.asarray(b if isinstance(b, np.ndarray) else list(b), dtype=np.int64)
+    if b.size == 0:
+        return np.zeros(np.shape(a), dtype=bool)
+    return (np.asarray(a)[:, None] == b[None, :]).any(axis=1)
+
+
 def grid_weights_1d(x: float, n: int) -> tuple[int, float]:
     """Left node index and the weight of the right node for ``x`` in [0, 1] over n nodes."""
     pos = min(max(float(x), 0.0), 1.0) * (n - 1)

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from controller.learning.contrib import State
+from controller.learning.contrib import State, member
 from controller.learning.layer import Layer
 
 log = logging.getLogger(__name__)
@@ -66,7 +66,7 @@ def distribute(layer: Layer, s: State, step: int = -1, G: np.ndarray | None = No
     nb = np.unique(s.idx[keep])
     # (3): module_query has its goal in S_neighbor; with several, the one whose goal weighs most
     w_at = {int(i): float(s.w[s.idx == i].sum()) for i in nb}
-    in_nb = np.flatnonzero(np.isin(layer.goals, nb))
+    in_nb = np.flatnonzero(member(layer.goals, nb))
     query = -1
     if in_nb.size:
         query = int(max(in_nb, key=lambda m: (w_at[int(layer.goals[m])], -m)))

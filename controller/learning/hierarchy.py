@@ -19,7 +19,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from controller.learning.config import LearningConfig
-from controller.learning.contrib import N_ACTIONS, State, pattern_state, torques_from_weights
+from controller.learning.contrib import (
+    N_ACTIONS,
+    State,
+    member,
+    pattern_state,
+    torques_from_weights,
+)
 from controller.learning.distribution import ModuleEvent, distribute
 from controller.learning.errors import LearningError
 from controller.learning.layer import Layer
@@ -80,7 +86,7 @@ class Hierarchy:
         """Layer ``level``'s state from layer ``level-1``'s state."""
         lower = self.layers[level - 1]
         g = lower.activations(below)
-        at = np.flatnonzero(np.isin(lower.goals, np.asarray(below.at, dtype=np.int64))) if below.at else []
+        at = np.flatnonzero(member(lower.goals, below.at)) if below.at else []
         return pattern_state(g, at, self.cfg.upper.top_k, self.cfg.upper.activation_floor)
 
     def act(self, level: int, m: int, bottom: State | None) -> tuple[np.ndarray, list[tuple[int, int]]]:
@@ -117,7 +123,7 @@ class Hierarchy:
         if below is None:
             return np.ones(lower.n_modules, dtype=bool)
         g = lower.activations(below)
-        free = (~np.isin(lower.goals, np.asarray(below.at, dtype=np.int64)) if exclude_at_goal
+        free = (~member(lower.goals, below.at) if exclude_at_goal
                 else np.ones(lower.n_modules, dtype=bool))
         for ok in ((g >= max(self.cfg.upper.explore_min_g, 1e-12)) & free, (g > 0) & free):
             if ok.any():

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.learning.config import LayerConfig
-from controller.learning.contrib import State
+from controller.learning.contrib import State, member
 from controller.learning.errors import LearningError
 from controller.learning.transitions import Transitions
 
@@ -159,7 +159,7 @@ class Layer:
         """Goal state activation g = clip(max Q, 0, 1), and 1 at the module's goal: (M,)."""
         g = np.clip(self.max_q(s), 0.0, 1.0)
         if s.at:
-            g[np.isin(self.goals, np.asarray(s.at))] = 1.0
+            g[member(self.goals, s.at)] = 1.0
         return g
 
     def rep_activations(self) -> np.ndarray:
@@ -202,21 +202,23 @@ class Layer:
         self.n_updates += len(tr)
 
     def _online_one(self, tr: Transitions, n: int) -> None:
+        # one transition, all modules; written for few numpy calls (this is the live path)
         Q, alpha = self.Q, self.cfg.alpha
-        sm, am = tr.s_w[n] > 0, tr.a_w[n] > 0
-        si, sw, ai, aw = tr.s_idx[n][sm], tr.s_w[n][sm], tr.a_idx[n][am], tr.a_w[n][am]
-        s2m = tr.s2_w[n] > 0
-        s2i, s2w = tr.s2_idx[n][s2m], tr.s2_w[n][s2m]
-        Qg = Q[:, s2i, :]
+        sw, aw, s2w = tr.s_w[n], tr.a_w[n], tr.s2_w[n]
+        si, ai, s2i = tr.s_idx[n][sw > 0], tr.a_idx[n][aw > 0], tr.s2_idx[n][s2w > 0]
+        sw, aw, s2w = sw[sw > 0], aw[aw > 0], s2w[s2w > 0]
+        Qg = Q[:, s2i, :]  # (M, K, A)
         if self.cfg.v_form == "node_max":
             v = Qg.max(axis=2) @ s2w
-        else:
-            qrow = np.einsum("k,mka->ma", s2w, Qg)
-            v = (s2w[None, :] * np.take_along_axis(qrow, Qg.argmax(axis=2), axis=1)).sum(axis=1)
-        done = np.isin(self.goals, tr.s2_at[n])
-        t = self.discount(tr.dt[n]) * np.where(done, 1.0, v)
+        else:  # eq. (3): sum_k w_k (sum_i w_i Q_i)[argmax_j Q_kj]
+            qrow = s2w @ Qg  # (M, A)
+            v = qrow[np.arange(Q.shape[0])[:, None], Qg.argmax(axis=2)] @ s2w
+        at = tr.s2_at[n]
+        done = (self.goals[:, None] == at[None, :]).any(axis=1)
+        disc = self.cfg.gamma if self.cfg.discount_per == "step" else self.cfg.gamma ** float(tr.dt[n])
+        t = disc * np.where(done, 1.0, v)
         if self.cfg.value_floor > 0:
-            t[t < self.cfg.value_floor] = 0.0
+            t[self.cfg.value_floor > t] = 0.0
         c = np.outer(sw, aw)
         ix = (slice(None), si[:, None], ai[None, :])
         sub = Q[ix]
