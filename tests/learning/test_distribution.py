@@ -93,3 +93,32 @@ def test_self_distribution_spreads_goals_evenly_and_settles(shape: tuple[int, in
     # every state is within reach of some goal: the largest gap is bounded by theta_add
     far = max(min(world.distance(s, g) for g in goals) for s in range(world.n_states))
     assert GAMMA ** far >= 0.5 * GAMMA
+
+
+def test_live_extension_and_the_online_learner_build_the_same_kind_of_layer() -> None:
+    world = GridWorld(30, 1)
+    tr = world.random_transitions(6000, seed=2)
+    first, second = tr.subset(slice(0, 1500)), tr.subset(slice(1500, None))
+    results = {}
+    for learner in ("fitted", "online"):
+        cfg = LearningConfig.from_dict({"bottom_layer": {"gamma": GAMMA, "theta_add": 0.5, "min_updates": 0,
+                                                         "learner": learner, "alpha": 0.5}})
+        h = Hierarchy(cfg, world.n_states, 9)
+        ev1 = h.extend_bottom(first)  # the first call builds the layer
+        ev2 = h.extend_bottom(second)
+        assert ev1 and ev1[0].kind == "add" and all(e.layer == 0 for e in ev1 + ev2)
+        assert len(h.data[0]) == len(tr)
+        goals = np.sort(h.layers[0].goals)
+        results[learner] = goals
+        # modules cover the corridor: every cell within 3 of a goal (gamma^3 = 0.51 >= theta_add)
+        assert max(min(abs(c - g) for g in goals) for c in range(30)) <= 3
+        assert json_ok(ev1[-1].to_dict())
+    # online values lag the fitted solution while they learn, so they call for more
+    # modules (measured: 7 fitted, 11 online with alpha 0.5 on 6000 steps)
+    assert len(results["online"]) >= len(results["fitted"])
+
+
+def json_ok(d: dict) -> bool:
+    import json
+
+    return bool(json.dumps(d))

@@ -111,6 +111,9 @@ def test_decisions_are_plain_records(built) -> None:
     strat = TaskStrategy(h, world.state_of((h.layers[0].goals[0] % LENGTH, 0)))
     d = strat.decide(world.state_of((0, 0)))
     rec = d.to_dict()
+    import json
+
+    assert json.loads(json.dumps(rec)) == rec  # publishable as is
     assert set(rec) >= {"torques", "chosen_level", "reason", "layers"}
     assert len(rec["layers"]) == len(h.layers)
     assert len(rec["layers"][0]["activations"]) == h.layers[0].n_modules
