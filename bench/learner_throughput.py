@@ -148,6 +148,8 @@ def main() -> None:
         # per-frame steps discount by only 0.7**(1/30) = 0.988, so values creep one frame
         # per sweep and settling takes hundreds of sweeps: time 20 of them there
         sweeps = 200 if name == "SMDP" else 20
+        if args.quick:
+            data, sweeps = data.subset(slice(0, 20_000)), min(sweeps, 20)
         L = Layer(162, 9, LayerConfig(learner="fitted", fitted_tol=1e-4, fitted_max_iter=sweeps))
         for g in goals:
             L.add_module(int(g))

@@ -237,7 +237,11 @@ class Layer:
             V = (tr.s2_w[None] * self.Q.max(axis=2)[:, tr.s2_idx]).sum(axis=2)
         else:
             pi = self.Q.argmax(axis=2)[:, tr.s2_idx]  # (M, N, K): greedy action at each node of s'
-            qrow = np.einsum("nk,mnka->mna", tr.s2_w, self.Q[:, tr.s2_idx, :], optimize=True)
+            # eq. (1) at s' for every action, as one product with the dense (N, S) weights
+            keep = tr.s2_w > 0
+            W2 = np.zeros((N, S))
+            W2[np.nonzero(keep)[0], tr.s2_idx[keep]] = tr.s2_w[keep]
+            qrow = (W2 @ self.Q.transpose(1, 0, 2).reshape(S, M * A)).reshape(N, M, A).transpose(1, 0, 2)
             V = (tr.s2_w[None] * np.take_along_axis(qrow, pi, axis=2)).sum(axis=2)  # (M, N)
         T = self.discount(tr.dt)[None, :] * np.where(tr.reached(self.goals).T, 1.0, V)
         if self.cfg.value_floor > 0:

@@ -111,3 +111,26 @@ def test_bad_transitions_and_states_are_refused() -> None:
         L.fit(world.random_transitions(50, seed=0))
     with pytest.raises(LearningError):
         Layer(0, 9)
+
+
+@pytest.mark.parametrize("form", ["averager", "eq4"])
+@pytest.mark.parametrize("v_form", ["eq3", "node_max"])
+def test_the_batch_path_on_one_transition_is_the_sequential_rule(form: str, v_form: str) -> None:
+    from controller.learning.contrib import bottom_state, torque_weights
+
+    rng = np.random.default_rng(8)
+    s = bottom_state({"wide": (0.3, 0.6), "omni": (0.9, 0.1)})
+    s2 = bottom_state({"wide": (0.35, 0.55), "omni": None})
+    tr = Transitions.from_list([(s, torque_weights(0.4, -0.7), s2, 0.4)])
+    out = []
+    for batch in (1, 256):
+        L = Layer(162, 9, LayerConfig(gamma=0.7, learner="online", online_form=form, v_form=v_form,
+                                      online_batch=batch, alpha=0.2))
+        for g in (5, 40, s2.at[0]):
+            L.add_module(int(g))
+        L.Q[:] = rng.uniform(0, 0.8, size=L.Q.shape) if not out else out[0][1]
+        before = L.Q.copy()
+        L.update_online(tr)
+        out.append((L.Q.copy(), before))
+    np.testing.assert_allclose(out[1][0], out[0][0], atol=1e-12)
+    assert not np.allclose(out[0][0], out[0][1])  # it did change something
