@@ -6,7 +6,9 @@ Python loop (the ratio is measured in this run), bytes per module, and the fitte
 solution on two hours of experience at 30 Hz (216 000 frames) for 40 modules, both as
 per-frame transitions and as SMDP transitions cut from them. One core; no threads.
 
-    python bench/learner_throughput.py [--quick]
+    python bench/learner_throughput.py [--quick] [--skip-fitted]
+
+Online rates are the best of 3 runs (on a shared machine noise only slows).
 
 The last line printed is ``transitions_per_s=N ratio_vs_loop=R`` (N: the averager in
 mini-batches of 256, the fastest online form; R: N over the Python loop's rate; the
@@ -88,16 +90,20 @@ def python_loop_update(Q: np.ndarray, goals: list[int], tr: Transitions, alpha: 
                         Q[m, i, j] += alpha * c * (target - Q[m, i, j])
 
 
-def rate(fn, n: int) -> tuple[float, float]:
-    t0 = time.perf_counter()
-    fn()
-    dt = time.perf_counter() - t0
-    return n / dt, dt
+def rate(fn, n: int, repeat: int = 1) -> tuple[float, float]:
+    """n / seconds of ``fn``, the best of ``repeat`` runs (a shared machine adds noise, never speed)."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return n / best, best
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller runs (CI smoke)")
+    ap.add_argument("--skip-fitted", action="store_true", help="online rows only")
     args = ap.parse_args()
     n_mod, n_frames = 40, 216_000
     n_online = 4_000 if args.quick else 20_000
@@ -123,13 +129,13 @@ def main() -> None:
     for form in ("averager", "eq4"):
         for batch in (1, 256):
             L = layer(form, batch)
-            r, secs = rate(lambda L=L: L.update_online(tr), len(tr))
+            r, secs = rate(lambda L=L: L.update_online(tr), len(tr), repeat=3)
             results[(form, batch)] = r
             print(f"online {form:8s} batch {batch:3d}: {r:10.0f} transitions/s ({len(tr)} in {secs:.2f} s)")
     Lp = layer("averager", 1)
     Qp = Lp.Q.copy()
     trl = frame_tr.subset(slice(0, n_loop))
-    r_loop, secs = rate(lambda: python_loop_update(Qp, [int(g) for g in goals], trl, 0.1, 0.7), n_loop)
+    r_loop, secs = rate(lambda: python_loop_update(Qp, [int(g) for g in goals], trl, 0.1, 0.7), n_loop, repeat=3)
     print(f"python per-module loop (averager): {r_loop:10.1f} transitions/s ({n_loop} in {secs:.2f} s)")
     # the loop and the array update give the same numbers
     Lc = layer("averager", 1)
@@ -144,7 +150,7 @@ def main() -> None:
           f"mini-batch 256 / loop: {results[('averager', 256)] / r_loop:.0f}x")
     t_online = len(frame_tr) / results[("averager", 256)]
     print(f"two hours of experience ({len(frame_tr)} per-frame transitions) online, batch 256: {t_online:.1f} s")
-    for name, data in (("SMDP", smdp_tr), ("per-frame", frame_tr)):
+    for name, data in (() if args.skip_fitted else (("SMDP", smdp_tr), ("per-frame", frame_tr))):
         # per-frame steps discount by only 0.7**(1/30) = 0.988, so values creep one frame
         # per sweep and settling takes hundreds of sweeps: time 20 of them there
         sweeps = 200 if name == "SMDP" else 20
