@@ -188,7 +188,7 @@ def build_parser() -> argparse.ArgumentParser:
     # Commands that live with their feature: each module has register(subparsers).
     import importlib
 
-    for mod in ("controller.demo.cli", "controller.evaluate"):
+    for mod in ("controller.demo.cli", "controller.evaluate", "controller.train"):
         try:
             importlib.import_module(mod).register(sub)
         except ModuleNotFoundError as exc:  # a feature not in this checkout yet

@@ -16,7 +16,7 @@ from hal.errors import ConfigError
 DEFAULTS_PATH = Path(__file__).with_name("strata.toml")
 
 #: tables whose keys belong to a backend that validates them itself (camera models)
-OPEN_TABLES = {"can.cameras.wide", "can.cameras.omni"}
+OPEN_TABLES = {"can.cameras.wide", "can.cameras.omni", "learning"}
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any], where: str = "") -> dict[str, Any]:
@@ -57,6 +57,10 @@ def load_config(path: str | Path | None = None, *, seed: int | None = None,
         cfg["seed"] = int(seed)
     if not isinstance(cfg.get("seed"), int) or cfg["seed"] < 0:
         raise ConfigError(f"seed must be a non-negative integer, got {cfg.get('seed')!r}")
+    if cfg.get("learning"):  # validated by the learner's own config, here, once
+        from controller.learning.config import LearningConfig
+
+        LearningConfig.from_dict(dict(cfg["learning"]))
     rid = cfg["robot"]["id"]
     if not isinstance(rid, str) or not rid or any(c in rid for c in "/*$#?"):
         raise ConfigError(f"robot.id must be a non-empty name without / * $ # ?, got {rid!r}")

@@ -1,0 +1,127 @@
+"""``strata train --log FILE -o HIERARCHY``: the bottom layer, learned offline from a
+recorded exploration.
+
+The log holds, for every tick, what the vision saw (``vision/goal``) and the torques
+the explorer sent for that tick (``wheels/command``). Paired by tick they are exactly
+the per-frame stream the learner peer collects online, and they go through the same
+:func:`~controller.learning.transitions.frames_to_transitions` cut and the same
+:meth:`~controller.learning.hierarchy.Hierarchy.build_layer`, with the run's own
+``[learning]`` settings and seed from the log's metadata: the same data and seed
+give the same hierarchy as learning online.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from controller import messages
+from controller.learning.config import LearningConfig
+from controller.learning.hierarchy import BuildReport, Hierarchy
+from controller.learning.store import save
+from controller.learning.transitions import FeatureFrame, Transitions, frames_to_transitions
+from controller.mcaplog.reader import iter_decoded, run_metadata
+from controller.task import Features
+from hal.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+#: command sources that are random exploration of the bottom layer
+EXPLORATION_SOURCES = ("explorer", "explore0")
+
+
+def learning_config(cfg: dict[str, Any], seed: int | None = None) -> LearningConfig:
+    """The run's ``[learning]`` table as a LearningConfig; its seed is the run's unless set."""
+    d = dict(cfg.get("learning") or {})
+    d.setdefault("seed", int(cfg.get("seed", 0)))
+    if seed is not None:
+        d["seed"] = int(seed)
+    return LearningConfig.from_dict(d)
+
+
+@dataclass
+class LogFrames:
+    frames: list[FeatureFrame]
+    ticks: int  # vision ticks in the log
+    paired: int  # of them with an exploration command
+    period_s: float
+    config: dict[str, Any]
+    seed: int | None
+
+
+def frames_from_log(path: str | Path) -> LogFrames:
+    """The per-frame stream of an exploration log: one frame per tick that has both a
+    vision message and an exploration command, in tick order."""
+    meta = run_metadata(path)
+    cfg = meta.get("config") or {}
+    if not cfg:
+        raise ConfigError(f"{path}: no strata.run metadata (config): is it a Strata log?")
+    period = float(cfg["hal"]["period_s"])
+    robot = cfg["robot"]["id"]
+    vision: dict[int, Any] = {}
+    commands: dict[int, Any] = {}
+    topics = [messages.key(robot, "vision/goal"), messages.key(robot, "wheels/command")]
+    for m in iter_decoded(path, topics=topics):
+        if m.topic.endswith("/vision/goal"):
+            vision.setdefault(int(m.message.tick), m.message)
+        elif m.message.source in EXPLORATION_SOURCES:
+            commands.setdefault(int(m.message.tick), m.message)
+    frames = []
+    for tick in sorted(vision):
+        cmd = commands.get(tick)
+        if cmd is None:
+            continue
+        frames.append(FeatureFrame(Features.from_message(vision[tick]).views(),
+                                   (float(cmd.left), float(cmd.right)), period))
+    return LogFrames(frames, len(vision), len(frames), period, cfg, meta.get("seed"))
+
+
+def transitions_from_frames(frames: list[FeatureFrame], lcfg: LearningConfig) -> Transitions:
+    b = lcfg.bottom
+    return frames_to_transitions(frames, cameras=b.cameras, grid_n=b.grid_n, mode=b.cut,
+                                 max_step_s=b.max_step_s, action_tol=b.action_tol)
+
+
+def train_bottom(tr: Transitions, lcfg: LearningConfig, *, max_passes: int = 5) -> tuple[Hierarchy, BuildReport]:
+    h = Hierarchy(lcfg)
+    rep = h.build_layer(0, tr, max_passes=max_passes)
+    return h, rep
+
+
+def train_from_log(path: str | Path, out: str | Path, *, seed: int | None = None,
+                   max_passes: int = 5) -> dict[str, Any]:
+    lf = frames_from_log(path)
+    if not lf.frames:
+        raise ConfigError(f"{path}: no tick has both vision/goal and an exploration command "
+                          f"(sources {', '.join(EXPLORATION_SOURCES)}): not an exploration log")
+    lcfg = learning_config(lf.config, seed)
+    tr = transitions_from_frames(lf.frames, lcfg)
+    h, rep = train_bottom(tr, lcfg, max_passes=max_passes)
+    save(h, out)
+    return {"log": str(path), "out": str(out), "ticks": lf.ticks, "frames": lf.paired,
+            "transitions": len(tr), "seed": lcfg.seed, "modules": rep.n_modules,
+            "settled": rep.settled, "passes": rep.passes, "events": rep.kinds()}
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr)
+    print(f"strata train: reading {args.log}", file=sys.stderr)
+    res = train_from_log(args.log, args.out, seed=args.seed, max_passes=args.max_passes)
+    print(f"{res['frames']} frames of {res['ticks']} ticks -> {res['transitions']} SMDP transitions; "
+          f"bottom layer: {res['modules']} modules ({'settled' if res['settled'] else 'not settled'} "
+          f"after {res['passes']} passes; {res['events']}); seed {res['seed']}", file=sys.stderr)
+    print(f"hierarchy: {res['out']}")
+    return 0
+
+
+def register(sub: Any) -> None:
+    t = sub.add_parser("train", help="learn the bottom layer offline from a recorded exploration log")
+    t.add_argument("--log", required=True, metavar="FILE.mcap", help="an exploration log (strata run / demo)")
+    t.add_argument("-o", "--out", required=True, metavar="HIERARCHY", help="the hierarchy file to write")
+    t.add_argument("--seed", type=int, help="learning seed (default: the run's)")
+    t.add_argument("--max-passes", type=int, default=5, help="self-distribution passes (default 5)")
+    t.set_defaults(func=cmd_train)
