@@ -6,12 +6,11 @@ them key by key. The merged dict (and its seed) is what a run records.
 
 from __future__ import annotations
 
-import copy
-import tomllib
 from pathlib import Path
 from typing import Any
 
 from hal.errors import ConfigError
+from hal.tomlconfig import merge, read_toml
 
 DEFAULTS_PATH = Path(__file__).with_name("strata.toml")
 
@@ -19,30 +18,8 @@ DEFAULTS_PATH = Path(__file__).with_name("strata.toml")
 OPEN_TABLES = {"can.cameras.wide", "can.cameras.omni", "learning"}
 
 
-def _merge(base: dict[str, Any], over: dict[str, Any], where: str = "") -> dict[str, Any]:
-    out = copy.deepcopy(base)
-    for key, value in over.items():
-        path = f"{where}.{key}" if where else key
-        if key not in base and where not in OPEN_TABLES:
-            raise ConfigError(f"unknown config key {path!r}; known here: {', '.join(sorted(base))}")
-        if isinstance(base.get(key), dict):
-            if not isinstance(value, dict):
-                raise ConfigError(f"config key {path!r} must be a table, got {value!r}")
-            out[key] = _merge(base[key], value, path)
-        else:
-            out[key] = value
-    return out
-
-
 def load_toml(path: str | Path) -> dict[str, Any]:
-    p = Path(path)
-    try:
-        with p.open("rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError:
-        raise ConfigError(f"config file not found: {p}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p} is not valid TOML: {exc}") from None
+    return read_toml(path, "config file")
 
 
 def load_config(path: str | Path | None = None, *, seed: int | None = None,
@@ -50,9 +27,9 @@ def load_config(path: str | Path | None = None, *, seed: int | None = None,
     """Defaults, then the user's file, then ``overrides``; ``seed`` wins over all."""
     cfg = load_toml(DEFAULTS_PATH)
     if path:
-        cfg = _merge(cfg, load_toml(path))
+        cfg = merge(cfg, load_toml(path), open_tables=OPEN_TABLES)
     if overrides:
-        cfg = _merge(cfg, overrides)
+        cfg = merge(cfg, overrides, open_tables=OPEN_TABLES)
     if seed is not None:
         cfg["seed"] = int(seed)
     if not isinstance(cfg.get("seed"), int) or cfg["seed"] < 0:

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import copy
 import math
-import tomllib
 from pathlib import Path
 from typing import Any
 
 from hal.errors import ConfigError
+from hal.tomlconfig import merge, read_toml
 
 DEFAULT_WORLD_PATH = Path(__file__).with_name("world.toml")
 
@@ -42,31 +42,6 @@ _SCHEMA: dict[str, dict[str, Any]] = {
                      "min_distance_m": "pos", "views": "int+", "view_width": "int+",
                      "view_height": "int+"},
 }
-
-
-def _merge(base: dict[str, Any], over: dict[str, Any], where: str) -> dict[str, Any]:
-    out = copy.deepcopy(base)
-    for key, value in over.items():
-        path = f"{where}.{key}" if where else key
-        if key not in base:
-            raise ConfigError(f"unknown world key {path!r}; known here: {', '.join(sorted(base))}")
-        if isinstance(base[key], dict):
-            if not isinstance(value, dict):
-                raise ConfigError(f"world key {path!r} must be a table, got {value!r}")
-            out[key] = _merge(base[key], value, path)
-        else:
-            out[key] = value
-    return out
-
-
-def _read(path: Path) -> dict[str, Any]:
-    try:
-        with path.open("rb") as f:
-            return tomllib.load(f)
-    except FileNotFoundError:
-        raise ConfigError(f"world file not found: {path}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"world file {path} is not valid TOML: {exc}") from None
 
 
 def _is_num(v: Any) -> bool:
@@ -139,7 +114,7 @@ def validate_world_config(cfg: dict[str, Any]) -> dict[str, Any]:
 def load_world_config(path: str | Path | None = None) -> dict[str, Any]:
     """The world dict: ``sim_backend/world.toml``, with ``path`` (if given and not
     empty) merged over it key by key, then validated."""
-    cfg = _read(DEFAULT_WORLD_PATH)
+    cfg = read_toml(DEFAULT_WORLD_PATH, "world file")
     if path:
-        cfg = _merge(cfg, _read(Path(path)), "")
+        cfg = merge(cfg, read_toml(path, "world file"), what="world")
     return validate_world_config(cfg)
