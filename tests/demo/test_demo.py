@@ -1,0 +1,127 @@
+"""``strata demo`` end to end, small: peers as processes on loopback, real PyBullet,
+real MCAP logs read back. The report's numbers are recomputed here from the logs
+(not through the report's own code) and compared."""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from controller.demo.pipeline import DEMO_LEARNING, Budget, run_demo
+from controller.demo.report import FIGURES
+from controller.learning import load
+from controller.mcaplog.reader import iter_decoded
+
+pytestmark = pytest.mark.timeout(240)
+
+#: tiny phases; a 5 x 5 grid per camera so a few seconds of motion make a layer
+TINY = Budget("tiny", [30.0, 20.0, 15.0], task_s=8.0, build_s=0.5, max_passes=1,
+              learning={**DEMO_LEARNING, "bottom": {"grid_n": 5}})
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    out = tmp_path_factory.mktemp("demo")
+    res = run_demo(out, seed=3, budget=TINY, progress=False)
+    return {"out": out, "res": res, "report": json.loads((out / "report.json").read_text()),
+            "run": json.loads((out / "run.json").read_text())}
+
+
+def _messages(path: Path, suffix: str) -> list[Any]:
+    return [m.message for m in iter_decoded(path) if m.topic.endswith(suffix)]
+
+
+def test_module_counts_in_the_report_are_those_the_logged_events_make(demo: dict[str, Any]) -> None:
+    out, rep = demo["out"], demo["report"]
+    counts: Counter[int] = Counter()
+    for p in demo["run"]["phases"]:
+        if p["name"].startswith("build"):
+            for e in _messages(out / p["log"], "/learner/events"):
+                counts[e.layer] += {"add": 1, "delete": -1}.get(e.kind, 0)
+    from_log = [counts[lv] for lv in sorted(counts)]
+    assert rep["modules_per_layer"] == from_log
+    h = load(out / "hierarchy.npz")
+    assert [L.n_modules for L in h.layers] == from_log
+    assert rep["layers"] == len(h.layers) >= 1
+    # the report's table says the same
+    md = (out / "report.md").read_text()
+    for lv, n in enumerate(from_log):
+        assert f"| {lv} | {n} |" in md
+
+
+def test_phase_ticks_are_the_clock_messages_logged(demo: dict[str, Any]) -> None:
+    out = demo["out"]
+    for p in demo["report"]["phases"]:
+        if p["name"] == "targets":
+            continue
+        clocks = _messages(out / p["log"], "/clock")
+        assert len(clocks) == p["ticks"] == round(p["robot_s"] / demo["run"]["config"]["hal"]["period_s"])
+
+
+def test_task_numbers_come_from_the_task_log(demo: dict[str, Any]) -> None:
+    out, t = demo["out"], demo["report"]["task"]
+    log = out / "task.mcap"
+    events = _messages(log, "/learner/events")
+    placed = [json.loads(e.detail_json) for e in events if e.kind == "placed"]
+    assert placed, "the learner placed the robot at the start through sim/place"
+    assert t["start_tick"] == placed[0]["tick"]
+    assert placed[0]["pose"] == pytest.approx(t["start_pose"], abs=1e-5)
+    # the robot really stood at the start pose at that tick (ground truth)
+    poses = {int(m.tick): m.robot for m in _messages(log, "/sim/pose")}
+    r = poses[t["start_tick"]]
+    assert (r.x, r.y) == pytest.approx(tuple(t["start_pose"][:2]), abs=0.02)
+    reached = [e for e in events if e.kind == "reached"]
+    assert t["reached"] == bool(reached)
+    period = demo["run"]["config"]["hal"]["period_s"]
+    if reached:
+        assert t["time_s"] == pytest.approx((reached[0].tick - t["start_tick"]) * period)
+    # chosen layer per step: the highest layer with an active module
+    acts = [a for a in _messages(log, "/learner/activations") if a.mode.startswith("task:L")]
+    assert len(acts) == t["steps"] > 0
+    levels = [max((la.layer for la in a.layers if la.active_module >= 0), default=-1) for a in acts]
+    assert max(levels) == t["max_level"]
+    assert Counter(str(v) for v in levels) == Counter({k: v for k, v in t["ticks_per_level"].items()})
+    for a in acts:  # every step carries every built layer's activations
+        assert len(a.layers) == demo["report"]["layers"]
+
+
+def test_lockstep_every_vision_tick_got_one_learner_command(demo: dict[str, Any]) -> None:
+    log = demo["out"] / "task.mcap"
+    vision = sorted(int(m.tick) for m in _messages(log, "/vision/goal"))
+    cmds = Counter(int(m.tick) for m in _messages(log, "/wheels/command") if m.source.startswith(("task", "learner")))
+    assert vision and all(cmds[k] == 1 for k in vision)
+
+
+def test_report_has_every_figure(demo: dict[str, Any]) -> None:
+    for name in FIGURES:
+        data = (demo["out"] / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000, name
+    md = (demo["out"] / "report.md").read_text()
+    assert "seed 3" in md and '"grid_n": 5' in md
+
+
+def test_same_seed_same_exploration_data(demo: dict[str, Any], tmp_path: Path) -> None:
+    """The explore0 data depend on the seed alone (the world and the random torques)."""
+    import numpy as np
+
+    from controller.peers.learner_peer import load_transitions
+
+    a = load_transitions(demo["out"] / "data0.npz")
+    b = Budget("again", [30.0], task_s=1.0, build_s=0.5, max_passes=1, learning=TINY.learning)
+    # only the first phase is needed: run it through the same pipeline function
+    from controller.demo import pipeline
+
+    cfg = pipeline.demo_config(3, b)
+    cfg["seed"], cfg["learning"] = 301, {**cfg["learning"], "seed": 301}
+    from controller.run import run_stack
+
+    res = run_stack(cfg, seconds=30.0, record=None, controller="learner", progress=False,
+                    controller_args=["--mode", "explore", "--level", "0", "--data-out", str(tmp_path / "d.npz")],
+                    log_dir=tmp_path / "logs")
+    assert res.ok
+    c = load_transitions(tmp_path / "d.npz")
+    assert len(a) == len(c) and np.allclose(a.dt, c.dt) and np.array_equal(a.s_idx, c.s_idx)
