@@ -1,6 +1,7 @@
 """Wall time of ``strata demo`` and of each of its phases, steps per second in each.
 
     python bench/demo.py [--budget small|default|paper] [--seed N] [--out DIR]
+    python bench/demo.py --from DIR     # the same table for a finished `strata demo --out DIR`
 
 Runs the whole demo (peers as processes, recording on), then prints one line per
 phase: robot time, wall time, lockstep ticks and ticks/s (for build phases: the
@@ -14,7 +15,6 @@ import argparse
 import json
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -27,13 +27,17 @@ def main() -> int:
     ap.add_argument("--budget", choices=list(BUDGETS), default="default")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", help="keep the demo's output here (default: a temporary directory)")
+    ap.add_argument("--from", dest="from_dir", help="print the table of a finished demo run instead")
     a = ap.parse_args()
-    out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="strata-bench-demo-"))
-    t0 = time.monotonic()
-    res = run_demo(out, seed=a.seed, budget=a.budget, progress=False)
-    wall = time.monotonic() - t0
+    if a.from_dir:
+        out = Path(a.from_dir)
+        complete = True
+    else:
+        out = Path(a.out) if a.out else Path(tempfile.mkdtemp(prefix="strata-bench-demo-"))
+        complete = run_demo(out, seed=a.seed, budget=a.budget, progress=False).complete
     rep = json.loads((out / "report.json").read_text())
-    print(f"strata demo --budget {a.budget} --seed {a.seed}: {wall:.1f} s wall in all; "
+    wall = float(rep["wall_s"])
+    print(f"strata demo --budget {rep['budget']} --seed {rep['seed']}: {wall:.1f} s wall in all; "
           f"modules per layer {rep['modules_per_layer']}; task reached {rep.get('task', {}).get('reached')}")
     print(f"{'phase':<10} {'robot s':>8} {'wall s':>8} {'ticks':>7} {'ticks/s':>8}  note")
     for p in rep["phases"]:
@@ -50,7 +54,7 @@ def main() -> int:
     ticks = sum(p["ticks"] for p in rep["phases"])
     print(f"total: {robot / 60:.1f} min of robot time, {ticks} ticks, {wall:.1f} s wall "
           f"({ticks / wall:.0f} ticks/s overall); output in {out}")
-    return 0 if res.complete else 1
+    return 0 if complete else 1
 
 
 if __name__ == "__main__":

@@ -43,6 +43,11 @@ from hal.errors import ConfigError, StrataError
 log = logging.getLogger(__name__)
 
 
+#: wall seconds the hal waits for a tick's command in the demo, and the learner's vision timeout
+LOCKSTEP_TIMEOUT_S = 3.0
+VISION_TIMEOUT_S = 6.0
+
+
 @dataclass
 class Budget:
     """Robot time of every phase, s, and the learner's settings for that scale."""
@@ -58,13 +63,16 @@ class Budget:
         return self.explore_s[min(level, len(self.explore_s) - 1)]
 
 
-#: The learner's settings the demo runs with (docs/demo.md says why): a bottom discount
-#: of 0.5/s instead of 0.7/s (measured: with 0.7/s, 10 min of random motion settled at
-#: 5 bottom modules, the values too broad to need more; 0.5/s gave 28), fitted
-#: iteration capped at 60 sweeps / tol 1e-3 and a move margin of 0.05 (the build of a
-#: 10-min layer 0 in 15 s instead of minutes of re-fitting on every small move).
+#: The learner's settings the demo runs with (docs/demo.md has the measurements): a
+#: bottom discount of 0.4/s and theta_add 0.85 instead of 0.7/s and 0.8 (on 12 min of
+#: random motion, seed 0: 0.7/s gave 5 bottom modules, 0.5/s 16, 0.4/s with 0.85 gave
+#: 43, the paper's order; with few modules the one nearest the target has its goal far
+#: from it and the task stalls there), fitted iteration capped at 60 sweeps / tol 1e-3
+#: and a move margin of 0.05 (layer 0 builds in ~15 s instead of minutes of re-fitting
+#: on every small move).
 DEMO_LEARNING: dict[str, Any] = {
-    "bottom_layer": {"gamma": 0.5, "fitted_max_iter": 60, "fitted_tol": 1e-3, "move_margin": 0.05},
+    "bottom_layer": {"gamma": 0.4, "theta_add": 0.85, "fitted_max_iter": 60, "fitted_tol": 1e-3,
+                     "move_margin": 0.05},
     "upper_layer": {"fitted_max_iter": 100, "fitted_tol": 1e-3},
 }
 
@@ -146,6 +154,10 @@ def demo_config(seed: int, budget: Budget, config_file: str | None = None,
     cfg["hal"]["backend"] = "sim"
     # the hal waits while the learner builds a layer before the first tick
     cfg["hal"]["ready_timeout_s"] = max(float(cfg["hal"]["ready_timeout_s"]), 1800.0)
+    # Reproducible from the seed: a tick must wait for its command even on a loaded
+    # machine (the default 0.15 s lets the world advance without one, measured on 2
+    # shared cores), and the learner's no-vision watchdog must not fire before that.
+    cfg["hal"]["lockstep_timeout_s"] = max(float(cfg["hal"]["lockstep_timeout_s"]), LOCKSTEP_TIMEOUT_S)
     learning = copy.deepcopy(budget.learning)
     for k, v in (overrides or {}).get("learning", {}).items():
         learning[k] = v
@@ -213,7 +225,8 @@ def run_demo(out: str | Path, *, seed: int = 0, budget: str | Budget = "default"
             raise StrataError(f"phase {name} failed ({res.exit_codes}); learner log:\n" + "\n".join(tail))
         return pr
 
-    common = ["--hierarchy", str(hier), "--max-passes", str(b.max_passes)]
+    common = ["--hierarchy", str(hier), "--max-passes", str(b.max_passes),
+              "--vision-timeout", str(VISION_TIMEOUT_S)]
     phase("explore0", b.explore(0), ["--mode", "explore", "--level", "0",
                                      "--data-out", str(outd / "data0.npz"), *common])
     counts: list[int] = []
