@@ -226,7 +226,7 @@ def run_demo(out: str | Path, *, seed: int = 0, budget: str | Budget = "default"
         return pr
 
     common = ["--hierarchy", str(hier), "--max-passes", str(b.max_passes),
-              "--vision-timeout", str(VISION_TIMEOUT_S)]
+              "--vision-timeout", str(VISION_TIMEOUT_S), "--wait-recorder"]
     phase("explore0", b.explore(0), ["--mode", "explore", "--level", "0",
                                      "--data-out", str(outd / "data0.npz"), *common])
     counts: list[int] = []

@@ -166,7 +166,20 @@ def summarize(out: str | Path) -> dict[str, Any]:
         max_level = int(t["chosen"].max()) if t["chosen"].size else -1
         first_max = int(np.argmax(t["chosen"] == max_level)) if t["chosen"].size else 0
         came_down = bool(t["chosen"].size and max_level > 0 and (t["chosen"][first_max:] < max_level).any())
+        at_node = next((e for e in t["events"] if e["kind"] == "at_target_node"), None)
+        task_start = next((e for e in t["events"] if e["kind"] == "task_start"), None)
+        end_tick = reached["tick"] if reached else max(t["poses"], default=0)
+        end_pose = t["poses"].get(end_tick)
+        tgt = next((x for x in json.loads((outd / "targets.json").read_text()) if x["name"] == "front"), None)
+        dist = (math.hypot(end_pose[0] - tgt["pose"][0], end_pose[1] - tgt["pose"][1])
+                if end_pose is not None and tgt and tgt.get("pose") else None)
+        first_q = [float(L["q"][0]) if L["q"].size else math.nan for L in t["layers"]]
         summary["task"] = {
+            "at_target_node_s": (at_node["tick"] - start_tick) * period if at_node else None,
+            "end_pose": list(end_pose) if end_pose is not None else None,
+            "end_distance_to_target_pose_m": dist,
+            "theta_q": task_start["detail"]["theta_q"] if task_start else None,
+            "candidate_q_at_start": first_q,
             "start_pose": run["task_start"], "start_tick": int(start_tick),
             "reached": reached is not None,
             "time_s": (reached["tick"] - start_tick) * period if reached else None,
@@ -405,7 +418,16 @@ def _markdown(s: dict[str, Any], run: dict[str, Any], builds: list[dict[str, Any
     if t:
         lines += ["## The task (paper 3.2): start far from the goal facing away, target \"front\"", "",
                   f"- start pose (x, y, yaw): {', '.join(f'{v:.2f}' for v in t['start_pose'])}",
-                  f"- reached: **{t['reached']}**" + (f" in {t['time_s']:.1f} s" if t["reached"] else ""),
+                  f"- reached (every camera within half a grid cell of the target state, "
+                  f"`controller.task.reached`): **{t['reached']}**"
+                  + (f" in {t['time_s']:.1f} s" if t["reached"] else " within the phase"),
+                  "- the strategy's own test (a nearest node in common with the target state) first held at "
+                  + (f"{t['at_target_node_s']:.1f} s" if t["at_target_node_s"] is not None else "no time"),
+                  "- robot at the end: " + (", ".join(f"{v:.2f}" for v in t["end_pose"]) if t["end_pose"] else "?")
+                  + (f", {t['end_distance_to_target_pose_m']:.2f} m from the target pose"
+                     if t["end_distance_to_target_pose_m"] is not None else ""),
+                  f"- each layer's candidate max Q at the start (theta_Q {t['theta_q']}): "
+                  + ", ".join(f"L{lv} {q:.3f}" for lv, q in enumerate(t["candidate_q_at_start"])),
                   f"- highest layer used: **{t['max_level']}**; climbed above the bottom: **{t['climbed']}**; "
                   f"came back down: **{t['came_down']}**; last layer used: {t['final_level']}",
                   f"- control steps per chosen layer: {t['ticks_per_level']}", "",

@@ -61,7 +61,7 @@ from controller.learning import (
 )
 from controller.learning.errors import LearningError
 from controller.peers.explorer_peer import RandomHold
-from controller.task import Features, load_targets
+from controller.task import DEFAULT_TOL, Features, load_targets, reached
 from hal.errors import ConfigError
 
 log = logging.getLogger(__name__)
@@ -83,6 +83,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--targets", help="learner task: targets JSON (controller.task.save_targets)")
     g.add_argument("--target", default="front", help="learner task: the target's name (default front)")
     g.add_argument("--start", help="learner task: start pose x,y,yaw (m, m, rad) placed via sim/place")
+    g.add_argument("--wait-recorder", action="store_true",
+                   help="learner: wait (up to 10 s) for the recorder before publishing anything")
     g.add_argument("--vision-timeout", type=float, default=1.0,
                    help="learner: no vision for this long (s, wall): command zero torques")
 
@@ -151,6 +153,7 @@ class LearnerPeer:
         self.strategy: TaskStrategy | None = None
         self.start_tick: int | None = None  # task: the tick the start pose was placed at
         self.reached_tick: int | None = None
+        self.at_node_tick: int | None = None  # task: first tick the strategy said at_target
         self.level = int(args.level)
         self.cmd_pub = node.publisher("wheels/command")
         self.act_pub = node.publisher("learner/activations")
@@ -294,12 +297,13 @@ class LearnerPeer:
             feats = Features.from_message(msg)
             views = feats.views()
             bottom = bottom_state(views, self.cams, self.grid_n)
-            left, right, source, layers = self.step(tick, views, bottom)
+            left, right, source, layers = self.step(tick, views, bottom, feats)
         self.command(tick, left, right, source)
         self.act_pub.put(messages.Activations(tick=tick, stamp_ns=time.time_ns(), mode=source,
                                               layers=layers), seq=tick)
 
-    def step(self, tick: int, views: dict[str, Any], bottom: Any) -> tuple[float, float, str, list[Any]]:
+    def step(self, tick: int, views: dict[str, Any], bottom: Any,
+             feats: Features | None = None) -> tuple[float, float, str, list[Any]]:
         """This tick's torques, the command's source, and each layer's activation record."""
         h = self.h
         assert h is not None
@@ -322,12 +326,19 @@ class LearnerPeer:
             if self.reached_tick is not None:
                 return 0.0, 0.0, "task:reached", self.layer_records(bottom, {})
             d = self.strategy.decide(bottom)
-            if d.at_target:
+            t_s = (tick - self.start_tick) * self.period_s
+            if d.at_target and self.at_node_tick is None:
+                # the strategy's own test: a nearest node in common with the target state
+                self.at_node_tick = tick
+                self.event("at_target_node", detail={"tick": tick, "time_s": t_s, "target": self.args.target},
+                           tick=tick)
+            # The task is judged on the target state itself (controller.task.reached: the
+            # same cameras see the goal, each within half a grid cell), as strata evaluate does.
+            if feats is not None and reached(feats, self.target.features, DEFAULT_TOL):
                 self.reached_tick = tick
-                self.event("reached", detail={"tick": tick, "time_s": (tick - self.start_tick) * self.period_s,
-                                              "target": self.args.target}, tick=tick)
-                log.info("learner: target %s reached at tick %d (%.1f s)", self.args.target, tick,
-                         (tick - self.start_tick) * self.period_s)
+                self.event("reached", detail={"tick": tick, "time_s": t_s, "target": self.args.target,
+                                              "tol": DEFAULT_TOL}, tick=tick)
+                log.info("learner: target %s reached at tick %d (%.1f s)", self.args.target, tick, t_s)
                 return 0.0, 0.0, "task:reached", self.layer_records(bottom, {})
             # every layer's activations here (the strategy fills only the layers it asked)
             recs = self.layer_records(bottom, {})
@@ -389,7 +400,8 @@ class LearnerPeer:
             if self.args.data_out:
                 save_transitions(tr, self.args.data_out)
         if self.strategy is not None:
-            out.update(start_tick=self.start_tick, reached_tick=self.reached_tick)
+            out.update(start_tick=self.start_tick, reached_tick=self.reached_tick,
+                       at_target_node_tick=self.at_node_tick)
         self.save()
         return out
 
@@ -401,10 +413,11 @@ def run(cfg: dict[str, Any], bus: BusOptions, args: argparse.Namespace) -> int:
         peer = LearnerPeer(cfg, node, args)
         try:
             peer.load_hierarchy()
-            if args.build_level is not None:
-                # the build's events must reach the recorder: wait for it (if one runs)
+            if args.wait_recorder:
+                # the build's and the task's first events must reach the recorder
                 node.wait_for_peers(["recorder"], 10.0)
                 time.sleep(0.3)
+            if args.build_level is not None:
                 peer.build()
             peer.prepare()
         except (LearningError, ConfigError) as exc:

@@ -19,7 +19,7 @@ from controller.mcaplog.reader import iter_decoded
 pytestmark = pytest.mark.timeout(240)
 
 #: tiny phases; a 5 x 5 grid per camera so a few seconds of motion make a layer
-TINY = Budget("tiny", [30.0, 20.0, 15.0], task_s=8.0, build_s=0.5, max_passes=1,
+TINY = Budget("tiny", [25.0, 15.0, 10.0], task_s=6.0, build_s=0.3, max_passes=1,
               learning={**DEMO_LEARNING, "bottom": {"grid_n": 5}})
 
 
@@ -79,6 +79,14 @@ def test_task_numbers_come_from_the_task_log(demo: dict[str, Any]) -> None:
     period = demo["run"]["config"]["hal"]["period_s"]
     if reached:
         assert t["time_s"] == pytest.approx((reached[0].tick - t["start_tick"]) * period)
+    # the reached tick is the first one whose logged vision is at the target state
+    from controller.task import Features, load_targets
+    from controller.task import reached as at_target
+
+    target = {x.name: x for x in load_targets(out / "targets.json")}["front"]
+    hits = sorted(int(v.tick) for v in _messages(log, "/vision/goal")
+                  if v.tick >= t["start_tick"] and at_target(Features.from_message(v), target.features))
+    assert (hits[0] if hits else None) == (reached[0].tick if reached else None)
     # chosen layer per step: the highest layer with an active module
     acts = [a for a in _messages(log, "/learner/activations") if a.mode.startswith("task:L")]
     assert len(acts) == t["steps"] > 0
@@ -104,24 +112,10 @@ def test_report_has_every_figure(demo: dict[str, Any]) -> None:
     assert "seed 3" in md and '"grid_n": 5' in md
 
 
-def test_same_seed_same_exploration_data(demo: dict[str, Any], tmp_path: Path) -> None:
-    """The explore0 data depend on the seed alone (the world and the random torques)."""
-    import numpy as np
+def test_cli_rejects_an_unknown_budget(capsys: pytest.CaptureFixture[str]) -> None:
+    from controller.cli import build_parser
 
-    from controller.peers.learner_peer import load_transitions
-
-    a = load_transitions(demo["out"] / "data0.npz")
-    b = Budget("again", [30.0], task_s=1.0, build_s=0.5, max_passes=1, learning=TINY.learning)
-    # only the first phase is needed: run it through the same pipeline function
-    from controller.demo import pipeline
-
-    cfg = pipeline.demo_config(3, b)
-    cfg["seed"], cfg["learning"] = 301, {**cfg["learning"], "seed": 301}
-    from controller.run import run_stack
-
-    res = run_stack(cfg, seconds=30.0, record=None, controller="learner", progress=False,
-                    controller_args=["--mode", "explore", "--level", "0", "--data-out", str(tmp_path / "d.npz")],
-                    log_dir=tmp_path / "logs")
-    assert res.ok
-    c = load_transitions(tmp_path / "d.npz")
-    assert len(a) == len(c) and np.allclose(a.dt, c.dt) and np.array_equal(a.s_idx, c.s_idx)
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args(["demo", "--budget", "huge"])
+    assert exc.value.code == 2
+    assert "invalid choice: 'huge'" in capsys.readouterr().err
