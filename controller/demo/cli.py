@@ -34,7 +34,7 @@ def register(subparsers: Any) -> None:
     d.add_argument("--out", default="strata-demo", help="output directory (default ./strata-demo)")
     d.add_argument("--seed", type=int, default=0, help="random seed; everything derives from it (default 0)")
     d.add_argument("--budget", choices=list(BUDGETS), default="default",
-                   help="robot time per phase: small (~13 min), default (~40 min, <= 10 min wall), "
+                   help="robot time per phase: small (~12 min), default (~30 min, <= 10 min wall), "
                         "paper (~2 h)")
     d.add_argument("--config", help="a TOML file merged over the default configuration")
     d.add_argument("-q", "--quiet", action="store_true", help="no progress output")
