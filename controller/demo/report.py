@@ -300,23 +300,37 @@ def fig_activations(task: dict[str, Any], ids: list[list[int]], t0: int, period:
 
 
 def fig_climb(task: dict[str, Any], ids: list[list[int]], t0: int, period: float, path: Path) -> None:
+    """Left: the whole task; right: zoomed on the first layer changes (the climb is short)."""
     plt = _plt()
     L = task["layers"]
-    fig, axes = plt.subplots(len(L) + 1, 1, figsize=(10, 2 + 1.3 * (len(L) + 1)), sharex=True, squeeze=False)
+    rows = len(L) + 1
+    fig, axes = plt.subplots(rows, 2, figsize=(12, 2 + 1.3 * rows), sharey="row", squeeze=False,
+                             gridspec_kw={"width_ratios": [2, 1]})
     t = (task["ticks"] - t0) * period
-    axes[0, 0].step(t, task["chosen"], where="post", color="k")
+    ch = task["chosen"]
+    change = np.flatnonzero(np.diff(ch) != 0) if ch.size > 1 else np.zeros(0, dtype=int)
+    last = t[change[min(len(change), 6) - 1] + 1] if change.size else (t[-1] if t.size else 1.0)
+    zoom = (max(t[0] - period, -period) if t.size else 0.0, max(3.0 * last, 2.0))
+    for col in range(2):
+        axes[0, col].step(t, ch, where="post", color="k")
+        axes[0, col].set_yticks(range(len(L)))
+        for lv in range(len(L)):
+            ax = axes[len(L) - lv, col]
+            idx = {mid: i for i, mid in enumerate(ids[lv])} if lv < len(ids) else {}
+            act = np.array([idx.get(int(a), np.nan) for a in L[lv]["active"]], dtype=float)
+            ax.plot(t, act, ".", ms=3)
+            n = len(ids[lv]) if lv < len(ids) else 1
+            ax.set_ylim(-0.5, max(n - 0.5, 0.5))
+            if col == 0:
+                ax.set_ylabel(f"layer {lv}\nactive")
+        axes[-1, col].set_xlabel("task time (s)")
     axes[0, 0].set_ylabel("chosen\nlayer")
-    axes[0, 0].set_yticks(range(len(L)))
-    axes[0, 0].set_title("The climb and descent: the layer whose candidate runs, and each layer's active module")
-    for lv in range(len(L)):
-        ax = axes[len(L) - lv, 0]
-        idx = {mid: i for i, mid in enumerate(ids[lv])} if lv < len(ids) else {}
-        act = np.array([idx.get(int(a), np.nan) for a in L[lv]["active"]], dtype=float)
-        ax.plot(t, act, ".", ms=3)
-        ax.set_ylabel(f"layer {lv}\nactive")
-        n = len(ids[lv]) if lv < len(ids) else 1
-        ax.set_ylim(-0.5, max(n - 0.5, 0.5))
-    axes[-1, 0].set_xlabel("task time (s)")
+    for r in range(rows):
+        if t.size:
+            axes[r, 0].set_xlim(t[0] - period, t[-1] + period)
+        axes[r, 1].set_xlim(*zoom)
+    axes[0, 0].set_title("The climb and descent: the chosen layer, each layer's active module (index)")
+    axes[0, 1].set_title(f"zoom: first {zoom[1]:.1f} s")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
