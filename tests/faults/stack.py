@@ -80,13 +80,16 @@ class FaultStack:
     """
 
     def __init__(self, tmp: Path, ticks: int, *, seed: int = 0, record: bool = True,
-                 cfg: dict[str, Any] | None = None) -> None:
+                 cfg: dict[str, Any] | None = None, controller: str = "explorer",
+                 controller_args: list[str] | None = None) -> None:
         self.tmp = tmp
         self.ticks = ticks
         self.cfg = cfg or load_config(seed=seed)
         self.period_s = float(self.cfg["hal"]["period_s"])
         self.robot = self.cfg["robot"]["id"]
-        self.names = ["vision", "explorer", *(["recorder"] if record else [])]
+        self.controller = controller
+        self.controller_args = controller_args or []
+        self.names = ["vision", controller, *(["recorder"] if record else [])]
         self.buses = mesh(["hal", *self.names, "probe"])
         self.record = tmp / "run.mcap" if record else None
         self.peers: dict[str, PeerProcess] = {}
@@ -104,6 +107,8 @@ class FaultStack:
         self.probe.open()
         for n in self.names:
             extra = ["--out", str(self.record)] if n == "recorder" and self.record else []
+            if n == self.controller:
+                extra = list(self.controller_args)
             self.peers[n] = spawn_peer(n, self.run_config, self.buses[n], self.tmp / f"{n}.log", extra)
         self.peers["hal"] = spawn_peer("hal", self.run_config, self.buses["hal"], self.tmp / "hal.log",
                                        ["--ticks", str(self.ticks), "--wait-for",
@@ -152,7 +157,7 @@ class FaultStack:
         try:
             self.codes["hal"] = self.peers["hal"].proc.wait(timeout=timeout_s)
             time.sleep(0.3)  # the last messages reach the recorder
-            for n in ("explorer", "vision", "recorder"):
+            for n in (self.controller, "vision", "recorder"):
                 if n in self.peers:
                     self.codes[n] = stop_peer(self.peers[n])
         finally:
