@@ -64,3 +64,29 @@ def test_not_an_exploration_log_is_a_clear_error(tmp_path: Path) -> None:
     r = subprocess.run([sys.executable, "-m", "controller", "train", "--log", str(bad), "-o", str(tmp_path / "h")],
                        capture_output=True, text=True, timeout=60, env=peer_env(), cwd=PACKAGE_ROOT)
     assert r.returncode != 0 and "Traceback" not in r.stderr and "error" in r.stderr
+
+
+def test_offline_transitions_equal_the_learner_peers_online_ones(tmp_path: Path) -> None:
+    """The learner peer exploring online and `strata train --log` on its log cut the
+    same transitions, and so build the same bottom layer."""
+    from controller.peers.learner_peer import load_transitions
+
+    cfg = load_config(seed=6)
+    rec, data = tmp_path / "explore.mcap", tmp_path / "data0.npz"
+    res = run_stack(cfg, seconds=30.0, record=rec, progress=False, controller="learner",
+                    controller_args=["--mode", "explore", "--level", "0",
+                                     "--hierarchy", str(tmp_path / "h.npz"), "--data-out", str(data)])
+    assert res.ok, res.exit_codes
+    online = load_transitions(data)
+    lf = frames_from_log(rec)
+    lcfg = learning_config(lf.config)
+    offline = transitions_from_frames(lf.frames, lcfg)
+    assert len(online) == len(offline) > 10
+    for f in type(online).FIELDS:
+        np.testing.assert_array_equal(getattr(online, f), getattr(offline, f), err_msg=f)
+    out = tmp_path / "offline.npz"
+    from controller.train import train_from_log
+
+    train_from_log(rec, out)
+    h_online, _ = train_bottom(online, lcfg)
+    np.testing.assert_array_equal(load(out).layers[0].Q, h_online.layers[0].Q)
