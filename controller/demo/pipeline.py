@@ -74,6 +74,10 @@ DEMO_LEARNING: dict[str, Any] = {
     "bottom_layer": {"gamma": 0.4, "theta_add": 0.85, "fitted_max_iter": 60, "fitted_tol": 1e-3,
                      "move_margin": 0.05},
     "upper_layer": {"fitted_max_iter": 100, "fitted_tol": 1e-3},
+    # the paper's test alone (Q >= theta_Q): with the progress test too, a layer whose
+    # candidate sits at its goal ends the climb there, and on seed 0 layer 0 ran from
+    # the start with no climb at all (docs/demo.md)
+    "strategy": {"require_progress": False},
 }
 
 #: default: about 30 min of simulated motion, <= 10 min wall on 2 cores (bench/demo.py)
