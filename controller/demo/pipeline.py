@@ -64,12 +64,10 @@ class Budget:
 
 
 #: The learner's settings the demo runs with (docs/demo.md has the measurements): a
-#: bottom discount of 0.4/s and theta_add 0.85 instead of 0.7/s and 0.8 (on 12 min of
-#: random motion, seed 0: 0.7/s gave 5 bottom modules, 0.5/s 16, 0.4/s with 0.85 gave
-#: 43, the paper's order; with few modules the one nearest the target has its goal far
-#: from it and the task stalls there), fitted iteration capped at 60 sweeps / tol 1e-3
-#: and a move margin of 0.05 (layer 0 builds in ~15 s instead of minutes of re-fitting
-#: on every small move).
+#: bottom discount of 0.4/s, theta_add 0.85 and a move margin of 0.05 (on 12 min of
+#: random motion, seed 0: the defaults gave 21 modules after 2 536 moves in 139 s, not
+#: settled; these 25 modules, 20 moves, 2.3 s, settled), fitted iteration capped, and
+#: the paper's strategy test alone (see below).
 DEMO_LEARNING: dict[str, Any] = {
     "bottom_layer": {"gamma": 0.4, "theta_add": 0.85, "fitted_max_iter": 60, "fitted_tol": 1e-3,
                      "move_margin": 0.05},
