@@ -53,3 +53,15 @@ def set_path(cfg: dict[str, Any], dotted: str, value: Any) -> None:
     if keys[-1] not in node:
         raise ConfigError(f"unknown config key {dotted!r}")
     node[keys[-1]] = value
+
+
+def learning_config(cfg: dict[str, Any], seed: int | None = None) -> Any:
+    """The run's ``[learning]`` table as a ``LearningConfig``; its seed is the run's
+    unless the table sets one (``seed`` here overrides both)."""
+    from controller.learning.config import LearningConfig
+
+    d = dict(cfg.get("learning") or {})
+    d.setdefault("seed", int(cfg.get("seed", 0)))
+    if seed is not None:
+        d["seed"] = int(seed)
+    return LearningConfig.from_dict(d)

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from controller import messages
+from controller.config import learning_config
 from controller.learning.config import LearningConfig
 from controller.learning.hierarchy import BuildReport, Hierarchy
 from controller.learning.store import save
@@ -32,15 +33,6 @@ log = logging.getLogger(__name__)
 
 #: command sources that are random exploration of the bottom layer
 EXPLORATION_SOURCES = ("explorer", "explore0")
-
-
-def learning_config(cfg: dict[str, Any], seed: int | None = None) -> LearningConfig:
-    """The run's ``[learning]`` table as a LearningConfig; its seed is the run's unless set."""
-    d = dict(cfg.get("learning") or {})
-    d.setdefault("seed", int(cfg.get("seed", 0)))
-    if seed is not None:
-        d["seed"] = int(seed)
-    return LearningConfig.from_dict(d)
 
 
 @dataclass

@@ -47,10 +47,10 @@ import numpy as np
 
 from controller import messages
 from controller.bus import BusOptions, Node
+from controller.config import learning_config
 from controller.learning import (
     FeatureFrame,
     Hierarchy,
-    LearningConfig,
     ModuleEvent,
     TaskStrategy,
     Transitions,
@@ -106,13 +106,6 @@ def load_transitions(path: str | Path) -> Transitions:
             return Transitions(*(z[f] for f in Transitions.FIELDS))
     except (OSError, KeyError, ValueError) as exc:
         raise ConfigError(f"cannot read transitions from {p}: {exc}") from None
-
-
-def learning_config(cfg: dict[str, Any]) -> LearningConfig:
-    """The run's ``[learning]`` table as a LearningConfig; its seed is the run's unless set."""
-    d = dict(cfg.get("learning") or {})
-    d.setdefault("seed", int(cfg.get("seed", 0)))
-    return LearningConfig.from_dict(d)
 
 
 def parse_pose(text: str) -> tuple[float, float, float]:
