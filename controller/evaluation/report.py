@@ -1,0 +1,132 @@
+"""The evaluation's outputs: ``evaluation.json``, a markdown table and PNG figures."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+LABELS = {"layered": "layered", "bottom": "bottom layer only", "flat": "flat Q (this target)"}
+
+
+def _fmt_s(v: float | None) -> str:
+    return "-" if v is None else f"{v:.1f}"
+
+
+def table_markdown(doc: dict[str, Any]) -> str:
+    """The result table: one row per (target, strategy); rates from the per-start results."""
+    s = doc["settings"]
+    lines = [f"Starts: {s['starts']} far, facing-away starts (>= {s['min_distance_m']:g} m from the goal), "
+             f"seed {s['seed']}, at most {s['max_s']:g} s each; theta_Q {s['theta_q']:g}; "
+             f"hierarchy {doc['hierarchy']['module_counts']} modules per layer.", "",
+             "| target | strategy | reached | success rate | mean time (s) | median time (s) |",
+             "|---|---|---|---|---|---|"]
+    for run in doc["runs"]:
+        lines.append(f"| {run['target']} | {LABELS.get(run['strategy'], run['strategy'])} | "
+                     f"{run['successes']}/{run['n']} | {100 * run['success_rate']:.0f} % | "
+                     f"{_fmt_s(run['time_mean_s'])} | {_fmt_s(run['time_median_s'])} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_json(doc: dict[str, Any], out: Path) -> Path:
+    p = out / "evaluation.json"
+    p.write_text(json.dumps(doc, indent=1, sort_keys=True))
+    return p
+
+
+def write_figures(doc: dict[str, Any], out: Path, prefix: str = "eval_") -> list[Path]:
+    """Success bars, paths of a few runs on the field, time distributions, success vs distance."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = doc["runs"]
+    paths: list[Path] = []
+    names = [f"{r['target']}\n{LABELS.get(r['strategy'], r['strategy'])}" for r in runs]
+
+    fig, ax = plt.subplots(figsize=(max(5, 1.1 * len(runs)), 3.5))
+    ax.bar(range(len(runs)), [100 * r["success_rate"] for r in runs],
+           color=["C0" if r["strategy"] == "layered" else "C1" if r["strategy"] == "bottom" else "C2"
+                  for r in runs])
+    ax.set_xticks(range(len(runs)), names, fontsize=7)
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 105)
+    ax.set_title(f"{doc['settings']['starts']} far, facing-away starts")
+    fig.tight_layout()
+    paths.append(out / f"{prefix}success.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    geo = doc["world"]
+    L, W = geo["field_m"]
+    gx, gy = geo["goal_xy"]
+    front = [r for r in runs if r["target"] == doc["settings"]["main_target"]]
+    if front:
+        fig, axes = plt.subplots(1, len(front), figsize=(4.2 * len(front), 3.4), squeeze=False)
+        for ax, run in zip(axes[0], front, strict=True):
+            ax.add_patch(plt.Rectangle((-L / 2, -W / 2), L, W, fill=False, color="k"))
+            ax.plot([gx, gx], [gy - geo["goal_width_m"] / 2, gy + geo["goal_width_m"] / 2], color="gold", lw=5)
+            for k, res in enumerate(run["results"][:6]):
+                xy = res["path"]
+                if not xy:
+                    continue
+                xs, ys = zip(*xy, strict=True)
+                ax.plot(xs, ys, lw=1, color=f"C{k}", ls="-" if res["success"] else ":")
+                ax.plot(xs[0], ys[0], "o", color=f"C{k}", ms=4)
+                ax.arrow(xs[0], ys[0], 0.4 * math.cos(res["start"][2]), 0.4 * math.sin(res["start"][2]),
+                         color=f"C{k}", head_width=0.12)
+            tp = doc["targets"][run["target"]]["pose"]
+            ax.plot(tp[0], tp[1], "k*", ms=10)
+            ax.set_aspect("equal")
+            ax.set_xlim(-L / 2 - 0.2, L / 2 + 0.2)
+            ax.set_ylim(-W / 2 - 0.2, W / 2 + 0.2)
+            ax.set_title(f"{LABELS.get(run['strategy'], run['strategy'])} (dotted: failed)", fontsize=8)
+        fig.tight_layout()
+        paths.append(out / f"{prefix}paths.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(max(5, 1.1 * len(runs)), 3.5))
+    data = [[res["time_s"] for res in r["results"] if res["success"]] for r in runs]
+    ax.boxplot([d if d else [math.nan] for d in data], showfliers=True)
+    for k, d in enumerate(data):
+        ax.plot(np.full(len(d), k + 1) + np.linspace(-0.15, 0.15, len(d)) if d else [], d, ".", ms=3,
+                color="k", alpha=0.5)
+    ax.set_xticks(range(1, len(runs) + 1), names, fontsize=7)
+    ax.set_ylabel("time to target (s), successes")
+    fig.tight_layout()
+    paths.append(out / f"{prefix}times.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    if front:
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        dists = [res["distance_m"] for res in front[0]["results"]]
+        edges = np.linspace(min(dists), max(dists) + 1e-9, 5)
+        for run in front:
+            d = np.array([res["distance_m"] for res in run["results"]])
+            ok = np.array([res["success"] for res in run["results"]], dtype=float)
+            mids, rates = [], []
+            for a, b in zip(edges[:-1], edges[1:], strict=True):
+                sel = (d >= a) & (d < b)
+                if sel.any():
+                    mids.append((a + b) / 2)
+                    rates.append(100 * ok[sel].mean())
+            ax.plot(mids, rates, "o-", label=LABELS.get(run["strategy"], run["strategy"]))
+        ax.set_xlabel("start distance to the goal (m)")
+        ax.set_ylabel("success rate (%)")
+        ax.set_ylim(-5, 105)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        paths.append(out / f"{prefix}distance.png")
+        fig.savefig(paths[-1], dpi=110)
+        plt.close(fig)
+    return paths
+

@@ -1,0 +1,247 @@
+"""Episodes of the task with the layered strategy and its baselines, in-process.
+
+Every episode runs on :class:`controller.simsession.SimSession`: the simulator and
+the vision in one process, no bus, but the same hardware backend, the same
+segmentation and the same command scaling as the peers. ``SimSession.place``
+restores the world's start state before every episode, so an episode depends only
+on its start pose and its strategy: episodes can run in any order, in any number of
+worker processes, and give the same results.
+
+Strategies (all on the same hierarchy file):
+
+- ``layered``: :class:`TaskStrategy` over every layer (paper 2.2.5);
+- ``bottom``: the same strategy limited to the bottom layer (``max_level=0``): the
+  bottom module nearest the target runs whatever its Q;
+- ``flat``: a flat continuous-Q learner (:class:`FlatQ`) for this one target,
+  learned from the same transitions as the hierarchy's bottom layer.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import multiprocessing as mp
+import statistics
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from controller.learning import FlatQ, Hierarchy, TaskStrategy, bottom_state, load
+from controller.learning.contrib import State
+from controller.learning.errors import LearningError
+from controller.simsession import SimSession
+from controller.task import DEFAULT_TOL, Features, Target, far_start
+from hal.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+STRATEGIES = ("layered", "bottom", "flat")
+#: keep every PATH_EVERY-th tick's (x, y) of a path (for the figures)
+PATH_EVERY = 5
+
+
+@dataclass(frozen=True)
+class Job:
+    """One episode: a strategy toward a target from start number ``index``."""
+
+    target: str
+    strategy: str
+    index: int
+    start: tuple[float, float, float]  # x, y (m), yaw (rad), field frame
+
+
+@dataclass
+class EpisodeRecord:
+    """What one episode gave (times in robot seconds)."""
+
+    target: str
+    strategy: str
+    index: int
+    start: tuple[float, float, float]
+    distance_m: float  # from the start to the goal's centre
+    success: bool
+    time_s: float
+    ticks: int
+    max_level: int  # the highest layer that had an active module during the episode (-1: none)
+    level_ticks: list[int] = field(default_factory=list)  # ticks on which each layer was the chosen one
+    path: list[tuple[float, float]] = field(default_factory=list)  # every PATH_EVERY-th tick, m
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d["start"] = list(self.start)
+        d["path"] = [[round(x, 3), round(y, 3)] for x, y in self.path]
+        return d
+
+
+def target_state(h: Hierarchy, target: Target) -> State:
+    """The bottom-layer state of a recorded target (the goal must be visible there)."""
+    b = h.cfg.bottom
+    s = bottom_state(target.features.views(), b.cameras, b.grid_n)
+    if s is None:
+        raise ConfigError(f"target {target.name!r}: no camera sees the goal at {target.pose}")
+    return s
+
+
+def flat_for(h: Hierarchy, ts: State) -> FlatQ:
+    """The flat baseline for target state ``ts``, learned from the bottom layer's transitions."""
+    if not h.data or len(h.data[0]) == 0:
+        raise ConfigError("the hierarchy file holds no bottom-layer transitions: the flat baseline "
+                          "cannot be learned from the same experience")
+    flat = FlatQ(ts, h.n_bottom_states, h.n_bottom_actions, h.cfg.layer(0))
+    flat.learn(h.data[0])
+    return flat
+
+
+class _StrategyPolicy:
+    """A SimSession policy around a :class:`TaskStrategy`, remembering the layers it used."""
+
+    def __init__(self, h: Hierarchy, ts: State, max_level: int | None, theta_q: float | None) -> None:
+        self.h = h
+        self.s = TaskStrategy(h, ts, theta_q=theta_q, max_level=max_level)
+        self.level_ticks = [0] * len(h.layers)
+        self.max_level = -1
+
+    def __call__(self, feats: Features, tick: int) -> tuple[float, float]:
+        b = self.h.cfg.bottom
+        d = self.s.decide(bottom_state(feats.views(), b.cameras, b.grid_n))
+        if d.chosen_level is not None:
+            self.level_ticks[d.chosen_level] += 1
+        active = [lv for lv, mid in enumerate(d.active()) if mid is not None]
+        if active:
+            self.max_level = max(self.max_level, max(active))
+        return d.torques
+
+
+class _FlatPolicy:
+    def __init__(self, h: Hierarchy, flat: FlatQ) -> None:
+        self.h, self.flat = h, flat
+        self.level_ticks = [0]
+        self.max_level = -1
+
+    def __call__(self, feats: Features, tick: int) -> tuple[float, float]:
+        b = self.h.cfg.bottom
+        s = bottom_state(feats.views(), b.cameras, b.grid_n)
+        if s is None:  # nothing seen: the flat learner has no state, so no torque
+            return 0.0, 0.0
+        self.level_ticks[0] += 1
+        self.max_level = 0
+        return self.flat.torques(s)
+
+
+class EpisodeRunner:
+    """Runs jobs on one SimSession with one loaded hierarchy. Use as a context manager."""
+
+    def __init__(self, cfg: dict[str, Any], hierarchy: str | Path | Hierarchy, *, max_s: float,
+                 theta_q: float | None = None, tol: float = DEFAULT_TOL) -> None:
+        self.h = load(hierarchy) if not isinstance(hierarchy, Hierarchy) else hierarchy
+        self.cfg, self.max_s, self.theta_q, self.tol = cfg, float(max_s), theta_q, float(tol)
+        self.sim = SimSession(cfg)
+        self._targets: dict[str, Target] = {}
+        self._flat: dict[str, FlatQ] = {}
+
+    def __enter__(self) -> EpisodeRunner:
+        self.sim.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.sim.__exit__(*exc)
+
+    def target(self, name: str) -> Target:
+        if name not in self._targets:
+            self._targets[name] = self.sim.record_target(name)
+        return self._targets[name]
+
+    def policy(self, target: str, strategy: str) -> _StrategyPolicy | _FlatPolicy:
+        ts = target_state(self.h, self.target(target))
+        if strategy == "layered":
+            return _StrategyPolicy(self.h, ts, None, self.theta_q)
+        if strategy == "bottom":
+            return _StrategyPolicy(self.h, ts, 0, self.theta_q)
+        if strategy == "flat":
+            if target not in self._flat:
+                self._flat[target] = flat_for(self.h, ts)
+            return _FlatPolicy(self.h, self._flat[target])
+        raise ConfigError(f"unknown strategy {strategy!r}; known: {', '.join(STRATEGIES)}")
+
+    def run(self, job: Job) -> EpisodeRecord:
+        pol = self.policy(job.target, job.strategy)
+        try:
+            res = self.sim.episode(pol, self.target(job.target), job.start, max_s=self.max_s, tol=self.tol)
+        except LearningError as exc:
+            raise ConfigError(f"episode {job}: the learner failed: {exc}") from None
+        gx, gy = self.sim.goal_xy()
+        return EpisodeRecord(job.target, job.strategy, job.index, job.start,
+                             math.hypot(job.start[0] - gx, job.start[1] - gy), res.success,
+                             res.time_s, res.ticks, pol.max_level, list(pol.level_ticks),
+                             res.path[::PATH_EVERY] + res.path[-1:])
+
+
+def world_geometry(cfg: dict[str, Any]) -> tuple[tuple[float, float], tuple[float, float]]:
+    """((field length, width) m, goal (x, y) m) of the configured world, read from the simulator."""
+    with SimSession(cfg) as sim:
+        f = sim.world.cfg["field"]
+        return (float(f["length_m"]), float(f["width_m"])), sim.goal_xy()
+
+
+def make_starts(n: int, seed: int, field_lw: tuple[float, float], goal_xy: tuple[float, float],
+                min_distance_m: float = 5.0) -> list[tuple[float, float, float]]:
+    """``n`` seeded far, facing-away starts (:func:`controller.task.far_start`)."""
+    if n < 1:
+        raise ConfigError(f"need at least one start, got {n}")
+    rng = np.random.default_rng(seed)
+    return [far_start(rng, *field_lw, min_distance_m=min_distance_m, goal_xy=goal_xy) for _ in range(n)]
+
+
+# -- running many jobs, serially or in worker processes ----------------------------------
+_worker: EpisodeRunner | None = None
+
+
+def _init_worker(cfg: dict[str, Any], hierarchy: str, max_s: float, theta_q: float | None,
+                 tol: float) -> None:
+    global _worker
+    logging.getLogger("controller.learning.layer").setLevel(logging.ERROR)
+    _worker = EpisodeRunner(cfg, hierarchy, max_s=max_s, theta_q=theta_q, tol=tol).__enter__()
+
+
+def _work(job: Job) -> EpisodeRecord:
+    assert _worker is not None
+    return _worker.run(job)
+
+
+def run_jobs(cfg: dict[str, Any], hierarchy: str | Path, jobs: list[Job], *, max_s: float,
+             theta_q: float | None = None, tol: float = DEFAULT_TOL, workers: int = 1,
+             on_done: Callable[[int], None] | None = None) -> list[EpisodeRecord]:
+    """Run ``jobs``; results in the order of ``jobs`` whatever ``workers`` is.
+
+    ``workers`` > 1 runs that many processes, each with its own SimSession and its own
+    copy of the hierarchy. ``on_done(k)`` is called after each finished episode.
+    """
+    out: list[EpisodeRecord] = []
+
+    def consume(it: Iterator[EpisodeRecord]) -> None:
+        for rec in it:
+            out.append(rec)
+            if on_done is not None:
+                on_done(len(out))
+
+    if workers <= 1:
+        with EpisodeRunner(cfg, hierarchy, max_s=max_s, theta_q=theta_q, tol=tol) as runner:
+            consume(runner.run(j) for j in jobs)
+        return out
+    # spawn: each worker starts its own PyBullet instead of inheriting this process's state
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(workers, _init_worker, (cfg, str(hierarchy), max_s, theta_q, tol)) as pool:
+        consume(pool.imap(_work, jobs, chunksize=1))
+    return out
+
+
+def summarize(records: list[EpisodeRecord]) -> dict[str, Any]:
+    """Success rate and time to target (over successes) of one group of episodes."""
+    ok = [r.time_s for r in records if r.success]
+    n = len(records)
+    return {"n": n, "successes": len(ok), "success_rate": len(ok) / n if n else math.nan,
+            "time_mean_s": statistics.fmean(ok) if ok else None,
+            "time_median_s": statistics.median(ok) if ok else None}

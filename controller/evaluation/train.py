@@ -1,0 +1,157 @@
+"""Learn a hierarchy in-process on the simulator, without the bus (``strata train-sim``).
+
+For development and for the evaluation's measurements. It does what the distributed
+stack does, in one process: random wheel torques held 0.3-3 s
+(:class:`controller.peers.explorer_peer.RandomHold`, the explorer peer's policy)
+feed the bottom layer's SMDP transitions (:func:`frames_to_transitions`); the bottom
+layer is built by self-distribution; then each upper layer is learned from
+exploration in which random settled lower modules run their greedy policies
+(:class:`controller.learning.Explorer`), until a layer holds one module. The result
+is saved with :func:`controller.learning.store.save`, the same kind of file
+``strata demo`` writes.
+
+Robot time is simulated time (the control period of ``[hal] period_s``). Seeded:
+the same config and seed give the same file.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from controller.learning import (
+    FeatureFrame,
+    Hierarchy,
+    LearningConfig,
+    bottom_state,
+    frames_to_transitions,
+)
+from controller.learning.errors import LearningError
+from controller.peers.explorer_peer import RandomHold
+from controller.progress import Progress
+from controller.simsession import SimSession
+from hal.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class LayerTrainReport:
+    """How one layer was learned: its exploration (robot s), data and modules."""
+
+    level: int
+    explore_s: float
+    transitions: int
+    modules: int
+    settled: bool
+    passes: int
+    counts: list[int] = field(default_factory=list)
+    outcomes: dict[str, int] = field(default_factory=dict)  # upper layers: how exploration steps ended
+    build_wall_s: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class TrainReport:
+    layers: list[LayerTrainReport] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def module_counts(self) -> list[int]:
+        return [lr.modules for lr in self.layers]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"layers": [lr.to_dict() for lr in self.layers], "wall_s": self.wall_s,
+                "module_counts": self.module_counts()}
+
+
+def learning_config(cfg: dict[str, Any], seed: int | None = None) -> LearningConfig:
+    """The learner's settings from the merged config's ``[learning]`` table (if any)."""
+    lc = LearningConfig.from_dict(dict(cfg.get("learning") or {}))
+    lc.seed = int(cfg["seed"] if seed is None else seed)
+    return lc.validate()
+
+
+def train_sim(cfg: dict[str, Any], *, bottom_minutes: float, upper_minutes: float,
+              seed: int | None = None, lcfg: LearningConfig | None = None,
+              max_layers: int | None = None, max_passes: int = 3,
+              progress: bool = False) -> tuple[Hierarchy, TrainReport]:
+    """Explore and learn a whole hierarchy on the simulator.
+
+    ``bottom_minutes``: robot minutes of random motion for the bottom layer;
+    ``upper_minutes``: robot minutes of exploration for each upper layer (0: bottom
+    layer only); ``max_layers``: stop after this many layers (default: the learner's
+    ``upper.max_layers``); ``max_passes``: self-distribution passes over each layer's
+    data (each added or moved module is refitted from all of it, so this bounds the
+    cost; the report says whether the layer settled). Returns the hierarchy and what
+    happened per layer.
+    """
+    if bottom_minutes <= 0:
+        raise ConfigError(f"bottom exploration must be > 0 minutes, got {bottom_minutes!r}")
+    if upper_minutes < 0:
+        raise ConfigError(f"upper exploration must be >= 0 minutes, got {upper_minutes!r}")
+    seed = int(cfg["seed"] if seed is None else seed)
+    lcfg = lcfg or learning_config(cfg, seed)
+    h = Hierarchy(lcfg)
+    rep = TrainReport()
+    t0 = time.monotonic()
+    bc = lcfg.bottom
+    with SimSession(cfg, seed) as sim:
+        dt = sim.period_s
+        ex = cfg["explorer"]
+        walk = RandomHold(seed, dt, ex["hold_min_s"], ex["hold_max_s"])
+        n = round(bottom_minutes * 60.0 / dt)
+        frames: list[FeatureFrame] = []
+        bar = Progress(n, "ticks", label="bottom exploration ", enabled=progress)
+        for k in range(n):
+            feats = sim.observe().features
+            left, right = walk.act(k)
+            frames.append(FeatureFrame(feats.views(), (left, right), dt))
+            sim.act(left, right)
+            sim.advance()
+            if k % 300 == 0 or k == n - 1:
+                bar.update(k + 1)
+        bar.close()
+        tr = frames_to_transitions(frames, cameras=bc.cameras, grid_n=bc.grid_n, mode=bc.cut,
+                                   max_step_s=bc.max_step_s, action_tol=bc.action_tol)
+        tb = time.monotonic()
+        br = h.build_layer(0, tr, max_passes=max_passes, seed=seed)
+        rep.layers.append(LayerTrainReport(0, n * dt, len(tr), br.n_modules, br.settled, br.passes,
+                                           list(br.counts), {}, time.monotonic() - tb))
+        log.info("layer 0: %d modules from %d transitions (%.0f s of motion)", br.n_modules, len(tr), n * dt)
+        limit = lcfg.upper.max_layers if max_layers is None else int(max_layers)
+        k_all = n
+        while upper_minutes > 0 and h.needs_layer() and len(h.layers) < limit:
+            level = len(h.layers)
+            explorer = h.explorer(level, seed=seed + 1000 * level)
+            m = round(upper_minutes * 60.0 / dt)
+            bar = Progress(m, "ticks", label=f"layer {level} exploration ", enabled=progress)
+            for k in range(m):
+                feats = sim.observe().features
+                step = explorer.step(bottom_state(feats.views(), bc.cameras, bc.grid_n), dt)
+                sim.act(*step.torques)
+                sim.advance()
+                if k % 300 == 0 or k == m - 1:
+                    bar.update(k + 1)
+            bar.close()
+            k_all += m
+            utr = explorer.transitions()
+            if len(utr) < 2:
+                log.warning("layer %d: only %d exploration steps; stopping here", level, len(utr))
+                break
+            tb = time.monotonic()
+            try:
+                br = h.build_layer(level, utr, max_passes=max_passes, seed=seed)
+            except LearningError as exc:
+                log.warning("layer %d not built: %s", level, exc)
+                break
+            rep.layers.append(LayerTrainReport(level, m * dt, len(utr), br.n_modules, br.settled,
+                                               br.passes, list(br.counts), dict(explorer.outcomes),
+                                               time.monotonic() - tb))
+            log.info("layer %d: %d modules from %d steps (%s)", level, br.n_modules, len(utr),
+                     dict(explorer.outcomes))
+    rep.wall_s = time.monotonic() - t0
+    return h, rep

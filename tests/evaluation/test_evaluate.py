@@ -1,0 +1,131 @@
+"""strata evaluate on a tiny hierarchy learned here on the real simulator."""
+
+from __future__ import annotations
+
+import json
+import logging
+import re
+
+import numpy as np
+import pytest
+
+from controller.cli import main
+from controller.config import load_config
+from controller.evaluate import evaluate, write_outputs
+from controller.evaluation.runner import EpisodeRunner, Job, flat_for, target_state
+from controller.evaluation.train import learning_config, train_sim
+from controller.learning import Layer, load, save
+
+pytestmark = pytest.mark.timeout(120)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A hierarchy from ~45 s of random motion and ~30 s of upper exploration."""
+    logging.getLogger("controller.learning.layer").setLevel(logging.ERROR)
+    cfg = load_config(None, seed=3)
+    lc = learning_config(cfg)
+    lc.bottom_layer.fitted_max_iter = 60  # a rough fit is enough here and keeps the test short
+    lc.upper_layer.fitted_max_iter = 60
+    h, rep = train_sim(cfg, bottom_minutes=0.75, upper_minutes=0.5, lcfg=lc, max_passes=1, max_layers=2)
+    path = tmp_path_factory.mktemp("h") / "tiny.npz"
+    save(h, path)
+    return cfg, path, rep
+
+
+@pytest.fixture(scope="module")
+def evaluated(tiny, tmp_path_factory):
+    cfg, path, _ = tiny
+    kw = dict(starts=2, targets=["front", "left"], seed=5, max_s=4.0, min_distance_m=1.5)
+    serial = evaluate(cfg, path, workers=1, **kw)
+    parallel = evaluate(cfg, path, workers=2, **kw)
+    out = tmp_path_factory.mktemp("eval")
+    write_outputs(serial, out)
+    return serial, parallel, out
+
+
+def test_train_sim_gives_a_loadable_hierarchy_with_its_data(tiny):
+    _, path, rep = tiny
+    h = load(path)
+    assert h.layers[0].n_modules == rep.layers[0].modules >= 2
+    assert len(h.data[0]) == rep.layers[0].transitions > 100
+    # 45 s of motion at 30 Hz, cut at changes of the nearest node: fewer transitions than frames
+    assert rep.layers[0].transitions < 0.75 * 60 * 30
+
+
+def test_json_and_table_agree_with_the_per_start_results(evaluated):
+    serial, _, out = evaluated
+    doc = json.loads((out / "evaluation.json").read_text())
+    assert [(r["target"], r["strategy"]) for r in doc["runs"]] == [
+        ("front", "layered"), ("front", "bottom"), ("front", "flat"), ("left", "layered")]
+    table = (out / "evaluation.md").read_text()
+    for run in doc["runs"]:
+        assert len(run["results"]) == 2
+        ok = [r for r in run["results"] if r["success"]]
+        assert run["successes"] == len(ok)
+        assert run["success_rate"] == pytest.approx(len(ok) / 2)
+        # the same starts for every strategy
+        assert [r["start"] for r in run["results"]] == doc["starts_poses"]
+        for r in run["results"]:
+            assert r["success"] or r["time_s"] == pytest.approx(4.0, abs=0.04)
+            d = np.hypot(r["start"][0] - doc["world"]["goal_xy"][0], r["start"][1] - doc["world"]["goal_xy"][1])
+            assert r["distance_m"] == pytest.approx(d) and d >= 1.5
+        label = {"layered": "layered", "bottom": "bottom layer only", "flat": "flat Q \\(this target\\)"}
+        m = re.search(rf"\| {run['target']} \| {label[run['strategy']]} \| (\d+)/(\d+) \| (\d+) % \|", table)
+        assert m, table
+        assert (int(m[1]), int(m[2])) == (len(ok), 2)
+        assert int(m[3]) == round(100 * len(ok) / 2)
+    for name in ("eval_success.png", "eval_paths.png", "eval_times.png", "eval_distance.png"):
+        assert (out / name).stat().st_size > 1000
+
+
+def test_same_seed_same_json_serial_or_two_workers(evaluated):
+    serial, parallel, _ = evaluated
+    a, b = dict(serial), dict(parallel)
+    for d in (a, b):
+        d.pop("timing")
+    assert json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)
+
+
+def test_bottom_only_never_activates_an_upper_layer(evaluated, tiny):
+    serial, _, _ = evaluated
+    h = load(tiny[1])
+    bottom = next(r for r in serial["runs"] if r["strategy"] == "bottom")
+    for res in bottom["results"]:
+        assert res["max_level"] == 0
+        assert sum(res["level_ticks"][1:]) == 0 and res["level_ticks"][0] > 0
+    assert len(h.layers) >= 2  # there was a layer it could have used
+
+
+def test_flat_learns_from_the_bottom_layers_transitions(tiny):
+    cfg, path, _ = tiny
+    h = load(path)
+    with EpisodeRunner(cfg, h, max_s=1.0) as runner:
+        ts = target_state(h, runner.target("front"))
+    flat = flat_for(h, ts)
+    ref = Layer(h.n_bottom_states, h.n_bottom_actions, h.cfg.layer(0), 0)
+    ref.add_module(int(ts.at[0]))
+    ref.fit(h.data[0])
+    np.testing.assert_allclose(flat.layer.Q, ref.Q)
+    half = Layer(h.n_bottom_states, h.n_bottom_actions, h.cfg.layer(0), 0)
+    half.add_module(int(ts.at[0]))
+    half.fit(h.data[0].subset(slice(0, len(h.data[0]) // 2)))
+    assert not np.allclose(half.Q, flat.layer.Q)  # the data matters: the check above can fail
+
+
+def test_an_episode_started_at_the_target_succeeds_at_once(tiny):
+    cfg, path, _ = tiny
+    with EpisodeRunner(cfg, path, max_s=2.0) as runner:
+        pose = runner.target("left").pose
+        for strategy in ("layered", "bottom", "flat"):
+            rec = runner.run(Job("left", strategy, 0, pose))
+            assert rec.success and rec.ticks == 0 and rec.time_s == 0.0
+
+
+def test_cli_bad_hierarchy_file_is_a_clear_error(tmp_path, capsys):
+    bad = tmp_path / "h.npz"
+    bad.write_bytes(b"not a zip")
+    assert main(["evaluate", "--hierarchy", str(bad), "--starts", "1", "--out", str(tmp_path / "o")]) == 2
+    assert "not a readable hierarchy file" in capsys.readouterr().err
+    assert main(["evaluate", "--hierarchy", str(bad), "--targets", "moon"]) == 2
+    assert "unknown target" in capsys.readouterr().err
