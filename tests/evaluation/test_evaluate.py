@@ -12,7 +12,7 @@ import pytest
 from controller.cli import main
 from controller.config import load_config
 from controller.evaluate import evaluate, write_outputs
-from controller.evaluation.runner import EpisodeRunner, Job, flat_for, target_state
+from controller.evaluation.runner import EpisodeRunner, Job, flat_for
 from controller.evaluation.train import learning_config, train_sim
 from controller.learning import Layer, load, save
 
@@ -98,18 +98,23 @@ def test_bottom_only_never_activates_an_upper_layer(evaluated, tiny):
 
 
 def test_flat_learns_from_the_bottom_layers_transitions(tiny):
-    cfg, path, _ = tiny
+    _, path, _ = tiny
     h = load(path)
-    with EpisodeRunner(cfg, h, max_s=1.0) as runner:
-        ts = target_state(h, runner.target("front"))
+    tr = h.data[0]
+    # a target the tiny exploration did reach (45 s of motion rarely passes "front"):
+    # the end state of a transition at the most visited node
+    nodes, counts = np.unique(tr.s2_at[tr.s2_at >= 0], return_counts=True)
+    n = int(np.flatnonzero((tr.s2_at == nodes[np.argmax(counts)]).any(axis=1))[0])
+    ts = tr.state(n, "s2")
     flat = flat_for(h, ts)
+    assert flat.layer.Q.max() > 0
     ref = Layer(h.n_bottom_states, h.n_bottom_actions, h.cfg.layer(0), 0)
     ref.add_module(int(ts.at[0]))
-    ref.fit(h.data[0])
+    ref.fit(tr)
     np.testing.assert_allclose(flat.layer.Q, ref.Q)
     half = Layer(h.n_bottom_states, h.n_bottom_actions, h.cfg.layer(0), 0)
     half.add_module(int(ts.at[0]))
-    half.fit(h.data[0].subset(slice(0, len(h.data[0]) // 2)))
+    half.fit(tr.subset(slice(0, len(tr) // 2)))
     assert not np.allclose(half.Q, flat.layer.Q)  # the data matters: the check above can fail
 
 
