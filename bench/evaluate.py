@@ -11,10 +11,14 @@ from __future__ import annotations
 
 import argparse
 import logging
+import sys
 import time
+from pathlib import Path
 
-from controller.config import load_config
-from controller.evaluation.runner import Job, make_starts, run_jobs, world_geometry
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from controller.config import load_config  # noqa: E402
+from controller.evaluation.runner import Job, make_starts, run_jobs, world_geometry  # noqa: E402
 
 
 def main() -> None:
