@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from controller.learning.config import LayerConfig
-from controller.learning.contrib import State
+from controller.learning.contrib import State, member
 from controller.learning.errors import LearningError
 from controller.learning.transitions import Transitions
 
@@ -40,12 +40,16 @@ class FitReport:
     n_transitions: int
 
 
-def max_q_rows(Q: np.ndarray, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
+def max_q_rows(Q: np.ndarray, idx: np.ndarray, w: np.ndarray, v_form: str = "eq3") -> np.ndarray:
     """Eq. (3) for one module's Q (S, A) at N states given as (N, K) indices and weights.
 
     a* = sum_k w_k e(argmax_j Q[idx_k, j]) (eq. 2), and max Q = sum_i sum_j w_i a*_j Q_ij
-    = sum_k w_k (sum_i w_i Q[idx_i, :])[argmax_j Q[idx_k, j]].
+    = sum_k w_k (sum_i w_i Q[idx_i, :])[argmax_j Q[idx_k, j]]. ``v_form="node_max"``
+    gives sum_i w_i max_j Q_ij instead (equal for a one-hot state; a contraction, so
+    the fitted iteration always settles).
     """
+    if v_form == "node_max":
+        return (w * Q.max(axis=1)[idx]).sum(axis=1)
     pi = Q.argmax(axis=1)[idx]  # (N, K): greedy representative action at each node
     qrow = np.einsum("nk,nka->na", w, Q[idx])  # (N, A): eq. (1) for every action
     return (w * np.take_along_axis(qrow, pi, axis=1)).sum(axis=1)
@@ -134,6 +138,11 @@ class Layer:
         if allowed is not None:
             Qg = np.where(np.asarray(allowed, dtype=bool)[None, None, :], Qg, -np.inf)
         pi = Qg.argmax(axis=2)  # (M, K)
+        # A node whose Q row is flat (nothing learned there) has no preferred action: take
+        # the middle one (zero torque at the bottom) rather than whichever comes first.
+        flat = Qg.max(axis=2) == np.where(np.isfinite(Qg), Qg, np.inf).min(axis=2)
+        if flat.any() and (allowed is None or allowed[self.n_actions // 2]):
+            pi[flat] = self.n_actions // 2
         out = np.zeros((self.n_modules, self.n_actions))
         rows = np.repeat(np.arange(self.n_modules), len(s.idx))
         np.add.at(out, (rows, pi.ravel()), np.tile(s.w, self.n_modules))
@@ -150,7 +159,7 @@ class Layer:
         """Goal state activation g = clip(max Q, 0, 1), and 1 at the module's goal: (M,)."""
         g = np.clip(self.max_q(s), 0.0, 1.0)
         if s.at:
-            g[np.isin(self.goals, np.asarray(s.at))] = 1.0
+            g[member(self.goals, s.at)] = 1.0
         return g
 
     def rep_activations(self) -> np.ndarray:
@@ -166,7 +175,7 @@ class Layer:
         disc = self.discount(tr.dt)
         V = np.empty((Qm.shape[0], len(tr)))
         for k in range(Qm.shape[0]):
-            V[k] = max_q_rows(Qm[k], tr.s2_idx, tr.s2_w)
+            V[k] = max_q_rows(Qm[k], tr.s2_idx, tr.s2_w, self.cfg.v_form)
         T = disc[None, :] * np.where(done, 1.0, V)
         if self.cfg.value_floor > 0:
             T[self.cfg.value_floor > T] = 0.0
@@ -193,18 +202,23 @@ class Layer:
         self.n_updates += len(tr)
 
     def _online_one(self, tr: Transitions, n: int) -> None:
+        # one transition, all modules; written for few numpy calls (this is the live path)
         Q, alpha = self.Q, self.cfg.alpha
-        sm, am = tr.s_w[n] > 0, tr.a_w[n] > 0
-        si, sw, ai, aw = tr.s_idx[n][sm], tr.s_w[n][sm], tr.a_idx[n][am], tr.a_w[n][am]
-        s2m = tr.s2_w[n] > 0
-        s2i, s2w = tr.s2_idx[n][s2m], tr.s2_w[n][s2m]
-        Qg = Q[:, s2i, :]
-        qrow = np.einsum("k,mka->ma", s2w, Qg)
-        v = (s2w[None, :] * np.take_along_axis(qrow, Qg.argmax(axis=2), axis=1)).sum(axis=1)
-        done = np.isin(self.goals, tr.s2_at[n])
-        t = self.discount(tr.dt[n]) * np.where(done, 1.0, v)
+        sw, aw, s2w = tr.s_w[n], tr.a_w[n], tr.s2_w[n]
+        si, ai, s2i = tr.s_idx[n][sw > 0], tr.a_idx[n][aw > 0], tr.s2_idx[n][s2w > 0]
+        sw, aw, s2w = sw[sw > 0], aw[aw > 0], s2w[s2w > 0]
+        Qg = Q[:, s2i, :]  # (M, K, A)
+        if self.cfg.v_form == "node_max":
+            v = Qg.max(axis=2) @ s2w
+        else:  # eq. (3): sum_k w_k (sum_i w_i Q_i)[argmax_j Q_kj]
+            qrow = s2w @ Qg  # (M, A)
+            v = qrow[np.arange(Q.shape[0])[:, None], Qg.argmax(axis=2)] @ s2w
+        at = tr.s2_at[n]
+        done = (self.goals[:, None] == at[None, :]).any(axis=1)
+        disc = self.cfg.gamma if self.cfg.discount_per == "step" else self.cfg.gamma ** float(tr.dt[n])
+        t = disc * np.where(done, 1.0, v)
         if self.cfg.value_floor > 0:
-            t[t < self.cfg.value_floor] = 0.0
+            t[self.cfg.value_floor > t] = 0.0
         c = np.outer(sw, aw)
         ix = (slice(None), si[:, None], ai[None, :])
         sub = Q[ix]
@@ -215,25 +229,37 @@ class Layer:
             Q[ix] = sub + alpha * c * (t[:, None, None] - sub)
 
     def _online_batch(self, tr: Transitions) -> None:
-        M, SA = self.n_modules, self.n_states * self.n_actions
-        T = self._targets(self.Q, self.goals, tr)  # (M, N)
-        f, c, nrep = _pairs(tr, self.n_actions)
-        Qf = self.Q.reshape(M, SA)
-        if self.cfg.online_form == "eq4":
-            qsa = np.stack([(c * Qf[m, f]) for m in range(M)])  # (M, E)
-            qs = np.zeros((M, len(tr)))
-            for m in range(M):
-                qs[m] = np.bincount(nrep, qsa[m], minlength=len(tr))
-            delta = T - qs
-            for m in range(M):
-                Qf[m] += self.cfg.alpha * np.bincount(f, c * delta[m, nrep], minlength=SA)
+        M, S, A = self.Q.shape
+        N = len(tr)
+        Qf = self.Q.reshape(M, S * A)
+        # targets of the whole batch from the Q before it, all modules at once
+        if self.cfg.v_form == "node_max":
+            V = (tr.s2_w[None] * self.Q.max(axis=2)[:, tr.s2_idx]).sum(axis=2)
         else:
-            D = np.bincount(f, c, minlength=SA)
+            pi = self.Q.argmax(axis=2)[:, tr.s2_idx]  # (M, N, K): greedy action at each node of s'
+            # eq. (1) at s' for every action, as one product with the dense (N, S) weights
+            keep = tr.s2_w > 0
+            W2 = np.zeros((N, S))
+            W2[np.nonzero(keep)[0], tr.s2_idx[keep]] = tr.s2_w[keep]
+            qrow = (W2 @ self.Q.transpose(1, 0, 2).reshape(S, M * A)).reshape(N, M, A).transpose(1, 0, 2)
+            V = (tr.s2_w[None] * np.take_along_axis(qrow, pi, axis=2)).sum(axis=2)  # (M, N)
+        T = self.discount(tr.dt)[None, :] * np.where(tr.reached(self.goals).T, 1.0, V)
+        if self.cfg.value_floor > 0:
+            T[self.cfg.value_floor > T] = 0.0
+        # P[entry, n]: transition n's contribution to (state, action) entry; the entries of
+        # one transition are distinct, so plain assignment fills it
+        f, c, nrep = _pairs(tr, A)
+        P = np.zeros((S * A, N))
+        P[f, nrep] = c
+        if self.cfg.online_form == "eq4":
+            qs = Qf @ P  # (M, N): eq. (1) at every transition
+            Qf += self.cfg.alpha * ((T - qs) @ P.T)
+        else:
+            D = P.sum(axis=1)
             hit = D > 0
+            mean = (T @ P.T)[:, hit] / D[hit]
             step = np.minimum(self.cfg.alpha * D[hit], 1.0)
-            for m in range(M):
-                mean = np.bincount(f, c * T[m, nrep], minlength=SA)[hit] / D[hit]
-                Qf[m, hit] += step * (mean - Qf[m, hit])
+            Qf[:, hit] += step * (mean - Qf[:, hit])
 
     def fit(self, tr: Transitions, modules: np.ndarray | list[int] | None = None, *,
             warm: bool = False) -> FitReport:
