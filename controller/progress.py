@@ -38,7 +38,7 @@ class Progress:
         width = 30
         fill = int(width * done / self.total)
         text = (f"{self.label}{'[' + '#' * fill + '.' * (width - fill) + '] ' if self.tty else ''}"
-                f"{done}/{self.total} {self.unit} ({pct}%) {rate:.0f} {self.unit}/s, eta {eta:.0f} s")
+                f"{done}/{self.total} {self.unit} ({pct}%) {_rate(rate)} {self.unit}/s, eta {eta:.0f} s")
         sys.stderr.write(("\r" + text) if self.tty else (text + "\n"))
         sys.stderr.flush()
 
@@ -46,3 +46,8 @@ class Progress:
         if self.enabled and self.tty:
             sys.stderr.write("\n")
             sys.stderr.flush()
+
+
+def _rate(r: float) -> str:
+    """A rate readable at any size: 150, 12.5, 0.42."""
+    return f"{r:.0f}" if r >= 100 else f"{r:.1f}" if r >= 1 else f"{r:.2f}"
