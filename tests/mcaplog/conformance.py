@@ -13,13 +13,25 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import os
 from pathlib import Path
 from typing import Any
 
 from mcap.records import Attachment, Channel, Header, McapRecord, Message, Metadata, Schema
 from mcap.writer import CompressionType, IndexType, Writer
 
-CONFORMANCE_DIR = Path("/work/shared/external/mcap-conformance")
+
+def _conformance_dir() -> Path:
+    """``shared/`` lies beside the checkout (a CI clone gets a copy there too);
+    STRATA_MCAP_CONFORMANCE overrides."""
+    env = os.environ.get("STRATA_MCAP_CONFORMANCE")
+    if env:
+        return Path(env)
+    beside = Path(__file__).resolve().parents[3] / "shared" / "external" / "mcap-conformance"
+    return beside if beside.is_dir() else Path("/work/shared/external/mcap-conformance")
+
+
+CONFORMANCE_DIR = _conformance_dir()
 
 
 def _value(klass: type[McapRecord], name: str, value: Any) -> Any:
