@@ -95,8 +95,9 @@ def cmd_run(args: argparse.Namespace) -> int:
           f"{args.explore:g} s of robot time" + (f", config {args.config}" if args.config else
                                                  ", default config"), file=sys.stderr)
     res = run_stack(cfg, seconds=args.explore, record=record, progress=not args.quiet)
-    print(f"{res.ticks} ticks in {res.wall_s:.1f} s wall ({res.ticks / max(res.wall_s, 1e-9):.0f} ticks/s); "
-          f"peer logs in {res.log_dir}", file=sys.stderr)
+    print(f"{res.ticks} ticks in {res.wall_s:.1f} s wall, start-up included "
+          f"({res.steady_ticks_per_s:.0f} ticks/s once running); peer logs in {res.log_dir}",
+          file=sys.stderr)
     if record:
         print(f"log: {record}")
     if not res.ok:
