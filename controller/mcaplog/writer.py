@@ -167,7 +167,9 @@ class LogWriter:
                                 compression=_COMPRESSIONS[compression])
         self._lock = threading.Lock()
         self._lock_owner: int | None = None
-        self._count_lock = threading.Lock()
+        # Re-entrant: a signal handler that closes the file can land while this thread
+        # holds it (updating a counter in write()); a plain Lock deadlocked there.
+        self._count_lock = threading.RLock()
         self._close_lock = threading.Lock()
         self._closing = False
         self._closed = False
