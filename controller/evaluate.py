@@ -157,7 +157,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def cmd_train_sim(args: argparse.Namespace) -> int:
     from controller.cli import _load_cfg, _setup_logging
-    from controller.evaluation.train import learning_config, train_sim
+    from controller.config import learning_config
+    from controller.evaluation.train import train_sim
     from controller.learning import LearningConfig, save
 
     _setup_logging(args.verbose)

@@ -4,7 +4,7 @@ recorded exploration.
 The log holds, for every tick, what the vision saw (``vision/goal``) and the torques
 the explorer sent for that tick (``wheels/command``). Paired by tick they are exactly
 the per-frame stream the learner peer collects online, and they go through the same
-:func:`~controller.learning.transitions.frames_to_transitions` cut and the same
+:func:`~controller.learning.transitions.bottom_transitions` cut and the same
 :meth:`~controller.learning.hierarchy.Hierarchy.build_layer`, with the run's own
 ``[learning]`` settings and seed from the log's metadata: the same data and seed
 give the same hierarchy as learning online.
@@ -24,7 +24,7 @@ from controller.config import learning_config
 from controller.learning.config import LearningConfig
 from controller.learning.hierarchy import BuildReport, Hierarchy
 from controller.learning.store import save
-from controller.learning.transitions import FeatureFrame, Transitions, frames_to_transitions
+from controller.learning.transitions import FeatureFrame, Transitions, bottom_transitions
 from controller.mcaplog.reader import iter_decoded, run_metadata
 from controller.task import Features
 from hal.errors import ConfigError
@@ -73,9 +73,7 @@ def frames_from_log(path: str | Path) -> LogFrames:
 
 
 def transitions_from_frames(frames: list[FeatureFrame], lcfg: LearningConfig) -> Transitions:
-    b = lcfg.bottom
-    return frames_to_transitions(frames, cameras=b.cameras, grid_n=b.grid_n, mode=b.cut,
-                                 max_step_s=b.max_step_s, action_tol=b.action_tol)
+    return bottom_transitions(frames, lcfg.bottom)
 
 
 def train_bottom(tr: Transitions, lcfg: LearningConfig, *, max_passes: int = 5) -> tuple[Hierarchy, BuildReport]:

@@ -18,7 +18,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 from hal.errors import ConfigError, DriveFaultError, InvalidCommandError, NotConnectedError
@@ -353,8 +353,3 @@ class WheelDrive(abc.ABC):
 
     def _bus_state(self) -> str:
         return "ok"
-
-
-def with_timeout_action(config: DriveConfig, action: str) -> DriveConfig:
-    """A copy of ``config`` with another timeout action."""
-    return replace(config, timeout_action=TimeoutAction(action))

@@ -26,6 +26,7 @@ class Hardware(abc.ABC):
         self.cameras: dict[str, Camera] = {}
         self.drive: WheelDrive | None = None
         self.tick = 0
+        self._next: float | None = None  # monotonic start of the next period (wall clock)
 
     def connect(self) -> None:
         for cam in self.cameras.values():
@@ -57,9 +58,7 @@ class Hardware(abc.ABC):
 
     def advance(self) -> None:
         """Move time on by one period. Default: sleep to the next period boundary."""
-        if not hasattr(self, "_next"):
-            self._next = time.monotonic()
-        self._next += self.period_s
+        self._next = (time.monotonic() if self._next is None else self._next) + self.period_s
         delay = self._next - time.monotonic()
         if delay > 0:
             time.sleep(delay)

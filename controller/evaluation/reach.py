@@ -16,7 +16,7 @@ import json
 import logging
 from typing import Any
 
-from controller.config import load_config
+from controller.config import learning_config, load_config
 from controller.evaluation.runner import (
     EpisodeRecord,
     _FlatPolicy,
@@ -25,9 +25,8 @@ from controller.evaluation.runner import (
     target_state,
     world_geometry,
 )
-from controller.evaluation.train import learning_config
-from controller.learning import FeatureFrame, FlatQ, Hierarchy, frames_to_transitions
-from controller.peers.explorer_peer import RandomHold
+from controller.evaluation.train import random_frames
+from controller.learning import FlatQ, Hierarchy, bottom_transitions
 from controller.simsession import SimSession
 
 log = logging.getLogger(__name__)
@@ -44,22 +43,12 @@ def flat_reach(cfg: dict[str, Any], minutes: list[float], *, starts: int, min_di
                            "max_s": max_s, "runs": []}
     with SimSession(cfg, seed) as sim:
         dt = sim.period_s
-        ex = cfg["explorer"]
-        walk = RandomHold(seed, dt, ex["hold_min_s"], ex["hold_max_s"])
-        frames: list[FeatureFrame] = []
-        n = round(max(minutes) * 60 / dt)
-        for k in range(n):
-            feats = sim.observe().features
-            left, right = walk.act(k)
-            frames.append(FeatureFrame(feats.views(), (left, right), dt))
-            sim.act(left, right)
-            sim.advance()
+        frames = random_frames(sim, cfg, seed, round(max(minutes) * 60 / dt))
         tgt = sim.record_target(target)
         ts = target_state(h, tgt)
         b = lc.bottom
         for m in sorted(minutes):
-            tr = frames_to_transitions(frames[: round(m * 60 / dt)], cameras=b.cameras, grid_n=b.grid_n,
-                                       mode=b.cut, max_step_s=b.max_step_s, action_tol=b.action_tol)
+            tr = bottom_transitions(frames[: round(m * 60 / dt)], b)
             flat = FlatQ(ts, h.n_bottom_states, h.n_bottom_actions, lc.layer(0))
             flat.learn(tr)
             recs = []

@@ -3,7 +3,7 @@
 For development and for the evaluation's measurements. It does what the distributed
 stack does, in one process: random wheel torques held 0.3-3 s
 (:class:`controller.peers.explorer_peer.RandomHold`, the explorer peer's policy)
-feed the bottom layer's SMDP transitions (:func:`frames_to_transitions`); the bottom
+feed the bottom layer's SMDP transitions (:func:`bottom_transitions`); the bottom
 layer is built by self-distribution; then each upper layer is learned from
 exploration in which random settled lower modules run their greedy policies
 (:class:`controller.learning.Explorer`), until a layer holds one module. The result
@@ -21,12 +21,13 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+from controller.config import learning_config
 from controller.learning import (
     FeatureFrame,
     Hierarchy,
     LearningConfig,
     bottom_state,
-    frames_to_transitions,
+    bottom_transitions,
 )
 from controller.learning.errors import LearningError
 from controller.peers.explorer_peer import RandomHold
@@ -68,11 +69,22 @@ class TrainReport:
                 "module_counts": self.module_counts()}
 
 
-def learning_config(cfg: dict[str, Any], seed: int | None = None) -> LearningConfig:
-    """The learner's settings from the merged config's ``[learning]`` table (if any)."""
-    lc = LearningConfig.from_dict(dict(cfg.get("learning") or {}))
-    lc.seed = int(cfg["seed"] if seed is None else seed)
-    return lc.validate()
+def random_frames(sim: SimSession, cfg: dict[str, Any], seed: int, n: int,
+                  bar: Progress | None = None) -> list[FeatureFrame]:
+    """``n`` ticks of the explorer peer's random motion (``RandomHold``), in process:
+    the bottom layer's per-frame stream, as the learner peer would collect it."""
+    ex = cfg["explorer"]
+    walk = RandomHold(seed, sim.period_s, ex["hold_min_s"], ex["hold_max_s"])
+    frames: list[FeatureFrame] = []
+    for k in range(n):
+        feats = sim.observe().features
+        left, right = walk.act(k)
+        frames.append(FeatureFrame(feats.views(), (left, right), sim.period_s))
+        sim.act(left, right)
+        sim.advance()
+        if bar is not None and (k % 300 == 0 or k == n - 1):
+            bar.update(k + 1)
+    return frames
 
 
 def train_sim(cfg: dict[str, Any], *, bottom_minutes: float, upper_minutes: float,
@@ -101,22 +113,11 @@ def train_sim(cfg: dict[str, Any], *, bottom_minutes: float, upper_minutes: floa
     bc = lcfg.bottom
     with SimSession(cfg, seed) as sim:
         dt = sim.period_s
-        ex = cfg["explorer"]
-        walk = RandomHold(seed, dt, ex["hold_min_s"], ex["hold_max_s"])
         n = round(bottom_minutes * 60.0 / dt)
-        frames: list[FeatureFrame] = []
         bar = Progress(n, "ticks", label="bottom exploration ", enabled=progress)
-        for k in range(n):
-            feats = sim.observe().features
-            left, right = walk.act(k)
-            frames.append(FeatureFrame(feats.views(), (left, right), dt))
-            sim.act(left, right)
-            sim.advance()
-            if k % 300 == 0 or k == n - 1:
-                bar.update(k + 1)
+        frames = random_frames(sim, cfg, seed, n, bar)
         bar.close()
-        tr = frames_to_transitions(frames, cameras=bc.cameras, grid_n=bc.grid_n, mode=bc.cut,
-                                   max_step_s=bc.max_step_s, action_tol=bc.action_tol)
+        tr = bottom_transitions(frames, bc)
         tb = time.monotonic()
         br = h.build_layer(0, tr, max_passes=max_passes, seed=seed)
         rep.layers.append(LayerTrainReport(0, n * dt, len(tr), br.n_modules, br.settled, br.passes,

@@ -28,13 +28,19 @@ from controller.learning.hierarchy import BuildReport, Explorer, ExplorerStep, H
 from controller.learning.layer import FitReport, Layer
 from controller.learning.store import load, save
 from controller.learning.strategy import Decision, LayerDecision, TaskStrategy
-from controller.learning.transitions import FeatureFrame, Transitions, cut, frames_to_transitions
+from controller.learning.transitions import (
+    FeatureFrame,
+    Transitions,
+    bottom_transitions,
+    cut,
+    frames_to_transitions,
+)
 
 __all__ = [
     "REP_TORQUES", "BottomConfig", "BuildReport", "Decision", "Explorer", "ExplorerStep",
     "FeatureFrame", "FitReport", "FlatQ", "Hierarchy", "HierarchyFileError", "Layer",
     "LayerConfig", "LayerDecision", "LearningConfig", "LearningConfigError", "LearningError",
     "ModuleEvent", "State", "StrategyConfig", "TaskStrategy", "Transitions", "UpperConfig",
-    "bottom_state", "cut", "distribute", "frames_to_transitions", "grid_weights", "load",
+    "bottom_state", "cut", "distribute", "bottom_transitions", "frames_to_transitions", "grid_weights", "load",
     "nearest_node", "pattern_state", "save", "torque_weights", "torques_from_weights",
 ]

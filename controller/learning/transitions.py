@@ -11,11 +11,15 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from controller.learning.contrib import State, bottom_state, torque_weights
 from controller.learning.errors import LearningError
+
+if TYPE_CHECKING:
+    from controller.learning.config import BottomConfig
 
 
 @dataclass
@@ -183,3 +187,11 @@ def frames_to_transitions(frames: Iterable[FeatureFrame], *, cameras: Iterable[s
         keys.append((tl, tr))
         dts.append(float(f.dt))
     return cut(states, actions, keys, dts, mode=mode, max_step_s=max_step_s, action_tol=action_tol)
+
+
+def bottom_transitions(frames: Iterable[FeatureFrame], bottom: BottomConfig) -> Transitions:
+    """:func:`frames_to_transitions` with the bottom layer's own settings: the one cut
+    the learner peer, ``strata train --log`` and the evaluation tools all use, so the
+    same frames always give the same transitions."""
+    return frames_to_transitions(frames, cameras=bottom.cameras, grid_n=bottom.grid_n, mode=bottom.cut,
+                                 max_step_s=bottom.max_step_s, action_tol=bottom.action_tol)

@@ -55,7 +55,7 @@ from controller.learning import (
     TaskStrategy,
     Transitions,
     bottom_state,
-    frames_to_transitions,
+    bottom_transitions,
     load,
     save,
 )
@@ -380,9 +380,7 @@ class LearnerPeer:
         """Write the phase's data and the hierarchy; a summary for the log."""
         out: dict[str, Any] = {"mode": self.mode, "level": self.level, "last_tick": self.last_tick}
         if self.random is not None:
-            tr = frames_to_transitions(self.frames, cameras=self.cams, grid_n=self.grid_n,
-                                       mode=self.lcfg.bottom.cut, max_step_s=self.lcfg.bottom.max_step_s,
-                                       action_tol=self.lcfg.bottom.action_tol)
+            tr = bottom_transitions(self.frames, self.lcfg.bottom)
             out.update(frames=len(self.frames), transitions=len(tr),
                        visible=sum(1 for f in self.frames if any(v is not None for v in f.views.values())))
             if self.args.data_out:
