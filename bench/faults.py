@@ -31,7 +31,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from tests.faults.stack import FaultStack, is_zero, stop_latency  # noqa: E402
+from tests.faults.stack import FaultStack, is_stopped, stop_latency  # noqa: E402
 
 
 def _wait(pred, timeout_s: float, what: str) -> None:
@@ -43,7 +43,7 @@ def _wait(pred, timeout_s: float, what: str) -> None:
 
 
 def _zero_after(st: FaultStack, tick: int):
-    return lambda: any(s.msg.tick > tick and is_zero(s.msg) for s in st.probe.snapshot("wheels/state"))
+    return lambda: any(s.msg.tick > tick and is_stopped(s.msg) for s in st.probe.snapshot("wheels/state"))
 
 
 def _command_after(st: FaultStack, t_ns: int):

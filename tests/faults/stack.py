@@ -202,13 +202,15 @@ def read_log(path: Path, topics: tuple[str, ...] | None = None, robot: str = "r0
     return out
 
 
-def is_zero(state: Any) -> bool:
-    return state.left.torque_nm == 0.0 and state.right.torque_nm == 0.0
+def is_stopped(state: Any) -> bool:
+    """Stopped by the drive: zero torque and the axes out of closed loop. A commanded
+    (0, 0), one of the explorer's nine actions, is zero torque but still engaged."""
+    return state.left.torque_nm == 0.0 and state.right.torque_nm == 0.0 and not state.engaged
 
 
 @dataclass
 class StopLatency:
-    """From the commanding peer's last command to the first zero-torque wheel state."""
+    """From the commanding peer's last command to the first wheel state stopped by the drive (zero torque, not engaged)."""
 
     last_command_tick: int
     zero_state_tick: int
@@ -217,7 +219,7 @@ class StopLatency:
     sim_ms: float  # (zero_state_tick - last_command_tick) control periods
 
     def row(self) -> str:
-        return (f"last command tick {self.last_command_tick}, first zero-torque state tick "
+        return (f"last command tick {self.last_command_tick}, first stopped state tick "
                 f"{self.zero_state_tick}: {self.wall_ms:.0f} ms wall after the last command "
                 f"({self.after_fault_ms:.0f} ms after the signal), {self.sim_ms:.1f} ms sim time")
 
@@ -228,9 +230,9 @@ def stop_latency(commands: list[Any], states: list[Any], fault_ns: int, period_s
     before = [c for c in commands if c.stamp_ns < fault_ns]
     assert before, "no command before the fault"
     last = max(before, key=lambda c: c.tick)
-    zero = min((s for s in states if s.tick > last.tick and is_zero(s)), key=lambda s: s.tick,
+    zero = min((s for s in states if s.tick > last.tick and is_stopped(s)), key=lambda s: s.tick,
                default=None)
-    assert zero is not None, f"no zero-torque wheel state after tick {last.tick}"
+    assert zero is not None, f"no stopped wheel state after tick {last.tick}"
     return StopLatency(int(last.tick), int(zero.tick), (zero.stamp_ns - last.stamp_ns) / 1e6,
                        (zero.stamp_ns - fault_ns) / 1e6, (zero.tick - last.tick) * period_s * 1e3)
 

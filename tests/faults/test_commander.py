@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.faults.stack import FaultStack, is_zero, read_log, stop_latency
+from tests.faults.stack import FaultStack, is_stopped, read_log, stop_latency
 
 #: the issue's bound: wheels at zero torque within this long of the last command
 STOP_WALL_MS = 200.0
@@ -26,7 +26,7 @@ def _wait(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
 
 
 def _zero_after(st: FaultStack, tick: int) -> Callable[[], bool]:
-    return lambda: any(s.msg.tick > tick and is_zero(s.msg) for s in st.probe.snapshot("wheels/state"))
+    return lambda: any(s.msg.tick > tick and is_stopped(s.msg) for s in st.probe.snapshot("wheels/state"))
 
 
 def _command_after(st: FaultStack, t_ns: int) -> Callable[[], bool]:
@@ -64,7 +64,7 @@ def test_killed_explorer_stops_the_wheels_and_a_new_one_rejoins(tmp_path: Path, 
     first_new = min(int(c.tick) for c in cmds if c.stamp_ns > respawn_ns)
     # No torque from the first zero state until the new explorer's first command.
     idle = [s for s in states if lat.zero_state_tick <= s.tick <= first_new]
-    assert idle and all(is_zero(s) and not s.engaged for s in idle)
+    assert idle and all(is_stopped(s) for s in idle)
 
     # The run went on: every tick was logged, the new explorer answered every tick
     # after its first, and the ticks without a command are exactly the gap.
@@ -118,7 +118,7 @@ def test_frozen_explorer_stops_the_wheels_by_the_command_timeout(tmp_path: Path,
     first = resumed[0]
     assert resumed == list(range(first, ticks)), resumed[:10]
     frozen_ticks = set(range(lat.last_command_tick + 1, first))
-    assert all(is_zero(s) for s in states if lat.zero_state_tick <= s.tick <= first)
+    assert all(is_stopped(s) for s in states if lat.zero_state_tick <= s.tick <= first)
     hal = st.report("hal")
     # Each tick without a command waited out the lockstep timeout; what the explorer
     # answered late (its backlog of vision messages) was dropped as stale.
