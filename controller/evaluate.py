@@ -33,7 +33,7 @@ from controller.evaluation.runner import (
     world_geometry,
 )
 from controller.progress import Progress
-from controller.task import DEFAULT_TOL, TARGET_POSES
+from controller.task import DEFAULT_TOL, TARGET_POSES, target_offsets
 from hal.errors import ConfigError
 
 log = logging.getLogger(__name__)
@@ -46,23 +46,26 @@ VERSION = 1
 def evaluate(cfg: dict[str, Any], hierarchy: str | Path, *, starts: int = 50,
              targets: list[str] | None = None, seed: int = 0, max_s: float = 60.0,
              theta_q: float | None = None, min_distance_m: float = 5.0,
-             strategies: list[str] | None = None, workers: int = 1, tol: float = DEFAULT_TOL,
-             progress: bool = False) -> dict[str, Any]:
+             strategies: list[str] | None = None, other_strategies: list[str] | None = None,
+             workers: int = 1, tol: float = DEFAULT_TOL, progress: bool = False) -> dict[str, Any]:
     """Run the evaluation and return the ``evaluation.json`` document.
 
-    ``targets``: the first is the main target if it is "front" (all ``strategies``
-    there), the others get the layered strategy only. ``strategies`` (default all of
-    layered, bottom, flat) are run on the main target. The same ``seed`` gives the same
+    ``targets``: names or ``NAME=D:LAT[:DYAW_DEG]`` specs (:func:`controller.task.target_offsets`).
+    ``strategies`` (default all of layered, bottom, flat) run on the main target
+    ("front"), ``other_strategies`` (default layered only: the same hierarchy, no
+    relearning) on the others. The same ``seed`` gives the same
     starts and, the episodes being deterministic, the same document (but ``wall_s``).
     """
     from controller.learning import load
 
     targets = list(targets or list(TARGET_POSES))
     for t in targets:
-        if t not in TARGET_POSES:
-            raise ConfigError(f"unknown target {t!r}; known: {', '.join(TARGET_POSES)}")
+        target_offsets(t)  # a clear error on an unknown name or a bad spec
+    if len(set(targets)) != len(targets):
+        raise ConfigError(f"a target is named twice in {targets}")
     strategies = list(strategies or STRATEGIES)
-    for s in strategies:
+    other_strategies = list(other_strategies or ["layered"])
+    for s in strategies + other_strategies:
         if s not in STRATEGIES:
             raise ConfigError(f"unknown strategy {s!r}; known: {', '.join(STRATEGIES)}")
     if max_s <= 0:
@@ -76,7 +79,7 @@ def evaluate(cfg: dict[str, Any], hierarchy: str | Path, *, starts: int = 50,
     pts = make_starts(starts, seed, field_lw, goal_xy, min_distance_m)
     plan: list[tuple[str, str]] = []
     for t in targets:
-        for s in (strategies if t == MAIN_TARGET else ["layered"]):
+        for s in (strategies if t == MAIN_TARGET else other_strategies):
             plan.append((t, s))
     jobs = [Job(t, s, k, p) for t, s in plan for k, p in enumerate(pts)]
     bar = Progress(len(jobs), "episodes", label="evaluate ", enabled=progress)
@@ -90,6 +93,7 @@ def evaluate(cfg: dict[str, Any], hierarchy: str | Path, *, starts: int = 50,
     with SimSession(cfg) as sim:
         tg = {t: sim.record_target(t).to_dict() for t in targets}
         goal_w = float(sim.world.cfg["goal"]["width_m"])
+    nodes = {t: target_nodes(h, tg[t]) for t in targets}
     runs = []
     for t, s in plan:
         group = [r for r in recs if r.target == t and r.strategy == s]
@@ -103,15 +107,37 @@ def evaluate(cfg: dict[str, Any], hierarchy: str | Path, *, starts: int = 50,
         "settings": {"starts": starts, "seed": seed, "max_s": max_s, "min_distance_m": min_distance_m,
                      "theta_q": h.cfg.strategy.theta_q if theta_q is None else theta_q, "tol": tol,
                      "main_target": MAIN_TARGET, "targets": targets, "strategies": strategies,
+                     "other_strategies": other_strategies,
                      "backend": "in-process SimSession (sim backend, same vision and command scaling "
                                 "as the peers, no bus)",
                      "period_s": cfg["hal"]["period_s"]},
         "world": {"field_m": list(field_lw), "goal_xy": list(goal_xy), "goal_width_m": goal_w},
         "targets": tg,
+        "target_nodes": nodes,
         "starts_poses": [list(p) for p in pts],
         "runs": runs,
         "timing": {"episodes": len(recs), "sim_ticks": sim_ticks, "wall_s": wall, "workers": workers},
     }
+
+
+def target_nodes(h: Any, target: dict[str, Any]) -> dict[str, Any]:
+    """Where a target lies for the learner: its state's nearest nodes (one per camera
+    seeing the goal), how many bottom transitions end at each, the goal node of the
+    bottom module the strategy starts from, and the flat learner's goal node."""
+    import numpy as np
+
+    from controller.evaluation.runner import target_state
+    from controller.learning import FlatQ, TaskStrategy
+    from controller.task import Target
+
+    ts = target_state(h, Target.from_dict(target))
+    data = h.data[0] if h.data else None
+    counts = (data.reached(np.asarray(ts.at)).sum(axis=0).tolist() if data is not None and len(data)
+              else [0] * len(ts.at))
+    cand = TaskStrategy(h, ts).candidates
+    return {"nodes": list(ts.at), "transitions_ending_at": dict(zip([str(n) for n in ts.at], counts, strict=True)),
+            "candidate_goal_nodes": [int(h.layers[lv].goals[c]) for lv, c in enumerate(cand)],
+            "flat_goal": FlatQ.best_goal(ts, data) if data is not None else None}
 
 
 def write_outputs(doc: dict[str, Any], out: str | Path, figures: bool = True) -> list[Path]:
@@ -145,7 +171,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise ConfigError(f"--starts must be >= 1, got {args.starts}")
     doc = evaluate(cfg, args.hierarchy, starts=args.starts, targets=_csv(args.targets), seed=cfg["seed"],
                    max_s=args.max_s, theta_q=args.theta_q, min_distance_m=args.min_distance,
-                   strategies=_csv(args.strategies), workers=args.workers, progress=not args.quiet)
+                   strategies=_csv(args.strategies), other_strategies=_csv(args.other_strategies),
+                   workers=args.workers, progress=not args.quiet)
     paths = write_outputs(doc, args.out, figures=not args.no_figures)
     print(table_markdown(doc))
     t = doc["timing"]
@@ -204,10 +231,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--hierarchy", required=True, help="a hierarchy file (strata demo / train-sim)")
     e.add_argument("--starts", type=int, default=50, help="random far, facing-away starts (default 50)")
     e.add_argument("--targets", default=",".join(TARGET_POSES),
-                   help=f"comma-separated targets, from {', '.join(TARGET_POSES)} (default all); "
-                        "front gets every strategy, the others the layered one")
+                   help=f"comma-separated targets: {', '.join(TARGET_POSES)} (default all), or "
+                        "NAME=D:LAT[:DYAW_DEG], D m in front of the goal and LAT m to its left "
+                        "(e.g. near=0.7:0); front gets --strategies, the others --other-strategies")
     e.add_argument("--strategies", default=",".join(STRATEGIES),
                    help="strategies on the main target (default layered,bottom,flat)")
+    e.add_argument("--other-strategies", default="layered",
+                   help="strategies on the other targets (default layered)")
     e.add_argument("--out", default="evaluation", help="output directory (default ./evaluation)")
     e.add_argument("--max-s", type=float, default=60.0, help="robot seconds per episode (default 60)")
     e.add_argument("--theta-q", type=float, help="the strategy's theta_Q (default: the hierarchy's)")

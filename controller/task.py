@@ -107,12 +107,34 @@ TARGET_POSES: dict[str, tuple[float, float, float]] = {
 }
 
 
-def target_pose(name: str, goal_xy: tuple[float, float]) -> tuple[float, float, float]:
-    """Field pose (x, y, yaw) of a named target, the robot facing the goal's centre."""
+def target_offsets(name: str) -> tuple[float, float, float]:
+    """(distance, lateral, heading offset) of a target: a named one (:data:`TARGET_POSES`)
+    or a spec ``NAME=D:LAT[:DYAW_DEG]``: D m in front of the goal's face, LAT m to its
+    left seen from the field (negative: right), facing the goal's centre turned by DYAW
+    degrees (counter-clockwise). ``near=0.7:0`` is 0.7 m straight in front."""
+    if name in TARGET_POSES:
+        return TARGET_POSES[name]
+    label, sep, spec = name.partition("=")
+    if not sep:
+        raise ConfigError(f"unknown target {name!r}; known: {', '.join(TARGET_POSES)}, "
+                          "or NAME=D:LAT[:DYAW_DEG] (metres in front of / left of the goal)")
     try:
-        d, lat, dyaw = TARGET_POSES[name]
-    except KeyError:
-        raise ConfigError(f"unknown target {name!r}; known: {', '.join(TARGET_POSES)}") from None
+        parts = [float(v) for v in spec.split(":")]
+    except ValueError:
+        parts = []
+    if not label or len(parts) not in (2, 3) or not all(math.isfinite(v) for v in parts):
+        raise ConfigError(f"bad target spec {name!r}: want NAME=D:LAT[:DYAW_DEG], e.g. near=0.7:0")
+    if parts[0] <= 0:
+        raise ConfigError(f"bad target spec {name!r}: the distance in front of the goal must be > 0 m")
+    d, lat = parts[0], parts[1]
+    dyaw = math.radians(parts[2]) if len(parts) == 3 else 0.0
+    return d, lat, dyaw
+
+
+def target_pose(name: str, goal_xy: tuple[float, float]) -> tuple[float, float, float]:
+    """Field pose (x, y, yaw) of a target (:func:`target_offsets`), the robot facing the
+    goal's centre (turned by the spec's heading offset)."""
+    d, lat, dyaw = target_offsets(name)
     x, y = goal_xy[0] - d, goal_xy[1] + lat
     yaw = math.atan2(goal_xy[1] - y, goal_xy[0] - x) + dyaw
     return x, y, yaw

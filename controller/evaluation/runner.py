@@ -90,7 +90,8 @@ def flat_for(h: Hierarchy, ts: State) -> FlatQ:
     if not h.data or len(h.data[0]) == 0:
         raise ConfigError("the hierarchy file holds no bottom-layer transitions: the flat baseline "
                           "cannot be learned from the same experience")
-    flat = FlatQ(ts, h.n_bottom_states, h.n_bottom_actions, h.cfg.layer(0))
+    flat = FlatQ(ts, h.n_bottom_states, h.n_bottom_actions, h.cfg.layer(0),
+                 goal=FlatQ.best_goal(ts, h.data[0]))
     flat.learn(h.data[0])
     return flat
 

@@ -1,7 +1,12 @@
 """A flat continuous-Q learner for one target: the baseline of the layered one (issue 4).
 
-One module of the bottom layer whose goal is the target's nearest representative
-state, learned from the same experience by the same learner, and its greedy policy.
+One module of the bottom layer whose goal is one of the target's nearest
+representative states (one per camera that sees the goal), learned from the same
+experience by the same learner, and its greedy policy. Which of the target's nodes:
+by default the one the experience reaches most often (:func:`best_goal`), since a
+module learns only from transitions that end at its goal; with the wide camera's node
+at the paper's target, 16 of the demo's 6 680 transitions, the flat learner never
+found the goal (0/50), with the omni camera's node (66 transitions) it does.
 """
 
 from __future__ import annotations
@@ -18,12 +23,24 @@ from controller.learning.transitions import Transitions
 class FlatQ:
     """Continuous Q-learning of one module toward ``target`` (a bottom-layer state)."""
 
-    def __init__(self, target: State, n_states: int, n_actions: int, cfg: LayerConfig | None = None) -> None:
+    def __init__(self, target: State, n_states: int, n_actions: int, cfg: LayerConfig | None = None,
+                 goal: int | None = None) -> None:
         if not target.at:
             raise LearningError("the flat learner's target must be a known state (with a nearest node)")
+        if goal is not None and int(goal) not in target.at:
+            raise LearningError(f"the flat learner's goal {goal} is not one of the target's nodes {target.at}")
         self.target = target
+        self.goal = int(target.at[0] if goal is None else goal)
         self.layer = Layer(n_states, n_actions, cfg, level=0)
-        self.layer.add_module(int(target.at[0]))
+        self.layer.add_module(self.goal)
+
+    @staticmethod
+    def best_goal(target: State, tr: Transitions) -> int:
+        """The target's node that most transitions of ``tr`` end at (ties: the first)."""
+        if not target.at:
+            raise LearningError("the flat learner's target must be a known state (with a nearest node)")
+        counts = tr.reached(np.asarray(target.at)).sum(axis=0) if len(tr) else np.zeros(len(target.at))
+        return int(target.at[int(np.argmax(counts))])
 
     def learn(self, tr: Transitions) -> FitReport | None:
         """Learn from ``tr`` with the configured learner (fitted: from scratch over ``tr``)."""

@@ -36,7 +36,8 @@ def tiny(tmp_path_factory):
 @pytest.fixture(scope="module")
 def evaluated(tiny, tmp_path_factory):
     cfg, path, _ = tiny
-    kw = dict(starts=2, targets=["front", "left"], seed=5, max_s=4.0, min_distance_m=1.5)
+    kw = dict(starts=2, targets=["front", "left", "side=1.5:0.6"], other_strategies=["layered", "bottom"],
+              seed=5, max_s=4.0, min_distance_m=1.5)
     serial = evaluate(cfg, path, workers=1, **kw)
     parallel = evaluate(cfg, path, workers=2, **kw)
     out = tmp_path_factory.mktemp("eval")
@@ -57,7 +58,17 @@ def test_json_and_table_agree_with_the_per_start_results(evaluated):
     serial, _, out = evaluated
     doc = json.loads((out / "evaluation.json").read_text())
     assert [(r["target"], r["strategy"]) for r in doc["runs"]] == [
-        ("front", "layered"), ("front", "bottom"), ("front", "flat"), ("left", "layered")]
+        ("front", "layered"), ("front", "bottom"), ("front", "flat"), ("left", "layered"), ("left", "bottom"),
+        ("side=1.5:0.6", "layered"), ("side=1.5:0.6", "bottom")]
+    # the spec target was recorded where it says: 1.5 m in front of the goal, 0.6 m to its left
+    gx, gy = doc["world"]["goal_xy"]
+    x, y, yaw = doc["targets"]["side=1.5:0.6"]["pose"]
+    assert (x, y) == pytest.approx((gx - 1.5, gy + 0.6))
+    assert yaw == pytest.approx(np.arctan2(gy - y, gx - x))
+    for t, nodes in doc["target_nodes"].items():
+        assert nodes["flat_goal"] in nodes["nodes"], t
+        counts = nodes["transitions_ending_at"]
+        assert counts[str(nodes["flat_goal"])] == max(counts.values()), t
     table = (out / "evaluation.md").read_text()
     for run in doc["runs"]:
         assert len(run["results"]) == 2
@@ -108,12 +119,15 @@ def test_flat_learns_from_the_bottom_layers_transitions(tiny):
     ts = tr.state(n, "s2")
     flat = flat_for(h, ts)
     assert flat.layer.Q.max() > 0
+    # its goal: the target's node that most transitions end at
+    reached = {n: int((tr.s2_at == n).any(axis=1).sum()) for n in ts.at}
+    assert reached[flat.goal] == max(reached.values()) > 0
     ref = Layer(h.n_bottom_states, h.n_bottom_actions, h.cfg.layer(0), 0)
-    ref.add_module(int(ts.at[0]))
+    ref.add_module(flat.goal)
     ref.fit(tr)
     np.testing.assert_allclose(flat.layer.Q, ref.Q)
     half = Layer(h.n_bottom_states, h.n_bottom_actions, h.cfg.layer(0), 0)
-    half.add_module(int(ts.at[0]))
+    half.add_module(flat.goal)
     half.fit(tr.subset(slice(0, len(tr) // 2)))
     assert not np.allclose(half.Q, flat.layer.Q)  # the data matters: the check above can fail
 
@@ -134,3 +148,6 @@ def test_cli_bad_hierarchy_file_is_a_clear_error(tmp_path, capsys):
     assert "not a readable hierarchy file" in capsys.readouterr().err
     assert main(["evaluate", "--hierarchy", str(bad), "--targets", "moon"]) == 2
     assert "unknown target" in capsys.readouterr().err
+    for spec in ("near=0.7", "near=x:0", "near=-1:0", "=1:0", "near=1:0:0:0", "near=nan:0"):
+        assert main(["evaluate", "--hierarchy", str(bad), "--targets", spec]) == 2
+        assert "bad target spec" in capsys.readouterr().err, spec
