@@ -99,8 +99,16 @@ class TaskStrategy:
         self._ceiling = self.max_level  # the highest layer still asked (lowers as control passes down)
         self.candidates: list[int] = []
         self.target_g: list[float] = []  # each candidate's activation at its layer's target
-        g0 = hierarchy.layers[0].activations(target)
-        cand = int(np.argmax(g0))
+        L0 = hierarchy.layers[0]
+        g0 = L0.activations(target)
+        # Several bottom modules can be at the target, one per camera's node (g = 1 for
+        # each): the one whose value covers most of the state space leads (np.argmax's
+        # first index led before, and a wide-camera module learned from 18 transitions
+        # took every start to 0 %); the others finish the approach (decide()).
+        tied = np.flatnonzero(g0 >= g0.max() - 1e-9)
+        reach = L0.Q[tied].max(axis=2).mean(axis=1)
+        cand = int(tied[int(np.argmax(reach))])
+        self.finishers = [int(m) for m in tied if m != cand]
         self.candidates.append(cand)
         self.target_g.append(float(g0[cand]))
         for lv in range(1, self.max_level + 1):
@@ -192,7 +200,18 @@ class TaskStrategy:
             # Control only passes down: once a layer's candidate can, or the one above it
             # has delivered us to its goal, the layers above are not asked again.
             self._ceiling = min(self._ceiling, chosen if stop_at is None else max(stop_at - 1, 0))
-        a, chain = h.act(chosen, self.candidates[chosen], bottom)
+        m = self.candidates[chosen]
+        if chosen == 0 and self.finishers and states[0] is not None:
+            # At some of the target's nodes but not all: the module of one still missing
+            # (the one with the highest max Q here) finishes the approach.
+            group = [m, *self.finishers]
+            missing = [k for k in group if int(h.layers[0].goals[k]) not in states[0].at]
+            if missing and len(missing) < len(group):
+                q = h.layers[0].max_q(states[0])
+                m = max(missing, key=lambda k: float(q[k]))
+                reason += (f"; at {len(group) - len(missing)} of the target's {len(group)} module "
+                           f"goals: module {int(h.layers[0].ids[m])} finishes")
+        a, chain = h.act(chosen, m, bottom)
         for lv, m in chain:
             layers[lv].active_index = m
             layers[lv].active_id = int(h.layers[lv].ids[m])

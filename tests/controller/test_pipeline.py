@@ -35,6 +35,9 @@ def read_log(path: Path) -> dict[str, list[tuple[int, Any]]]:
 
 def run_once(tmp: Path, seed: int) -> tuple[Any, dict[str, list[tuple[int, Any]]]]:
     cfg = load_config(seed=seed)
+    # Determinism is what is tested here, not the lockstep timeout: a loaded CI machine
+    # must not turn a late command into a tick without one (tests/faults test that).
+    cfg["hal"]["lockstep_timeout_s"] = 2.0
     record = tmp / f"run-{seed}.mcap"
     res = run_stack(cfg, seconds=TICKS * cfg["hal"]["period_s"], record=record, progress=False)
     assert res.ok, res.exit_codes
