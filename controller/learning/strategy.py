@@ -9,6 +9,14 @@ chosen module runs its greedy policy down to the torques, one active module per
 layer. Because this is re-decided every step, control passes down as soon as a lower
 module nearest the target can reach it. Each step returns a :class:`Decision` that
 holds everything a figure needs.
+
+One refinement of the paper's rule: a target state has one nearest node per camera
+that sees the goal, so several bottom modules can have their goal at the target
+(g = 1 for each). The one whose value covers most of the state space (mean max Q over
+the representative states) is module_g^0 and leads the climb; once the robot is at
+some of these goals but not all, the module of a missing one (highest max Q here)
+finishes the approach. On the demo's hierarchy this took the targets 1.5 and 2 m in
+front of the goal from 0/12 to 9/12 and 11/12 (docs/evaluation.md).
 """
 
 from __future__ import annotations

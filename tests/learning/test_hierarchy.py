@@ -153,3 +153,32 @@ def test_same_seed_same_hierarchy_and_bad_requests_are_refused() -> None:
         h1.build_layer(len(h1.layers) + 1, h1.data[0])
     with pytest.raises(LearningError):
         h1.explorer(0)
+
+
+def test_of_two_modules_at_the_target_the_wider_one_leads_and_the_other_finishes(built) -> None:
+    """A target at two nodes (as with two cameras) where two bottom modules have their
+    goals: the module whose value covers more leads; at its goal the other finishes."""
+    import copy
+
+    from controller.learning.contrib import State
+
+    h = copy.deepcopy(built[0])
+    L0 = h.layers[0]
+    # a is the later module: np.argmax's first index alone would pick b
+    a, b = 1, 0
+    ga, gb = int(L0.goals[a]), int(L0.goals[b])
+    # module b knows only its own goal's neighbourhood: a narrower value than a's
+    keep = np.abs(np.arange(L0.n_states) - gb) <= 1
+    L0.Q[b, ~keep] = 0.0
+    assert (L0.Q[a].max(axis=1) > 0).sum() > (L0.Q[b].max(axis=1) > 0).sum()
+    target = State(np.array([ga, gb]), np.array([0.5, 0.5]), (ga, gb))
+    strat = TaskStrategy(h, target, max_level=0)
+    assert strat.candidates[0] == a and strat.finishers == [b]
+    # at a's goal, not b's: module b runs
+    at_a = State(np.array([ga]), np.array([1.0]), (ga,))
+    d = strat.decide(at_a)
+    assert d.layers[0].active_index == b and "finishes" in d.reason, d.reason
+    # elsewhere (at neither goal) the leader runs
+    far = next(n for n in range(L0.n_states) if abs(n - ga) > 3 and abs(n - gb) > 3)
+    d = strat.decide(State(np.array([far]), np.array([1.0]), (far,)))
+    assert d.layers[0].active_index == a and "finishes" not in d.reason
