@@ -50,7 +50,9 @@ def save(h: Hierarchy, path: str | Path) -> Path:
         if k < len(h.data):
             for f in Transitions.FIELDS:
                 arrays[f"L{k}_tr_{f}"] = getattr(h.data[k], f)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=p.parent if str(p.parent) else ".")
+    # the pid in the name: a later save removes what a killed one left (_remove_stale)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.{os.getpid()}.", suffix=".tmp",
+                               dir=p.parent if str(p.parent) else ".")
     try:
         with os.fdopen(fd, "wb") as f:
             np.savez(f, **arrays)
@@ -60,8 +62,25 @@ def save(h: Hierarchy, path: str | Path) -> Path:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    _remove_stale(p)
     log.info("saved hierarchy (%d layers) to %s", len(h.layers), p)
     return p
+
+
+def _remove_stale(p: Path) -> None:
+    """Delete the temporary files of saves to ``p`` whose process is gone (killed mid-save)."""
+    head = f".{p.name}."
+    for tmp in (p.parent if str(p.parent) else Path(".")).glob(f"{head}*.tmp"):
+        pid = tmp.name[len(head):].split(".", 1)[0]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            tmp.unlink(missing_ok=True)
+            log.info("removed %s, left by a save that did not finish", tmp)
+        except OSError:  # alive, another user's: leave it
+            pass
 
 
 def load(path: str | Path) -> Hierarchy:

@@ -64,8 +64,9 @@ def test_sigkill_during_save_leaves_a_complete_file(tmp_path: Path) -> None:
         seen.append(int(q.flat[0]))
     leftovers = [p.name for p in tmp_path.iterdir() if p.name != path.name]
     print(f"\n{kills} SIGKILLs during saving: the file loaded every time, holding save "
-          f"#{seen}; {len(leftovers)} temporary files left behind by the killed saves")
+          f"#{seen}; {len(leftovers)} temporary file(s) left (the next save removes them)")
     assert kills == 8
-    # leftovers are harmless dot-files beside the hierarchy; say how many there were
-    assert all(p.startswith(".hierarchy.npz.") for p in leftovers)
+    # each child's first save removed what the killed one before it left: at most the
+    # last killed save's temporary file is left, a dot-file beside the hierarchy
+    assert len(leftovers) <= 1 and all(p.startswith(".hierarchy.npz.") for p in leftovers), leftovers
     assert os.path.getsize(path) > 100_000
