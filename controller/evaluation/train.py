@@ -119,7 +119,7 @@ def train_sim(cfg: dict[str, Any], *, bottom_minutes: float, upper_minutes: floa
         bar.close()
         tr = bottom_transitions(frames, bc)
         tb = time.monotonic()
-        br = h.build_layer(0, tr, max_passes=max_passes, seed=seed)
+        br = _build(h, 0, tr, max_passes, seed, progress)
         rep.layers.append(LayerTrainReport(0, n * dt, len(tr), br.n_modules, br.settled, br.passes,
                                            list(br.counts), {}, time.monotonic() - tb))
         log.info("layer 0: %d modules from %d transitions (%.0f s of motion)", br.n_modules, len(tr), n * dt)
@@ -145,7 +145,7 @@ def train_sim(cfg: dict[str, Any], *, bottom_minutes: float, upper_minutes: floa
                 break
             tb = time.monotonic()
             try:
-                br = h.build_layer(level, utr, max_passes=max_passes, seed=seed)
+                br = _build(h, level, utr, max_passes, seed, progress)
             except LearningError as exc:
                 log.warning("layer %d not built: %s", level, exc)
                 break
@@ -156,3 +156,18 @@ def train_sim(cfg: dict[str, Any], *, bottom_minutes: float, upper_minutes: floa
                      dict(explorer.outcomes))
     rep.wall_s = time.monotonic() - t0
     return h, rep
+
+
+def _build(h: Hierarchy, level: int, tr: Any, max_passes: int, seed: int, progress: bool) -> Any:
+    """``h.build_layer`` with a progress bar over its passes (a layer can take minutes)."""
+    bar = Progress(max_passes * len(tr), "states", label=f"layer {level} self-distribution ",
+                   enabled=progress)
+
+    def step(p: int, n: int, total: int, modules: int) -> None:
+        bar.label = f"layer {level} self-distribution (pass {p + 1}, {modules} modules) "
+        bar.update(p * total + n)
+
+    try:
+        return h.build_layer(level, tr, max_passes=max_passes, seed=seed, on_step=step)
+    finally:
+        bar.close()

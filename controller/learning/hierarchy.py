@@ -14,6 +14,7 @@ layer invalidates the layers above it: :meth:`Hierarchy.build_layer` drops them.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -138,7 +139,8 @@ class Hierarchy:
         return Layer(n, n, self.cfg.layer(level), level)
 
     def build_layer(self, level: int, tr: Transitions, *, max_passes: int = 5,
-                    seed: int | None = None) -> BuildReport:
+                    seed: int | None = None,
+                    on_step: Callable[[int, int, int, int], None] | None = None) -> BuildReport:
         """(Re)build layer ``level`` from stored transitions by self-distribution.
 
         Sweeps the end states of ``tr`` in their recorded order, running steps (1)-(7) at
@@ -146,6 +148,7 @@ class Hierarchy:
         learner) or by replaying ``tr`` online for that module alone (online learner).
         Repeats until a pass changes nothing (``settled``) or ``max_passes``. Layers
         above ``level`` are dropped (their states were this layer's modules).
+        ``on_step(pass, n, N, modules)`` is called after each end state (progress).
         """
         if level > len(self.layers) or level < 0:
             raise LearningError(f"cannot build layer {level}: the hierarchy has {len(self.layers)} layers")
@@ -173,6 +176,8 @@ class Hierarchy:
             changed = False
             G = layer.rep_activations()
             for n in range(N):
+                if on_step is not None and n % 64 == 0:
+                    on_step(p, n, N, layer.n_modules)
                 ev = distribute(layer, tr.state(n, "s2"), step=p * N + n, G=G)
                 if ev is None:
                     continue
@@ -183,6 +188,8 @@ class Hierarchy:
                 G = layer.rep_activations()
                 rep.counts.append(layer.n_modules)
                 rep.count_steps.append(p * N + n)
+            if on_step is not None:
+                on_step(p, N, N, layer.n_modules)
             rep.passes = p + 1
             if not changed:
                 rep.settled = True

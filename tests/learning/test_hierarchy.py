@@ -182,3 +182,17 @@ def test_of_two_modules_at_the_target_the_wider_one_leads_and_the_other_finishes
     far = next(n for n in range(L0.n_states) if abs(n - ga) > 3 and abs(n - gb) > 3)
     d = strat.decide(State(np.array([far]), np.array([1.0]), (far,)))
     assert d.layers[0].active_index == a and "finishes" not in d.reason
+
+
+def test_build_layer_reports_progress_through_each_pass() -> None:
+    world = GridWorld(12, 1)
+    h = Hierarchy(LearningConfig.from_dict(CFG), world.n_states, 9)
+    tr = world.random_transitions(400, seed=1, hold=(1, 3))
+    calls: list[tuple[int, int, int, int]] = []
+    rep = h.build_layer(0, tr, max_passes=3, on_step=lambda *a: calls.append(a))
+    done = [p * N + n for p, n, N, _ in calls]
+    assert done == sorted(done) and all(N == len(tr) for _, _, N, _ in calls)
+    # every pass run ends with a call at its last state, holding the module count then
+    ends = [c for c in calls if c[1] == c[2]]
+    assert [c[0] for c in ends] == list(range(rep.passes))
+    assert ends[-1][3] == rep.n_modules == h.layers[0].n_modules
