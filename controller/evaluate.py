@@ -3,8 +3,10 @@
 From N seeded far, facing-away starts (:func:`controller.task.far_start`), for the
 main target ("front", the paper's) the layered strategy, the bottom-layer-only
 strategy of the same hierarchy and a flat continuous-Q learner for that target
-learned from the same transitions, all from the same starts; for the other targets
-the layered strategy with the same hierarchy and no relearning. Episodes run
+learned from the same transitions, all from the same starts (``--strategies``); for
+the other targets (named, or ``NAME=D:LAT[:DYAW_DEG]`` poses relative to the goal) the
+layered strategy with the same hierarchy and no relearning, or any of the three
+(``--other-strategies``). Episodes run
 in-process on :class:`controller.simsession.SimSession` (no bus; the same backend,
 vision and command scaling as the peers). Writes ``evaluation.json``,
 ``evaluation.md`` (the table) and ``eval_*.png`` into ``--out``.
@@ -33,12 +35,14 @@ from controller.evaluation.runner import (
     world_geometry,
 )
 from controller.progress import Progress
-from controller.task import DEFAULT_TOL, TARGET_POSES, target_offsets
+from controller.task import DEFAULT_TOL, TARGET_POSES, target_label, target_offsets, target_pose
 from hal.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
 MAIN_TARGET = "front"
+#: a target pose keeps this far from the walls (the robot's half-width and some)
+TARGET_MARGIN_M = 0.3
 FORMAT = "strata-evaluation"
 VERSION = 1
 
@@ -61,13 +65,17 @@ def evaluate(cfg: dict[str, Any], hierarchy: str | Path, *, starts: int = 50,
     targets = list(targets or list(TARGET_POSES))
     for t in targets:
         target_offsets(t)  # a clear error on an unknown name or a bad spec
-    if len(set(targets)) != len(targets):
-        raise ConfigError(f"a target is named twice in {targets}")
+    labels = [target_label(t) for t in targets]
+    if len(set(labels)) != len(labels):
+        raise ConfigError(f"a target name is used twice in {', '.join(targets)}")
     strategies = list(strategies or STRATEGIES)
     other_strategies = list(other_strategies or ["layered"])
-    for s in strategies + other_strategies:
-        if s not in STRATEGIES:
-            raise ConfigError(f"unknown strategy {s!r}; known: {', '.join(STRATEGIES)}")
+    for flag, group in (("--strategies", strategies), ("--other-strategies", other_strategies)):
+        for s in group:
+            if s not in STRATEGIES:
+                raise ConfigError(f"{flag}: unknown strategy {s!r}; known: {', '.join(STRATEGIES)}")
+    if MAIN_TARGET not in targets and strategies != list(STRATEGIES):
+        log.warning("--strategies applies to the main target %r, which is not evaluated", MAIN_TARGET)
     if max_s <= 0:
         raise ConfigError(f"--max-s must be > 0 s, got {max_s!r}")
     if workers < 1:
@@ -76,6 +84,11 @@ def evaluate(cfg: dict[str, Any], hierarchy: str | Path, *, starts: int = 50,
     if theta_q is not None and not 0.0 <= theta_q <= 1.0:
         raise ConfigError(f"theta_Q must be in [0, 1], got {theta_q!r}")
     field_lw, goal_xy = world_geometry(cfg)
+    for t in targets:
+        x, y, _ = target_pose(t, goal_xy)
+        if abs(x) > field_lw[0] / 2 - TARGET_MARGIN_M or abs(y) > field_lw[1] / 2 - TARGET_MARGIN_M:
+            raise ConfigError(f"target {t!r} at ({x:.2f}, {y:.2f}) m is not inside the "
+                              f"{field_lw[0]:g} x {field_lw[1]:g} m field (kept {TARGET_MARGIN_M} m from the walls)")
     pts = make_starts(starts, seed, field_lw, goal_xy, min_distance_m)
     plan: list[tuple[str, str]] = []
     for t in targets:
@@ -122,8 +135,9 @@ def evaluate(cfg: dict[str, Any], hierarchy: str | Path, *, starts: int = 50,
 
 def target_nodes(h: Any, target: dict[str, Any]) -> dict[str, Any]:
     """Where a target lies for the learner: its state's nearest nodes (one per camera
-    seeing the goal), how many bottom transitions end at each, the goal node of the
-    bottom module the strategy starts from, and the flat learner's goal node."""
+    seeing the goal), how many bottom transitions end at each, the goal of each layer's
+    candidate (layer 0: a bottom node; layer k: the index of a layer k-1 module), and the
+    flat learner's goal node."""
     import numpy as np
 
     from controller.evaluation.runner import target_state
@@ -136,7 +150,7 @@ def target_nodes(h: Any, target: dict[str, Any]) -> dict[str, Any]:
               else [0] * len(ts.at))
     cand = TaskStrategy(h, ts).candidates
     return {"nodes": list(ts.at), "transitions_ending_at": dict(zip([str(n) for n in ts.at], counts, strict=True)),
-            "candidate_goal_nodes": [int(h.layers[lv].goals[c]) for lv, c in enumerate(cand)],
+            "candidate_goals": [int(h.layers[lv].goals[c]) for lv, c in enumerate(cand)],
             "flat_goal": FlatQ.best_goal(ts, data) if data is not None else None}
 
 

@@ -128,6 +128,8 @@ def target_offsets(name: str) -> tuple[float, float, float]:
         parts = [float(v) for v in spec.split(":")]
     except ValueError:
         parts = []
+    if label in TARGET_POSES:
+        raise ConfigError(f"bad target spec {name!r}: {label!r} is a named target; give the spec another name")
     if not label or len(parts) not in (2, 3) or not all(math.isfinite(v) for v in parts):
         raise ConfigError(f"bad target spec {name!r}: want NAME=D:LAT[:DYAW_DEG], e.g. near=0.7:0")
     if parts[0] <= 0:
@@ -135,6 +137,11 @@ def target_offsets(name: str) -> tuple[float, float, float]:
     d, lat = parts[0], parts[1]
     dyaw = math.radians(parts[2]) if len(parts) == 3 else 0.0
     return d, lat, dyaw
+
+
+def target_label(name: str) -> str:
+    """The name part of a target (``near`` of ``near=0.7:0``)."""
+    return name.partition("=")[0]
 
 
 def target_pose(name: str, goal_xy: tuple[float, float]) -> tuple[float, float, float]:

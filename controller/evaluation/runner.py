@@ -11,9 +11,11 @@ Strategies (all on the same hierarchy file):
 
 - ``layered``: :class:`TaskStrategy` over every layer (paper 2.2.5);
 - ``bottom``: the same strategy limited to the bottom layer (``max_level=0``): the
-  bottom module nearest the target runs whatever its Q;
+  bottom module nearest the target (of several at the target's nodes, the leader and
+  its finishers, :class:`TaskStrategy`) runs whatever its Q;
 - ``flat``: a flat continuous-Q learner (:class:`FlatQ`) for this one target,
-  learned from the same transitions as the hierarchy's bottom layer.
+  learned from the same transitions as the hierarchy's bottom layer, its goal the
+  target's node those transitions reach most.
 """
 
 from __future__ import annotations

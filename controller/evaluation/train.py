@@ -168,6 +168,9 @@ def _build(h: Hierarchy, level: int, tr: Any, max_passes: int, seed: int, progre
         bar.update(p * total + n)
 
     try:
-        return h.build_layer(level, tr, max_passes=max_passes, seed=seed, on_step=step)
+        rep = h.build_layer(level, tr, max_passes=max_passes, seed=seed, on_step=step)
+        bar.total = max(1, bar.done)  # settled before max_passes: that was all the work
+        bar.update(bar.done)
+        return rep
     finally:
         bar.close()

@@ -148,7 +148,9 @@ class Hierarchy:
         learner) or by replaying ``tr`` online for that module alone (online learner).
         Repeats until a pass changes nothing (``settled``) or ``max_passes``. Layers
         above ``level`` are dropped (their states were this layer's modules).
-        ``on_step(pass, n, N, modules)`` is called after each end state (progress).
+        ``on_step(pass, n, N, modules)`` reports progress (n of the N end states done in
+        this pass): every 64 end states, after each add or move (their refit is the slow
+        part) and at the end of each pass.
         """
         if level > len(self.layers) or level < 0:
             raise LearningError(f"cannot build layer {level}: the hierarchy has {len(self.layers)} layers")
@@ -185,6 +187,8 @@ class Hierarchy:
                 rep.events.append(ev)
                 if ev.kind in ("add", "move"):
                     self._train(layer, tr, [layer.index_of(ev.module_id)])
+                    if on_step is not None:
+                        on_step(p, n + 1, N, layer.n_modules)
                 G = layer.rep_activations()
                 rep.counts.append(layer.n_modules)
                 rep.count_steps.append(p * N + n)

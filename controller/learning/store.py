@@ -13,6 +13,8 @@ from __future__ import annotations
 import json
 import logging
 import os
+import re
+import socket
 import tempfile
 import zipfile
 from pathlib import Path
@@ -50,8 +52,8 @@ def save(h: Hierarchy, path: str | Path) -> Path:
         if k < len(h.data):
             for f in Transitions.FIELDS:
                 arrays[f"L{k}_tr_{f}"] = getattr(h.data[k], f)
-    # the pid in the name: a later save removes what a killed one left (_remove_stale)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.{os.getpid()}.", suffix=".tmp",
+    # host and pid in the name: a later save removes what a killed one left (_remove_stale)
+    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.{_owner()}.", suffix=".tmp",
                                dir=p.parent if str(p.parent) else ".")
     try:
         with os.fdopen(fd, "wb") as f:
@@ -67,20 +69,28 @@ def save(h: Hierarchy, path: str | Path) -> Path:
     return p
 
 
+def _owner(pid: int | None = None) -> str:
+    return f"{socket.gethostname()}-{os.getpid() if pid is None else pid}"
+
+
 def _remove_stale(p: Path) -> None:
-    """Delete the temporary files of saves to ``p`` whose process is gone (killed mid-save)."""
-    head = f".{p.name}."
-    for tmp in (p.parent if str(p.parent) else Path(".")).glob(f"{head}*.tmp"):
-        pid = tmp.name[len(head):].split(".", 1)[0]
-        if not pid.isdigit() or int(pid) == os.getpid():
-            continue
-        try:
-            os.kill(int(pid), 0)
-        except ProcessLookupError:
-            tmp.unlink(missing_ok=True)
-            log.info("removed %s, left by a save that did not finish", tmp)
-        except OSError:  # alive, another user's: leave it
-            pass
+    """Delete the temporary files of saves to ``p`` whose process, on this host, is gone
+    (killed mid-save). Best effort: a failure here never fails the save that just ended."""
+    pat = re.compile(rf"\.{re.escape(p.name)}\.{re.escape(socket.gethostname())}-(\d+)\.[A-Za-z0-9_]+\.tmp")
+    try:
+        for tmp in (p.parent if str(p.parent) else Path(".")).iterdir():
+            m = pat.fullmatch(tmp.name)
+            if m is None or int(m[1]) == os.getpid():
+                continue
+            try:
+                os.kill(int(m[1]), 0)
+            except ProcessLookupError:
+                tmp.unlink(missing_ok=True)
+                log.info("removed %s, left by a save that did not finish", tmp)
+            except (OSError, OverflowError):  # alive (another user's) or not a pid: leave it
+                pass
+    except OSError as exc:
+        log.warning("could not clean up after killed saves beside %s: %s", p, exc)
 
 
 def load(path: str | Path) -> Hierarchy:

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from controller.learning.contrib import N_ACTIONS, State, torques_from_weights
+from controller.learning.contrib import N_ACTIONS, State, member, torques_from_weights
 from controller.learning.errors import LearningError
 from controller.learning.hierarchy import Hierarchy
 
@@ -113,10 +113,14 @@ class TaskStrategy:
         # each): the one whose value covers most of the state space leads (np.argmax's
         # first index led before, and a wide-camera module learned from 18 transitions
         # took every start to 0 %); the others finish the approach (decide()).
-        tied = np.flatnonzero(g0 >= g0.max() - 1e-9)
-        reach = L0.Q[tied].max(axis=2).mean(axis=1)
-        cand = int(tied[int(np.argmax(reach))])
-        self.finishers = [int(m) for m in tied if m != cand]
+        at_target = np.flatnonzero(member(L0.goals, target.at))
+        self.finishers: list[int] = []
+        if at_target.size >= 2:
+            reach = np.nan_to_num(L0.Q[at_target].max(axis=2)).mean(axis=1)
+            cand = int(at_target[int(np.argmax(reach))])
+            self.finishers = [int(m) for m in at_target if m != cand]
+        else:
+            cand = int(np.argmax(g0))
         self.candidates.append(cand)
         self.target_g.append(float(g0[cand]))
         for lv in range(1, self.max_level + 1):

@@ -69,6 +69,7 @@ def test_json_and_table_agree_with_the_per_start_results(evaluated):
         assert nodes["flat_goal"] in nodes["nodes"], t
         counts = nodes["transitions_ending_at"]
         assert counts[str(nodes["flat_goal"])] == max(counts.values()), t
+        assert len(nodes["candidate_goals"]) == len(doc["hierarchy"]["module_counts"])
     table = (out / "evaluation.md").read_text()
     for run in doc["runs"]:
         assert len(run["results"]) == 2
@@ -148,6 +149,18 @@ def test_cli_bad_hierarchy_file_is_a_clear_error(tmp_path, capsys):
     assert "not a readable hierarchy file" in capsys.readouterr().err
     assert main(["evaluate", "--hierarchy", str(bad), "--targets", "moon"]) == 2
     assert "unknown target" in capsys.readouterr().err
-    for spec in ("near=0.7", "near=x:0", "near=-1:0", "=1:0", "near=1:0:0:0", "near=nan:0"):
+    for spec in ("side=0.7", "side=x:0", "side=-1:0", "=1:0", "side=1:0:0:0", "side=nan:0", "front=1:0"):
         assert main(["evaluate", "--hierarchy", str(bad), "--targets", spec]) == 2
         assert "bad target spec" in capsys.readouterr().err, spec
+    assert main(["evaluate", "--hierarchy", str(bad), "--targets", "a=1:0,a=2:0"]) == 2
+    assert "used twice" in capsys.readouterr().err
+    assert main(["evaluate", "--hierarchy", str(bad), "--other-strategies", "greedy"]) == 2
+    assert "--other-strategies: unknown strategy 'greedy'" in capsys.readouterr().err
+
+
+def test_a_target_outside_the_field_is_a_clear_error(tiny):
+    from hal.errors import ConfigError
+
+    cfg, path, _ = tiny
+    with pytest.raises(ConfigError, match="not inside the"):
+        evaluate(cfg, path, starts=1, targets=["wall=1:5"], max_s=1.0)

@@ -170,7 +170,7 @@ def test_of_two_modules_at_the_target_the_wider_one_leads_and_the_other_finishes
     # module b knows only its own goal's neighbourhood: a narrower value than a's
     keep = np.abs(np.arange(L0.n_states) - gb) <= 1
     L0.Q[b, ~keep] = 0.0
-    assert (L0.Q[a].max(axis=1) > 0).sum() > (L0.Q[b].max(axis=1) > 0).sum()
+    assert L0.Q[a].max(axis=1).mean() > L0.Q[b].max(axis=1).mean()
     target = State(np.array([ga, gb]), np.array([0.5, 0.5]), (ga, gb))
     strat = TaskStrategy(h, target, max_level=0)
     assert strat.candidates[0] == a and strat.finishers == [b]
@@ -182,6 +182,13 @@ def test_of_two_modules_at_the_target_the_wider_one_leads_and_the_other_finishes
     far = next(n for n in range(L0.n_states) if abs(n - ga) > 3 and abs(n - gb) > 3)
     d = strat.decide(State(np.array([far]), np.array([1.0]), (far,)))
     assert d.layers[0].active_index == a and "finishes" not in d.reason
+    # at both goals: nothing is missing, the leader's rule applies
+    both = strat.decide(target)
+    assert both.layers[0].active_index == a and "finishes" not in both.reason
+    # a target at no module's goal has no finishers, whatever ties its activations have
+    off = next(n for n in range(L0.n_states) if n not in set(L0.goals.tolist()))
+    lone = TaskStrategy(h, State(np.array([off]), np.array([1.0]), (off,)), max_level=0)
+    assert lone.finishers == []
 
 
 def test_build_layer_reports_progress_through_each_pass() -> None:
@@ -192,6 +199,9 @@ def test_build_layer_reports_progress_through_each_pass() -> None:
     rep = h.build_layer(0, tr, max_passes=3, on_step=lambda *a: calls.append(a))
     done = [p * N + n for p, n, N, _ in calls]
     assert done == sorted(done) and all(N == len(tr) for _, _, N, _ in calls)
+    # a call after every add or move (the slow refits), not only every 64 states
+    refits = sum(e.kind in ("add", "move") for e in rep.events) - 1  # the first module's is before
+    assert len(calls) >= refits + rep.passes
     # every pass run ends with a call at its last state, holding the module count then
     ends = [c for c in calls if c[1] == c[2]]
     assert [c[0] for c in ends] == list(range(rep.passes))

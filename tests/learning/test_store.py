@@ -110,3 +110,31 @@ def test_a_crash_during_save_leaves_the_previous_file_intact(tmp_path, small, mo
     assert [x.name for x in tmp_path.iterdir()] == ["h.npz"]  # no temporary left behind
     monkeypatch.undo()
     assert load(p).layers[0].n_modules == h.layers[0].n_modules
+
+
+def test_a_save_removes_only_what_dead_saves_of_the_same_file_left(tmp_path) -> None:
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    from controller.learning import store
+
+    world = GridWorld(6, 1)
+    h = Hierarchy(LearningConfig.from_dict({"seed": 1}), world.n_states, 9)
+    h.build_layer(0, world.random_transitions(200, seed=1))
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    host = socket.gethostname()
+    path = tmp_path / "h.npz"
+    stale = tmp_path / f".h.npz.{host}-{dead.pid}.abc_12.tmp"  # a killed save of h.npz
+    keep = [tmp_path / f".h.npz.{host}-{os.getppid()}.xyz.tmp",  # a live process's save
+            tmp_path / f".h.npz.other-host-{dead.pid}.q1.tmp",  # another machine's
+            tmp_path / f".h.npz.424242.{host}-{dead.pid}.z.tmp",  # a save of h.npz.424242
+            tmp_path / f".h.npz.{host}-99999999999999999999.z.tmp"]  # not a pid
+    for f in [stale, *keep]:
+        f.write_bytes(b"partial")
+    store.save(h, path)
+    assert not stale.exists()
+    assert all(f.exists() for f in keep)
+    assert store.load(path).layers[0].n_modules == h.layers[0].n_modules
