@@ -198,7 +198,7 @@ def test_build_layer_reports_progress_through_each_pass() -> None:
     calls: list[tuple[int, int, int, int]] = []
     rep = h.build_layer(0, tr, max_passes=3, on_step=lambda *a: calls.append(a))
     done = [p * N + n for p, n, N, _ in calls]
-    assert done == sorted(done) and all(N == len(tr) for _, _, N, _ in calls)
+    assert done == sorted(done) and all(len(tr) == N for _, _, N, _ in calls)
     # a call after every add or move (the slow refits), not only every 64 states
     refits = sum(e.kind in ("add", "move") for e in rep.events) - 1  # the first module's is before
     assert len(calls) >= refits + rep.passes
