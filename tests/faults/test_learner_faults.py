@@ -36,10 +36,14 @@ def test_vision_dies_the_learner_commands_zero_and_says_why(tmp_path: Path) -> N
     first_blind_s = (min(c.stamp_ns for c in blind) - t_kill) / 1e9
     text = st.peers["learner"].log_path.read_text()
     assert "no vision" in text
-    # the wheels: zero torque from the first tick without vision on
+    # the wheels: zero torque from the first tick without vision on. The state of tick
+    # k shows the torque applied for tick k-1; the one command allowed in flight (for
+    # the tick after the last one stamped before the kill) shows one tick later.
     log = read_log(st.record, ("wheels/state",))
     last_vision_tick = max(c.tick for c in cmds if c.stamp_ns < t_kill)
-    states = [m for _, _, m in log["wheels/state"] if m.tick > last_vision_tick + 1]
+    last_motion_tick = max((c.tick for c in cmds if c.left or c.right), default=0)
+    assert last_motion_tick <= last_vision_tick + 1, (last_motion_tick, last_vision_tick)
+    states = [m for _, _, m in log["wheels/state"] if m.tick > last_motion_tick + 1]
     assert states and all(s.left.torque_nm == 0.0 and s.right.torque_nm == 0.0 for s in states)
     assert codes["learner"] == 0 and codes["hal"] == 0
     print(f"\nvision SIGKILLed at tick ~60: the learner commanded zero ('learner:no-vision') "
