@@ -247,7 +247,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--targets", default=",".join(TARGET_POSES),
                    help=f"comma-separated targets: {', '.join(TARGET_POSES)} (default all), or "
                         "NAME=D:LAT[:DYAW_DEG], D m in front of the goal and LAT m to its left "
-                        "(e.g. near=0.7:0); front gets --strategies, the others --other-strategies")
+                        "(e.g. side=1.5:0.6); front gets --strategies, the others --other-strategies")
     e.add_argument("--strategies", default=",".join(STRATEGIES),
                    help="strategies on the main target (default layered,bottom,flat)")
     e.add_argument("--other-strategies", default="layered",

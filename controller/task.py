@@ -117,7 +117,7 @@ def target_offsets(name: str) -> tuple[float, float, float]:
     """(distance, lateral, heading offset) of a target: a named one (:data:`TARGET_POSES`)
     or a spec ``NAME=D:LAT[:DYAW_DEG]``: D m in front of the goal's face, LAT m to its
     left seen from the field (negative: right), facing the goal's centre turned by DYAW
-    degrees (counter-clockwise). ``near=0.7:0`` is 0.7 m straight in front."""
+    degrees (counter-clockwise). ``side=1.5:0.6`` is 1.5 m in front, 0.6 m to the left."""
     if name in TARGET_POSES:
         return TARGET_POSES[name]
     label, sep, spec = name.partition("=")
@@ -131,7 +131,7 @@ def target_offsets(name: str) -> tuple[float, float, float]:
     if label in TARGET_POSES:
         raise ConfigError(f"bad target spec {name!r}: {label!r} is a named target; give the spec another name")
     if not label or len(parts) not in (2, 3) or not all(math.isfinite(v) for v in parts):
-        raise ConfigError(f"bad target spec {name!r}: want NAME=D:LAT[:DYAW_DEG], e.g. near=0.7:0")
+        raise ConfigError(f"bad target spec {name!r}: want NAME=D:LAT[:DYAW_DEG], e.g. side=1.5:0.6")
     if parts[0] <= 0:
         raise ConfigError(f"bad target spec {name!r}: the distance in front of the goal must be > 0 m")
     d, lat = parts[0], parts[1]
