@@ -140,7 +140,7 @@ def target_offsets(name: str) -> tuple[float, float, float]:
 
 
 def target_label(name: str) -> str:
-    """The name part of a target (``near`` of ``near=0.7:0``)."""
+    """The name part of a target (``side`` of ``side=1.5:0.6``)."""
     return name.partition("=")[0]
 
 
