@@ -15,17 +15,9 @@ from controller import messages
 from controller.bus import BusOptions, Node, free_port, loopback_endpoint
 from controller.config import load_config
 from controller.run import peer_env
+from tests.util import wait_until
 
 pytestmark = pytest.mark.timeout(60)
-
-
-def _wait(pred: Any, timeout_s: float) -> bool:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if pred():
-            return True
-        time.sleep(0.02)
-    return pred()
 
 
 def _vision(tick: int) -> Any:
@@ -65,12 +57,12 @@ def test_answers_every_tick_then_stops_when_vision_dies(learner: Any) -> None:
     pub = node.publisher("vision/goal")
     for k in range(10):  # lockstep: one command per vision tick, that tick's number
         pub.put(_vision(k), seq=k)
-        assert _wait(lambda k=k: any(c.tick == k for c in got), 5.0)
+        assert wait_until(lambda k=k: any(c.tick == k for c in got), 5.0)
     answers = [c for c in got if c.source == "explore0"]
     assert [c.tick for c in answers] == list(range(10))
     assert any(abs(c.left) > 0 or abs(c.right) > 0 for c in answers)  # random torques move
     # vision dies: after the timeout the peer commands zero torques and says why
-    assert _wait(lambda: any(c.source == "learner:no-vision" for c in got), 3.0)
+    assert wait_until(lambda: any(c.source == "learner:no-vision" for c in got), 3.0)
     blind = [c for c in got if c.source == "learner:no-vision"]
     assert all(c.left == 0.0 and c.right == 0.0 and c.tick == 10 for c in blind)
     assert "no vision" in log_path.read_text()

@@ -14,6 +14,7 @@ import pytest
 from hal.can.drive import CanDriveConfig, CanWheelDrive
 from hal.can.emulator import EmulatedODrive
 from hal.drive import DriveConfig
+from tests.util import wait_until
 
 _counter = itertools.count()
 
@@ -73,9 +74,5 @@ def make_drive(channel: str, **drive_kw: float | str) -> CanWheelDrive:
 
 
 def wait_for(cond, timeout: float = 1.0) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if cond():
-            return True
-        time.sleep(0.005)
-    return cond()
+    """:func:`tests.util.wait_until` at the CAN tests' pace (1 s, 5 ms polls)."""
+    return wait_until(cond, timeout, poll_s=0.005)
