@@ -32,12 +32,13 @@ def read_toml(path: str | Path, what: str = "config file") -> dict[str, Any]:
 def merge(base: dict[str, Any], over: dict[str, Any], *, what: str = "config",
           open_tables: Collection[str] = (), where: str = "") -> dict[str, Any]:
     """``over`` merged into a copy of ``base`` key by key. A key ``base`` does not
-    have is an error naming it, except inside the dotted ``open_tables`` (whose
-    keys a backend validates itself)."""
+    have is an error naming it, except inside the dotted ``open_tables`` or any table
+    within one (their keys a backend validates itself)."""
     out = copy.deepcopy(base)
+    is_open = any(where == t or where.startswith(t + ".") for t in open_tables)
     for key, value in over.items():
         path = f"{where}.{key}" if where else key
-        if key not in base and where not in open_tables:
+        if key not in base and not is_open:
             raise ConfigError(f"unknown {what} key {path!r}; known here: {', '.join(sorted(base))}")
         if isinstance(base.get(key), dict):
             if not isinstance(value, dict):

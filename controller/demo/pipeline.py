@@ -39,6 +39,7 @@ from controller.run import run_stack
 from controller.simsession import SimSession
 from controller.task import TARGET_POSES, far_start, save_targets
 from hal.errors import ConfigError, StrataError
+from hal.tomlconfig import merge
 
 log = logging.getLogger(__name__)
 
@@ -162,22 +163,15 @@ def demo_config(seed: int, budget: Budget, config_file: str | None = None,
     cfg["hal"]["lockstep_timeout_s"] = max(float(cfg["hal"]["lockstep_timeout_s"]), LOCKSTEP_TIMEOUT_S)
     # the budget's learner settings, then the config file's [learning], then overrides,
     # each setting by setting (a file's [learning.bottom_layer] gamma keeps the rest)
-    learning = _deep_merge(budget.learning, cfg.get("learning") or {})
-    learning = _deep_merge(learning, (overrides or {}).get("learning", {}))
+    learning = copy.deepcopy(budget.learning)
+    for over in (cfg.get("learning") or {}, (overrides or {}).get("learning", {})):
+        learning = merge(learning, over, what="learning", open_tables=("learning",), where="learning")
     LearningConfig.from_dict(learning)  # a clear error now, not in a peer later
     cfg["learning"] = learning
     for k, v in (overrides or {}).items():
         if k != "learning":
             cfg.setdefault(k, {}).update(v) if isinstance(v, dict) else cfg.__setitem__(k, v)
     return cfg
-
-
-def _deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
-    out = copy.deepcopy(base)
-    for k, v in over.items():
-        out[k] = (_deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict)
-                  else copy.deepcopy(v))
-    return out
 
 
 def run_demo(out: str | Path, *, seed: int = 0, budget: str | Budget = "default",
