@@ -138,20 +138,17 @@ def target_nodes(h: Any, target: dict[str, Any]) -> dict[str, Any]:
     seeing the goal), how many bottom transitions end at each, the goal of each layer's
     candidate (layer 0: a bottom node; layer k: the index of a layer k-1 module), and the
     flat learner's goal node."""
-    import numpy as np
-
     from controller.evaluation.runner import target_state
-    from controller.learning import FlatQ, TaskStrategy
+    from controller.learning import FlatQ, TaskStrategy, Transitions
     from controller.task import Target
 
     ts = target_state(h, Target.from_dict(target))
-    data = h.data[0] if h.data else None
-    counts = (data.reached(np.asarray(ts.at)).sum(axis=0).tolist() if data is not None and len(data)
-              else [0] * len(ts.at))
+    data = h.data[0] if h.data else Transitions.empty()
+    counts = FlatQ.goal_counts(ts, data).tolist()
     cand = TaskStrategy(h, ts).candidates
     return {"nodes": list(ts.at), "transitions_ending_at": dict(zip([str(n) for n in ts.at], counts, strict=True)),
             "candidate_goals": [int(h.layers[lv].goals[c]) for lv, c in enumerate(cand)],
-            "flat_goal": FlatQ.best_goal(ts, data) if data is not None else None}
+            "flat_goal": FlatQ.best_goal(ts, data) if len(data) else None}
 
 
 def write_outputs(doc: dict[str, Any], out: str | Path, figures: bool = True) -> list[Path]:

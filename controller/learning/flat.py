@@ -35,12 +35,16 @@ class FlatQ:
         self.layer.add_module(self.goal)
 
     @staticmethod
-    def best_goal(target: State, tr: Transitions) -> int:
-        """The target's node that most transitions of ``tr`` end at (ties: the first)."""
+    def goal_counts(target: State, tr: Transitions) -> np.ndarray:
+        """(len(target.at),) how many transitions of ``tr`` end at each of the target's nodes."""
         if not target.at:
             raise LearningError("the flat learner's target must be a known state (with a nearest node)")
-        counts = tr.reached(np.asarray(target.at)).sum(axis=0) if len(tr) else np.zeros(len(target.at))
-        return int(target.at[int(np.argmax(counts))])
+        return tr.reached(np.asarray(target.at)).sum(axis=0) if len(tr) else np.zeros(len(target.at), int)
+
+    @staticmethod
+    def best_goal(target: State, tr: Transitions) -> int:
+        """The target's node that most transitions of ``tr`` end at (ties: the first)."""
+        return int(target.at[int(np.argmax(FlatQ.goal_counts(target, tr)))])
 
     def learn(self, tr: Transitions) -> FitReport | None:
         """Learn from ``tr`` with the configured learner (fitted: from scratch over ``tr``)."""

@@ -142,6 +142,7 @@ class TaskStrategy:
         chosen = None
         stop_at = None  # a layer whose candidate is at its goal: climbing above it is pointless
         top = self._ceiling if self.require_progress else self.max_level
+        q0 = np.zeros(0)  # every bottom module's max Q here (set when layer 0 is looked at)
         for lv in range(top + 1):
             layer, cand, s = h.layers[lv], self.candidates[lv], states[lv]
             at_goal = False
@@ -149,7 +150,10 @@ class TaskStrategy:
                 q, g, can, progress = math.nan, np.zeros(layer.n_modules), False, False
             else:
                 g = layer.activations(s)
-                q = float(layer.max_q(s)[cand])
+                mq = layer.max_q(s)
+                if lv == 0:
+                    q0 = mq  # the finishers' choice below needs every bottom module's
+                q = float(mq[cand])
                 at_goal = int(layer.goals[cand]) in s.at
                 # Running the candidate brings us nearer the target only if the target is
                 # nearer its goal than we are now (at its goal: g = 1, nothing left to do).
@@ -219,8 +223,7 @@ class TaskStrategy:
             group = [m, *self.finishers]
             missing = [k for k in group if int(h.layers[0].goals[k]) not in states[0].at]
             if missing and len(missing) < len(group):
-                q = h.layers[0].max_q(states[0])
-                m = max(missing, key=lambda k: float(q[k]))
+                m = max(missing, key=lambda k: float(q0[k]))
                 reason += (f"; at {len(group) - len(missing)} of the target's {len(group)} module "
                            f"goals: module {int(h.layers[0].ids[m])} finishes")
         a, chain = h.act(chosen, m, bottom)
