@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from controller.cli import main
-from controller.config import load_config
+from controller.config import ConfigError, load_config
 from controller.evaluate import evaluate, write_outputs
 from controller.evaluation.runner import EpisodeRunner, Job, flat_for
 from controller.evaluation.train import learning_config, train_sim
@@ -164,3 +164,29 @@ def test_a_target_outside_the_field_is_a_clear_error(tiny):
     cfg, path, _ = tiny
     with pytest.raises(ConfigError, match="not inside the"):
         evaluate(cfg, path, starts=1, targets=["wall=1:5"], max_s=1.0)
+
+
+def test_refit_runs_each_variant_on_the_stored_experience(tiny, capsys):
+    from controller.evaluation.refit import main as refit_main
+    from controller.evaluation.refit import parse_variant, refit
+    cfg, path, _ = tiny
+    h = load(path)
+    n = len(h.data[0])
+    variants = [parse_variant(""), parse_variant(f"first={n // 2}"), parse_variant("gamma=0.9,discount_per=step")]
+    res = refit(cfg, path, variants, starts=2, seed=5, target="left", max_s=3.0, min_distance_m=1.5, show=False)
+    rows = res["variants"]
+    assert [r["transitions"] for r in rows] == [n, n // 2, n]
+    assert rows[0]["settings"]["discount_per"] == h.cfg.layer(0).discount_per
+    assert (rows[2]["settings"]["gamma"], rows[2]["settings"]["discount_per"]) == (0.9, "step")
+    for r in rows:
+        assert r["n"] == 2 and 0 <= r["successes"] <= 2
+        assert 0.0 <= r["v_min"] <= r["v_median"] <= r["v_max"] <= 1.0 and 0.0 <= r["spin_share"] <= 1.0
+    assert abs(rows[0]["robot_s"] - float(h.data[0].dt.sum())) < 1e-9
+    # a bad variant is refused before any episode runs, with what is known
+    with pytest.raises(ConfigError, match="unknown bottom-layer setting"):
+        refit(cfg, path, [{}, parse_variant("gama=0.9")], starts=1, seed=5, target="left", max_s=1.0)
+    with pytest.raises(ConfigError, match="first must be a whole number"):
+        parse_variant("first=half")
+    assert refit_main(["--hierarchy", str(path), "--starts", "1", "--max-s", "1", "--target", "left", "-q",
+                       "--variant", "gamma=2"]) == 2
+    assert "gamma must be in" in capsys.readouterr().err
