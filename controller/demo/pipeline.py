@@ -65,13 +65,14 @@ class Budget:
 
 
 #: The learner's settings the demo runs with (docs/demo.md has the measurements): a
-#: bottom discount of 0.4/s, theta_add 0.85 and a move margin of 0.05 (on 12 min of
-#: random motion, seed 0: the defaults gave 21 modules after 2 536 moves in 139 s, not
-#: settled; these 25 modules, 20 moves, 2.3 s, settled), fitted iteration capped, and
-#: the paper's strategy test alone (see below).
+#: bottom discount of 0.9 per SMDP step, not per second (on the paper budget's 60 min of
+#: motion the per-second discount's greedy policy turned on the spot from every far
+#: start, 0/12, and 12/12 per step: docs/evaluation.md), theta_add 0.85 and a move
+#: margin of 0.05 (without it every small goal move refits a module), fitted iteration
+#: capped, and the paper's strategy test alone (see below).
 DEMO_LEARNING: dict[str, Any] = {
-    "bottom_layer": {"gamma": 0.4, "theta_add": 0.85, "fitted_max_iter": 60, "fitted_tol": 1e-3,
-                     "move_margin": 0.05},
+    "bottom_layer": {"gamma": 0.9, "discount_per": "step", "theta_add": 0.85, "fitted_max_iter": 60,
+                     "fitted_tol": 1e-3, "move_margin": 0.05},
     "upper_layer": {"fitted_max_iter": 100, "fitted_tol": 1e-3},
     # the paper's test alone (Q >= theta_Q): with the progress test too, a layer whose
     # candidate sits at its goal ends the climb there, and on seed 0 layer 0 ran from
