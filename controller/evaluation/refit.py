@@ -4,15 +4,17 @@ A measurement for docs/evaluation.md: why a bottom policy learned from more rand
 motion can reach less. It takes the bottom-layer transitions stored in a hierarchy
 file, optionally only the first N of them (the same stream, less of it), learns the
 flat module toward the target (:class:`FlatQ`: one bottom module, the same learner)
-with the hierarchy's bottom-layer settings overridden by ``--set``, and runs its
-greedy policy from the seeded far, facing-away starts of ``strata evaluate``.
+with the hierarchy's bottom-layer settings overridden by ``--variant``, and runs its
+greedy policy from the seeded far, facing-away starts of ``strata evaluate`` (the same
+``--seed``, ``--max-s`` and ``--min-distance`` give the same starts).
 
 For each variant it prints the success and, from the fitted Q alone, how flat the
-values are over the omni nodes the data visits (min / median / max of max_a Q) and
-the share of those nodes whose greedy action turns on the spot.
+values are over the omni nodes the transitions start from (min / median / max of
+max_a Q; the goal and nodes with no value excluded) and the share of those nodes
+whose greedy action turns on the spot.
 
-    python -m controller.evaluation.refit --hierarchy DEMO/hierarchy.npz --starts 12 \\
-        --variant "" --variant first=6680 --variant gamma=0.9,discount_per=step
+    python -m controller.evaluation.refit --hierarchy DEMO/hierarchy.npz --starts 12 --seed 1 \\
+        --max-s 45 --variant "" --variant first=6680 --variant gamma=0.9,discount_per=step
 """
 
 from __future__ import annotations
@@ -29,19 +31,21 @@ import numpy as np
 
 from controller.config import ConfigError, load_config
 from controller.evaluation.runner import (
-    EpisodeRecord,
     EpisodeRunner,
+    Job,
     _FlatPolicy,
+    flat_for,
     make_starts,
     summarize,
     target_state,
     world_geometry,
 )
-from controller.learning import FlatQ
+from controller.learning import FlatQ, Hierarchy, load
 from controller.learning.config import LayerConfig
 from controller.learning.contrib import REP_TORQUES
-from controller.learning.errors import LearningConfigError
+from controller.learning.errors import LearningConfigError, LearningError
 from controller.learning.layer import _pairs
+from controller.learning.transitions import Transitions
 from controller.progress import Progress
 
 #: representative actions that turn on the spot: (-1, 1) and (1, -1)
@@ -53,9 +57,11 @@ def parse_variant(text: str) -> dict[str, Any]:
     """``"gamma=0.9,discount_per=step,first=6680"`` -> a dict (numbers as numbers); "" -> {}."""
     out: dict[str, Any] = {}
     for part in filter(None, (p.strip() for p in text.split(","))):
-        key, sep, val = part.partition("=")
+        key, sep, val = (x.strip() for x in part.partition("="))
         if not sep or not key:
             raise ConfigError(f"variant {text!r}: expected KEY=VALUE[,KEY=VALUE], got {part!r}")
+        if key in out:
+            raise ConfigError(f"variant {text!r}: {key} is given twice")
         try:
             out[key] = int(val) if key == "first" else float(val)
         except ValueError:
@@ -65,13 +71,15 @@ def parse_variant(text: str) -> dict[str, Any]:
     return out
 
 
-def value_shape(flat: FlatQ, tr: Any, n_bottom_states: int, first_omni: int) -> dict[str, float]:
-    """Over the omni nodes ``tr`` touches: min / median / max of max_a Q, and the share that spin."""
-    f, c, _ = _pairs(tr, flat.layer.n_actions)
-    weight = np.bincount(f // flat.layer.n_actions, c, minlength=n_bottom_states)
-    nodes = np.flatnonzero(weight[first_omni:] > 0) + first_omni
-    nodes = nodes[nodes != flat.goal]
+def value_shape(flat: FlatQ, tr: Transitions, omni: range) -> dict[str, float]:
+    """Over the omni nodes (indices ``omni``) that transitions of ``tr`` start from, its goal
+    and nodes with no value (Q 0 for every action) excluded: min / median / max of
+    max_a Q, and the share whose greedy action turns on the spot."""
+    n_a = flat.layer.n_actions
+    f, c, _ = _pairs(tr, n_a)
+    weight = np.bincount(f // n_a, c, minlength=flat.layer.n_states)
     Q = flat.layer.Q[0]
+    nodes = np.array([i for i in omni if weight[i] > 0 and i != flat.goal and Q[i].max() > 0], dtype=np.int64)
     if nodes.size == 0:
         return {"nodes": 0}
     v = Q[nodes].max(axis=1)
@@ -80,12 +88,22 @@ def value_shape(flat: FlatQ, tr: Any, n_bottom_states: int, first_omni: int) -> 
             "v_max": float(v.max()), "spin_share": float(spin.mean())}
 
 
-def _settings(base: LayerConfig, v: dict[str, Any]) -> tuple[int | None, LayerConfig]:
-    """(first N transitions or None, the bottom-layer settings) of one variant; ConfigError if bad."""
+def omni_block(h: Hierarchy) -> range:
+    """The omni camera's bottom-layer state indices (ConfigError if it has none)."""
+    cams, n = tuple(h.cfg.bottom.cameras), h.cfg.bottom.grid_n
+    if "omni" not in cams:
+        raise ConfigError(f"the hierarchy's bottom layer has no omni camera (cameras: {', '.join(cams)})")
+    c = cams.index("omni")
+    return range(c * n * n, (c + 1) * n * n)
+
+
+def _settings(base: LayerConfig, v: dict[str, Any], n: int) -> tuple[int | None, LayerConfig]:
+    """(first N transitions or None, the bottom-layer settings) of one variant, for a
+    hierarchy holding ``n`` bottom transitions; ConfigError if bad."""
     settings = dict(v)
     first = settings.pop("first", None)
-    if first is not None and first < 1:
-        raise ConfigError(f"variant {v}: first must be >= 1, got {first}")
+    if first is not None and not 1 <= first <= n:
+        raise ConfigError(f"variant {v}: first must be in [1, {n}] (the transitions stored), got {first}")
     known = {f.name for f in dataclasses.fields(LayerConfig)}
     unknown = sorted(set(settings) - known)
     if unknown:
@@ -106,35 +124,41 @@ def _settings(base: LayerConfig, v: dict[str, Any]) -> tuple[int | None, LayerCo
 def refit(cfg: dict[str, Any], hierarchy: str | Path, variants: list[dict[str, Any]], *, starts: int,
           seed: int, target: str, max_s: float, min_distance_m: float = 5.0,
           show: bool = True) -> dict[str, Any]:
+    """Per variant: the flat module refitted and run from the starts (the rows of the table)."""
+    if max_s <= 0:
+        raise ConfigError(f"--max-s must be > 0 s, got {max_s!r}")
+    h = load(hierarchy)
+    if not h.data or len(h.data[0]) == 0:
+        raise ConfigError(f"{hierarchy}: holds no bottom-layer transitions to refit from")
+    omni = omni_block(h)
+    plans = [(v, *_settings(h.cfg.layer(0), v, len(h.data[0]))) for v in variants]  # all checked first
     field_lw, goal = world_geometry(cfg)
     pts = make_starts(starts, seed, field_lw, goal, min_distance_m)
     out: dict[str, Any] = {"hierarchy": str(hierarchy), "target": target, "starts": starts, "seed": seed,
-                           "max_s": max_s, "variants": []}
-    with EpisodeRunner(cfg, hierarchy, max_s=max_s) as r:
-        h = r.h
-        if not h.data or len(h.data[0]) == 0:
-            raise ConfigError(f"{hierarchy}: holds no bottom-layer transitions to refit from")
+                           "max_s": max_s, "min_distance_m": min_distance_m, "variants": []}
+    with EpisodeRunner(cfg, h, max_s=max_s) as r:
         ts = target_state(h, r.target(target))
-        first_omni = h.cfg.bottom.grid_n ** 2 * (len(h.cfg.bottom.cameras) - 1)
-        plans = [(v, *_settings(h.cfg.layer(0), v)) for v in variants]  # all checked before any run
         for v, first, lc in plans:
             tr = h.data[0] if first is None else h.data[0].subset(slice(0, first))
             t0 = time.monotonic()
-            flat = FlatQ(ts, h.n_bottom_states, h.n_bottom_actions, lc, goal=FlatQ.best_goal(ts, tr))
-            fit = flat.learn(tr)
-            recs = []
+            try:
+                flat = flat_for(h, ts, lc, tr)
+            except LearningError as exc:
+                raise ConfigError(f"variant {v}: the learner failed: {exc}") from None
+            fit = flat.fit
             prog = Progress(len(pts), "episodes", label=f"{_name(v)}: ", enabled=show)
+            recs = []
             for k, p in enumerate(pts):
-                res = r.sim.episode(_FlatPolicy(h, flat), r.target(target), p, max_s=max_s, tol=r.tol)
-                recs.append(EpisodeRecord(target, "flat", k, p, 0.0, res.success, res.time_s, res.ticks, 0))
+                recs.append(r.run(Job(target, "flat", k, p), _FlatPolicy(h, flat)))
                 prog.update(k + 1)
             prog.close()
-            row = {"variant": v, "settings": dataclasses.asdict(lc), "transitions": len(tr),
-                   "robot_s": float(tr.dt.sum()), "goal": flat.goal,
-                   "fit_sweeps": fit.iterations if fit else None,
-                   **value_shape(flat, tr, h.n_bottom_states, first_omni), **summarize(recs),
-                   "wall_s": time.monotonic() - t0}
-            out["variants"].append(row)
+            out["variants"].append({
+                "variant": v, "settings": dataclasses.asdict(lc), "transitions": len(tr),
+                "robot_s": float(tr.dt.sum()), "goal": flat.goal,
+                "fit": dataclasses.asdict(fit) if fit else None,
+                **value_shape(flat, tr, omni), **summarize(recs),
+                "results": [{"success": x.success, "time_s": x.time_s, "ticks": x.ticks} for x in recs],
+                "wall_s": time.monotonic() - t0})
     return out
 
 
@@ -142,14 +166,20 @@ def _name(v: dict[str, Any]) -> str:
     return ",".join(f"{k}={x}" for k, x in v.items()) or "as saved"
 
 
+HEADER = (f"{'variant':<44} {'trans.':>7} {'motion':>7} {'goal':>5} {'reached':>7} {'time':>6}"
+          f"  {'max_a Q over omni nodes':>23} {'spin':>5}")
+
+
 def _fmt(row: dict[str, Any]) -> str:
     t = row.get("time_mean_s")
-    ts = f"{t:.1f}" if t is not None else "-"
-    return (f"{_name(row['variant']):<36} {row['transitions']:>7} {row['robot_s'] / 60:>6.1f}"
-            f" {row['successes']:>3}/{row['n']:<3}"
-            f" {ts:>6}  {row.get('v_min', float('nan')):.2f}"
-            f" {row.get('v_median', float('nan')):.2f} {row.get('v_max', float('nan')):.2f}"
-            f" {100 * row.get('spin_share', float('nan')):>5.0f} %")
+    ts = f"{t:.1f} s" if t is not None else "-"
+    fit = row.get("fit") or {}
+    name = _name(row["variant"]) + ("" if fit.get("converged", True) else " (fit not settled)")
+    vals = (f"{row['v_min']:.2f} / {row['v_median']:.2f} / {row['v_max']:.2f}" if row.get("nodes")
+            else "-")
+    spin = f"{100 * row['spin_share']:.0f} %" if row.get("nodes") else "-"
+    return (f"{name:<44} {row['transitions']:>7} {row['robot_s'] / 60:>5.1f} m {row['goal']:>5}"
+            f" {row['successes']:>3}/{row['n']:<3} {ts:>6}  {vals:>23} {spin:>5}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -159,9 +189,10 @@ def main(argv: list[str] | None = None) -> int:
                     help="bottom-layer settings KEY=VALUE[,...] (and first=N: the first N transitions only); "
                          "repeat for several; \"\" = as saved (default)")
     ap.add_argument("--starts", type=int, default=12)
-    ap.add_argument("--seed", type=int, default=1, help="seed of the starts (default 1)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of the starts (as strata evaluate's; default 0)")
     ap.add_argument("--target", default="front")
-    ap.add_argument("--max-s", type=float, default=45.0)
+    ap.add_argument("--max-s", type=float, default=60.0, help="robot seconds per episode (default 60)")
+    ap.add_argument("--min-distance", type=float, default=5.0, help="starts at least this far from the goal, m")
     ap.add_argument("--config", default=None, help="a TOML file merged over the default configuration")
     ap.add_argument("--json", default=None, help="write the results here too")
     ap.add_argument("-q", "--quiet", action="store_true")
@@ -169,16 +200,19 @@ def main(argv: list[str] | None = None) -> int:
     try:
         variants = [parse_variant(t) for t in (a.variant or [""])]
         res = refit(load_config(a.config), a.hierarchy, variants, starts=a.starts, seed=a.seed,
-                    target=a.target, max_s=a.max_s, show=not a.quiet)
-    except (ConfigError, OSError) as exc:
+                    target=a.target, max_s=a.max_s, min_distance_m=a.min_distance, show=not a.quiet)
+        if a.json:
+            Path(a.json).write_text(json.dumps(res, indent=1))
+    except (ConfigError, LearningError, OSError) as exc:
         print(f"refit: {exc}", file=sys.stderr)
         return 2
-    print(f"{a.hierarchy}, target {a.target}, {a.starts} starts of seed {a.seed}, max {a.max_s:g} s")
-    print(f"{'variant':<36} {'trans.':>7} {'min':>6} {'reached':>7} {'time':>6}  value over omni nodes  spin")
+    print(f"{a.hierarchy}, target {a.target}, {a.starts} starts of seed {a.seed} (>= {a.min_distance:g} m), "
+          f"at most {a.max_s:g} s each")
+    print(HEADER)
     for row in res["variants"]:
         print(_fmt(row))
     if a.json:
-        Path(a.json).write_text(json.dumps(res, indent=1))
+        print(f"wrote {a.json}")
     return 0
 
 

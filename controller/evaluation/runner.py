@@ -32,8 +32,10 @@ from typing import Any
 import numpy as np
 
 from controller.learning import FlatQ, Hierarchy, TaskStrategy, bottom_state, load
+from controller.learning.config import LayerConfig
 from controller.learning.contrib import State
 from controller.learning.errors import LearningError
+from controller.learning.transitions import Transitions
 from controller.simsession import SimSession
 from controller.task import DEFAULT_TOL, Features, Target, far_start
 from hal.errors import ConfigError
@@ -87,14 +89,16 @@ def target_state(h: Hierarchy, target: Target) -> State:
     return s
 
 
-def flat_for(h: Hierarchy, ts: State) -> FlatQ:
-    """The flat baseline for target state ``ts``, learned from the bottom layer's transitions."""
-    if not h.data or len(h.data[0]) == 0:
-        raise ConfigError("the hierarchy file holds no bottom-layer transitions: the flat baseline "
-                          "cannot be learned from the same experience")
-    flat = FlatQ(ts, h.n_bottom_states, h.n_bottom_actions, h.cfg.layer(0),
-                 goal=FlatQ.best_goal(ts, h.data[0]))
-    flat.learn(h.data[0])
+def flat_for(h: Hierarchy, ts: State, lc: LayerConfig | None = None, tr: Transitions | None = None) -> FlatQ:
+    """The flat baseline for target state ``ts``, learned from the bottom layer's transitions
+    (or ``tr``, e.g. a part of them) with the bottom layer's settings (or ``lc``)."""
+    if tr is None:
+        if not h.data or len(h.data[0]) == 0:
+            raise ConfigError("the hierarchy file holds no bottom-layer transitions: the flat baseline "
+                              "cannot be learned from the same experience")
+        tr = h.data[0]
+    flat = FlatQ(ts, h.n_bottom_states, h.n_bottom_actions, lc or h.cfg.layer(0), goal=FlatQ.best_goal(ts, tr))
+    flat.learn(tr)
     return flat
 
 
@@ -169,8 +173,9 @@ class EpisodeRunner:
             return _FlatPolicy(self.h, self._flat[target])
         raise ConfigError(f"unknown strategy {strategy!r}; known: {', '.join(STRATEGIES)}")
 
-    def run(self, job: Job) -> EpisodeRecord:
-        pol = self.policy(job.target, job.strategy)
+    def run(self, job: Job, policy: _StrategyPolicy | _FlatPolicy | None = None) -> EpisodeRecord:
+        """One episode of ``job`` (with ``policy`` instead of the job's strategy's, if given)."""
+        pol = policy or self.policy(job.target, job.strategy)
         try:
             res = self.sim.episode(pol, self.target(job.target), job.start, max_s=self.max_s, tol=self.tol)
         except LearningError as exc:

@@ -33,6 +33,7 @@ class FlatQ:
         self.goal = int(target.at[0] if goal is None else goal)
         self.layer = Layer(n_states, n_actions, cfg, level=0)
         self.layer.add_module(self.goal)
+        self.fit: FitReport | None = None  # what the last fitted learn() did
 
     @staticmethod
     def goal_counts(target: State, tr: Transitions) -> np.ndarray:
@@ -48,7 +49,8 @@ class FlatQ:
 
     def learn(self, tr: Transitions) -> FitReport | None:
         """Learn from ``tr`` with the configured learner (fitted: from scratch over ``tr``)."""
-        return self.layer.learn(tr)
+        self.fit = self.layer.learn(tr)
+        return self.fit
 
     def value(self, s: State) -> float:
         """Goal activation g at ``s`` (about gamma ** seconds to the target)."""

@@ -166,27 +166,63 @@ def test_a_target_outside_the_field_is_a_clear_error(tiny):
         evaluate(cfg, path, starts=1, targets=["wall=1:5"], max_s=1.0)
 
 
-def test_refit_runs_each_variant_on_the_stored_experience(tiny, capsys):
+def test_refit_runs_each_variant_on_the_stored_experience(tiny, evaluated, capsys):
     from controller.evaluation.refit import main as refit_main
     from controller.evaluation.refit import parse_variant, refit
     cfg, path, _ = tiny
+    serial = evaluated[0]
     h = load(path)
     n = len(h.data[0])
-    variants = [parse_variant(""), parse_variant(f"first={n // 2}"), parse_variant("gamma=0.9,discount_per=step")]
-    res = refit(cfg, path, variants, starts=2, seed=5, target="left", max_s=3.0, min_distance_m=1.5, show=False)
+    variants = [parse_variant(""), parse_variant(f"first={n // 2}"), parse_variant(" gamma = 0.9, discount_per=step")]
+    # the evaluation's flat run on front: same starts, seed, limits
+    res = refit(cfg, path, variants, starts=2, seed=5, target="front", max_s=4.0, min_distance_m=1.5, show=False)
     rows = res["variants"]
+    flat = next(r for r in serial["runs"] if r["target"] == "front" and r["strategy"] == "flat")
+    # as saved, the refit is the evaluation's flat baseline, episode for episode
+    assert [(x["success"], x["time_s"], x["ticks"]) for x in rows[0]["results"]] == [
+        (e["success"], e["time_s"], e["ticks"]) for e in flat["results"]]
+    assert rows[0]["successes"] == flat["successes"]
+    # first=N learns from the first N transitions: their count and their robot time
     assert [r["transitions"] for r in rows] == [n, n // 2, n]
-    assert rows[0]["settings"]["discount_per"] == h.cfg.layer(0).discount_per
+    assert rows[1]["robot_s"] == pytest.approx(float(h.data[0].dt[: n // 2].sum()))
     assert (rows[2]["settings"]["gamma"], rows[2]["settings"]["discount_per"]) == (0.9, "step")
-    for r in rows:
-        assert r["n"] == 2 and 0 <= r["successes"] <= 2
-        assert 0.0 <= r["v_min"] <= r["v_median"] <= r["v_max"] <= 1.0 and 0.0 <= r["spin_share"] <= 1.0
-    assert abs(rows[0]["robot_s"] - float(h.data[0].dt.sum())) < 1e-9
-    # a bad variant is refused before any episode runs, with what is known
+    assert rows[2]["settings"]["theta_add"] == h.cfg.layer(0).theta_add  # the others as saved
+    for r in rows:  # (45 s of motion may never reach front's node: then no node has a value)
+        assert r["nodes"] == 0 or 0.0 < r["v_min"] <= r["v_median"] <= r["v_max"] <= 1.0
+    # bad variants are refused before anything runs, saying what is known
     with pytest.raises(ConfigError, match="unknown bottom-layer setting"):
         refit(cfg, path, [{}, parse_variant("gama=0.9")], starts=1, seed=5, target="left", max_s=1.0)
-    with pytest.raises(ConfigError, match="first must be a whole number"):
-        parse_variant("first=half")
+    with pytest.raises(ConfigError, match=r"first must be in \[1, "):
+        refit(cfg, path, [parse_variant(f"first={n + 1}")], starts=1, seed=5, target="left", max_s=1.0)
+    for bad, msg in (("first=half", "first must be a whole number"), ("gamma=0.9,gamma=0.8", "given twice"),
+                     ("gamma", "expected KEY=VALUE")):
+        with pytest.raises(ConfigError, match=msg):
+            parse_variant(bad)
     assert refit_main(["--hierarchy", str(path), "--starts", "1", "--max-s", "1", "--target", "left", "-q",
                        "--variant", "gamma=2"]) == 2
     assert "gamma must be in" in capsys.readouterr().err
+    out = path.parent / "refit.json"
+    assert refit_main(["--hierarchy", str(path), "--starts", "1", "--seed", "5", "--max-s", "1", "--min-distance",
+                       "1.5", "--target", "left", "-q", "--variant", "", "--json", str(out)]) == 0
+    printed = capsys.readouterr().out
+    doc = json.loads(out.read_text())
+    assert "max_a Q over omni nodes" in printed and f"{doc['variants'][0]['successes']}/1" in printed
+    assert doc["variants"][0]["transitions"] == n and doc["seed"] == 5
+
+
+def test_value_shape_counts_the_omni_nodes_transitions_start_from():
+    from controller.evaluation.refit import value_shape
+    from controller.learning import FlatQ
+    from controller.learning.contrib import State
+    from controller.learning.transitions import Transitions
+
+    flat = FlatQ(State.one_hot(95), 162, 9)
+    Q = flat.layer.Q[0]
+    Q[90, 2] = 0.5   # a turn on the spot (-1, 1) is best
+    Q[91, 8] = 0.3   # full forward is best
+    Q[95, :] = 0.9   # the goal: left out
+    Q[93, 8] = 0.8   # valued, but no transition starts there: left out
+    a = (np.array([8]), np.array([1.0]))
+    tr = Transitions.from_list([(State.one_hot(i), a, State.one_hot(95), 0.1) for i in (90, 91, 92, 95, 10)])
+    shape = value_shape(flat, tr, range(81, 162))  # 92 has no value, 10 is the wide camera's
+    assert shape == {"nodes": 2, "v_min": 0.3, "v_median": pytest.approx(0.4), "v_max": 0.5, "spin_share": 0.5}
