@@ -75,8 +75,8 @@ DEMO_LEARNING: dict[str, Any] = {
                      "fitted_tol": 1e-3, "move_margin": 0.05},
     "upper_layer": {"fitted_max_iter": 100, "fitted_tol": 1e-3},
     # the paper's test alone (Q >= theta_Q): with the progress test too, a layer whose
-    # candidate sits at its goal ends the climb there, and on seed 0 layer 0 ran from
-    # the start with no climb at all (docs/demo.md)
+    # candidate sits at its goal ends the climb there, and on seed 0 (per-second bottom
+    # discount) layer 0 ran from the start with no climb at all (docs/demo.md)
     "strategy": {"require_progress": False},
 }
 
