@@ -41,7 +41,7 @@ from controller.evaluation.runner import (
     world_geometry,
 )
 from controller.learning import FlatQ, Hierarchy, load
-from controller.learning.config import LayerConfig
+from controller.learning.config import LayerConfig, LearningConfig
 from controller.learning.contrib import REP_TORQUES
 from controller.learning.errors import LearningConfigError, LearningError
 from controller.learning.layer import _pairs
@@ -62,13 +62,26 @@ def parse_variant(text: str) -> dict[str, Any]:
             raise ConfigError(f"variant {text!r}: expected KEY=VALUE[,KEY=VALUE], got {part!r}")
         if key in out:
             raise ConfigError(f"variant {text!r}: {key} is given twice")
-        try:
-            out[key] = int(val) if key == "first" else float(val)
-        except ValueError:
-            if key == "first":
+        if key == "first":
+            try:
+                out[key] = int(val)
+            except ValueError:
                 raise ConfigError(f"variant {text!r}: first must be a whole number, got {val!r}") from None
-            out[key] = val
+            continue
+        out[key] = _literal(val)
     return out
+
+
+def _literal(val: str) -> Any:
+    """A TOML-like scalar: an integer, a number, true / false, else the string itself."""
+    if val in ("true", "false"):
+        return val == "true"
+    for kind in (int, float):
+        try:
+            return kind(val)
+        except ValueError:
+            pass
+    return val
 
 
 def value_shape(flat: FlatQ, tr: Transitions, omni: range) -> dict[str, float]:
@@ -97,28 +110,20 @@ def omni_block(h: Hierarchy) -> range:
     return range(c * n * n, (c + 1) * n * n)
 
 
-def _settings(base: LayerConfig, v: dict[str, Any], n: int) -> tuple[int | None, LayerConfig]:
+def _settings(base: LearningConfig, v: dict[str, Any], n: int) -> tuple[int | None, LayerConfig]:
     """(first N transitions or None, the bottom-layer settings) of one variant, for a
-    hierarchy holding ``n`` bottom transitions; ConfigError if bad."""
+    hierarchy with settings ``base`` holding ``n`` bottom transitions; ConfigError if
+    bad (checked as a ``[learning.bottom_layer]`` table is)."""
     settings = dict(v)
     first = settings.pop("first", None)
     if first is not None and not 1 <= first <= n:
         raise ConfigError(f"variant {v}: first must be in [1, {n}] (the transitions stored), got {first}")
-    known = {f.name for f in dataclasses.fields(LayerConfig)}
-    unknown = sorted(set(settings) - known)
-    if unknown:
-        raise ConfigError(f"variant {v}: unknown bottom-layer setting(s) {', '.join(unknown)}; "
-                          f"known: {', '.join(sorted(known))}")
-    for k, x in settings.items():  # the type each setting has (60 -> int for fitted_max_iter)
-        cur = getattr(base, k)
-        if isinstance(cur, int) and isinstance(x, float) and x.is_integer():
-            settings[k] = int(x)
-    lc = dataclasses.replace(base, **settings)
+    d = base.to_dict()
+    d["bottom_layer"].update(settings)
     try:
-        lc.validate("bottom_layer")
+        return first, LearningConfig.from_dict(d).bottom_layer
     except LearningConfigError as exc:
         raise ConfigError(f"variant {v}: {exc}") from None
-    return first, lc
 
 
 def refit(cfg: dict[str, Any], hierarchy: str | Path, variants: list[dict[str, Any]], *, starts: int,
@@ -131,7 +136,7 @@ def refit(cfg: dict[str, Any], hierarchy: str | Path, variants: list[dict[str, A
     if not h.data or len(h.data[0]) == 0:
         raise ConfigError(f"{hierarchy}: holds no bottom-layer transitions to refit from")
     omni = omni_block(h)
-    plans = [(v, *_settings(h.cfg.layer(0), v, len(h.data[0]))) for v in variants]  # all checked first
+    plans = [(v, *_settings(h.cfg, v, len(h.data[0]))) for v in variants]  # all checked first
     field_lw, goal = world_geometry(cfg)
     pts = make_starts(starts, seed, field_lw, goal, min_distance_m)
     out: dict[str, Any] = {"hierarchy": str(hierarchy), "target": target, "starts": starts, "seed": seed,

@@ -190,7 +190,7 @@ def test_refit_runs_each_variant_on_the_stored_experience(tiny, evaluated, capsy
     for r in rows:  # (45 s of motion may never reach front's node: then no node has a value)
         assert r["nodes"] == 0 or 0.0 < r["v_min"] <= r["v_median"] <= r["v_max"] <= 1.0
     # bad variants are refused before anything runs, saying what is known
-    with pytest.raises(ConfigError, match="unknown bottom-layer setting"):
+    with pytest.raises(ConfigError, match="unknown setting learning.bottom_layer.gama"):
         refit(cfg, path, [{}, parse_variant("gama=0.9")], starts=1, seed=5, target="left", max_s=1.0)
     with pytest.raises(ConfigError, match=r"first must be in \[1, "):
         refit(cfg, path, [parse_variant(f"first={n + 1}")], starts=1, seed=5, target="left", max_s=1.0)
