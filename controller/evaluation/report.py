@@ -31,7 +31,34 @@ def table_markdown(doc: dict[str, Any]) -> str:
         lines.append(f"| {run['target']} | {LABELS.get(run['strategy'], run['strategy'])} | "
                      f"{run['successes']}/{run['n']} | {100 * run['success_rate']:.0f} % | "
                      f"{_fmt_s(run['time_mean_s'])} | {_fmt_s(run['time_median_s'])} |")
+    pairs = paired(doc)
+    if pairs:
+        lines += ["", "Layered against bottom layer only, start by start (time over the starts both reached):", "",
+                  "| target | both reached | layered faster | slower | same | mean difference (s) "
+                  "| only layered reached | only bottom only |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for t, p in pairs.items():
+            diff = "-" if p["mean_diff_s"] is None else f"{p['mean_diff_s']:+.2f}"
+            lines.append(f"| {t} | {p['both']} | {p['faster']} | {p['slower']} | {p['same']} | {diff} | "
+                         f"{p['only_layered']} | {p['only_bottom']} |")
     return "\n".join(lines) + "\n"
+
+
+def paired(doc: dict[str, Any], a: str = "layered", b: str = "bottom") -> dict[str, dict[str, Any]]:
+    """Per target run with both strategies ``a`` and ``b``: their episodes from the same
+    start compared (``a`` faster / slower / same where both reached; reached by one only)."""
+    runs = {(r["target"], r["strategy"]): r["results"] for r in doc["runs"]}
+    out: dict[str, dict[str, Any]] = {}
+    for (t, strat), ra in runs.items():
+        if strat != a or (t, b) not in runs:
+            continue
+        pairs = list(zip(ra, runs[(t, b)], strict=True))
+        d = [x["time_s"] - y["time_s"] for x, y in pairs if x["success"] and y["success"]]
+        out[t] = {"both": len(d), "faster": sum(x < -1e-9 for x in d), "slower": sum(x > 1e-9 for x in d),
+                  "same": sum(abs(x) <= 1e-9 for x in d), "mean_diff_s": float(np.mean(d)) if d else None,
+                  "only_layered": sum(x["success"] and not y["success"] for x, y in pairs),
+                  "only_bottom": sum(y["success"] and not x["success"] for x, y in pairs)}
+    return out
 
 
 def write_json(doc: dict[str, Any], out: Path) -> Path:
