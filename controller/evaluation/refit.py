@@ -49,8 +49,7 @@ from controller.learning.transitions import Transitions
 from controller.progress import Progress
 
 #: representative actions that turn on the spot: (-1, 1) and (1, -1)
-SPIN = np.flatnonzero(REP_TORQUES[:, 0] == -REP_TORQUES[:, 1])
-SPIN = SPIN[np.abs(REP_TORQUES[SPIN, 0]) == 1.0]
+SPIN = np.flatnonzero((REP_TORQUES[:, 0] == -REP_TORQUES[:, 1]) & (REP_TORQUES[:, 0] != 0))
 
 
 def parse_variant(text: str) -> dict[str, Any]:
@@ -160,6 +159,8 @@ def refit(cfg: dict[str, Any], hierarchy: str | Path, variants: list[dict[str, A
             out["variants"].append({
                 "variant": v, "settings": dataclasses.asdict(lc), "transitions": len(tr),
                 "robot_s": float(tr.dt.sum()), "goal": flat.goal,
+                # SMDP steps of at most two control ticks (the node changed at once)
+                "short_step_share": float(np.mean(tr.dt <= 2 * float(cfg["hal"]["period_s"]) + 1e-9)),
                 "fit": dataclasses.asdict(fit) if fit else None,
                 **value_shape(flat, tr, omni), **summarize(recs),
                 "results": [{"success": x.success, "time_s": x.time_s, "ticks": x.ticks} for x in recs],
@@ -216,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     print(HEADER)
     for row in res["variants"]:
         print(_fmt(row))
+    print("SMDP steps of at most 2 ticks: "
+          + ", ".join(f"{_name(r['variant'])} {100 * r['short_step_share']:.0f} %" for r in res["variants"]))
     if a.json:
         print(f"wrote {a.json}")
     return 0

@@ -87,8 +87,23 @@ def test_json_and_table_agree_with_the_per_start_results(evaluated):
         assert m, table
         assert (int(m[1]), int(m[2])) == (len(ok), 2)
         assert int(m[3]) == round(100 * len(ok) / 2)
+    for t in ("front", "left", "side=1.5:0.6"):  # the start-by-start table: targets with both strategies
+        assert re.search(rf"^\| {re.escape(t)} \| \d+ \| \d+ \| \d+ \| \d+ \|", table, re.M), table
     for name in ("eval_success.png", "eval_paths.png", "eval_times.png", "eval_distance.png"):
         assert (out / name).stat().st_size > 1000
+
+
+def test_paired_compares_layered_and_bottom_start_by_start():
+    from controller.evaluation.report import paired
+
+    def run(target, strategy, results):
+        return {"target": target, "strategy": strategy, "results": [{"success": ok, "time_s": t} for ok, t in results]}
+
+    doc = {"runs": [run("a", "layered", [(True, 5.0), (True, 7.0), (True, 3.0), (False, 9.0), (True, 2.0)]),
+                    run("a", "bottom", [(True, 6.0), (True, 6.0), (True, 3.0), (True, 4.0), (False, 9.0)]),
+                    run("b", "layered", [(True, 1.0)]), run("c", "flat", [(True, 1.0)])]}
+    assert paired(doc) == {"a": {"both": 3, "faster": 1, "slower": 1, "same": 1, "mean_diff_s": 0.0,
+                                 "only_layered": 1, "only_bottom": 1}}
 
 
 def test_same_seed_same_json_serial_or_two_workers(evaluated):
@@ -206,6 +221,7 @@ def test_refit_runs_each_variant_on_the_stored_experience(tiny, evaluated, capsy
                        "1.5", "--target", "left", "-q", "--variant", "", "--json", str(out)]) == 0
     printed = capsys.readouterr().out
     doc = json.loads(out.read_text())
+    assert "SMDP steps of at most 2 ticks: as saved " in printed
     assert "max_a Q over omni nodes" in printed and f"{doc['variants'][0]['successes']}/1" in printed
     assert doc["variants"][0]["transitions"] == n and doc["seed"] == 5
 
