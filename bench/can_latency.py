@@ -55,7 +55,10 @@ def run(rate_hz: float, seconds: float, channel: str) -> dict[str, float]:
     th.start()
     cc = CanDriveConfig(interface="virtual", channel=channel, setpoint_period_s=0.01)
     sent: dict[int, float] = {}
-    with EmulatedODrive(channel, (0, 1)), CanWheelDrive(cc, DriveConfig(command_timeout_s=1.0)) as d:
+    with (
+        EmulatedODrive(channel, (0, 1)),
+        CanWheelDrive(cc, DriveConfig(command_timeout_s=1.0)) as d,
+    ):
         n = min(int(rate_hz * seconds), N_CODES)
         period = 1.0 / rate_hz
         t_next = time.monotonic()
@@ -76,8 +79,12 @@ def run(rate_hz: float, seconds: float, channel: str) -> dict[str, float]:
     sniff.shutdown()
     lat = sorted(arrivals[k] - sent[k] for k in sent if k in arrivals)
     q = statistics.quantiles(lat, n=100) if len(lat) > 2 else [float("nan")] * 99
-    return {"rate_hz": n / elapsed, "delivered": len(lat) / max(1, n),
-            "p50_ms": q[49] * 1e3, "p99_ms": q[98] * 1e3}
+    return {
+        "rate_hz": n / elapsed,
+        "delivered": len(lat) / max(1, n),
+        "p50_ms": q[49] * 1e3,
+        "p99_ms": q[98] * 1e3,
+    }
 
 
 def main() -> None:
@@ -92,8 +99,10 @@ def main() -> None:
         ok = r["delivered"] >= 0.99 and r["p99_ms"] < 5.0
         if ok:
             best = max(best, r["rate_hz"])
-        print(f"{rate:>10} {r['rate_hz']:>9.0f} {100 * r['delivered']:>8.1f}% "
-              f"{r['p50_ms']:>7.3f} {r['p99_ms']:>7.3f} {'sustained' if ok else ''}")
+        print(
+            f"{rate:>10} {r['rate_hz']:>9.0f} {100 * r['delivered']:>8.1f}% "
+            f"{r['p50_ms']:>7.3f} {r['p99_ms']:>7.3f} {'sustained' if ok else ''}"
+        )
     print(f"highest sustained command rate: {best:.0f} Hz (>= 99 % delivered, p99 < 5 ms)")
 
 

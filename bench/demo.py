@@ -27,7 +27,9 @@ def main() -> int:
     ap.add_argument("--budget", choices=list(BUDGETS), default="default")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", help="keep the demo's output here (default: a temporary directory)")
-    ap.add_argument("--from", dest="from_dir", help="print the table of a finished demo run instead")
+    ap.add_argument(
+        "--from", dest="from_dir", help="print the table of a finished demo run instead"
+    )
     a = ap.parse_args()
     if a.from_dir:
         out = Path(a.from_dir)
@@ -37,23 +39,31 @@ def main() -> int:
         complete = run_demo(out, seed=a.seed, budget=a.budget, progress=False).complete
     rep = json.loads((out / "report.json").read_text())
     wall = float(rep["wall_s"])
-    print(f"strata demo --budget {rep['budget']} --seed {rep['seed']}: {wall:.1f} s wall in all; "
-          f"modules per layer {rep['modules_per_layer']}; task reached {rep.get('task', {}).get('reached')}")
+    print(
+        f"strata demo --budget {rep['budget']} --seed {rep['seed']}: {wall:.1f} s wall in all; "
+        f"modules per layer {rep['modules_per_layer']}; task reached {rep.get('task', {}).get('reached')}"
+    )
     print(f"{'phase':<10} {'robot s':>8} {'wall s':>8} {'ticks':>7} {'ticks/s':>8}  note")
     for p in rep["phases"]:
         note = p.get("note", "")
         if p["name"].startswith("build"):
             lv = int(p["name"].removeprefix("build"))
             bw, n = rep["build_wall_s"][lv], rep["n_transitions"][lv]
-            note = f"build {bw:.1f} s over {n} transitions x {rep['passes'][lv]} pass(es) " \
-                   f"({n * rep['passes'][lv] / max(bw, 1e-9):.0f} transitions/s)"
+            note = (
+                f"build {bw:.1f} s over {n} transitions x {rep['passes'][lv]} pass(es) "
+                f"({n * rep['passes'][lv] / max(bw, 1e-9):.0f} transitions/s)"
+            )
         tps = p["ticks_per_s"]
-        print(f"{p['name']:<10} {p['robot_s']:>8.0f} {p['wall_s']:>8.1f} {p['ticks']:>7} "
-              f"{tps if tps == tps else 0:>8.0f}  {note}")
+        print(
+            f"{p['name']:<10} {p['robot_s']:>8.0f} {p['wall_s']:>8.1f} {p['ticks']:>7} "
+            f"{tps if tps == tps else 0:>8.0f}  {note}"
+        )
     robot = sum(p["robot_s"] for p in rep["phases"])
     ticks = sum(p["ticks"] for p in rep["phases"])
-    print(f"total: {robot / 60:.1f} min of robot time, {ticks} ticks, {wall:.1f} s wall "
-          f"({ticks / wall:.0f} ticks/s overall); output in {out}")
+    print(
+        f"total: {robot / 60:.1f} min of robot time, {ticks} ticks, {wall:.1f} s wall "
+        f"({ticks / wall:.0f} ticks/s overall); output in {out}"
+    )
     return 0 if complete else 1
 
 

@@ -40,8 +40,10 @@ def main() -> None:
         wall = time.monotonic() - t0
         ticks = sum(r.ticks for r in recs)
         results[workers] = [(r.success, r.ticks) for r in recs]
-        print(f"{workers} worker(s): {len(recs)} episodes, {ticks} ticks in {wall:.1f} s wall: "
-              f"{ticks / wall:.0f} ticks/s, {len(recs) / wall:.2f} episodes/s (incl. start-up)")
+        print(
+            f"{workers} worker(s): {len(recs)} episodes, {ticks} ticks in {wall:.1f} s wall: "
+            f"{ticks / wall:.0f} ticks/s, {len(recs) / wall:.2f} episodes/s (incl. start-up)"
+        )
     print("serial == 2 workers:", results[1] == results[2])
 
 

@@ -43,7 +43,9 @@ def _wait(pred, timeout_s: float, what: str) -> None:
 
 
 def _zero_after(st: FaultStack, tick: int):
-    return lambda: any(s.msg.tick > tick and is_stopped(s.msg) for s in st.probe.snapshot("wheels/state"))
+    return lambda: any(
+        s.msg.tick > tick and is_stopped(s.msg) for s in st.probe.snapshot("wheels/state")
+    )
 
 
 def _command_after(st: FaultStack, t_ns: int):
@@ -74,13 +76,24 @@ def commander_cycles(tmp: Path, sig: signal.Signals, cycles: int) -> list[dict[s
             # The first command that counted: it answers tick k and arrived before the
             # clock of k + 1 (a frozen explorer's late answers for past ticks do not).
             clock = {int(c.msg.tick): c.arrived_ns for c in st.probe.snapshot("clock")}
-            ok = [c for c in seen if c.msg.stamp_ns > t_ns and c.msg.tick > lat.last_command_tick
-                  and c.arrived_ns < clock.get(int(c.msg.tick) + 1, 2**63)]
+            ok = [
+                c
+                for c in seen
+                if c.msg.stamp_ns > t_ns
+                and c.msg.tick > lat.last_command_tick
+                and c.arrived_ns < clock.get(int(c.msg.tick) + 1, 2**63)
+            ]
             eff = min(ok, key=lambda c: c.msg.tick)
             first, first_ns = int(eff.msg.tick), eff.msg.stamp_ns
-            rows.append({"wall_ms": lat.wall_ms, "after_signal_ms": lat.after_fault_ms, "sim_ms": lat.sim_ms,
-                         "ticks_without_command": first - lat.last_command_tick - 1,
-                         "recovery_s": (first_ns - t_ns) / 1e9})
+            rows.append(
+                {
+                    "wall_ms": lat.wall_ms,
+                    "after_signal_ms": lat.after_fault_ms,
+                    "sim_ms": lat.sim_ms,
+                    "ticks_without_command": first - lat.last_command_tick - 1,
+                    "recovery_s": (first_ns - t_ns) / 1e9,
+                }
+            )
         st.peers["hal"].proc.send_signal(signal.SIGINT)
         st.finish()
     finally:
@@ -106,9 +119,12 @@ def recorder_freeze(tmp: Path, freeze_s: float) -> dict[str, float]:
     if not gaps:
         return {"stall_s": float("nan"), "ticks_during_freeze": len(during), "ticks_after_stall": 0}
     i = max(range(len(gaps)), key=gaps.__getitem__)
-    return {"stall_s": gaps[i], "stall_start_s": (during[i].arrived_ns - stop_ns) / 1e9,
-            "ticks_during_freeze": len(during),
-            "ticks_after_stall": len(during) - (i + 1)}  # still frozen, ticking again
+    return {
+        "stall_s": gaps[i],
+        "stall_start_s": (during[i].arrived_ns - stop_ns) / 1e9,
+        "ticks_during_freeze": len(during),
+        "ticks_after_stall": len(during) - (i + 1),
+    }  # still frozen, ticking again
 
 
 def main() -> int:
@@ -119,19 +135,28 @@ def main() -> int:
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="strata-faults-"))
     summary: dict[str, float] = {}
-    for name, sig in (("SIGKILL explorer + restart", signal.SIGKILL), ("SIGSTOP/SIGCONT explorer", signal.SIGSTOP)):
+    for name, sig in (
+        ("SIGKILL explorer + restart", signal.SIGKILL),
+        ("SIGSTOP/SIGCONT explorer", signal.SIGSTOP),
+    ):
         d = tmp / sig.name
         d.mkdir()
         rows = commander_cycles(d, sig, args.cycles)
         print(f"{name}: {len(rows)} cycles")
-        print(f"  {'wall ms':>8} {'after signal':>12} {'sim ms':>7} {'ticks w/o cmd':>13} {'recovery s':>10}")
+        print(
+            f"  {'wall ms':>8} {'after signal':>12} {'sim ms':>7} {'ticks w/o cmd':>13} {'recovery s':>10}"
+        )
         for r in rows:
-            print(f"  {r['wall_ms']:8.0f} {r['after_signal_ms']:12.0f} {r['sim_ms']:7.1f} "
-                  f"{r['ticks_without_command']:13d} {r['recovery_s']:10.2f}")
+            print(
+                f"  {r['wall_ms']:8.0f} {r['after_signal_ms']:12.0f} {r['sim_ms']:7.1f} "
+                f"{r['ticks_without_command']:13d} {r['recovery_s']:10.2f}"
+            )
         walls = [r["wall_ms"] for r in rows]
-        print(f"  stop: wall ms min {min(walls):.0f} median {statistics.median(walls):.0f} "
-              f"max {max(walls):.0f} (bound 200); recovery median "
-              f"{statistics.median(r['recovery_s'] for r in rows):.2f} s")
+        print(
+            f"  stop: wall ms min {min(walls):.0f} median {statistics.median(walls):.0f} "
+            f"max {max(walls):.0f} (bound 200); recovery median "
+            f"{statistics.median(r['recovery_s'] for r in rows):.2f} s"
+        )
         key = "kill" if sig == signal.SIGKILL else "sigstop"
         summary[f"{key}_stop_ms_max"] = max(walls)
         summary[f"{key}_recovery_s_median"] = statistics.median(r["recovery_s"] for r in rows)
@@ -139,10 +164,12 @@ def main() -> int:
         d = tmp / "recorder"
         d.mkdir()
         r = recorder_freeze(d, args.freeze)
-        print(f"recorder SIGSTOP for {args.freeze:g} s: the clock stalled {r['stall_s']:.1f} s "
-              f"from {r.get('stall_start_s', float('nan')):.1f} s into the freeze; "
-              f"{r['ticks_during_freeze']} ticks during the freeze, {r['ticks_after_stall']} of "
-              f"them after the stall while the recorder was still frozen")
+        print(
+            f"recorder SIGSTOP for {args.freeze:g} s: the clock stalled {r['stall_s']:.1f} s "
+            f"from {r.get('stall_start_s', float('nan')):.1f} s into the freeze; "
+            f"{r['ticks_during_freeze']} ticks during the freeze, {r['ticks_after_stall']} of "
+            f"them after the stall while the recorder was still frozen"
+        )
         summary["recorder_freeze_stall_s"] = r["stall_s"]
     print(" ".join(f"{k}={v:.3g}" for k, v in summary.items()))
     print(f"(peer logs in {tmp})")

@@ -54,7 +54,9 @@ LEARNERS = {
 def run(world: GridWorld, goal: int, n_frames: int, passes: int, seed: int) -> list[tuple]:
     rows = []
     for cut_mode in ("frame", "smdp"):
-        tr = world.random_transitions(n_frames, seed=seed, hold=(9, 90), mode=cut_mode, max_step_s=3.0)
+        tr = world.random_transitions(
+            n_frames, seed=seed, hold=(9, 90), mode=cut_mode, max_step_s=3.0
+        )
         for name, kw in LEARNERS.items():
             L = Layer(world.n_states, 9, LayerConfig(gamma=GAMMA, fitted_max_iter=300, **kw))
             L.add_module(goal)
@@ -85,14 +87,22 @@ def main() -> None:
     args = ap.parse_args()
     n_frames = 20_000 if args.quick else 60_000
     passes = 2 if args.quick else 5
-    worlds = [("corridor 12", GridWorld(12, 1, speed=SPEED, dt=DT), 3),
-              ("grid 6x6", GridWorld(6, 6, speed=SPEED, dt=DT), 14)]
-    print(f"gamma {GAMMA}/s, {DT} s frames, {SPEED * DT} cell/frame, {n_frames} frames of random motion, "
-          f"online: {passes} passes, alpha 0.1")
-    print(f"{'world':12s} {'cut':6s} {'learner':16s} {'N':>6s} {'err':>6s} {'maxQ':>6s} {'reach':>6s} {'secs':>6s}")
+    worlds = [
+        ("corridor 12", GridWorld(12, 1, speed=SPEED, dt=DT), 3),
+        ("grid 6x6", GridWorld(6, 6, speed=SPEED, dt=DT), 14),
+    ]
+    print(
+        f"gamma {GAMMA}/s, {DT} s frames, {SPEED * DT} cell/frame, {n_frames} frames of random motion, "
+        f"online: {passes} passes, alpha 0.1"
+    )
+    print(
+        f"{'world':12s} {'cut':6s} {'learner':16s} {'N':>6s} {'err':>6s} {'maxQ':>6s} {'reach':>6s} {'secs':>6s}"
+    )
     for wname, world, goal in worlds:
         for cut_mode, name, n, err, qmax, reach, secs in run(world, goal, n_frames, passes, seed=0):
-            print(f"{wname:12s} {cut_mode:6s} {name:16s} {n:6d} {err:6.3f} {qmax:6.3f} {reach:6.0%} {secs:6.2f}")
+            print(
+                f"{wname:12s} {cut_mode:6s} {name:16s} {n:6d} {err:6.3f} {qmax:6.3f} {reach:6.0%} {secs:6.2f}"
+            )
 
 
 if __name__ == "__main__":

@@ -33,8 +33,20 @@ from controller.learning.gridworld import GridWorld  # noqa: E402
 
 CORRIDOR_CFG = {
     "seed": 3,
-    "bottom_layer": {"gamma": 0.8, "value_floor": 0.1, "theta_add": 0.5, "theta_del": 0.95, "min_updates": 0},
-    "upper_layer": {"gamma": 0.7, "discount_per": "step", "theta_add": 0.45, "theta_del": 0.9, "min_updates": 0},
+    "bottom_layer": {
+        "gamma": 0.8,
+        "value_floor": 0.1,
+        "theta_add": 0.5,
+        "theta_del": 0.95,
+        "min_updates": 0,
+    },
+    "upper_layer": {
+        "gamma": 0.7,
+        "discount_per": "step",
+        "theta_add": 0.45,
+        "theta_del": 0.9,
+        "min_updates": 0,
+    },
     "upper": {"top_k": 1, "stall_s": 6.0, "step_max_s": 60.0, "explore_min_g": 0.3},
     "strategy": {"theta_q": 0.5},
 }
@@ -49,21 +61,43 @@ def distribution(out: Path) -> None:
     world = GridWorld(12, 12, blur=0.6)
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))
     for k, (theta_add, colour) in enumerate(((0.5, "C0"), (0.6, "C1"))):
-        cfg = LearningConfig.from_dict({"bottom_layer": {"gamma": 0.8, "theta_add": theta_add, "theta_del": 0.9,
-                                                         "min_updates": 0}})
+        cfg = LearningConfig.from_dict(
+            {
+                "bottom_layer": {
+                    "gamma": 0.8,
+                    "theta_add": theta_add,
+                    "theta_del": 0.9,
+                    "min_updates": 0,
+                }
+            }
+        )
         h = Hierarchy(cfg, world.n_states, 9)
         tr = world.random_transitions(8000, seed=1, hold=(1, 3))
         rep = h.build_layer(0, tr, max_passes=6)
         goals = h.layers[0].goals
         cv = nn_cv(world, goals)
         rng = np.random.default_rng(0)
-        rcv = float(np.mean([nn_cv(world, rng.choice(world.n_states, goals.size, replace=False)) for _ in range(200)]))
+        rcv = float(
+            np.mean(
+                [
+                    nn_cv(world, rng.choice(world.n_states, goals.size, replace=False))
+                    for _ in range(200)
+                ]
+            )
+        )
         kinds = rep.kinds()
-        print(f"grid 12x12, theta_add {theta_add}: {rep.n_modules} modules after {rep.passes} passes "
-              f"(settled={rep.settled}; {kinds['add']} add, {kinds['move']} move, {kinds['delete']} delete), "
-              f"spacing CV {cv:.3f} vs {rcv:.3f} for random goals")
-        axes[0].step(np.array(rep.count_steps) / len(tr), rep.counts, where="post", color=colour,
-                     label=f"theta_add {theta_add}: CV {cv:.2f} (random {rcv:.2f})")
+        print(
+            f"grid 12x12, theta_add {theta_add}: {rep.n_modules} modules after {rep.passes} passes "
+            f"(settled={rep.settled}; {kinds['add']} add, {kinds['move']} move, {kinds['delete']} delete), "
+            f"spacing CV {cv:.3f} vs {rcv:.3f} for random goals"
+        )
+        axes[0].step(
+            np.array(rep.count_steps) / len(tr),
+            rep.counts,
+            where="post",
+            color=colour,
+            label=f"theta_add {theta_add}: CV {cv:.2f} (random {rcv:.2f})",
+        )
         ax = axes[1 + k]
         xy = np.array([world.xy(g) for g in goals])
         ax.scatter(xy[:, 0], xy[:, 1], s=60, color=colour)
@@ -92,7 +126,9 @@ def climb(out: Path) -> None:
         while len(ex.items) < 700:
             s, *_ = world.step(ex.step(s, world.dt).action)
         rep = h.build_layer(lv, ex.transitions())
-        print(f"layer {lv}: {rep.n_modules} modules from {len(ex.items)} exploration steps {ex.outcomes}")
+        print(
+            f"layer {lv}: {rep.n_modules} modules from {len(ex.items)} exploration steps {ex.outcomes}"
+        )
     counts = [L.n_modules for L in h.layers]
     print(f"corridor 48: layers {counts}")
     goals0 = sorted(world.xy(g)[0] for g in h.layers[0].goals)
@@ -109,8 +145,10 @@ def climb(out: Path) -> None:
         pos.append(s.at[0])
         s, *_ = world.step(d.action)
     reached = target in s.at
-    print(f"task 0 -> {target}: reached={reached} in {len(levels)} steps; chosen layer per step: "
-          f"{''.join(str(x) for x in levels)}")
+    print(
+        f"task 0 -> {target}: reached={reached} in {len(levels)} steps; chosen layer per step: "
+        f"{''.join(str(x) for x in levels)}"
+    )
     qs = np.array(qs)
     fig, axes = plt.subplots(2, 1, figsize=(9, 5), sharex=True)
     axes[0].step(range(len(levels)), levels, where="post", color="k")

@@ -28,8 +28,10 @@ def main() -> None:
         pairs = th.far_pairs(h, world)
         ok = sum(th.rollout(h, world, a, b, None)[0] for a, b in pairs)
         ok0 = sum(th.rollout(h, world, a, b, 0)[0] for a, b in pairs)
-        print(f"top_k {top_k}: layers {[L.n_modules for L in h.layers]}, layered strategy reached "
-              f"{ok}/{len(pairs)}, bottom-only {ok0}/{len(pairs)}")
+        print(
+            f"top_k {top_k}: layers {[L.n_modules for L in h.layers]}, layered strategy reached "
+            f"{ok}/{len(pairs)}, bottom-only {ok0}/{len(pairs)}"
+        )
     th.CFG = base
 
 

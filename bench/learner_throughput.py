@@ -56,7 +56,9 @@ def random_stream(n_frames: int, seed: int) -> tuple[list, list, list, list]:
     return states, actions, keys, dts
 
 
-def python_loop_update(Q: np.ndarray, goals: list[int], tr: Transitions, alpha: float, gamma: float) -> None:
+def python_loop_update(
+    Q: np.ndarray, goals: list[int], tr: Transitions, alpha: float, gamma: float
+) -> None:
     """The same averager update, one module and one entry at a time in plain Python."""
     n_mod, _, n_act = Q.shape
     for n in range(len(tr)):
@@ -111,14 +113,21 @@ def main() -> None:
     st, ac, ke, dt = random_stream(n_frames, seed=0)
     frame_tr = cut(st, ac, ke, dt, mode="frame")
     smdp_tr = cut(st, ac, ke, dt, mode="smdp", max_step_s=3.0)
-    print(f"experience: {n_frames} frames (2 h at 30 Hz) -> {len(frame_tr)} per-frame, "
-          f"{len(smdp_tr)} SMDP transitions")
+    print(
+        f"experience: {n_frames} frames (2 h at 30 Hz) -> {len(frame_tr)} per-frame, "
+        f"{len(smdp_tr)} SMDP transitions"
+    )
     rng = np.random.default_rng(1)
     goals = rng.choice(162, size=n_mod, replace=False)
 
     def layer(form: str, batch: int) -> Layer:
-        L = Layer(162, 9, LayerConfig(learner="online", online_form=form, online_batch=batch, alpha=0.1,
-                                      v_form="eq3"))
+        L = Layer(
+            162,
+            9,
+            LayerConfig(
+                learner="online", online_form=form, online_batch=batch, alpha=0.1, v_form="eq3"
+            ),
+        )
         for g in goals:
             L.add_module(int(g))
         L.Q[:] = rng.uniform(0, 0.5, size=L.Q.shape)  # a learned-looking Q: argmax not trivial
@@ -131,12 +140,18 @@ def main() -> None:
             L = layer(form, batch)
             r, secs = rate(lambda L=L: L.update_online(tr), len(tr), repeat=3)
             results[(form, batch)] = r
-            print(f"online {form:8s} batch {batch:3d}: {r:10.0f} transitions/s ({len(tr)} in {secs:.2f} s)")
+            print(
+                f"online {form:8s} batch {batch:3d}: {r:10.0f} transitions/s ({len(tr)} in {secs:.2f} s)"
+            )
     Lp = layer("averager", 1)
     Qp = Lp.Q.copy()
     trl = frame_tr.subset(slice(0, n_loop))
-    r_loop, secs = rate(lambda: python_loop_update(Qp, [int(g) for g in goals], trl, 0.1, 0.7), n_loop, repeat=3)
-    print(f"python per-module loop (averager): {r_loop:10.1f} transitions/s ({n_loop} in {secs:.2f} s)")
+    r_loop, secs = rate(
+        lambda: python_loop_update(Qp, [int(g) for g in goals], trl, 0.1, 0.7), n_loop, repeat=3
+    )
+    print(
+        f"python per-module loop (averager): {r_loop:10.1f} transitions/s ({n_loop} in {secs:.2f} s)"
+    )
     # the loop and the array update give the same numbers
     Lc = layer("averager", 1)
     Lc.Q[:] = Lp.Q
@@ -146,11 +161,15 @@ def main() -> None:
     print(f"loop vs array update, max |dQ| after 50 transitions: {np.abs(Qc - Lc.Q).max():.2e}")
     print(f"bytes per module: {Lp.nbytes_per_module()} (Q float64 162 x 9 + goal, id, count)")
     ratio = results[("averager", 1)] / r_loop
-    print(f"ratio one-at-a-time array update / python loop: {ratio:.0f}x; "
-          f"mini-batch 256 / loop: {results[('averager', 256)] / r_loop:.0f}x")
+    print(
+        f"ratio one-at-a-time array update / python loop: {ratio:.0f}x; "
+        f"mini-batch 256 / loop: {results[('averager', 256)] / r_loop:.0f}x"
+    )
     t_online = len(frame_tr) / results[("averager", 256)]
-    print(f"two hours of experience ({len(frame_tr)} per-frame transitions) online, batch 256: {t_online:.1f} s")
-    for name, data in (() if args.skip_fitted else (("SMDP", smdp_tr), ("per-frame", frame_tr))):
+    print(
+        f"two hours of experience ({len(frame_tr)} per-frame transitions) online, batch 256: {t_online:.1f} s"
+    )
+    for name, data in () if args.skip_fitted else (("SMDP", smdp_tr), ("per-frame", frame_tr)):
         # per-frame steps discount by only 0.7**(1/30) = 0.988, so values creep one frame
         # per sweep and settling takes hundreds of sweeps: time 20 of them there
         sweeps = 200 if name == "SMDP" else 20
@@ -162,8 +181,10 @@ def main() -> None:
         t0 = time.perf_counter()
         rep = L.fit(data)
         secs = time.perf_counter() - t0
-        print(f"fitted, {name}: {len(data)} transitions x {n_mod} modules: {secs:.1f} s, "
-              f"{rep.iterations} sweeps ({secs / max(rep.iterations, 1):.2f} s each), converged={rep.converged}")
+        print(
+            f"fitted, {name}: {len(data)} transitions x {n_mod} modules: {secs:.1f} s, "
+            f"{rep.iterations} sweeps ({secs / max(rep.iterations, 1):.2f} s each), converged={rep.converged}"
+        )
     best = results[("averager", 256)]
     print(f"transitions_per_s={best:.0f} ratio_vs_loop={best / r_loop:.0f}")
 

@@ -44,8 +44,13 @@ def stack(ticks: int, record: bool) -> tuple[float, list[float], list[float]]:
     tmp = Path(tempfile.mkdtemp(prefix="strata-bench-"))
     rec = tmp / "bench.mcap" if record else None
     # Clock arrival times, taken by a watcher of our own in this process.
-    res = run_stack(cfg, seconds=ticks * cfg["hal"]["period_s"], record=rec, progress=False,
-                    log_dir=tmp / "logs")
+    res = run_stack(
+        cfg,
+        seconds=ticks * cfg["hal"]["period_s"],
+        record=rec,
+        progress=False,
+        log_dir=tmp / "logs",
+    )
     if not res.ok:
         raise SystemExit(f"pipeline failed: {res.exit_codes}; logs in {tmp / 'logs'}")
     lat: list[float] = []
@@ -91,18 +96,26 @@ with node:
 def bus_alone(ticks: int) -> list[float]:
     buses = mesh(["cam", "echo"])
     e = buses["echo"]
-    proc = subprocess.Popen([sys.executable, "-c", ECHO, ",".join(e.listen), ",".join(e.connect),
-                             str(30 + ticks / 50)], env=peer_env(), cwd=PACKAGE_ROOT)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", ECHO, ",".join(e.listen), ",".join(e.connect), str(30 + ticks / 50)],
+        env=peer_env(),
+        cwd=PACKAGE_ROOT,
+    )
     lat: list[float] = []
     try:
         with Node("cam", "r0", buses["cam"]) as node:
             got: dict[int, int] = {}
-            node.subscribe("wheels/command", lambda m, seq, stamp: got.__setitem__(seq, time.time_ns()))
+            node.subscribe(
+                "wheels/command", lambda m, seq, stamp: got.__setitem__(seq, time.time_ns())
+            )
             pubs = {c: node.publisher(f"camera/{c}/image") for c in ("wide", "omni")}
             if node.wait_for_peers(["echo"], 20.0):
                 raise SystemExit("echo peer did not come up")
             time.sleep(0.3)
-            imgs = {"wide": np.zeros((48, 64, 3), np.uint8), "omni": np.zeros((128, 128, 3), np.uint8)}
+            imgs = {
+                "wide": np.zeros((48, 64, 3), np.uint8),
+                "omni": np.zeros((128, 128, 3), np.uint8),
+            }
             for k in range(ticks):
                 t = time.time_ns()
                 for c, pub in pubs.items():
@@ -129,14 +142,20 @@ def main() -> None:
     if not args.no_record:
         rate_rec, lat, proc = stack(args.ticks, record=True)
         print(f"pipeline + recorder: {rate_rec:.1f} steps/s")
-        print(f"frame -> command latency (capture to command at the recorder): "
-              f"p50 {pct(lat, 50):.2f} ms, p99 {pct(lat, 99):.2f} ms")
+        print(
+            f"frame -> command latency (capture to command at the recorder): "
+            f"p50 {pct(lat, 50):.2f} ms, p99 {pct(lat, 99):.2f} ms"
+        )
         print(f"vision processing per tick: mean {statistics.fmean(proc):.2f} ms")
     bus = bus_alone(min(args.ticks, 2000))
-    print(f"bus alone, frame pair -> command round trip: p50 {pct(bus, 50):.3f} ms, "
-          f"p99 {pct(bus, 99):.3f} ms over {len(bus)} ticks")
-    print(f"steps_per_s={rate:.1f} steps_per_s_recording={rate_rec:.1f} "
-          f"bus_p50_ms={pct(bus, 50):.3f} bus_p99_ms={pct(bus, 99):.3f}")
+    print(
+        f"bus alone, frame pair -> command round trip: p50 {pct(bus, 50):.3f} ms, "
+        f"p99 {pct(bus, 99):.3f} ms over {len(bus)} ticks"
+    )
+    print(
+        f"steps_per_s={rate:.1f} steps_per_s_recording={rate_rec:.1f} "
+        f"bus_p50_ms={pct(bus, 50):.3f} bus_p99_ms={pct(bus, 99):.3f}"
+    )
 
 
 if __name__ == "__main__":

@@ -38,7 +38,7 @@ def make_ticks(n: int, seed: int = 0) -> list[list[tuple[int, bytes]]]:
     for i in range(n):
         tick = []
         for cam in range(2):
-            base = (np.stack([xx * 2 + i, yy * 2 + cam * 40, (xx + yy + i) % 256], -1) % 256)
+            base = np.stack([xx * 2 + i, yy * 2 + cam * 40, (xx + yy + i) % 256], -1) % 256
             img = np.clip(base + rng.normal(0, 6, base.shape), 0, 255).astype(np.uint8)
             tick.append((cam, img.tobytes()))
         for k, size in enumerate(SMALL_SIZES):
@@ -69,8 +69,10 @@ def bench_logwriter(ticks: list, path: Path, queue_size: int) -> tuple[float, fl
     t0 = time.perf_counter()
     in_write = 0.0
     with LogWriter(path, queue_size=queue_size) as w:
-        ids = [w.add_channel(f"strata/ch{k}", f"S{k}", "protobuf", b"schema", "protobuf")
-               for k in range(8)]
+        ids = [
+            w.add_channel(f"strata/ch{k}", f"S{k}", "protobuf", b"schema", "protobuf")
+            for k in range(8)
+        ]
         for i, tick in enumerate(ticks):
             t = i * 6_666_667
             a = time.perf_counter()
@@ -89,8 +91,10 @@ def paced(ticks: list, path: Path, rate_hz: float, seconds: float) -> tuple[int,
     n = int(rate_hz * seconds)
     worst = 0.0
     with LogWriter(path) as w:
-        ids = [w.add_channel(f"strata/ch{k}", f"S{k}", "protobuf", b"schema", "protobuf")
-               for k in range(8)]
+        ids = [
+            w.add_channel(f"strata/ch{k}", f"S{k}", "protobuf", b"schema", "protobuf")
+            for k in range(8)
+        ]
         start = time.perf_counter()
         for i in range(n):
             due = start + i / rate_hz
@@ -115,33 +119,43 @@ def main() -> None:
     ticks = make_ticks(args.ticks)
     n_msgs = sum(len(t) for t in ticks)
     n_bytes = sum(len(d) for t in ticks for _, d in t)
-    print(f"data: {args.ticks} ticks, {n_msgs} messages, {n_bytes / 1e6:.1f} MB "
-          f"(2 images of {len(ticks[0][0][1])} B + 6 small per tick)")
+    print(
+        f"data: {args.ticks} ticks, {n_msgs} messages, {n_bytes / 1e6:.1f} MB "
+        f"(2 images of {len(ticks[0][0][1])} B + 6 small per tick)"
+    )
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
         # Best of --repeat interleaved runs: the machine is shared, the minimum is the
         # least disturbed measurement of each writer.
         results: dict[str, tuple[float, float | None]] = {}
         for _ in range(args.repeat):
-            runs = {"raw mcap Writer": (bench_raw(ticks, tmp / "raw.mcap"), None),
-                    "LogWriter sync": bench_logwriter(ticks, tmp / "sync.mcap", 0),
-                    "LogWriter queued": bench_logwriter(ticks, tmp / "q.mcap", n_msgs)}
+            runs = {
+                "raw mcap Writer": (bench_raw(ticks, tmp / "raw.mcap"), None),
+                "LogWriter sync": bench_logwriter(ticks, tmp / "sync.mcap", 0),
+                "LogWriter queued": bench_logwriter(ticks, tmp / "q.mcap", n_msgs),
+            }
             for name, r in runs.items():
                 if name not in results or r[0] < results[name][0]:
                     results[name] = r
         raw_s = results["raw mcap Writer"][0]
-        print(f"{'writer':18} {'MB/s':>8} {'msgs/s':>9} {'ticks/s':>8} {'vs raw':>7} "
-              f"{'caller us/msg':>14}")
+        print(
+            f"{'writer':18} {'MB/s':>8} {'msgs/s':>9} {'ticks/s':>8} {'vs raw':>7} "
+            f"{'caller us/msg':>14}"
+        )
         for name, (secs, in_write) in results.items():
             caller = f"{in_write / n_msgs * 1e6:.1f}" if in_write is not None else "-"
-            print(f"{name:18} {n_bytes / secs / 1e6:8.1f} {n_msgs / secs:9.0f} "
-                  f"{args.ticks / secs:8.0f} {raw_s / secs:7.2f} {caller:>14}")
+            print(
+                f"{name:18} {n_bytes / secs / 1e6:8.1f} {n_msgs / secs:9.0f} "
+                f"{args.ticks / secs:8.0f} {raw_s / secs:7.2f} {caller:>14}"
+            )
         size = (tmp / "q.mcap").stat().st_size
         print(f"file: {size / 1e6:.1f} MB ({n_bytes / size:.2f}x zstd)")
         for rate in (150.0, 225.0, 300.0):
             sent, dropped, worst = paced(ticks, tmp / f"p{rate}.mcap", rate, args.seconds)
-            print(f"paced {rate:.0f} ticks/s for {args.seconds:.0f} s: {sent} messages, "
-                  f"{dropped} dropped, worst write() {worst * 1e3:.2f} ms")
+            print(
+                f"paced {rate:.0f} ticks/s for {args.seconds:.0f} s: {sent} messages, "
+                f"{dropped} dropped, worst write() {worst * 1e3:.2f} ms"
+            )
 
 
 if __name__ == "__main__":

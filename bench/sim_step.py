@@ -34,8 +34,10 @@ def main() -> None:
     with hw:
         w = hw.world
         m = w.camera_models()
-        print(f"wide {m['wide'].width}x{m['wide'].height}, omni {m['omni'].width}x{m['omni'].height} "
-              f"from {w._omni.n} views of {w._omni.view_w}x{w._omni.view_h}")
+        print(
+            f"wide {m['wide'].width}x{m['wide'].height}, omni {m['omni'].width}x{m['omni'].height} "
+            f"from {w._omni.n} views of {w._omni.view_w}x{w._omni.view_h}"
+        )
         t_phys = t_wide = t_omni = 0.0
         torque = (0.0, 0.0)
         cpu0 = time.process_time()
@@ -65,10 +67,14 @@ def main() -> None:
         t0 = time.perf_counter()
         for _ in range(100):
             w._omni.remap(atlas)
-        print(f"  of which remap {1e3 * (time.perf_counter() - t0) / 100:6.3f} ms "
-              f"(views {1e3 * t_views:.2f} ms)")
-        print(f"backend alone {n / total:7.1f} steps/s ({1e3 * total / n:.2f} ms/tick wall, "
-              f"{1e3 * cpu / n:.2f} ms/tick CPU: on a shared machine CPU is the steadier figure)")
+        print(
+            f"  of which remap {1e3 * (time.perf_counter() - t0) / 100:6.3f} ms "
+            f"(views {1e3 * t_views:.2f} ms)"
+        )
+        print(
+            f"backend alone {n / total:7.1f} steps/s ({1e3 * total / n:.2f} ms/tick wall, "
+            f"{1e3 * cpu / n:.2f} ms/tick CPU: on a shared machine CPU is the steadier figure)"
+        )
         if args.truth:
             t0 = time.perf_counter()
             for _ in range(20):

@@ -83,8 +83,10 @@ def zenoh_config(bus: BusOptions) -> zenoh.Config:
         cfg.insert_json5("mode", '"peer"')
         cfg.insert_json5("scouting/multicast/enabled", "false")
         # Peers start in any order: retry connecting quickly instead of every second.
-        cfg.insert_json5("connect/retry", '{"period_init_ms": 100, "period_max_ms": 500, '
-                                          '"period_increase_factor": 1.5}')
+        cfg.insert_json5(
+            "connect/retry",
+            '{"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}',
+        )
     if bus.listen:
         cfg.insert_json5("listen/endpoints", json.dumps(bus.listen))
     if bus.connect:
@@ -140,8 +142,9 @@ class Publisher:
         self._seq = 0
         self.count = 0
 
-    def put(self, payload: bytes | Any, *, seq: int | None = None,
-            stamp_ns: int | None = None) -> int:
+    def put(
+        self, payload: bytes | Any, *, seq: int | None = None, stamp_ns: int | None = None
+    ) -> int:
         """Publish ``payload`` (bytes or a protobuf message). ``seq`` defaults to this
         publisher's own counter; returns the sequence number used."""
         if not isinstance(payload, (bytes, bytearray, memoryview)):
@@ -183,8 +186,13 @@ class Node:
     # -- life cycle ---------------------------------------------------------------------
     def open(self) -> Node:
         self._session = zenoh.open(zenoh_config(self.bus))
-        log.info("%s: zenoh session %s open (listen %s, connect %s)", self.name,
-                 self._session.zid(), self.bus.listen, self.bus.connect)
+        log.info(
+            "%s: zenoh session %s open (listen %s, connect %s)",
+            self.name,
+            self._session.zid(),
+            self.bus.listen,
+            self.bus.connect,
+        )
         return self
 
     def announce(self) -> None:
@@ -192,7 +200,8 @@ class Node:
         declared, so a peer waiting for this one knows it will hear it."""
         if self._token is None:
             self._token = self.session.liveliness().declare_token(
-                messages.alive_key(self.robot, self.name))
+                messages.alive_key(self.robot, self.name)
+            )
 
     def close(self) -> None:
         if self._session is None:
@@ -221,8 +230,13 @@ class Node:
         count) and the peer's own :attr:`report` figures."""
         with self._lock:
             received = dict(self.received)
-        return {"node": self.name, "robot": self.robot, "received": received,
-                "drops": self.drop_summary(), **self.report}
+        return {
+            "node": self.name,
+            "robot": self.robot,
+            "received": received,
+            "drops": self.drop_summary(),
+            **self.report,
+        }
 
     def __enter__(self) -> Node:
         return self.open()
@@ -238,9 +252,11 @@ class Node:
 
     def install_signal_handlers(self) -> None:
         """SIGINT / SIGTERM set :attr:`stop` (the main loop then shuts down cleanly)."""
+
         def _handler(signum: int, _frame: Any) -> None:
             log.info("%s: signal %d, stopping", self.name, signum)
             self.stop.set()
+
         signal.signal(signal.SIGINT, _handler)
         signal.signal(signal.SIGTERM, _handler)
 
@@ -255,8 +271,9 @@ class Node:
         """Declare a publisher on ``strata/<robot>/<topic>``. ``block`` (default): a
         full transmit queue waits instead of dropping (lockstep must lose nothing)."""
         cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
-        pub = self.session.declare_publisher(self.key(topic), congestion_control=cc,
-                                             reliability=zenoh.Reliability.RELIABLE)
+        pub = self.session.declare_publisher(
+            self.key(topic), congestion_control=cc, reliability=zenoh.Reliability.RELIABLE
+        )
         self._entities.append(pub)
         return Publisher(pub, topic)
 
@@ -306,6 +323,7 @@ class Node:
 
     def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None]) -> None:
         """A plain subscription (the recorder's ``strata/**``); errors are counted."""
+
         def _on_sample(sample: zenoh.Sample) -> None:
             try:
                 callback(sample)
@@ -319,6 +337,7 @@ class Node:
     def queryable(self, topic: str, callback: Callable[[zenoh.Query], None]) -> None:
         """Answer queries on ``strata/<robot>/<topic>``; a failing callback is logged
         and counted, the query goes unanswered (the caller times out)."""
+
         def _on_query(query: zenoh.Query) -> None:
             try:
                 callback(query)
@@ -334,8 +353,14 @@ class Node:
             self.drops[(topic, reason)] += 1
             n = self.drops[(topic, reason)]
         if n == 1 or n % 1000 == 0:  # say it once, then now and then, never flood
-            log.warning("%s: dropped a message on %s (%s: %s); %d so far", self.name, topic,
-                        reason, detail, n)
+            log.warning(
+                "%s: dropped a message on %s (%s: %s); %d so far",
+                self.name,
+                topic,
+                reason,
+                detail,
+                n,
+            )
 
     def drop_summary(self) -> dict[str, int]:
         with self._lock:
@@ -346,8 +371,9 @@ class Node:
         """Names of the peers whose liveliness tokens are up for this robot."""
         names: set[str] = set()
         prefix = messages.alive_key(self.robot, "")
-        for reply in self.session.liveliness().get(messages.alive_key(self.robot, "*"),
-                                                   timeout=timeout_s):
+        for reply in self.session.liveliness().get(
+            messages.alive_key(self.robot, "*"), timeout=timeout_s
+        ):
             ok = getattr(reply, "ok", None)
             if ok is not None:
                 names.add(str(ok.key_expr).removeprefix(prefix))
@@ -368,7 +394,10 @@ class Node:
 
 def bus_from_args(listen: str | None, connect: str | None, config_file: str | None) -> BusOptions:
     """BusOptions from the comma-separated CLI flags (env STRATA_CONNECT as fallback)."""
+
     def _split(s: str | None) -> list[str]:
         return [e.strip() for e in (s or "").split(",") if e.strip()]
-    return BusOptions(_split(listen), _split(connect or os.environ.get("STRATA_CONNECT")),
-                      config_file or "")
+
+    return BusOptions(
+        _split(listen), _split(connect or os.environ.get("STRATA_CONNECT")), config_file or ""
+    )

@@ -18,8 +18,11 @@ NODES = ("hal", "vision", "explorer", "learner", "recorder")
 
 def _setup_logging(verbose: int, name: str = "strata") -> None:
     level = logging.DEBUG if verbose > 1 else logging.INFO if verbose == 1 else logging.WARNING
-    logging.basicConfig(level=level, stream=sys.stderr,
-                        format=f"%(asctime)s {name} %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=level,
+        stream=sys.stderr,
+        format=f"%(asctime)s {name} %(levelname)s %(name)s: %(message)s",
+    )
 
 
 def _config_args(p: argparse.ArgumentParser) -> None:
@@ -31,7 +34,9 @@ def _config_args(p: argparse.ArgumentParser) -> None:
 def _bus_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--listen", help="comma-separated Zenoh endpoints to listen on")
     p.add_argument("--connect", help="comma-separated Zenoh endpoints to connect to")
-    p.add_argument("--zenoh-config", help="a Zenoh json5 config file (replaces the loopback default)")
+    p.add_argument(
+        "--zenoh-config", help="a Zenoh json5 config file (replaces the loopback default)"
+    )
 
 
 def _load_cfg(args: argparse.Namespace) -> dict[str, Any]:
@@ -91,13 +96,18 @@ def cmd_run(args: argparse.Namespace) -> int:
         if args.can_interface == "virtual":
             cfg["can"]["emulate"] = True
     record = Path(args.record) if args.record else None
-    print(f"strata run: backend {args.backend}, seed {cfg['seed']}, robot {cfg['robot']['id']}, "
-          f"{args.explore:g} s of robot time" + (f", config {args.config}" if args.config else
-                                                 ", default config"), file=sys.stderr)
+    print(
+        f"strata run: backend {args.backend}, seed {cfg['seed']}, robot {cfg['robot']['id']}, "
+        f"{args.explore:g} s of robot time"
+        + (f", config {args.config}" if args.config else ", default config"),
+        file=sys.stderr,
+    )
     res = run_stack(cfg, seconds=args.explore, record=record, progress=not args.quiet)
-    print(f"{res.ticks} ticks in {res.wall_s:.1f} s wall, start-up included "
-          f"({res.steady_ticks_per_s:.0f} ticks/s once running); peer logs in {res.log_dir}",
-          file=sys.stderr)
+    print(
+        f"{res.ticks} ticks in {res.wall_s:.1f} s wall, start-up included "
+        f"({res.steady_ticks_per_s:.0f} ticks/s once running); peer logs in {res.log_dir}",
+        file=sys.stderr,
+    )
     if record:
         print(f"log: {record}")
     if not res.ok:
@@ -125,33 +135,51 @@ def cmd_rearm(args: argparse.Namespace) -> int:
     cfg = _load_cfg(args)
     bus = _endpoints(cfg, args)
     if bus is None:
-        raise StrataError("no running strata found; pass --connect tcp/HOST:PORT or --zenoh-config FILE")
+        raise StrataError(
+            "no running strata found; pass --connect tcp/HOST:PORT or --zenoh-config FILE"
+        )
     with Node("rearm", cfg["robot"]["id"], bus) as node:
         for reply in node.session.get(node.key("wheels/rearm"), timeout=args.timeout):
             ok = getattr(reply, "ok", None)
             if ok is None:
                 continue
             answer = _json.loads(ok.payload.to_bytes())
-            print(f"drive: {answer['health']}" + (f", fault: {answer['fault']}" if answer["fault"] else "")
-                  + (f"; rearm failed: {answer['error']}" if answer["error"] else ""))
+            print(
+                f"drive: {answer['health']}"
+                + (f", fault: {answer['fault']}" if answer["fault"] else "")
+                + (f"; rearm failed: {answer['error']}" if answer["error"] else "")
+            )
             return 0 if not answer["error"] and answer["health"] == "ready" else 1
-    print(f"no hal peer answered on {node.key('wheels/rearm')} within {args.timeout:g} s", file=sys.stderr)
+    print(
+        f"no hal peer answered on {node.key('wheels/rearm')} within {args.timeout:g} s",
+        file=sys.stderr,
+    )
     return 1
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="strata", description=__doc__ or "")
-    p.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
+    p.add_argument(
+        "-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)"
+    )
     sub = p.add_subparsers(dest="cmd", required=True)
 
     r = sub.add_parser("run", help="start the peers, run for a while, stop them, keep the log")
     _config_args(r)
     r.add_argument("--backend", choices=["sim", "can"], default="sim")
-    r.add_argument("--explore", type=float, default=30.0, metavar="SECONDS",
-                   help="robot time to run the random explorer, s (default 30)")
+    r.add_argument(
+        "--explore",
+        type=float,
+        default=30.0,
+        metavar="SECONDS",
+        help="robot time to run the random explorer, s (default 30)",
+    )
     r.add_argument("--record", metavar="FILE.mcap", help="log every message to this MCAP file")
-    r.add_argument("--can-interface", default="socketcan",
-                   help="python-can interface for --backend can (virtual: with an emulated ODrive)")
+    r.add_argument(
+        "--can-interface",
+        default="socketcan",
+        help="python-can interface for --backend can (virtual: with an emulated ODrive)",
+    )
     r.add_argument("--can-channel", help="CAN channel (default from config: can0)")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
@@ -162,7 +190,9 @@ def build_parser() -> argparse.ArgumentParser:
     _bus_args(n)
     n.add_argument("--run-config", help="the merged config as JSON (written by strata run)")
     n.add_argument("--ticks", type=int, help="hal: stop after this many ticks")
-    n.add_argument("--wait-for", help="hal: comma-separated peers to wait for before the first tick")
+    n.add_argument(
+        "--wait-for", help="hal: comma-separated peers to wait for before the first tick"
+    )
     n.add_argument("--out", help="recorder: the MCAP file to write")
     try:  # the learner peer's own flags (--mode, --hierarchy, ...)
         from controller.peers import learner_peer
@@ -176,8 +206,11 @@ def build_parser() -> argparse.ArgumentParser:
     _config_args(d)
     _bus_args(d)
     d.add_argument("--seconds", type=float, default=2.0, help="how long to listen (default 2)")
-    d.add_argument("--acl", help="with --zenoh-config: the ACL config (e.g. the hal's) to check "
-                                 "what this identity may publish")
+    d.add_argument(
+        "--acl",
+        help="with --zenoh-config: the ACL config (e.g. the hal's) to check "
+        "what this identity may publish",
+    )
     d.set_defaults(func=cmd_doctor)
 
     ra = sub.add_parser("rearm", help="clear the wheel drive's faults (after fixing their cause)")

@@ -22,8 +22,12 @@ def load_toml(path: str | Path) -> dict[str, Any]:
     return read_toml(path, "config file")
 
 
-def load_config(path: str | Path | None = None, *, seed: int | None = None,
-                overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+def load_config(
+    path: str | Path | None = None,
+    *,
+    seed: int | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """Defaults, then the user's file, then ``overrides``; ``seed`` wins over all."""
     cfg = load_toml(DEFAULTS_PATH)
     if path:

@@ -17,9 +17,14 @@ from controller.run import bus_file
 
 #: which peer publishes a topic by convention (for the report only)
 TOPIC_OWNER = {
-    "camera/wide/image": "hal", "camera/omni/image": "hal", "wheels/state": "hal",
-    "sim/pose": "hal", "clock": "hal", "vision/goal": "vision",
-    "wheels/command": "explorer / learner", "learner/activations": "learner",
+    "camera/wide/image": "hal",
+    "camera/omni/image": "hal",
+    "wheels/state": "hal",
+    "sim/pose": "hal",
+    "clock": "hal",
+    "vision/goal": "vision",
+    "wheels/command": "explorer / learner",
+    "learner/activations": "learner",
     "learner/events": "learner",
 }
 
@@ -46,9 +51,11 @@ def doctor(cfg: dict[str, Any], args: argparse.Namespace, out: Any = None) -> in
             print(line, file=out)
     bus = _endpoints(cfg, args)
     if bus is None:
-        print(f"no running strata found for robot {robot!r} (no {bus_file(robot)});\n"
-              "pass --connect tcp/HOST:PORT (a peer's listen endpoint) or --zenoh-config FILE",
-              file=out)
+        print(
+            f"no running strata found for robot {robot!r} (no {bus_file(robot)});\n"
+            "pass --connect tcp/HOST:PORT (a peer's listen endpoint) or --zenoh-config FILE",
+            file=out,
+        )
         return 1
     print(f"bus: connecting to {', '.join(bus.connect) or bus.config_file}", file=out)
     node = Node("doctor", robot, bus)
@@ -97,12 +104,18 @@ def doctor(cfg: dict[str, Any], args: argparse.Namespace, out: Any = None) -> in
         with lock:
             rows = sorted(counts.items())
         print(f"publishing (over {dur:.1f} s):", file=out)
-        print(f"  {'key expression':<36} {'by':<18} {'msgs':>7} {'Hz':>8} {'kB/s':>9} {'last seq':>9}", file=out)
+        print(
+            f"  {'key expression':<36} {'by':<18} {'msgs':>7} {'Hz':>8} {'kB/s':>9} {'last seq':>9}",
+            file=out,
+        )
         for k, n in rows:
             parsed = messages.split_key(k)
             owner = TOPIC_OWNER.get(parsed[1], "?") if parsed else "?"
-            print(f"  {k:<36} {owner:<18} {n:>7} {n / dur:>8.1f} {nbytes[k] / dur / 1e3:>9.1f} "
-                  f"{last_seq.get(k, -1):>9}", file=out)
+            print(
+                f"  {k:<36} {owner:<18} {n:>7} {n / dur:>8.1f} {nbytes[k] / dur / 1e3:>9.1f} "
+                f"{last_seq.get(k, -1):>9}",
+                file=out,
+            )
         if not rows:
             print("  nothing was published", file=out)
     return 0

@@ -47,11 +47,22 @@ FORMAT = "strata-evaluation"
 VERSION = 1
 
 
-def evaluate(cfg: dict[str, Any], hierarchy: str | Path, *, starts: int = 50,
-             targets: list[str] | None = None, seed: int = 0, max_s: float = 60.0,
-             theta_q: float | None = None, min_distance_m: float = 5.0,
-             strategies: list[str] | None = None, other_strategies: list[str] | None = None,
-             workers: int = 1, tol: float = DEFAULT_TOL, progress: bool = False) -> dict[str, Any]:
+def evaluate(
+    cfg: dict[str, Any],
+    hierarchy: str | Path,
+    *,
+    starts: int = 50,
+    targets: list[str] | None = None,
+    seed: int = 0,
+    max_s: float = 60.0,
+    theta_q: float | None = None,
+    min_distance_m: float = 5.0,
+    strategies: list[str] | None = None,
+    other_strategies: list[str] | None = None,
+    workers: int = 1,
+    tol: float = DEFAULT_TOL,
+    progress: bool = False,
+) -> dict[str, Any]:
     """Run the evaluation and return the ``evaluation.json`` document.
 
     ``targets``: names or ``NAME=D:LAT[:DYAW_DEG]`` specs (:func:`controller.task.target_offsets`).
@@ -75,7 +86,9 @@ def evaluate(cfg: dict[str, Any], hierarchy: str | Path, *, starts: int = 50,
             if s not in STRATEGIES:
                 raise ConfigError(f"{flag}: unknown strategy {s!r}; known: {', '.join(STRATEGIES)}")
     if MAIN_TARGET not in targets and strategies != list(STRATEGIES):
-        log.warning("--strategies applies to the main target %r, which is not evaluated", MAIN_TARGET)
+        log.warning(
+            "--strategies applies to the main target %r, which is not evaluated", MAIN_TARGET
+        )
     if max_s <= 0:
         raise ConfigError(f"--max-s must be > 0 s, got {max_s!r}")
     if workers < 1:
@@ -87,18 +100,28 @@ def evaluate(cfg: dict[str, Any], hierarchy: str | Path, *, starts: int = 50,
     for t in targets:
         x, y, _ = target_pose(t, goal_xy)
         if abs(x) > field_lw[0] / 2 - TARGET_MARGIN_M or abs(y) > field_lw[1] / 2 - TARGET_MARGIN_M:
-            raise ConfigError(f"target {t!r} at ({x:.2f}, {y:.2f}) m is not inside the "
-                              f"{field_lw[0]:g} x {field_lw[1]:g} m field (kept {TARGET_MARGIN_M} m from the walls)")
+            raise ConfigError(
+                f"target {t!r} at ({x:.2f}, {y:.2f}) m is not inside the "
+                f"{field_lw[0]:g} x {field_lw[1]:g} m field (kept {TARGET_MARGIN_M} m from the walls)"
+            )
     pts = make_starts(starts, seed, field_lw, goal_xy, min_distance_m)
     plan: list[tuple[str, str]] = []
     for t in targets:
-        for s in (strategies if t == MAIN_TARGET else other_strategies):
+        for s in strategies if t == MAIN_TARGET else other_strategies:
             plan.append((t, s))
     jobs = [Job(t, s, k, p) for t, s in plan for k, p in enumerate(pts)]
     bar = Progress(len(jobs), "episodes", label="evaluate ", enabled=progress)
     t0 = time.monotonic()
-    recs = run_jobs(cfg, hierarchy, jobs, max_s=max_s, theta_q=theta_q, tol=tol, workers=workers,
-                    on_done=bar.update)
+    recs = run_jobs(
+        cfg,
+        hierarchy,
+        jobs,
+        max_s=max_s,
+        theta_q=theta_q,
+        tol=tol,
+        workers=workers,
+        on_done=bar.update,
+    )
     bar.close()
     wall = time.monotonic() - t0
     from controller.simsession import SimSession
@@ -110,26 +133,49 @@ def evaluate(cfg: dict[str, Any], hierarchy: str | Path, *, starts: int = 50,
     runs = []
     for t, s in plan:
         group = [r for r in recs if r.target == t and r.strategy == s]
-        runs.append({"target": t, "strategy": s, **summarize(group),
-                     "results": [r.to_dict() for r in group]})
+        runs.append(
+            {
+                "target": t,
+                "strategy": s,
+                **summarize(group),
+                "results": [r.to_dict() for r in group],
+            }
+        )
     sim_ticks = sum(r.ticks for r in recs)
     return {
-        "format": FORMAT, "version": VERSION,
-        "hierarchy": {"path": str(hierarchy), "module_counts": [L.n_modules for L in h.layers],
-                      "bottom_transitions": len(h.data[0]) if h.data else 0},
-        "settings": {"starts": starts, "seed": seed, "max_s": max_s, "min_distance_m": min_distance_m,
-                     "theta_q": h.cfg.strategy.theta_q if theta_q is None else theta_q, "tol": tol,
-                     "main_target": MAIN_TARGET, "targets": targets, "strategies": strategies,
-                     "other_strategies": other_strategies,
-                     "backend": "in-process SimSession (sim backend, same vision and command scaling "
-                                "as the peers, no bus)",
-                     "period_s": cfg["hal"]["period_s"]},
+        "format": FORMAT,
+        "version": VERSION,
+        "hierarchy": {
+            "path": str(hierarchy),
+            "module_counts": [L.n_modules for L in h.layers],
+            "bottom_transitions": len(h.data[0]) if h.data else 0,
+        },
+        "settings": {
+            "starts": starts,
+            "seed": seed,
+            "max_s": max_s,
+            "min_distance_m": min_distance_m,
+            "theta_q": h.cfg.strategy.theta_q if theta_q is None else theta_q,
+            "tol": tol,
+            "main_target": MAIN_TARGET,
+            "targets": targets,
+            "strategies": strategies,
+            "other_strategies": other_strategies,
+            "backend": "in-process SimSession (sim backend, same vision and command scaling "
+            "as the peers, no bus)",
+            "period_s": cfg["hal"]["period_s"],
+        },
         "world": {"field_m": list(field_lw), "goal_xy": list(goal_xy), "goal_width_m": goal_w},
         "targets": tg,
         "target_nodes": nodes,
         "starts_poses": [list(p) for p in pts],
         "runs": runs,
-        "timing": {"episodes": len(recs), "sim_ticks": sim_ticks, "wall_s": wall, "workers": workers},
+        "timing": {
+            "episodes": len(recs),
+            "sim_ticks": sim_ticks,
+            "wall_s": wall,
+            "workers": workers,
+        },
     }
 
 
@@ -146,9 +192,12 @@ def target_nodes(h: Any, target: dict[str, Any]) -> dict[str, Any]:
     data = h.data[0] if h.data else Transitions.empty()
     counts = FlatQ.goal_counts(ts, data).tolist()
     cand = TaskStrategy(h, ts).candidates
-    return {"nodes": list(ts.at), "transitions_ending_at": dict(zip([str(n) for n in ts.at], counts, strict=True)),
-            "candidate_goals": [int(h.layers[lv].goals[c]) for lv, c in enumerate(cand)],
-            "flat_goal": FlatQ.best_goal(ts, data) if len(data) else None}
+    return {
+        "nodes": list(ts.at),
+        "transitions_ending_at": dict(zip([str(n) for n in ts.at], counts, strict=True)),
+        "candidate_goals": [int(h.layers[lv].goals[c]) for lv, c in enumerate(cand)],
+        "flat_goal": FlatQ.best_goal(ts, data) if len(data) else None,
+    }
 
 
 def write_outputs(doc: dict[str, Any], out: str | Path, figures: bool = True) -> list[Path]:
@@ -180,16 +229,29 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     cfg = _load_cfg(args)
     if args.starts < 1:
         raise ConfigError(f"--starts must be >= 1, got {args.starts}")
-    doc = evaluate(cfg, args.hierarchy, starts=args.starts, targets=_csv(args.targets), seed=cfg["seed"],
-                   max_s=args.max_s, theta_q=args.theta_q, min_distance_m=args.min_distance,
-                   strategies=_csv(args.strategies), other_strategies=_csv(args.other_strategies),
-                   workers=args.workers, progress=not args.quiet)
+    doc = evaluate(
+        cfg,
+        args.hierarchy,
+        starts=args.starts,
+        targets=_csv(args.targets),
+        seed=cfg["seed"],
+        max_s=args.max_s,
+        theta_q=args.theta_q,
+        min_distance_m=args.min_distance,
+        strategies=_csv(args.strategies),
+        other_strategies=_csv(args.other_strategies),
+        workers=args.workers,
+        progress=not args.quiet,
+    )
     paths = write_outputs(doc, args.out, figures=not args.no_figures)
     print(table_markdown(doc))
     t = doc["timing"]
-    print(f"{t['episodes']} episodes, {t['sim_ticks']} ticks in {t['wall_s']:.0f} s wall "
-          f"({t['sim_ticks'] / max(t['wall_s'], 1e-9):.0f} ticks/s, {t['workers']} worker(s)); "
-          f"wrote {', '.join(str(p) for p in paths)}", file=sys.stderr)
+    print(
+        f"{t['episodes']} episodes, {t['sim_ticks']} ticks in {t['wall_s']:.0f} s wall "
+        f"({t['sim_ticks'] / max(t['wall_s'], 1e-9):.0f} ticks/s, {t['workers']} worker(s)); "
+        f"wrote {', '.join(str(p) for p in paths)}",
+        file=sys.stderr,
+    )
     return 0
 
 
@@ -208,7 +270,9 @@ def cmd_train_sim(args: argparse.Namespace) -> int:
         for item in args.set:
             key, sep, val = item.partition("=")
             if not sep:
-                raise ConfigError(f"--set wants KEY=VALUE (e.g. bottom_layer.gamma=0.6), got {item!r}")
+                raise ConfigError(
+                    f"--set wants KEY=VALUE (e.g. bottom_layer.gamma=0.6), got {item!r}"
+                )
             node = d
             *parents, leaf = key.split(".")
             for k in parents:
@@ -220,15 +284,25 @@ def cmd_train_sim(args: argparse.Namespace) -> int:
             except ValueError:
                 node[leaf] = val
         lc = LearningConfig.from_dict(d)
-    h, rep = train_sim(cfg, bottom_minutes=args.minutes, upper_minutes=args.upper_minutes,
-                       seed=cfg["seed"], lcfg=lc, max_layers=args.max_layers, max_passes=args.max_passes,
-                       progress=not args.quiet)
+    h, rep = train_sim(
+        cfg,
+        bottom_minutes=args.minutes,
+        upper_minutes=args.upper_minutes,
+        seed=cfg["seed"],
+        lcfg=lc,
+        max_layers=args.max_layers,
+        max_passes=args.max_passes,
+        progress=not args.quiet,
+    )
     out = save(h, args.out)
     Path(str(out) + ".report.json").write_text(json.dumps(rep.to_dict(), indent=1))
     for lr in rep.layers:
-        print(f"layer {lr.level}: {lr.modules} modules from {lr.transitions} transitions "
-              f"({lr.explore_s / 60:.1f} min of motion; settled {lr.settled} after {lr.passes} passes"
-              + (f"; steps {lr.outcomes}" if lr.outcomes else "") + ")")
+        print(
+            f"layer {lr.level}: {lr.modules} modules from {lr.transitions} transitions "
+            f"({lr.explore_s / 60:.1f} min of motion; settled {lr.settled} after {lr.passes} passes"
+            + (f"; steps {lr.outcomes}" if lr.outcomes else "")
+            + ")"
+        )
     print(f"wrote {out} in {rep.wall_s:.0f} s wall")
     return 0
 
@@ -240,35 +314,70 @@ def register(sub: argparse._SubParsersAction) -> None:
     e = sub.add_parser("evaluate", help="success rate and time to target: layered vs baselines")
     _config_args(e)
     e.add_argument("--hierarchy", required=True, help="a hierarchy file (strata demo / train-sim)")
-    e.add_argument("--starts", type=int, default=50, help="random far, facing-away starts (default 50)")
-    e.add_argument("--targets", default=",".join(TARGET_POSES),
-                   help=f"comma-separated targets: {', '.join(TARGET_POSES)} (default all), or "
-                        "NAME=D:LAT[:DYAW_DEG], D m in front of the goal and LAT m to its left "
-                        "(e.g. side=1.5:0.6); front gets --strategies, the others --other-strategies")
-    e.add_argument("--strategies", default=",".join(STRATEGIES),
-                   help="strategies on the main target (default layered,bottom,flat)")
-    e.add_argument("--other-strategies", default="layered",
-                   help="strategies on the other targets (default layered)")
+    e.add_argument(
+        "--starts", type=int, default=50, help="random far, facing-away starts (default 50)"
+    )
+    e.add_argument(
+        "--targets",
+        default=",".join(TARGET_POSES),
+        help=f"comma-separated targets: {', '.join(TARGET_POSES)} (default all), or "
+        "NAME=D:LAT[:DYAW_DEG], D m in front of the goal and LAT m to its left "
+        "(e.g. side=1.5:0.6); front gets --strategies, the others --other-strategies",
+    )
+    e.add_argument(
+        "--strategies",
+        default=",".join(STRATEGIES),
+        help="strategies on the main target (default layered,bottom,flat)",
+    )
+    e.add_argument(
+        "--other-strategies",
+        default="layered",
+        help="strategies on the other targets (default layered)",
+    )
     e.add_argument("--out", default="evaluation", help="output directory (default ./evaluation)")
-    e.add_argument("--max-s", type=float, default=60.0, help="robot seconds per episode (default 60)")
-    e.add_argument("--theta-q", type=float, help="the strategy's theta_Q (default: the hierarchy's)")
-    e.add_argument("--min-distance", type=float, default=5.0,
-                   help="starts at least this far from the goal, m (default 5)")
-    e.add_argument("--workers", type=int, default=1, help="worker processes (each its own simulator)")
+    e.add_argument(
+        "--max-s", type=float, default=60.0, help="robot seconds per episode (default 60)"
+    )
+    e.add_argument(
+        "--theta-q", type=float, help="the strategy's theta_Q (default: the hierarchy's)"
+    )
+    e.add_argument(
+        "--min-distance",
+        type=float,
+        default=5.0,
+        help="starts at least this far from the goal, m (default 5)",
+    )
+    e.add_argument(
+        "--workers", type=int, default=1, help="worker processes (each its own simulator)"
+    )
     e.add_argument("--no-figures", action="store_true", help="JSON and table only")
     e.add_argument("-q", "--quiet", action="store_true", help="no progress")
     e.set_defaults(func=cmd_evaluate)
 
     t = sub.add_parser("train-sim", help="learn a hierarchy in-process on the simulator (no bus)")
     _config_args(t)
-    t.add_argument("--minutes", type=float, default=30.0,
-                   help="robot minutes of random motion for the bottom layer (default 30)")
-    t.add_argument("--upper-minutes", type=float, default=15.0,
-                   help="robot minutes of exploration per upper layer (default 15; 0: bottom only)")
+    t.add_argument(
+        "--minutes",
+        type=float,
+        default=30.0,
+        help="robot minutes of random motion for the bottom layer (default 30)",
+    )
+    t.add_argument(
+        "--upper-minutes",
+        type=float,
+        default=15.0,
+        help="robot minutes of exploration per upper layer (default 15; 0: bottom only)",
+    )
     t.add_argument("--max-layers", type=int, help="stop after this many layers")
-    t.add_argument("--max-passes", type=int, default=3, help="self-distribution passes per layer (default 3)")
-    t.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="a learning setting, e.g. bottom_layer.gamma=0.6 (repeatable)")
+    t.add_argument(
+        "--max-passes", type=int, default=3, help="self-distribution passes per layer (default 3)"
+    )
+    t.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="a learning setting, e.g. bottom_layer.gamma=0.6 (repeatable)",
+    )
     t.add_argument("-o", "--out", required=True, help="the hierarchy file to write (.npz)")
     t.add_argument("-q", "--quiet", action="store_true", help="no progress")
     t.set_defaults(func=cmd_train_sim)

@@ -28,15 +28,27 @@ from controller.task import DEFAULT_TOL, Target, far_start, reached
 class StrataNavEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
-    def __init__(self, cfg: dict[str, Any] | None = None, *, obs: str = "features",
-                 target: str | Target = "front", max_s: float = 60.0, tol: float = DEFAULT_TOL,
-                 render_mode: str | None = None) -> None:
+    def __init__(
+        self,
+        cfg: dict[str, Any] | None = None,
+        *,
+        obs: str = "features",
+        target: str | Target = "front",
+        max_s: float = 60.0,
+        tol: float = DEFAULT_TOL,
+        render_mode: str | None = None,
+    ) -> None:
         if obs not in ("features", "image"):
             raise ValueError(f"obs must be 'features' or 'image', got {obs!r}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.cfg = cfg or load_config()
-        self.obs_kind, self.max_s, self.tol, self.render_mode = obs, float(max_s), float(tol), render_mode
+        self.obs_kind, self.max_s, self.tol, self.render_mode = (
+            obs,
+            float(max_s),
+            float(tol),
+            render_mode,
+        )
         self.sim = SimSession(self.cfg).__enter__()
         self.target = target if isinstance(target, Target) else self.sim.record_target(target)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -44,9 +56,12 @@ class StrataNavEnv(gym.Env):
             self.observation_space = spaces.Box(0.0, 1.0, shape=(6,), dtype=np.float32)
         else:
             models = self.sim.world.camera_models()
-            self.observation_space = spaces.Dict({
-                name: spaces.Box(0, 255, shape=(m.height, m.width, 3), dtype=np.uint8)
-                for name, m in models.items()})
+            self.observation_space = spaces.Dict(
+                {
+                    name: spaces.Box(0, 255, shape=(m.height, m.width, 3), dtype=np.uint8)
+                    for name, m in models.items()
+                }
+            )
         self._ticks = 0
         self._last: Any = None
         f = self.sim.world.cfg["field"]

@@ -36,37 +36,82 @@ _FIELDS: dict[str, list[tuple[str, str]]] = {
     # One colour blob in one camera. u, v normalised to [0, 1] (u right, v down).
     "Blob": [("visible", "bool"), ("u", "double"), ("v", "double"), ("area_px", "double")],
     # The vision peer's output for one tick: the goal (and the ball) in both cameras.
-    "VisionGoal": [("tick", "uint64"), ("stamp_ns", "uint64"), ("goal_wide", "Blob"),
-                   ("goal_omni", "Blob"), ("ball_wide", "Blob"), ("ball_omni", "Blob"),
-                   ("process_ms", "double")],
+    "VisionGoal": [
+        ("tick", "uint64"),
+        ("stamp_ns", "uint64"),
+        ("goal_wide", "Blob"),
+        ("goal_omni", "Blob"),
+        ("ball_wide", "Blob"),
+        ("ball_omni", "Blob"),
+        ("process_ms", "double"),
+    ],
     # Wheel command: normalised torques in [-1, 1] (fraction of the drive's limit),
     # positive forward. ``tick`` is the tick it answers (lockstep).
-    "WheelCommand": [("tick", "uint64"), ("stamp_ns", "uint64"), ("left", "double"),
-                     ("right", "double"), ("source", "string")],
+    "WheelCommand": [
+        ("tick", "uint64"),
+        ("stamp_ns", "uint64"),
+        ("left", "double"),
+        ("right", "double"),
+        ("source", "string"),
+    ],
     "Wheel": [("angle_rad", "double"), ("velocity_rad_s", "double"), ("torque_nm", "double")],
     # Drive state after a tick's command was applied.
-    "WheelState": [("tick", "uint64"), ("stamp_ns", "uint64"), ("left", "Wheel"),
-                   ("right", "Wheel"), ("health", "string"), ("fault", "string"),
-                   ("engaged", "bool"), ("bus", "string"), ("torque_limit_nm", "double"),
-                   ("command_age_ms", "double"), ("commands", "uint64"), ("timeouts", "uint64"),
-                   ("rejected", "uint64")],
+    "WheelState": [
+        ("tick", "uint64"),
+        ("stamp_ns", "uint64"),
+        ("left", "Wheel"),
+        ("right", "Wheel"),
+        ("health", "string"),
+        ("fault", "string"),
+        ("engaged", "bool"),
+        ("bus", "string"),
+        ("torque_limit_nm", "double"),
+        ("command_age_ms", "double"),
+        ("commands", "uint64"),
+        ("timeouts", "uint64"),
+        ("rejected", "uint64"),
+    ],
     "Pose2D": [("x", "double"), ("y", "double"), ("yaw", "double")],
     # Ground truth from the simulator (analysis and tests only). Metres, radians,
     # field frame: x towards the goal, y left, yaw from +x counter-clockwise.
-    "SimPose": [("tick", "uint64"), ("sim_time_ns", "uint64"), ("robot", "Pose2D"),
-                ("ball", "Pose2D"), ("goal", "Pose2D")],
-    "Clock": [("tick", "uint64"), ("sim_time_ns", "uint64"), ("period_ns", "uint64"),
-              ("stamp_ns", "uint64"), ("lockstep", "bool")],
+    "SimPose": [
+        ("tick", "uint64"),
+        ("sim_time_ns", "uint64"),
+        ("robot", "Pose2D"),
+        ("ball", "Pose2D"),
+        ("goal", "Pose2D"),
+    ],
+    "Clock": [
+        ("tick", "uint64"),
+        ("sim_time_ns", "uint64"),
+        ("period_ns", "uint64"),
+        ("stamp_ns", "uint64"),
+        ("lockstep", "bool"),
+    ],
     # One layer of the learner at one step.
-    "LayerActivation": [("layer", "uint32"), ("goal_activation", "repeated double"),
-                        ("active_module", "int32"), ("q_active", "double"),
-                        ("target_module", "int32")],
-    "Activations": [("tick", "uint64"), ("stamp_ns", "uint64"), ("mode", "string"),
-                    ("layers", "repeated LayerActivation")],
+    "LayerActivation": [
+        ("layer", "uint32"),
+        ("goal_activation", "repeated double"),
+        ("active_module", "int32"),
+        ("q_active", "double"),
+        ("target_module", "int32"),
+    ],
+    "Activations": [
+        ("tick", "uint64"),
+        ("stamp_ns", "uint64"),
+        ("mode", "string"),
+        ("layers", "repeated LayerActivation"),
+    ],
     # A change of the hierarchy: add / move / delete of a module, or a layer built.
-    "LearnerEvent": [("tick", "uint64"), ("stamp_ns", "uint64"), ("kind", "string"),
-                     ("layer", "uint32"), ("module", "int32"), ("state", "int32"),
-                     ("detail_json", "string")],
+    "LearnerEvent": [
+        ("tick", "uint64"),
+        ("stamp_ns", "uint64"),
+        ("kind", "string"),
+        ("layer", "uint32"),
+        ("module", "int32"),
+        ("state", "int32"),
+        ("detail_json", "string"),
+    ],
 }
 
 _SCALARS = {
@@ -82,8 +127,9 @@ _SCALARS = {
 
 
 def _build_classes() -> dict[str, type[Message]]:
-    fdp = descriptor_pb2.FileDescriptorProto(name="strata/messages.proto", package="strata",
-                                             syntax="proto3")
+    fdp = descriptor_pb2.FileDescriptorProto(
+        name="strata/messages.proto", package="strata", syntax="proto3"
+    )
     for name, fields in _FIELDS.items():
         msg = fdp.message_type.add(name=name)
         for number, (fname, ftype) in enumerate(fields, start=1):
@@ -99,8 +145,10 @@ def _build_classes() -> dict[str, type[Message]]:
                 f.type_name = f".strata.{ftype}"
     pool = descriptor_pool.DescriptorPool()
     pool.Add(fdp)
-    return {name: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"strata.{name}"))
-            for name in _FIELDS}
+    return {
+        name: message_factory.GetMessageClass(pool.FindMessageTypeByName(f"strata.{name}"))
+        for name in _FIELDS
+    }
 
 
 _CLASSES = _build_classes()
@@ -188,7 +236,9 @@ def unpack_envelope(data: bytes | None) -> tuple[int, int]:
     if data is None:
         raise MessageError("no_envelope", "the put carries no envelope attachment")
     if len(data) != ENVELOPE_SIZE:
-        raise MessageError("bad_envelope", f"envelope is {len(data)} bytes, expected {ENVELOPE_SIZE}")
+        raise MessageError(
+            "bad_envelope", f"envelope is {len(data)} bytes, expected {ENVELOPE_SIZE}"
+        )
     return _ENVELOPE.unpack(data)
 
 
@@ -217,10 +267,17 @@ def _check(topic: str, msg: Any) -> None:
     if isinstance(msg, RawImage):
         if msg.encoding != "rgb8":
             raise MessageError("bad_image", f"image encoding {msg.encoding!r}, expected 'rgb8'")
-        if msg.width == 0 or msg.height == 0 or msg.step != msg.width * 3 or \
-                len(msg.data) != msg.step * msg.height:
-            raise MessageError("bad_image", f"image {msg.width}x{msg.height} step {msg.step} "
-                               f"does not match {len(msg.data)} data bytes")
+        if (
+            msg.width == 0
+            or msg.height == 0
+            or msg.step != msg.width * 3
+            or len(msg.data) != msg.step * msg.height
+        ):
+            raise MessageError(
+                "bad_image",
+                f"image {msg.width}x{msg.height} step {msg.step} "
+                f"does not match {len(msg.data)} data bytes",
+            )
     elif topic == "vision/goal":
         for name in ("goal_wide", "goal_omni", "ball_wide", "ball_omni"):
             _check_blob(getattr(msg, name), name)
@@ -228,8 +285,12 @@ def _check(topic: str, msg: Any) -> None:
         if not _finite(msg.left, msg.right):
             raise MessageError("non_finite", f"torque command ({msg.left}, {msg.right}) not finite")
     elif topic == "wheels/state":
-        if not _finite(msg.left.torque_nm, msg.right.torque_nm, msg.left.velocity_rad_s,
-                       msg.right.velocity_rad_s):
+        if not _finite(
+            msg.left.torque_nm,
+            msg.right.torque_nm,
+            msg.left.velocity_rad_s,
+            msg.right.velocity_rad_s,
+        ):
             raise MessageError("non_finite", "wheel state has a non-finite value")
     elif topic == "sim/pose":
         if not _finite(msg.robot.x, msg.robot.y, msg.robot.yaw):
@@ -259,8 +320,14 @@ def encode(msg: Message) -> bytes:
 def image_message(image: np.ndarray, stamp_ns: int, camera: str) -> RawImage:
     """A ``foxglove.RawImage`` (rgb8) of an H x W x 3 uint8 RGB image."""
     h, w = image.shape[:2]
-    msg = RawImage(frame_id=camera, width=w, height=h, encoding="rgb8", step=w * 3,
-                   data=np.ascontiguousarray(image, dtype=np.uint8).tobytes())
+    msg = RawImage(
+        frame_id=camera,
+        width=w,
+        height=h,
+        encoding="rgb8",
+        step=w * 3,
+        data=np.ascontiguousarray(image, dtype=np.uint8).tobytes(),
+    )
     msg.timestamp.FromNanoseconds(int(stamp_ns))
     return msg
 

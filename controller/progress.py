@@ -37,8 +37,10 @@ class Progress:
         eta = (self.total - done) / rate if rate > 0 else float("nan")
         width = 30
         fill = int(width * done / self.total)
-        text = (f"{self.label}{'[' + '#' * fill + '.' * (width - fill) + '] ' if self.tty else ''}"
-                f"{done}/{self.total} {self.unit} ({pct}%) {_rate(rate)} {self.unit}/s, eta {eta:.0f} s")
+        text = (
+            f"{self.label}{'[' + '#' * fill + '.' * (width - fill) + '] ' if self.tty else ''}"
+            f"{done}/{self.total} {self.unit} ({pct}%) {_rate(rate)} {self.unit}/s, eta {eta:.0f} s"
+        )
         sys.stderr.write(("\r" + text) if self.tty else (text + "\n"))
         sys.stderr.flush()
 

@@ -68,19 +68,36 @@ class RunResult:
 def peer_env() -> dict[str, str]:
     """The environment of a peer: this checkout's packages first on the path."""
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join([str(PACKAGE_ROOT), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    env["PYTHONPATH"] = os.pathsep.join([str(PACKAGE_ROOT), env.get("PYTHONPATH", "")]).rstrip(
+        os.pathsep
+    )
     env.setdefault("PYTHONUNBUFFERED", "1")
     return env
 
 
-def spawn_peer(name: str, run_config: Path, bus: busmod.BusOptions, log_path: Path,
-               extra: list[str] | None = None) -> PeerProcess:
-    cmd = [sys.executable, "-m", "controller", "node", name, "--run-config", str(run_config),
-           *bus.to_args(), *(extra or [])]
+def spawn_peer(
+    name: str,
+    run_config: Path,
+    bus: busmod.BusOptions,
+    log_path: Path,
+    extra: list[str] | None = None,
+) -> PeerProcess:
+    cmd = [
+        sys.executable,
+        "-m",
+        "controller",
+        "node",
+        name,
+        "--run-config",
+        str(run_config),
+        *bus.to_args(),
+        *(extra or []),
+    ]
     log_path.parent.mkdir(parents=True, exist_ok=True)
     fh = log_path.open("wb")
-    proc = subprocess.Popen(cmd, stdout=fh, stderr=subprocess.STDOUT, env=peer_env(),
-                            stdin=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        cmd, stdout=fh, stderr=subprocess.STDOUT, env=peer_env(), stdin=subprocess.DEVNULL
+    )
     fh.close()
     return PeerProcess(name, proc, log_path)
 
@@ -103,10 +120,17 @@ def stop_peer(p: PeerProcess, timeout_s: float = 10.0) -> int:
     return p.proc.returncode
 
 
-def run_stack(cfg: dict[str, Any], *, seconds: float, record: Path | None,
-              controller: str = "explorer", log_dir: Path | None = None,
-              progress: bool = True, controller_args: list[str] | None = None,
-              extra_peers: dict[str, list[str]] | None = None) -> RunResult:
+def run_stack(
+    cfg: dict[str, Any],
+    *,
+    seconds: float,
+    record: Path | None,
+    controller: str = "explorer",
+    log_dir: Path | None = None,
+    progress: bool = True,
+    controller_args: list[str] | None = None,
+    extra_peers: dict[str, list[str]] | None = None,
+) -> RunResult:
     """Run hal + vision + ``controller`` (+ recorder when ``record``) for ``seconds``
     of robot time. Returns when every peer has exited."""
     robot = cfg["robot"]["id"]
@@ -114,15 +138,27 @@ def run_stack(cfg: dict[str, Any], *, seconds: float, record: Path | None,
     names = ["vision", controller, *(["recorder"] if record else []), *(extra_peers or {})]
     buses = mesh(["hal", *names, "run"])
     if log_dir is None:
-        log_dir = (record.parent / f"{record.stem}-logs") if record else Path(tempfile.mkdtemp(prefix="strata-"))
+        log_dir = (
+            (record.parent / f"{record.stem}-logs")
+            if record
+            else Path(tempfile.mkdtemp(prefix="strata-"))
+        )
     log_dir.mkdir(parents=True, exist_ok=True)
     run_config = log_dir / "run-config.json"
     run_config.write_text(json.dumps(cfg, indent=2))
     bf = bus_file(robot)
     try:
         bf.parent.mkdir(parents=True, exist_ok=True)
-        bf.write_text(json.dumps({"robot": robot, "endpoints": buses["run"].connect + buses["run"].listen,
-                                  "pid": os.getpid(), "started": time.time()}))
+        bf.write_text(
+            json.dumps(
+                {
+                    "robot": robot,
+                    "endpoints": buses["run"].connect + buses["run"].listen,
+                    "pid": os.getpid(),
+                    "started": time.time(),
+                }
+            )
+        )
     except OSError:
         log.debug("could not write %s", bf, exc_info=True)
 
@@ -148,14 +184,26 @@ def run_stack(cfg: dict[str, Any], *, seconds: float, record: Path | None,
             watcher.subscribe("clock", on_clock)
             for n in names:
                 peers[n] = spawn_peer(n, run_config, buses[n], log_dir / f"{n}.log", extra.get(n))
-            peers["hal"] = spawn_peer("hal", run_config, buses["hal"], log_dir / "hal.log",
-                                      ["--ticks", str(ticks), "--wait-for", ",".join(names)])
+            peers["hal"] = spawn_peer(
+                "hal",
+                run_config,
+                buses["hal"],
+                log_dir / "hal.log",
+                ["--ticks", str(ticks), "--wait-for", ",".join(names)],
+            )
             try:
                 while peers["hal"].proc.poll() is None:
-                    dead = [p for p in peers.values() if p.proc.poll() is not None and p.name != "hal"]
+                    dead = [
+                        p for p in peers.values() if p.proc.poll() is not None and p.name != "hal"
+                    ]
                     if dead:
                         for p in dead:
-                            log.error("peer %s exited early (code %s):\n%s", p.name, p.proc.returncode, p.tail())
+                            log.error(
+                                "peer %s exited early (code %s):\n%s",
+                                p.name,
+                                p.proc.returncode,
+                                p.tail(),
+                            )
                         stop_peer(peers["hal"])
                         break
                     time.sleep(0.05)
@@ -166,7 +214,11 @@ def run_stack(cfg: dict[str, Any], *, seconds: float, record: Path | None,
             codes["hal"] = peers["hal"].proc.wait()
             bar.close()
             time.sleep(0.5)  # let the last messages reach the recorder
-            for n in [controller, *[x for x in names if x not in (controller, "recorder")], "recorder"]:
+            for n in [
+                controller,
+                *[x for x in names if x not in (controller, "recorder")],
+                "recorder",
+            ]:
                 if n in peers:
                     codes[n] = stop_peer(peers[n])
     finally:

@@ -106,9 +106,14 @@ def _local_file(path: str, what: str, problems: list[str]) -> Path | None:
     p = Path(path)
     if p.is_file():
         return p
-    problems.append(f"{what} {path} not found"
-                    + ("" if p.is_absolute() else " (relative paths are opened from the "
-                       "working directory, as Zenoh does)"))
+    problems.append(
+        f"{what} {path} not found"
+        + (
+            ""
+            if p.is_absolute()
+            else " (relative paths are opened from the working directory, as Zenoh does)"
+        )
+    )
     return None
 
 
@@ -125,8 +130,9 @@ def cert_common_name(cert_file: str | Path) -> str | None:
     # certificates of live connections, and this needs no extra dependency.
     decode = getattr(getattr(ssl, "_ssl", None), "_test_decode_cert", None)
     if decode is None:
-        raise ConfigError("this Python cannot decode certificates offline "
-                          "(ssl._ssl._test_decode_cert is missing)")
+        raise ConfigError(
+            "this Python cannot decode certificates offline (ssl._ssl._test_decode_cert is missing)"
+        )
     try:
         decoded = decode(str(path))
     except Exception as exc:
@@ -153,8 +159,10 @@ def dictionary_users(dictionary_file: str | Path) -> tuple[str, ...]:
             continue
         user, sep, password = line.partition(":")
         if not sep or not user.strip() or not password.strip():
-            raise ConfigError(f"{path}:{n}: expected 'user:password' (Zenoh allows no "
-                              f"comments or empty fields in a dictionary)")
+            raise ConfigError(
+                f"{path}:{n}: expected 'user:password' (Zenoh allows no "
+                f"comments or empty fields in a dictionary)"
+            )
         users.append(user.strip())
     return tuple(users)
 
@@ -194,19 +202,32 @@ def describe(config_file: str) -> Identity:
 
     listen = _endpoints(_get(cfg, "listen/endpoints"))
     connect = _endpoints(_get(cfg, "connect/endpoints"))
-    if user and any(e.startswith("tcp/") and not e.startswith(("tcp/127.", "tcp/[::1]", "tcp/localhost"))
-                    for e in (*listen, *connect)):
-        problems.append("usrpwd over plain tcp off this machine: traffic is readable and "
-                        "a man in the middle can take over the session (use tls/)")
+    if user and any(
+        e.startswith("tcp/") and not e.startswith(("tcp/127.", "tcp/[::1]", "tcp/localhost"))
+        for e in (*listen, *connect)
+    ):
+        problems.append(
+            "usrpwd over plain tcp off this machine: traffic is readable and "
+            "a man in the middle can take over the session (use tls/)"
+        )
 
     acl = _get(cfg, "access_control") or {}
     return Identity(
-        config_file=str(config_file), user=user, has_password=bool(password),
-        placeholder_password=placeholder, cert_common_name=cn, cert_file=cert,
-        mtls=bool(tls.get("enable_mtls")), dictionary_file=dict_file, accepts_users=accepts,
+        config_file=str(config_file),
+        user=user,
+        has_password=bool(password),
+        placeholder_password=placeholder,
+        cert_common_name=cn,
+        cert_file=cert,
+        mtls=bool(tls.get("enable_mtls")),
+        dictionary_file=dict_file,
+        accepts_users=accepts,
         acl_enabled=bool(acl.get("enabled")),
         default_permission=str(acl.get("default_permission") or "deny"),
-        listen=listen, connect=connect, problems=tuple(problems))
+        listen=listen,
+        connect=connect,
+        problems=tuple(problems),
+    )
 
 
 def _subject_matches(subject: dict[str, Any], user: str | None, cn: str | None) -> bool:
@@ -219,8 +240,9 @@ def _subject_matches(subject: dict[str, Any], user: str | None, cn: str | None) 
     return not (cns is not None and (cn is None or cn not in cns))
 
 
-def _put_rules(acl_config_file: str, identity: Identity | str) -> tuple[dict[str, Any], list[
-        str], list[str]]:
+def _put_rules(
+    acl_config_file: str, identity: Identity | str
+) -> tuple[dict[str, Any], list[str], list[str]]:
     cfg = _load(acl_config_file)
     acl = _get(cfg, "access_control") or {}
     if isinstance(identity, Identity):
@@ -273,19 +295,24 @@ def report(config_file: str, acl_file: str | None = None) -> list[str]:
     lines = [f"zenoh config: {config_file}"]
     proofs = []
     if ident.user:
-        proofs.append(f"user {ident.user!r} (password {'set' if ident.has_password else 'MISSING'})")
+        proofs.append(
+            f"user {ident.user!r} (password {'set' if ident.has_password else 'MISSING'})"
+        )
     if ident.cert_common_name:
-        proofs.append(f"certificate CN {ident.cert_common_name!r}"
-                      f"{' (mTLS)' if ident.mtls else ''}")
+        proofs.append(f"certificate CN {ident.cert_common_name!r}{' (mTLS)' if ident.mtls else ''}")
     lines.append(f"  identity: {', '.join(proofs) if proofs else 'anonymous (no credentials)'}")
     if ident.dictionary_file:
-        lines.append(f"  accepts connections from: {', '.join(ident.accepts_users) or 'nobody'}"
-                     f" ({ident.dictionary_file})")
-    lines.append(f"  listen: {', '.join(ident.listen) or '-'}; "
-                 f"connect: {', '.join(ident.connect) or '-'}")
-    lines.append("  access control in this config: "
-                 + (f"ENABLED (default {ident.default_permission})" if ident.acl_enabled
-                    else "off"))
+        lines.append(
+            f"  accepts connections from: {', '.join(ident.accepts_users) or 'nobody'}"
+            f" ({ident.dictionary_file})"
+        )
+    lines.append(
+        f"  listen: {', '.join(ident.listen) or '-'}; connect: {', '.join(ident.connect) or '-'}"
+    )
+    lines.append(
+        "  access control in this config: "
+        + (f"ENABLED (default {ident.default_permission})" if ident.acl_enabled else "off")
+    )
     for p in ident.problems:
         lines.append(f"  WARNING: {p}")
     acl_path = acl_file or (config_file if ident.acl_enabled else None)
@@ -295,13 +322,17 @@ def report(config_file: str, acl_file: str | None = None) -> list[str]:
     acl, allow, deny = _put_rules(acl_path, ident)
     who = ident.name
     if not acl.get("enabled"):
-        lines.append(f"  per {acl_path}: access control is OFF: its peer accepts puts from "
-                     f"{who} on any key")
+        lines.append(
+            f"  per {acl_path}: access control is OFF: its peer accepts puts from {who} on any key"
+        )
     elif acl.get("default_permission") == "allow":
-        lines.append(f"  per {acl_path}: its peer accepts puts from {who} on any key"
-                     + (f" except {', '.join(deny)}" if deny else ""))
+        lines.append(
+            f"  per {acl_path}: its peer accepts puts from {who} on any key"
+            + (f" except {', '.join(deny)}" if deny else "")
+        )
     else:
         keys = [ke for ke in allow if ke not in deny]
-        lines.append(f"  per {acl_path}: its peer accepts puts from {who} on: "
-                     f"{', '.join(keys) or 'nothing'}")
+        lines.append(
+            f"  per {acl_path}: its peer accepts puts from {who} on: {', '.join(keys) or 'nothing'}"
+        )
     return lines

@@ -38,8 +38,12 @@ class EpisodeResult:
     info: list[Any] = field(default_factory=list)  # what the policy reported per tick
 
     def to_dict(self) -> dict[str, Any]:
-        return {"success": self.success, "time_s": self.time_s, "ticks": self.ticks,
-                "start": list(self.start)}
+        return {
+            "success": self.success,
+            "time_s": self.time_s,
+            "ticks": self.ticks,
+            "start": list(self.start),
+        }
 
 
 class SimSession:
@@ -65,9 +69,11 @@ class SimSession:
         images = {name: cam.read().image for name, cam in self.hw.cameras.items()}
         goal_w, ball_w = self.seg.find(images["wide"])
         goal_o, ball_o = self.seg.find(images["omni"])
-        return Observation(Features.from_blobs(goal_w, goal_o), images,
-                           {"goal_wide": goal_w, "goal_omni": goal_o, "ball_wide": ball_w,
-                            "ball_omni": ball_o})
+        return Observation(
+            Features.from_blobs(goal_w, goal_o),
+            images,
+            {"goal_wide": goal_w, "goal_omni": goal_o, "ball_wide": ball_w, "ball_omni": ball_o},
+        )
 
     def act(self, left: float, right: float) -> None:
         """Normalised torques in [-1, 1] (clamped), as the hal peer scales them."""
@@ -100,9 +106,16 @@ class SimSession:
         feats = self.observe().features
         return Target(name, feats, tuple(float(v) for v in pose))  # type: ignore[arg-type]
 
-    def episode(self, policy: Policy, target: Target, start: tuple[float, float, float], *,
-                max_s: float = 60.0, tol: float | None = None,
-                keep: Callable[[], Any] | None = None) -> EpisodeResult:
+    def episode(
+        self,
+        policy: Policy,
+        target: Target,
+        start: tuple[float, float, float],
+        *,
+        max_s: float = 60.0,
+        tol: float | None = None,
+        keep: Callable[[], Any] | None = None,
+    ) -> EpisodeResult:
         """Run ``policy`` from ``start`` until the target state is reached or ``max_s``
         of robot time pass. ``keep()`` is called each tick and its value kept."""
         from controller.task import DEFAULT_TOL

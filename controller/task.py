@@ -46,7 +46,9 @@ class Features:
 
     @classmethod
     def from_blobs(cls, wide: BlobResult, omni: BlobResult) -> Features:
-        return cls((wide.u, wide.v) if wide.visible else None, (omni.u, omni.v) if omni.visible else None)
+        return cls(
+            (wide.u, wide.v) if wide.visible else None, (omni.u, omni.v) if omni.visible else None
+        )
 
     @classmethod
     def from_message(cls, msg: Any) -> Features:
@@ -122,18 +124,26 @@ def target_offsets(name: str) -> tuple[float, float, float]:
         return TARGET_POSES[name]
     label, sep, spec = name.partition("=")
     if not sep:
-        raise ConfigError(f"unknown target {name!r}; known: {', '.join(TARGET_POSES)}, "
-                          "or NAME=D:LAT[:DYAW_DEG] (metres in front of / left of the goal)")
+        raise ConfigError(
+            f"unknown target {name!r}; known: {', '.join(TARGET_POSES)}, "
+            "or NAME=D:LAT[:DYAW_DEG] (metres in front of / left of the goal)"
+        )
     try:
         parts = [float(v) for v in spec.split(":")]
     except ValueError:
         parts = []
     if label in TARGET_POSES:
-        raise ConfigError(f"bad target spec {name!r}: {label!r} is a named target; give the spec another name")
+        raise ConfigError(
+            f"bad target spec {name!r}: {label!r} is a named target; give the spec another name"
+        )
     if not label or len(parts) not in (2, 3) or not all(math.isfinite(v) for v in parts):
-        raise ConfigError(f"bad target spec {name!r}: want NAME=D:LAT[:DYAW_DEG], e.g. side=1.5:0.6")
+        raise ConfigError(
+            f"bad target spec {name!r}: want NAME=D:LAT[:DYAW_DEG], e.g. side=1.5:0.6"
+        )
     if parts[0] <= 0:
-        raise ConfigError(f"bad target spec {name!r}: the distance in front of the goal must be > 0 m")
+        raise ConfigError(
+            f"bad target spec {name!r}: the distance in front of the goal must be > 0 m"
+        )
     d, lat = parts[0], parts[1]
     dyaw = math.radians(parts[2]) if len(parts) == 3 else 0.0
     return d, lat, dyaw
@@ -153,9 +163,14 @@ def target_pose(name: str, goal_xy: tuple[float, float]) -> tuple[float, float, 
     return x, y, yaw
 
 
-def far_start(rng: np.random.Generator, field_length_m: float, field_width_m: float,
-              margin_m: float = 0.6, min_distance_m: float = 5.0,
-              goal_xy: tuple[float, float] = (0.0, 0.0)) -> tuple[float, float, float]:
+def far_start(
+    rng: np.random.Generator,
+    field_length_m: float,
+    field_width_m: float,
+    margin_m: float = 0.6,
+    min_distance_m: float = 5.0,
+    goal_xy: tuple[float, float] = (0.0, 0.0),
+) -> tuple[float, float, float]:
     """A random start "far from the goal, facing away from it" (paper 3.2): at least
     ``min_distance_m`` from the goal, heading within 45 degrees of straight away."""
     hl, hw = field_length_m / 2 - margin_m, field_width_m / 2 - margin_m

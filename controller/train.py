@@ -67,8 +67,13 @@ def frames_from_log(path: str | Path) -> LogFrames:
         cmd = commands.get(tick)
         if cmd is None:
             continue
-        frames.append(FeatureFrame(Features.from_message(vision[tick]).views(),
-                                   (float(cmd.left), float(cmd.right)), period))
+        frames.append(
+            FeatureFrame(
+                Features.from_message(vision[tick]).views(),
+                (float(cmd.left), float(cmd.right)),
+                period,
+            )
+        )
     return LogFrames(frames, len(vision), len(frames), period, cfg, meta.get("seed"))
 
 
@@ -76,42 +81,65 @@ def transitions_from_frames(frames: list[FeatureFrame], lcfg: LearningConfig) ->
     return bottom_transitions(frames, lcfg.bottom)
 
 
-def train_bottom(tr: Transitions, lcfg: LearningConfig, *, max_passes: int = 5) -> tuple[Hierarchy, BuildReport]:
+def train_bottom(
+    tr: Transitions, lcfg: LearningConfig, *, max_passes: int = 5
+) -> tuple[Hierarchy, BuildReport]:
     h = Hierarchy(lcfg)
     rep = h.build_layer(0, tr, max_passes=max_passes)
     return h, rep
 
 
-def train_from_log(path: str | Path, out: str | Path, *, seed: int | None = None,
-                   max_passes: int = 5) -> dict[str, Any]:
+def train_from_log(
+    path: str | Path, out: str | Path, *, seed: int | None = None, max_passes: int = 5
+) -> dict[str, Any]:
     lf = frames_from_log(path)
     if not lf.frames:
-        raise ConfigError(f"{path}: no tick has both vision/goal and an exploration command "
-                          f"(sources {', '.join(EXPLORATION_SOURCES)}): not an exploration log")
+        raise ConfigError(
+            f"{path}: no tick has both vision/goal and an exploration command "
+            f"(sources {', '.join(EXPLORATION_SOURCES)}): not an exploration log"
+        )
     lcfg = learning_config(lf.config, seed)
     tr = transitions_from_frames(lf.frames, lcfg)
     h, rep = train_bottom(tr, lcfg, max_passes=max_passes)
     save(h, out)
-    return {"log": str(path), "out": str(out), "ticks": lf.ticks, "frames": lf.paired,
-            "transitions": len(tr), "seed": lcfg.seed, "modules": rep.n_modules,
-            "settled": rep.settled, "passes": rep.passes, "events": rep.kinds()}
+    return {
+        "log": str(path),
+        "out": str(out),
+        "ticks": lf.ticks,
+        "frames": lf.paired,
+        "transitions": len(tr),
+        "seed": lcfg.seed,
+        "modules": rep.n_modules,
+        "settled": rep.settled,
+        "passes": rep.passes,
+        "events": rep.kinds(),
+    }
 
 
 def cmd_train(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr)
     print(f"strata train: reading {args.log}", file=sys.stderr)
     res = train_from_log(args.log, args.out, seed=args.seed, max_passes=args.max_passes)
-    print(f"{res['frames']} frames of {res['ticks']} ticks -> {res['transitions']} SMDP transitions; "
-          f"bottom layer: {res['modules']} modules ({'settled' if res['settled'] else 'not settled'} "
-          f"after {res['passes']} passes; {res['events']}); seed {res['seed']}", file=sys.stderr)
+    print(
+        f"{res['frames']} frames of {res['ticks']} ticks -> {res['transitions']} SMDP transitions; "
+        f"bottom layer: {res['modules']} modules ({'settled' if res['settled'] else 'not settled'} "
+        f"after {res['passes']} passes; {res['events']}); seed {res['seed']}",
+        file=sys.stderr,
+    )
     print(f"hierarchy: {res['out']}")
     return 0
 
 
 def register(sub: Any) -> None:
-    t = sub.add_parser("train", help="learn the bottom layer offline from a recorded exploration log")
-    t.add_argument("--log", required=True, metavar="FILE.mcap", help="an exploration log (strata run / demo)")
-    t.add_argument("-o", "--out", required=True, metavar="HIERARCHY", help="the hierarchy file to write")
+    t = sub.add_parser(
+        "train", help="learn the bottom layer offline from a recorded exploration log"
+    )
+    t.add_argument(
+        "--log", required=True, metavar="FILE.mcap", help="an exploration log (strata run / demo)"
+    )
+    t.add_argument(
+        "-o", "--out", required=True, metavar="HIERARCHY", help="the hierarchy file to write"
+    )
     t.add_argument("--seed", type=int, help="learning seed (default: the run's)")
     t.add_argument("--max-passes", type=int, default=5, help="self-distribution passes (default 5)")
     t.set_defaults(func=cmd_train)

@@ -38,16 +38,23 @@ def spin(drive: CanWheelDrive, wheel: int, torque: float, seconds: float) -> tup
     during = drive.state()
     drive.stop()
     time.sleep(0.5)  # let it coast to rest before the next wheel
-    turned = [during.left.angle_rad - before.left.angle_rad,
-              during.right.angle_rad - before.right.angle_rad]
+    turned = [
+        during.left.angle_rad - before.left.angle_rad,
+        during.right.angle_rad - before.right.angle_rad,
+    ]
     speed = (during.left, during.right)[wheel].velocity_rad_s
     other = turned[1 - wheel]
     ok = turned[wheel] > 0.2 and abs(other) < 0.5 * abs(turned[wheel])
-    msg = (f"{WHEELS[wheel]:>5}: turned {turned[wheel]:+.2f} rad, {speed:+.1f} rad/s at the end "
-           f"({speed * drive.can_config.wheel_radius_m:+.2f} m/s); other wheel {other:+.2f} rad")
+    msg = (
+        f"{WHEELS[wheel]:>5}: turned {turned[wheel]:+.2f} rad, {speed:+.1f} rad/s at the end "
+        f"({speed * drive.can_config.wheel_radius_m:+.2f} m/s); other wheel {other:+.2f} rad"
+    )
     if turned[wheel] <= 0.2:
-        msg += ("  <- FAIL: turned backwards, flip its can.direction" if turned[wheel] < -0.2
-                else "  <- FAIL: did not turn (torque too low, axis not calibrated, or wrong node id)")
+        msg += (
+            "  <- FAIL: turned backwards, flip its can.direction"
+            if turned[wheel] < -0.2
+            else "  <- FAIL: did not turn (torque too low, axis not calibrated, or wrong node id)"
+        )
     elif not ok:
         msg += "  <- FAIL: the other wheel moved: node ids swapped?"
     return ok, msg
@@ -83,15 +90,19 @@ def main(argv: list[str] | None = None) -> int:
             with CanWheelDrive(cc, dc) as drive:
                 print(f"CAN {cc.interface}/{cc.channel}: both ODrives answer")
                 for r in drive.axis_report():
-                    print(f"  {r['wheel']}: heartbeat {1e3 * r['heartbeat_age_s']:.0f} ms ago, "
-                          f"{r['axis_state']}, {r['axis_error']}")
+                    print(
+                        f"  {r['wheel']}: heartbeat {1e3 * r['heartbeat_age_s']:.0f} ms ago, "
+                        f"{r['axis_state']}, {r['axis_error']}"
+                    )
                 results = [spin(drive, w, args.torque, args.seconds) for w in (0, 1)]
                 for _, msg in results:
                     print(msg)
                 st = drive.state()
-                print(f"health {st.health.value}{' (' + st.fault + ')' if st.fault else ''}, "
-                      f"bus {st.bus}, garbage frames {st.stats['rx_garbage']}, "
-                      f"dropped {st.stats['tx_dropped']}")
+                print(
+                    f"health {st.health.value}{' (' + st.fault + ')' if st.fault else ''}, "
+                    f"bus {st.bus}, garbage frames {st.stats['rx_garbage']}, "
+                    f"dropped {st.stats['tx_dropped']}"
+                )
                 ok = all(r[0] for r in results) and st.health.value == "ready"
         finally:
             if args.emulate:

@@ -10,6 +10,19 @@ from hal.errors import StrataError
 from hal.hardware import Hardware
 from hal.registry import open_hardware
 
-__all__ = ["Camera", "CameraModel", "DriveConfig", "DriveHealth", "Frame", "Hardware",
-           "OmniMirrorModel", "PinholeModel", "StrataError", "TimeoutAction", "WheelDrive",
-           "WheelSample", "WheelState", "open_hardware"]
+__all__ = [
+    "Camera",
+    "CameraModel",
+    "DriveConfig",
+    "DriveHealth",
+    "Frame",
+    "Hardware",
+    "OmniMirrorModel",
+    "PinholeModel",
+    "StrataError",
+    "TimeoutAction",
+    "WheelDrive",
+    "WheelSample",
+    "WheelState",
+    "open_hardware",
+]

@@ -36,13 +36,16 @@ class PinholeModel:
     kind: str = field(default="pinhole", init=False)
 
     @classmethod
-    def from_fov(cls, width: int, height: int, hfov_deg: float, vfov_deg: float,
-                 tilt_deg: float = 0.0) -> PinholeModel:
+    def from_fov(
+        cls, width: int, height: int, hfov_deg: float, vfov_deg: float, tilt_deg: float = 0.0
+    ) -> PinholeModel:
         """Build from image size and horizontal / vertical fields of view in degrees."""
         if width <= 0 or height <= 0:
             raise ConfigError(f"camera size must be positive, got {width}x{height}")
         if not (0 < hfov_deg < 180 and 0 < vfov_deg < 180):
-            raise ConfigError(f"field of view must be in (0, 180) degrees, got {hfov_deg}, {vfov_deg}")
+            raise ConfigError(
+                f"field of view must be in (0, 180) degrees, got {hfov_deg}, {vfov_deg}"
+            )
         fx = (width / 2) / math.tan(math.radians(hfov_deg) / 2)
         fy = (height / 2) / math.tan(math.radians(vfov_deg) / 2)
         return cls(width, height, fx, fy, width / 2, height / 2, tilt_deg)
@@ -55,8 +58,16 @@ class PinholeModel:
         return np.stack([self.fx * p[:, 0] / z + self.cx, self.fy * p[:, 1] / z + self.cy], axis=1)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, "width": self.width, "height": self.height, "fx": self.fx,
-                "fy": self.fy, "cx": self.cx, "cy": self.cy, "tilt_deg": self.tilt_deg}
+        return {
+            "kind": self.kind,
+            "width": self.width,
+            "height": self.height,
+            "fx": self.fx,
+            "fy": self.fy,
+            "cx": self.cx,
+            "cy": self.cy,
+            "tilt_deg": self.tilt_deg,
+        }
 
 
 @dataclass(frozen=True)
@@ -121,9 +132,17 @@ class OmniMirrorModel:
         return np.arctan2(self.cx - np.asarray(u, float), self.cy - np.asarray(v, float))
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, "width": self.width, "height": self.height, "cx": self.cx,
-                "cy": self.cy, "radius_px": self.radius_px, "f_px": self.f_px,
-                "mirror_height_m": self.mirror_height_m, "xi": self.xi}
+        return {
+            "kind": self.kind,
+            "width": self.width,
+            "height": self.height,
+            "cx": self.cx,
+            "cy": self.cy,
+            "radius_px": self.radius_px,
+            "f_px": self.f_px,
+            "mirror_height_m": self.mirror_height_m,
+            "xi": self.xi,
+        }
 
 
 CameraModel = PinholeModel | OmniMirrorModel
@@ -206,7 +225,8 @@ class Camera(abc.ABC):
             if image.dtype != np.uint8 or image.shape != (m.height, m.width, 3):
                 raise CameraError(
                     f"camera {self.name!r} returned {image.shape} {image.dtype}, "
-                    f"expected ({m.height}, {m.width}, 3) uint8")
+                    f"expected ({m.height}, {m.width}, 3) uint8"
+                )
             frame = Frame(image, int(stamp_ns), self._seq, self.name, m)
             self._seq += 1
             return frame

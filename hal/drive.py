@@ -60,7 +60,9 @@ class DriveConfig:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.torque_limit_nm) and self.torque_limit_nm > 0):
-            raise ConfigError(f"torque_limit_nm must be a positive number, got {self.torque_limit_nm!r}")
+            raise ConfigError(
+                f"torque_limit_nm must be a positive number, got {self.torque_limit_nm!r}"
+            )
         if not (math.isfinite(self.command_timeout_s) and self.command_timeout_s > 0):
             raise ConfigError(f"command_timeout_s must be positive, got {self.command_timeout_s!r}")
         if self.watchdog_period_s < 0:
@@ -69,14 +71,17 @@ class DriveConfig:
             object.__setattr__(self, "timeout_action", TimeoutAction(self.timeout_action))
         except ValueError:
             raise ConfigError(
-                f"timeout_action must be 'idle' or 'hold', got {self.timeout_action!r}") from None
+                f"timeout_action must be 'idle' or 'hold', got {self.timeout_action!r}"
+            ) from None
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> DriveConfig:
         known = {f for f in cls.__dataclass_fields__}
         unknown = set(d) - known
         if unknown:
-            raise ConfigError(f"unknown drive settings {sorted(unknown)}; expected some of {sorted(known)}")
+            raise ConfigError(
+                f"unknown drive settings {sorted(unknown)}; expected some of {sorted(known)}"
+            )
         try:
             return cls(**{k: (float(v) if k != "timeout_action" else v) for k, v in d.items()})
         except (TypeError, ValueError) as exc:
@@ -115,8 +120,9 @@ class WheelDrive(abc.ABC):
     threads (the peer's receive thread, the watchdog, a signal handler).
     """
 
-    def __init__(self, config: DriveConfig | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self, config: DriveConfig | None = None, clock: Callable[[], float] = time.monotonic
+    ) -> None:
         self.config = config or DriveConfig()
         self._clock = clock
         self._lock = threading.RLock()
@@ -126,8 +132,14 @@ class WheelDrive(abc.ABC):
         self._connected = False
         self._last_command: float | None = None  # clock() of the last accepted command
         self._applied = (0.0, 0.0)
-        self._stats = {"commands": 0, "clamped": 0, "rejected_nonfinite": 0,
-                       "rejected_fault": 0, "timeouts": 0, "faults": 0}
+        self._stats = {
+            "commands": 0,
+            "clamped": 0,
+            "rejected_nonfinite": 0,
+            "rejected_fault": 0,
+            "timeouts": 0,
+            "faults": 0,
+        }
         self._watchdog: threading.Thread | None = None
         self._watchdog_stop = threading.Event()
 
@@ -160,8 +172,9 @@ class WheelDrive(abc.ABC):
             self._safe_zero()
         if self.config.watchdog_period_s > 0:
             self._watchdog_stop.clear()
-            self._watchdog = threading.Thread(target=self._watch, name=f"{type(self).__name__}-watchdog",
-                                              daemon=True)
+            self._watchdog = threading.Thread(
+                target=self._watch, name=f"{type(self).__name__}-watchdog", daemon=True
+            )
             self._watchdog.start()
 
     def close(self) -> None:
@@ -200,7 +213,9 @@ class WheelDrive(abc.ABC):
             left, right = float(left_nm), float(right_nm)
         except (TypeError, ValueError):
             self._stats["rejected_nonfinite"] += 1
-            raise InvalidCommandError(f"torque must be a number, got {left_nm!r}, {right_nm!r}") from None
+            raise InvalidCommandError(
+                f"torque must be a number, got {left_nm!r}, {right_nm!r}"
+            ) from None
         if not (math.isfinite(left) and math.isfinite(right)):
             self._stats["rejected_nonfinite"] += 1
             raise InvalidCommandError(f"torque must be finite, got {left!r}, {right!r}")
@@ -280,8 +295,16 @@ class WheelDrive(abc.ABC):
         if not self._connected:
             raise NotConnectedError("wheel drive is not connected; call connect() first")
         left, right = self._read_state()
-        return WheelState(left, right, time.time_ns(), self._health, self._fault,
-                          self._engaged, self._bus_state(), self.stats)
+        return WheelState(
+            left,
+            right,
+            time.time_ns(),
+            self._health,
+            self._fault,
+            self._engaged,
+            self._bus_state(),
+            self.stats,
+        )
 
     @property
     def applied(self) -> tuple[float, float]:
@@ -295,8 +318,11 @@ class WheelDrive(abc.ABC):
 
     # -- internals ------------------------------------------------------------------
     def _on_timeout(self) -> None:
-        log.warning("no wheel command for %.0f ms: stopping the wheels (%s)",
-                    self.config.command_timeout_s * 1e3, self.config.timeout_action.value)
+        log.warning(
+            "no wheel command for %.0f ms: stopping the wheels (%s)",
+            self.config.command_timeout_s * 1e3,
+            self.config.timeout_action.value,
+        )
         self._stats["timeouts"] += 1
         self._safe_zero()
         if self.config.timeout_action is TimeoutAction.IDLE:

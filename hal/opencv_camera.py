@@ -48,14 +48,24 @@ def model_from_config(d: dict[str, Any]) -> CameraModel:
     try:
         w, h = int(d["width"]), int(d["height"])
         if kind == "omni":
-            return OmniMirrorModel(w, h, float(d.get("cx", w / 2)), float(d.get("cy", h / 2)),
-                                   float(d["radius_px"]), float(d["f_px"]),
-                                   float(d["mirror_height_m"]), float(d["xi"]))
+            return OmniMirrorModel(
+                w,
+                h,
+                float(d.get("cx", w / 2)),
+                float(d.get("cy", h / 2)),
+                float(d["radius_px"]),
+                float(d["f_px"]),
+                float(d["mirror_height_m"]),
+                float(d["xi"]),
+            )
         if kind == "pinhole":
-            return PinholeModel.from_fov(w, h, float(d["hfov_deg"]), float(d["vfov_deg"]),
-                                         float(d.get("tilt_deg", 0.0)))
+            return PinholeModel.from_fov(
+                w, h, float(d["hfov_deg"]), float(d["vfov_deg"]), float(d.get("tilt_deg", 0.0))
+            )
     except KeyError as exc:
-        raise ConfigError(f"camera {kind} model needs {exc.args[0]!r}; got keys {sorted(d)}") from None
+        raise ConfigError(
+            f"camera {kind} model needs {exc.args[0]!r}; got keys {sorted(d)}"
+        ) from None
     except (TypeError, ValueError) as exc:
         if isinstance(exc, ConfigError):
             raise
@@ -75,10 +85,19 @@ class OpenCVCamera(Camera):
     mirror keeps the mirror round when a 4:3 image is scaled to a square model.
     """
 
-    def __init__(self, name: str, model: CameraModel, source: int | str, *,
-                 loop: bool = False, fps: float | None = None, resize: bool = False,
-                 crop: tuple[int, int, int, int] | None = None,
-                 reconnect_timeout_s: float = 2.0, reconnect_backoff_s: float = 0.05) -> None:
+    def __init__(
+        self,
+        name: str,
+        model: CameraModel,
+        source: int | str,
+        *,
+        loop: bool = False,
+        fps: float | None = None,
+        resize: bool = False,
+        crop: tuple[int, int, int, int] | None = None,
+        reconnect_timeout_s: float = 2.0,
+        reconnect_backoff_s: float = 0.05,
+    ) -> None:
         super().__init__(name, model)
         self.source = parse_source(source)
         self.loop = loop
@@ -87,7 +106,9 @@ class OpenCVCamera(Camera):
             try:
                 x, y, w, h = (int(v) for v in crop)
             except (TypeError, ValueError):
-                raise ConfigError(f"camera {name!r}: crop must be [x, y, w, h], got {crop!r}") from None
+                raise ConfigError(
+                    f"camera {name!r}: crop must be [x, y, w, h], got {crop!r}"
+                ) from None
             if x < 0 or y < 0 or w <= 0 or h <= 0:
                 raise ConfigError(f"camera {name!r}: crop must be inside the image, got {crop!r}")
             crop = (x, y, w, h)
@@ -107,10 +128,16 @@ class OpenCVCamera(Camera):
         ``crop``, ``reconnect_timeout_s``."""
         if "source" not in d:
             raise ConfigError(f"camera {name!r} needs a 'source' (device index, file or URL)")
-        return cls(name, model_from_config(d), d["source"], loop=bool(d.get("loop", False)),
-                   fps=d.get("fps") or None, resize=bool(d.get("resize", False)),
-                   crop=d.get("crop") or None,
-                   reconnect_timeout_s=float(d.get("reconnect_timeout_s", 2.0)))
+        return cls(
+            name,
+            model_from_config(d),
+            d["source"],
+            loop=bool(d.get("loop", False)),
+            fps=d.get("fps") or None,
+            resize=bool(d.get("resize", False)),
+            crop=d.get("crop") or None,
+            reconnect_timeout_s=float(d.get("reconnect_timeout_s", 2.0)),
+        )
 
     # -- hooks ------------------------------------------------------------------------
     def _connect(self) -> None:
@@ -134,14 +161,18 @@ class OpenCVCamera(Camera):
         if self.crop is not None:
             x, y, w, h = self.crop
             if y + h > image.shape[0] or x + w > image.shape[1]:
-                raise CameraError(f"camera {self.name!r}: crop {list(self.crop)} is outside the "
-                                  f"{image.shape[1]}x{image.shape[0]} image")
-            image = image[y:y + h, x:x + w]
+                raise CameraError(
+                    f"camera {self.name!r}: crop {list(self.crop)} is outside the "
+                    f"{image.shape[1]}x{image.shape[0]} image"
+                )
+            image = image[y : y + h, x : x + w]
         if self.resize and image.shape[:2] != (m.height, m.width):
             image = cv2.resize(image, (m.width, m.height), interpolation=cv2.INTER_AREA)
         if image.shape[:2] != (m.height, m.width):
-            raise CameraError(f"camera {self.name!r} delivers {image.shape[1]}x{image.shape[0]}, "
-                              f"its model says {m.width}x{m.height}; fix the model or the device")
+            raise CameraError(
+                f"camera {self.name!r} delivers {image.shape[1]}x{image.shape[0]}, "
+                f"its model says {m.width}x{m.height}; fix the model or the device"
+            )
         if image.ndim == 2:
             image = cv2.cvtColor(image, cv2.COLOR_GRAY2RGB)
         else:
@@ -186,7 +217,9 @@ class OpenCVCamera(Camera):
                     log.info("camera %r: reconnected to %r", self.name, self.source)
                     return image, stamp
             if time.monotonic() + backoff > end:
-                raise CameraError(f"camera {self.name!r}: {self.source!r} gives no frames "
-                                  f"(reconnect tried for {self.reconnect_timeout_s:.1f} s)")
+                raise CameraError(
+                    f"camera {self.name!r}: {self.source!r} gives no frames "
+                    f"(reconnect tried for {self.reconnect_timeout_s:.1f} s)"
+                )
             time.sleep(backoff)
             backoff = min(backoff * 2, 1.0)

@@ -29,7 +29,8 @@ def _load(table: dict[str, str], kind: str, name: str) -> Any:
         target = table[name]
     except KeyError:
         raise BackendNotFoundError(
-            f"no {kind} backend {name!r}; known: {', '.join(sorted(table))}") from None
+            f"no {kind} backend {name!r}; known: {', '.join(sorted(table))}"
+        ) from None
     module, _, attr = target.partition(":")
     return getattr(importlib.import_module(module), attr)
 

@@ -29,8 +29,14 @@ def read_toml(path: str | Path, what: str = "config file") -> dict[str, Any]:
         raise ConfigError(f"{what} {p} is not valid TOML: {exc}") from None
 
 
-def merge(base: dict[str, Any], over: dict[str, Any], *, what: str = "config",
-          open_tables: Collection[str] = (), where: str = "") -> dict[str, Any]:
+def merge(
+    base: dict[str, Any],
+    over: dict[str, Any],
+    *,
+    what: str = "config",
+    open_tables: Collection[str] = (),
+    where: str = "",
+) -> dict[str, Any]:
     """``over`` merged into a copy of ``base`` key by key. A key ``base`` does not
     have is an error naming it, except inside the dotted ``open_tables`` or any table
     within one (their keys a backend validates itself)."""

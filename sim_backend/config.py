@@ -20,27 +20,73 @@ DEFAULT_WORLD_PATH = Path(__file__).with_name("world.toml")
 # "rgb" (3 numbers in [0, 1]), "vec3" / "vec2" (finite numbers), "unit" ([0, 1]),
 # "xi" ((0, 1)), or a tuple of allowed strings.
 _SCHEMA: dict[str, dict[str, Any]] = {
-    "field": {"length_m": "pos", "width_m": "pos", "wall_height_m": "pos",
-              "wall_thickness_m": "pos", "floor_rgb": "rgb", "wall_rgb": "rgb",
-              "friction": "nonneg", "restitution": "unit"},
+    "field": {
+        "length_m": "pos",
+        "width_m": "pos",
+        "wall_height_m": "pos",
+        "wall_thickness_m": "pos",
+        "floor_rgb": "rgb",
+        "wall_rgb": "rgb",
+        "friction": "nonneg",
+        "restitution": "unit",
+    },
     "goal": {"width_m": "pos", "height_m": "pos", "depth_m": "pos", "rgb": "rgb"},
-    "ball": {"radius_m": "pos", "mass_kg": "pos", "rgb": "rgb", "lateral_friction": "nonneg",
-             "rolling_friction": "nonneg", "restitution": "unit"},
-    "robot": {"mass_kg": "pos", "body_length_m": "pos", "body_width_m": "pos",
-              "body_height_m": "pos", "ground_clearance_m": "nonneg", "rgb": "rgb",
-              "wheel_radius_m": "pos", "wheel_width_m": "pos", "wheel_mass_kg": "pos",
-              "track_m": "pos", "wheel_friction": "nonneg", "caster_radius_m": "pos",
-              "caster_offset_m": "pos", "caster_mass_kg": "pos", "motor_max_torque_nm": "pos",
-              "motor_free_speed_rad_s": "pos", "wheel_viscous_nm_s": "nonneg"},
+    "ball": {
+        "radius_m": "pos",
+        "mass_kg": "pos",
+        "rgb": "rgb",
+        "lateral_friction": "nonneg",
+        "rolling_friction": "nonneg",
+        "restitution": "unit",
+    },
+    "robot": {
+        "mass_kg": "pos",
+        "body_length_m": "pos",
+        "body_width_m": "pos",
+        "body_height_m": "pos",
+        "ground_clearance_m": "nonneg",
+        "rgb": "rgb",
+        "wheel_radius_m": "pos",
+        "wheel_width_m": "pos",
+        "wheel_mass_kg": "pos",
+        "track_m": "pos",
+        "wheel_friction": "nonneg",
+        "caster_radius_m": "pos",
+        "caster_offset_m": "pos",
+        "caster_mass_kg": "pos",
+        "motor_max_torque_nm": "pos",
+        "motor_free_speed_rad_s": "pos",
+        "wheel_viscous_nm_s": "nonneg",
+    },
     "physics": {"max_substep_s": "pos", "solver_iterations": "int+", "gravity_m_s2": "nonneg"},
     "start": {"mode": ("random", "fixed"), "robot": "vec3", "ball": "vec2", "margin_m": "nonneg"},
-    "render": {"light_direction": "vec3", "ambient": "unit", "diffuse": "unit",
-               "specular": "unit", "near_m": "pos", "far_m": "pos"},
-    "cameras.wide": {"width": "int+", "height": "int+", "hfov_deg": "pos", "vfov_deg": "pos",
-                     "tilt_deg": "num", "forward_m": "num", "height_m": "pos"},
-    "cameras.omni": {"size": "int+", "radius_px": "pos", "mirror_height_m": "pos", "xi": "xi",
-                     "min_distance_m": "pos", "views": "int+", "view_width": "int+",
-                     "view_height": "int+"},
+    "render": {
+        "light_direction": "vec3",
+        "ambient": "unit",
+        "diffuse": "unit",
+        "specular": "unit",
+        "near_m": "pos",
+        "far_m": "pos",
+    },
+    "cameras.wide": {
+        "width": "int+",
+        "height": "int+",
+        "hfov_deg": "pos",
+        "vfov_deg": "pos",
+        "tilt_deg": "num",
+        "forward_m": "num",
+        "height_m": "pos",
+    },
+    "cameras.omni": {
+        "size": "int+",
+        "radius_px": "pos",
+        "mirror_height_m": "pos",
+        "xi": "xi",
+        "min_distance_m": "pos",
+        "views": "int+",
+        "view_width": "int+",
+        "view_height": "int+",
+    },
 }
 
 
@@ -70,9 +116,13 @@ def _check(path: str, kind: Any, v: Any) -> Any:
     if not _is_num(v):
         raise bad("a finite number")
     v = float(v)
-    checks = {"pos": (v > 0, "a positive number"), "nonneg": (v >= 0, "a number >= 0"),
-              "unit": (0 <= v <= 1, "a number in [0, 1]"), "xi": (0 < v < 1, "a number in (0, 1)"),
-              "num": (True, "")}
+    checks = {
+        "pos": (v > 0, "a positive number"),
+        "nonneg": (v >= 0, "a number >= 0"),
+        "unit": (0 <= v <= 1, "a number in [0, 1]"),
+        "xi": (0 < v < 1, "a number in (0, 1)"),
+        "num": (True, ""),
+    }
     ok, expected = checks[kind]
     if not ok:
         raise bad(expected)
@@ -97,13 +147,21 @@ def validate_world_config(cfg: dict[str, Any]) -> dict[str, Any]:
             node[key] = _check(f"{section}.{key}", kind, node[key])
     f, g, r, o = out["field"], out["goal"], out["robot"], out["cameras"]["omni"]
     if g["width_m"] >= f["width_m"]:
-        raise ConfigError(f"goal.width_m ({g['width_m']}) must be less than field.width_m ({f['width_m']})")
+        raise ConfigError(
+            f"goal.width_m ({g['width_m']}) must be less than field.width_m ({f['width_m']})"
+        )
     if r["track_m"] <= r["wheel_width_m"] or r["track_m"] / 2 + r["wheel_width_m"] / 2 > 1.0:
-        raise ConfigError(f"robot.track_m ({r['track_m']}) must exceed the wheel width and stay under 2 m")
+        raise ConfigError(
+            f"robot.track_m ({r['track_m']}) must exceed the wheel width and stay under 2 m"
+        )
     if r["caster_radius_m"] > r["wheel_radius_m"] + r["ground_clearance_m"]:
-        raise ConfigError("robot.caster_radius_m must be at most wheel_radius_m + ground_clearance_m")
+        raise ConfigError(
+            "robot.caster_radius_m must be at most wheel_radius_m + ground_clearance_m"
+        )
     if o["radius_px"] > o["size"] / 2:
-        raise ConfigError(f"cameras.omni.radius_px ({o['radius_px']}) must fit in size/2 ({o['size'] / 2})")
+        raise ConfigError(
+            f"cameras.omni.radius_px ({o['radius_px']}) must fit in size/2 ({o['size'] / 2})"
+        )
     if o["views"] < 3:
         raise ConfigError(f"cameras.omni.views must be at least 3, got {o['views']}")
     if not out["render"]["near_m"] < out["render"]["far_m"]:

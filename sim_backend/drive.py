@@ -18,8 +18,12 @@ class SimDrive(WheelDrive):
     ``clock`` (seconds) measures command age; the sim hardware passes simulated time.
     """
 
-    def __init__(self, world: SimWorld, config: DriveConfig | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        world: SimWorld,
+        config: DriveConfig | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         super().__init__(config, clock)
         self.world = world
 

@@ -40,9 +40,13 @@ class SimHardware(Hardware):
             drive_dict = dict(config["hal"]["drive"])
             world_path = config.get("sim", {}).get("world", "")
         except (KeyError, TypeError, ValueError) as exc:
-            raise ConfigError(f"sim hardware needs hal.period_s, hal.drive and sim.world: {exc}") from None
+            raise ConfigError(
+                f"sim hardware needs hal.period_s, hal.drive and sim.world: {exc}"
+            ) from None
         if not (math.isfinite(period_s) and period_s > 0):
-            raise ConfigError(f"hal.period_s must be a positive number of seconds, got {period_s!r}")
+            raise ConfigError(
+                f"hal.period_s must be a positive number of seconds, got {period_s!r}"
+            )
         super().__init__(period_s)
         drive_cfg = dataclasses.replace(DriveConfig.from_dict(drive_dict), watchdog_period_s=0.0)
         self.world = SimWorld(load_world_config(world_path or None), seed)

@@ -1,6 +1,6 @@
 """Write a PNG of the field and both camera views side by side.
 
-    python -m sim_backend.snapshot docs/img/simulator.png [--world FILE] [--seed N]
+python -m sim_backend.snapshot docs/img/simulator.png [--world FILE] [--seed N]
 """
 
 from __future__ import annotations
@@ -27,7 +27,9 @@ def snapshot(world: SimWorld, height: int = 400) -> np.ndarray:
     for name in ("wide", "omni"):
         img = world.render(name)
         scale = height / img.shape[0]
-        big = cv2.resize(img, (round(img.shape[1] * scale), height), interpolation=cv2.INTER_NEAREST)
+        big = cv2.resize(
+            img, (round(img.shape[1] * scale), height), interpolation=cv2.INTER_NEAREST
+        )
         parts.append(_label(big, f"{name} {img.shape[1]}x{img.shape[0]}"))
     gap = np.full((height, 6, 3), 255, np.uint8)
     row = [parts[0]]
@@ -41,8 +43,9 @@ def main() -> None:
     ap.add_argument("out")
     ap.add_argument("--world", default="")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--pose", type=float, nargs=3, default=[2.2, 0.6, -0.35],
-                    metavar=("X", "Y", "YAW_RAD"))
+    ap.add_argument(
+        "--pose", type=float, nargs=3, default=[2.2, 0.6, -0.35], metavar=("X", "Y", "YAW_RAD")
+    )
     ap.add_argument("--ball", type=float, nargs=2, default=[2.9, 0.25], metavar=("X", "Y"))
     args = ap.parse_args()
     with SimWorld(load_world_config(args.world or None), args.seed) as w:

@@ -70,7 +70,9 @@ def _rgba(rgb: list[float]) -> list[float]:
     return [*rgb, 1.0]
 
 
-def _projection_matrix(w: int, h: int, fx: float, fy: float, near: float, far: float) -> list[float]:
+def _projection_matrix(
+    w: int, h: int, fx: float, fy: float, near: float, far: float
+) -> list[float]:
     """OpenGL projection (column-major, as PyBullet wants) of a pinhole camera with
     focal lengths fx, fy in pixels and the principal point at the image centre."""
     m = [0.0] * 16
@@ -101,8 +103,13 @@ def _view_matrix(eye: np.ndarray, axes: np.ndarray) -> list[float]:
 def _camera_axes(yaw: float, pitch_down: float) -> np.ndarray:
     """Rows x right, y down, z forward (robot frame) of a camera facing bearing ``yaw``
     (rad, positive left) tilted down by ``pitch_down`` rad."""
-    z = np.array([math.cos(pitch_down) * math.cos(yaw), math.cos(pitch_down) * math.sin(yaw),
-                  -math.sin(pitch_down)])
+    z = np.array(
+        [
+            math.cos(pitch_down) * math.cos(yaw),
+            math.cos(pitch_down) * math.sin(yaw),
+            -math.sin(pitch_down),
+        ]
+    )
     x = np.array([math.sin(yaw), -math.cos(yaw), 0.0])
     y = np.cross(z, x)
     return np.stack([x, y, z])
@@ -116,8 +123,9 @@ class _OmniRig:
         size, n = c["size"], c["views"]
         self.view_w, self.view_h, self.n = c["view_width"], c["view_height"], n
         r_max = c["radius_px"]
-        self.model = OmniMirrorModel(size, size, size / 2, size / 2, r_max, r_max * c["xi"],
-                                     c["mirror_height_m"], c["xi"])
+        self.model = OmniMirrorModel(
+            size, size, size / 2, size / 2, r_max, r_max * c["xi"], c["mirror_height_m"], c["xi"]
+        )
         m = self.model
         jj, ii = np.meshgrid(np.arange(size), np.arange(size))
         u, v = jj + 0.5, ii + 0.5  # pixel centres (hal.camera: (0, 0) is a corner)
@@ -128,8 +136,14 @@ class _OmniRig:
         rho = m.distance_of_radius(r)
         # On the horizon circle rho is infinite: the ray is horizontal.
         depression = np.where(np.isfinite(rho), np.arctan2(m.mirror_height_m, rho), 0.0)
-        d = np.stack([np.cos(depression) * np.cos(bearing), np.cos(depression) * np.sin(bearing),
-                      -np.sin(depression)], axis=-1)
+        d = np.stack(
+            [
+                np.cos(depression) * np.cos(bearing),
+                np.cos(depression) * np.sin(bearing),
+                -np.sin(depression),
+            ],
+            axis=-1,
+        )
         sector = np.round(bearing / (2 * math.pi / n)).astype(int) % n
         # Each view is pitched to the middle of the band it must cover.
         self.pitch = 0.5 * math.atan2(m.mirror_height_m, c["min_distance_m"])
@@ -160,13 +174,25 @@ class _OmniRig:
         # Nearest, not bilinear: blending an orange ball's edge with the green floor
         # gives yellow, the goal's colour. Nearest keeps every pixel a scene colour and
         # makes the remapped segmentation mask match the image pixel for pixel.
-        return cv2.remap(atlas, self.map1, self.map2, cv2.INTER_NEAREST,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        return cv2.remap(
+            atlas,
+            self.map1,
+            self.map2,
+            cv2.INTER_NEAREST,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=0,
+        )
 
     def remap_ids(self, atlas_seg: np.ndarray) -> np.ndarray:
         """Body ids of the views remapped like the image; -1 outside the mirror."""
-        ids = cv2.remap(atlas_seg.astype(np.int16), self.map1, self.map2, cv2.INTER_NEAREST,
-                        borderMode=cv2.BORDER_CONSTANT, borderValue=-1)
+        ids = cv2.remap(
+            atlas_seg.astype(np.int16),
+            self.map1,
+            self.map2,
+            cv2.INTER_NEAREST,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=-1,
+        )
         return ids.astype(np.int32)
 
 
@@ -196,8 +222,9 @@ class SimWorld:
         self._time_ns = 0
         self._substep_s: float | None = None
         wc = world_cfg["cameras"]["wide"]
-        self._wide = PinholeModel.from_fov(wc["width"], wc["height"], wc["hfov_deg"],
-                                           wc["vfov_deg"], wc["tilt_deg"])
+        self._wide = PinholeModel.from_fov(
+            wc["width"], wc["height"], wc["hfov_deg"], wc["vfov_deg"], wc["tilt_deg"]
+        )
         self._omni = _OmniRig(world_cfg["cameras"]["omni"])
         r = world_cfg["robot"]
         self._base_z = r["ground_clearance_m"] + r["body_height_m"] / 2  # base origin above floor
@@ -229,8 +256,9 @@ class SimWorld:
         self._cmd, self._engaged = (0.0, 0.0), False
         ph = self.cfg["physics"]
         bc.setGravity(0, 0, -ph["gravity_m_s2"])
-        bc.setPhysicsEngineParameter(numSolverIterations=ph["solver_iterations"],
-                                     deterministicOverlappingPairs=1)
+        bc.setPhysicsEngineParameter(
+            numSolverIterations=ph["solver_iterations"], deterministicOverlappingPairs=1
+        )
         self._build_field()
         self._build_ball()
         self._build_robot()
@@ -244,10 +272,17 @@ class SimWorld:
         # The whole physics state at the start, so that an episode can begin from
         # exactly it (contacts, wheel angles and all): same start, same episode.
         self._start_state = bc.saveState()
-        log.info("sim world up: field %.1f x %.1f m, seed %d, omni views %d x %dx%d "
-                 "(%.0f x %.0f deg)", self.cfg["field"]["length_m"], self.cfg["field"]["width_m"],
-                 self.seed, self._omni.n, self._omni.view_w, self._omni.view_h,
-                 self._omni.hfov_deg, self._omni.vfov_deg)
+        log.info(
+            "sim world up: field %.1f x %.1f m, seed %d, omni views %d x %dx%d (%.0f x %.0f deg)",
+            self.cfg["field"]["length_m"],
+            self.cfg["field"]["width_m"],
+            self.seed,
+            self._omni.n,
+            self._omni.view_w,
+            self._omni.view_h,
+            self._omni.hfov_deg,
+            self._omni.vfov_deg,
+        )
 
     @_locked
     def close(self) -> None:
@@ -278,16 +313,28 @@ class SimWorld:
 
     def _build_field(self) -> None:
         f, g = self.cfg["field"], self.cfg["goal"]
-        hl, hw, t, h = f["length_m"] / 2, f["width_m"] / 2, f["wall_thickness_m"], f["wall_height_m"]
-        self.floor_id = self._static_box([hl + 2 * t, hw + 2 * t, 0.05], [0, 0, -0.05], f["floor_rgb"])
-        walls = [([t / 2, hw + t, h / 2], [hl + t / 2, 0, h / 2]),
-                 ([t / 2, hw + t, h / 2], [-hl - t / 2, 0, h / 2]),
-                 ([hl, t / 2, h / 2], [0, hw + t / 2, h / 2]),
-                 ([hl, t / 2, h / 2], [0, -hw - t / 2, h / 2])]
+        hl, hw, t, h = (
+            f["length_m"] / 2,
+            f["width_m"] / 2,
+            f["wall_thickness_m"],
+            f["wall_height_m"],
+        )
+        self.floor_id = self._static_box(
+            [hl + 2 * t, hw + 2 * t, 0.05], [0, 0, -0.05], f["floor_rgb"]
+        )
+        walls = [
+            ([t / 2, hw + t, h / 2], [hl + t / 2, 0, h / 2]),
+            ([t / 2, hw + t, h / 2], [-hl - t / 2, 0, h / 2]),
+            ([hl, t / 2, h / 2], [0, hw + t / 2, h / 2]),
+            ([hl, t / 2, h / 2], [0, -hw - t / 2, h / 2]),
+        ]
         self.wall_ids = [self._static_box(half, pos, f["wall_rgb"]) for half, pos in walls]
         d = g["depth_m"]
-        self.goal_id = self._static_box([d / 2, g["width_m"] / 2, g["height_m"] / 2],
-                                        [hl - d / 2, 0, g["height_m"] / 2], g["rgb"])
+        self.goal_id = self._static_box(
+            [d / 2, g["width_m"] / 2, g["height_m"] / 2],
+            [hl - d / 2, 0, g["height_m"] / 2],
+            g["rgb"],
+        )
         bc = self._client()
         for body in [self.floor_id, *self.wall_ids, self.goal_id]:
             bc.changeDynamics(body, -1, lateralFriction=f["friction"], restitution=f["restitution"])
@@ -297,8 +344,13 @@ class SimWorld:
         col = bc.createCollisionShape(p.GEOM_SPHERE, radius=b["radius_m"])
         vis = bc.createVisualShape(p.GEOM_SPHERE, radius=b["radius_m"], rgbaColor=_rgba(b["rgb"]))
         self.ball_id = bc.createMultiBody(b["mass_kg"], col, vis, [0, 0, b["radius_m"]])
-        bc.changeDynamics(self.ball_id, -1, lateralFriction=b["lateral_friction"],
-                          rollingFriction=b["rolling_friction"], restitution=b["restitution"])
+        bc.changeDynamics(
+            self.ball_id,
+            -1,
+            lateralFriction=b["lateral_friction"],
+            rollingFriction=b["rolling_friction"],
+            restitution=b["restitution"],
+        )
 
     def _build_robot(self) -> None:
         r, bc = self.cfg["robot"], self._client()
@@ -311,8 +363,13 @@ class SimWorld:
         # A sphere touches the floor at one point under the axle: cylinder contacts in
         # Bullet jump between edge points and make a symmetric robot veer.
         wheel_col = bc.createCollisionShape(p.GEOM_SPHERE, radius=wr)
-        wheel_vis = bc.createVisualShape(p.GEOM_CYLINDER, radius=wr, length=ww,
-                                         visualFrameOrientation=axle, rgbaColor=[0.1, 0.1, 0.1, 1])
+        wheel_vis = bc.createVisualShape(
+            p.GEOM_CYLINDER,
+            radius=wr,
+            length=ww,
+            visualFrameOrientation=axle,
+            rgbaColor=[0.1, 0.1, 0.1, 1],
+        )
         cr = r["caster_radius_m"]
         caster_col = bc.createCollisionShape(p.GEOM_SPHERE, radius=cr)
         caster_vis = bc.createVisualShape(p.GEOM_SPHERE, radius=cr, rgbaColor=[0.3, 0.3, 0.3, 1])
@@ -320,30 +377,50 @@ class SimWorld:
         wheel_z, caster_z = wr - zb, cr - zb
         ty, cx = r["track_m"] / 2, r["caster_offset_m"]
         self.robot_id = bc.createMultiBody(
-            baseMass=r["mass_kg"], baseCollisionShapeIndex=body_col,
-            baseVisualShapeIndex=body_vis, basePosition=[0, 0, zb],
-            linkMasses=[r["wheel_mass_kg"], r["wheel_mass_kg"], r["caster_mass_kg"], r["caster_mass_kg"]],
+            baseMass=r["mass_kg"],
+            baseCollisionShapeIndex=body_col,
+            baseVisualShapeIndex=body_vis,
+            basePosition=[0, 0, zb],
+            linkMasses=[
+                r["wheel_mass_kg"],
+                r["wheel_mass_kg"],
+                r["caster_mass_kg"],
+                r["caster_mass_kg"],
+            ],
             linkCollisionShapeIndices=[wheel_col, wheel_col, caster_col, caster_col],
             linkVisualShapeIndices=[wheel_vis, wheel_vis, caster_vis, caster_vis],
-            linkPositions=[[0, ty, wheel_z], [0, -ty, wheel_z], [cx, 0, caster_z], [-cx, 0, caster_z]],
+            linkPositions=[
+                [0, ty, wheel_z],
+                [0, -ty, wheel_z],
+                [cx, 0, caster_z],
+                [-cx, 0, caster_z],
+            ],
             linkOrientations=[[0, 0, 0, 1]] * 4,
             linkInertialFramePositions=[[0, 0, 0]] * 4,
             linkInertialFrameOrientations=[[0, 0, 0, 1]] * 4,
             linkParentIndices=[0, 0, 0, 0],
             linkJointTypes=[p.JOINT_REVOLUTE, p.JOINT_REVOLUTE, p.JOINT_FIXED, p.JOINT_FIXED],
             # Positive rotation about +y rolls a wheel forward (+x): robot-forward is positive.
-            linkJointAxis=[[0, 1, 0]] * 4)
+            linkJointAxis=[[0, 1, 0]] * 4,
+        )
         self.wheel_joints = (0, 1)  # left, right
         for link in self.wheel_joints:
-            bc.changeDynamics(self.robot_id, link, lateralFriction=r["wheel_friction"],
-                              rollingFriction=0.0, spinningFriction=0.0)
+            bc.changeDynamics(
+                self.robot_id,
+                link,
+                lateralFriction=r["wheel_friction"],
+                rollingFriction=0.0,
+                spinningFriction=0.0,
+            )
             bc.changeDynamics(self.robot_id, link, linearDamping=0.0, angularDamping=0.0)
         for link in (2, 3):  # casters slide freely in every direction
-            bc.changeDynamics(self.robot_id, link, lateralFriction=0.0, rollingFriction=0.0,
-                              spinningFriction=0.0)
+            bc.changeDynamics(
+                self.robot_id, link, lateralFriction=0.0, rollingFriction=0.0, spinningFriction=0.0
+            )
         # Torque control needs PyBullet's default velocity motors off.
-        bc.setJointMotorControlArray(self.robot_id, list(self.wheel_joints), p.VELOCITY_CONTROL,
-                                     forces=[0.0, 0.0])
+        bc.setJointMotorControlArray(
+            self.robot_id, list(self.wheel_joints), p.VELOCITY_CONTROL, forces=[0.0, 0.0]
+        )
         bc.setCollisionFilterPair(self.robot_id, self.floor_id, -1, -1, 0)  # chassis never scrapes
 
     # -- drive ----------------------------------------------------------------------
@@ -352,7 +429,9 @@ class SimWorld:
         motors are engaged, up to the motor's torque-speed line (world.toml [robot])."""
         cmd = (float(left_nm), float(right_nm))
         if not all(math.isfinite(t) for t in cmd):
-            raise InvalidCommandError(f"wheel torques must be finite, got {left_nm!r}, {right_nm!r}")
+            raise InvalidCommandError(
+                f"wheel torques must be finite, got {left_nm!r}, {right_nm!r}"
+            )
         self._cmd = cmd
 
     def set_wheels_engaged(self, on: bool) -> None:
@@ -375,7 +454,11 @@ class SimWorld:
 
     def _motor_torques(self, velocities: tuple[float, float]) -> list[float]:
         r = self.cfg["robot"]
-        tmax, wfree, visc = r["motor_max_torque_nm"], r["motor_free_speed_rad_s"], r["wheel_viscous_nm_s"]
+        tmax, wfree, visc = (
+            r["motor_max_torque_nm"],
+            r["motor_free_speed_rad_s"],
+            r["wheel_viscous_nm_s"],
+        )
         out = []
         for cmd, w in zip(self._cmd, velocities, strict=True):
             tau = 0.0
@@ -413,8 +496,10 @@ class SimWorld:
         f = self.cfg["field"]
         hl, hw = f["length_m"] / 2 - clearance, f["width_m"] / 2 - clearance
         if not (all(math.isfinite(v) for v in (x, y)) and abs(x) <= hl and abs(y) <= hw):
-            raise ConfigError(f"{what} at ({x}, {y}) is outside the field: |x| <= {hl:.2f} "
-                              f"and |y| <= {hw:.2f} m keep it clear of the walls")
+            raise ConfigError(
+                f"{what} at ({x}, {y}) is outside the field: |x| <= {hl:.2f} "
+                f"and |y| <= {hw:.2f} m keep it clear of the walls"
+            )
 
     def robot_radius_m(self) -> float:
         r = self.cfg["robot"]
@@ -428,8 +513,9 @@ class SimWorld:
             raise ConfigError(f"robot yaw must be finite, got {yaw!r}")
         self._check_inside("robot", x, y, self.robot_radius_m())
         bc = self._client()
-        bc.resetBasePositionAndOrientation(self.robot_id, [x, y, self._base_z],
-                                           p.getQuaternionFromEuler([0, 0, yaw]))
+        bc.resetBasePositionAndOrientation(
+            self.robot_id, [x, y, self._base_z], p.getQuaternionFromEuler([0, 0, yaw])
+        )
         bc.resetBaseVelocity(self.robot_id, [0, 0, 0], [0, 0, 0])
         for j in self.wheel_joints:
             bc.resetJointState(self.robot_id, j, bc.getJointState(self.robot_id, j)[0], 0.0)
@@ -518,8 +604,12 @@ class SimWorld:
             if ii.size == 0:
                 out[body] = {"visible": False, "u": None, "v": None, "area_px": 0}
             else:
-                out[body] = {"visible": True, "u": float((jj.mean() + 0.5) / w),
-                             "v": float((ii.mean() + 0.5) / h), "area_px": int(ii.size)}
+                out[body] = {
+                    "visible": True,
+                    "u": float((jj.mean() + 0.5) / w),
+                    "v": float((ii.mean() + 0.5) / h),
+                    "area_px": int(ii.size),
+                }
         return out
 
     # -- cameras --------------------------------------------------------------------
@@ -544,14 +634,24 @@ class SimWorld:
             raise ConfigError(f"no sim camera {camera!r}; known: {', '.join(CAMERAS)}")
         return pos + rot @ off, axes
 
-    def _get_image(self, w: int, h: int, view: list[float], proj: list[float],
-                   segmentation: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    def _get_image(
+        self, w: int, h: int, view: list[float], proj: list[float], segmentation: bool
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         rd = self.cfg["render"]
         flags = 0 if segmentation else p.ER_NO_SEGMENTATION_MASK
         _, _, rgba, _, seg = self._client().getCameraImage(
-            w, h, view, proj, shadow=0, lightDirection=rd["light_direction"],
-            lightAmbientCoeff=rd["ambient"], lightDiffuseCoeff=rd["diffuse"],
-            lightSpecularCoeff=rd["specular"], renderer=p.ER_TINY_RENDERER, flags=flags)
+            w,
+            h,
+            view,
+            proj,
+            shadow=0,
+            lightDirection=rd["light_direction"],
+            lightAmbientCoeff=rd["ambient"],
+            lightDiffuseCoeff=rd["diffuse"],
+            lightSpecularCoeff=rd["specular"],
+            renderer=p.ER_TINY_RENDERER,
+            flags=flags,
+        )
         rgb = np.asarray(rgba, dtype=np.uint8).reshape(h, w, 4)[:, :, :3]
         return rgb, (np.asarray(seg).reshape(h, w) if segmentation else None)
 
@@ -561,15 +661,18 @@ class SimWorld:
         proj = _projection_matrix(m.width, m.height, m.fx, m.fy, rd["near_m"], rd["far_m"])
         return self._get_image(m.width, m.height, _view_matrix(eye, axes), proj, segmentation)
 
-    def _render_omni_views(self, segmentation: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+    def _render_omni_views(
+        self, segmentation: bool = False
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         o, rd = self._omni, self.cfg["render"]
         eye, robot_axes = self.camera_pose("omni")
         proj = _projection_matrix(o.view_w, o.view_h, o.fx, o.fy, rd["near_m"], rd["far_m"])
         rgbs, segs = [], []
         for k in range(o.n):
             axes = o.axes[k] @ robot_axes  # view axes from the robot frame to the world
-            rgb, seg = self._get_image(o.view_w, o.view_h, _view_matrix(eye, axes), proj,
-                                       segmentation)
+            rgb, seg = self._get_image(
+                o.view_w, o.view_h, _view_matrix(eye, axes), proj, segmentation
+            )
             rgbs.append(rgb)
             segs.append(seg)
         atlas = np.ascontiguousarray(np.concatenate(rgbs, axis=1))
@@ -588,8 +691,9 @@ class SimWorld:
         axes = np.stack([x, np.cross(z, x), z])
         fy = (height / 2) / math.tan(math.radians(22))
         proj = _projection_matrix(width, height, fy, fy, rd["near_m"], 4 * rd["far_m"])
-        return np.ascontiguousarray(self._get_image(width, height, _view_matrix(eye, axes), proj,
-                                                    False)[0])
+        return np.ascontiguousarray(
+            self._get_image(width, height, _view_matrix(eye, axes), proj, False)[0]
+        )
 
     @_locked
     def segmentation(self, camera: str) -> np.ndarray:

@@ -71,8 +71,14 @@ class Budget:
 #: margin of 0.05 (without it every small goal move refits a module), fitted iteration
 #: capped, and the paper's strategy test alone (see below).
 DEMO_LEARNING: dict[str, Any] = {
-    "bottom_layer": {"gamma": 0.9, "discount_per": "step", "theta_add": 0.85, "fitted_max_iter": 60,
-                     "fitted_tol": 1e-3, "move_margin": 0.05},
+    "bottom_layer": {
+        "gamma": 0.9,
+        "discount_per": "step",
+        "theta_add": 0.85,
+        "fitted_max_iter": 60,
+        "fitted_tol": 1e-3,
+        "move_margin": 0.05,
+    },
     "upper_layer": {"fitted_max_iter": 100, "fitted_tol": 1e-3},
     # the paper's test alone (Q >= theta_Q): with the progress test too, a layer whose
     # candidate sits at its goal ends the climb there, and on seed 0 (per-second bottom
@@ -82,11 +88,15 @@ DEMO_LEARNING: dict[str, Any] = {
 
 #: default: about 30 min of simulated motion, <= 10 min wall on 2 cores (bench/demo.py)
 BUDGETS: dict[str, Budget] = {
-    "small": Budget("small", [240.0, 180.0, 120.0], task_s=60.0, max_passes=2, learning=DEMO_LEARNING),
-    "default": Budget("default", [720.0, 540.0, 360.0, 240.0], task_s=90.0, max_passes=3,
-                      learning=DEMO_LEARNING),
-    "paper": Budget("paper", [3600.0, 2100.0, 1200.0, 600.0], task_s=120.0, max_passes=5,
-                    learning=DEMO_LEARNING),
+    "small": Budget(
+        "small", [240.0, 180.0, 120.0], task_s=60.0, max_passes=2, learning=DEMO_LEARNING
+    ),
+    "default": Budget(
+        "default", [720.0, 540.0, 360.0, 240.0], task_s=90.0, max_passes=3, learning=DEMO_LEARNING
+    ),
+    "paper": Budget(
+        "paper", [3600.0, 2100.0, 1200.0, 600.0], task_s=120.0, max_passes=5, learning=DEMO_LEARNING
+    ),
 }
 
 
@@ -147,12 +157,18 @@ class _Tail:
             except OSError:
                 continue
             for line in chunk.decode(errors="replace").splitlines():
-                if " learner: " in line and ("build" in line or "placed" in line or "reached" in line):
+                if " learner: " in line and (
+                    "build" in line or "placed" in line or "reached" in line
+                ):
                     sys.stderr.write("    " + line.split(" learner: ", 1)[1] + "\n")
 
 
-def demo_config(seed: int, budget: Budget, config_file: str | None = None,
-                overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+def demo_config(
+    seed: int,
+    budget: Budget,
+    config_file: str | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """The run's merged config: defaults (+ a user file), the budget's learner settings."""
     cfg = load_config(config_file, seed=seed)
     cfg["hal"]["backend"] = "sim"
@@ -161,12 +177,16 @@ def demo_config(seed: int, budget: Budget, config_file: str | None = None,
     # Reproducible from the seed: a tick must wait for its command even on a loaded
     # machine (the default 0.15 s lets the world advance without one, measured on 2
     # shared cores), and the learner's no-vision watchdog must not fire before that.
-    cfg["hal"]["lockstep_timeout_s"] = max(float(cfg["hal"]["lockstep_timeout_s"]), LOCKSTEP_TIMEOUT_S)
+    cfg["hal"]["lockstep_timeout_s"] = max(
+        float(cfg["hal"]["lockstep_timeout_s"]), LOCKSTEP_TIMEOUT_S
+    )
     # the budget's learner settings, then the config file's [learning], then overrides,
     # each setting by setting (a file's [learning.bottom_layer] gamma keeps the rest)
     learning = copy.deepcopy(budget.learning)
     for over in (cfg.get("learning") or {}, (overrides or {}).get("learning", {})):
-        learning = merge(learning, over, what="learning", open_tables=("learning",), where="learning")
+        learning = merge(
+            learning, over, what="learning", open_tables=("learning",), where="learning"
+        )
     LearningConfig.from_dict(learning)  # a clear error now, not in a peer later
     cfg["learning"] = learning
     for k, v in (overrides or {}).items():
@@ -175,9 +195,16 @@ def demo_config(seed: int, budget: Budget, config_file: str | None = None,
     return cfg
 
 
-def run_demo(out: str | Path, *, seed: int = 0, budget: str | Budget = "default",
-             config_file: str | None = None, overrides: dict[str, Any] | None = None,
-             progress: bool = True, report: bool = True) -> DemoResult:
+def run_demo(
+    out: str | Path,
+    *,
+    seed: int = 0,
+    budget: str | Budget = "default",
+    config_file: str | None = None,
+    overrides: dict[str, Any] | None = None,
+    progress: bool = True,
+    report: bool = True,
+) -> DemoResult:
     """Run the whole experiment into ``out``; returns what happened (and the report's path)."""
     b = BUDGETS[budget] if isinstance(budget, str) else budget
     if isinstance(budget, str) and budget not in BUDGETS:
@@ -191,8 +218,11 @@ def run_demo(out: str | Path, *, seed: int = 0, budget: str | Budget = "default"
     phases: list[PhaseRecord] = []
     t_all = time.monotonic()
     plan_s = sum(b.explore(k) for k in range(4)) + b.task_s
-    _say(f"strata demo: seed {seed}, budget {b.name} (~{plan_s / 60:.0f} min of robot time planned), "
-         f"out {outd}", progress)
+    _say(
+        f"strata demo: seed {seed}, budget {b.name} (~{plan_s / 60:.0f} min of robot time planned), "
+        f"out {outd}",
+        progress,
+    )
 
     # 1. targets, as the vision reads them at each target pose
     t0 = time.monotonic()
@@ -205,9 +235,22 @@ def run_demo(out: str | Path, *, seed: int = 0, budget: str | Budget = "default"
     for t in targets:
         if not t.features.visible:
             raise StrataError(f"target {t.name!r}: the vision does not see the goal at {t.pose}")
-    phases.append(PhaseRecord("targets", 0.0, time.monotonic() - t0, 0, math.nan, "", True,
-                              f"{len(targets)} targets recorded"))
-    _say(f"[targets] {', '.join(t.name for t in targets)} recorded in {phases[-1].wall_s:.1f} s", progress)
+    phases.append(
+        PhaseRecord(
+            "targets",
+            0.0,
+            time.monotonic() - t0,
+            0,
+            math.nan,
+            "",
+            True,
+            f"{len(targets)} targets recorded",
+        )
+    )
+    _say(
+        f"[targets] {', '.join(t.name for t in targets)} recorded in {phases[-1].wall_s:.1f} s",
+        progress,
+    )
 
     k = [0]
 
@@ -218,31 +261,74 @@ def run_demo(out: str | Path, *, seed: int = 0, budget: str | Budget = "default"
         pcfg["learning"] = {**cfg["learning"], "seed": seed * 100 + k[0]}
         rec = outd / f"{name}.mcap"
         logs = outd / "logs" / name
-        _say(f"[{name}] {seconds:g} s of robot time ({round(seconds / cfg['hal']['period_s'])} ticks)", progress)
+        _say(
+            f"[{name}] {seconds:g} s of robot time ({round(seconds / cfg['hal']['period_s'])} ticks)",
+            progress,
+        )
         with _Tail(logs / "learner.log", progress):
-            res = run_stack(pcfg, seconds=seconds, record=rec, controller="learner",
-                            controller_args=args, log_dir=logs, progress=progress)
-        pr = PhaseRecord(name, seconds, res.wall_s, res.ticks, res.ticks / max(res.wall_s, 1e-9),
-                         str(rec.relative_to(outd)), res.ok)
+            res = run_stack(
+                pcfg,
+                seconds=seconds,
+                record=rec,
+                controller="learner",
+                controller_args=args,
+                log_dir=logs,
+                progress=progress,
+            )
+        pr = PhaseRecord(
+            name,
+            seconds,
+            res.wall_s,
+            res.ticks,
+            res.ticks / max(res.wall_s, 1e-9),
+            str(rec.relative_to(outd)),
+            res.ok,
+        )
         phases.append(pr)
-        _say(f"[{name}] {res.ticks} ticks in {res.wall_s:.1f} s wall ({pr.ticks_per_s:.0f} ticks/s); "
-             f"total so far {time.monotonic() - t_all:.0f} s", progress)
+        _say(
+            f"[{name}] {res.ticks} ticks in {res.wall_s:.1f} s wall ({pr.ticks_per_s:.0f} ticks/s); "
+            f"total so far {time.monotonic() - t_all:.0f} s",
+            progress,
+        )
         if not res.ok:
             tail = (logs / "learner.log").read_text(errors="replace").splitlines()[-15:]
-            raise StrataError(f"phase {name} failed ({res.exit_codes}); learner log:\n" + "\n".join(tail))
+            raise StrataError(
+                f"phase {name} failed ({res.exit_codes}); learner log:\n" + "\n".join(tail)
+            )
         return pr
 
-    common = ["--hierarchy", str(hier), "--max-passes", str(b.max_passes),
-              "--vision-timeout", str(VISION_TIMEOUT_S), "--wait-recorder"]
-    phase("explore0", b.explore(0), ["--mode", "explore", "--level", "0",
-                                     "--data-out", str(outd / "data0.npz"), *common])
+    common = [
+        "--hierarchy",
+        str(hier),
+        "--max-passes",
+        str(b.max_passes),
+        "--vision-timeout",
+        str(VISION_TIMEOUT_S),
+        "--wait-recorder",
+    ]
+    phase(
+        "explore0",
+        b.explore(0),
+        ["--mode", "explore", "--level", "0", "--data-out", str(outd / "data0.npz"), *common],
+    )
     counts: list[int] = []
     complete = False
     level = 0
     max_layers = int(cfg["learning"].get("upper", {}).get("max_layers", 6))
     while True:
-        phase(f"build{level}", b.build_s, ["--mode", "build", "--build-level", str(level),
-                                           "--build-data", str(outd / f"data{level}.npz"), *common])
+        phase(
+            f"build{level}",
+            b.build_s,
+            [
+                "--mode",
+                "build",
+                "--build-level",
+                str(level),
+                "--build-data",
+                str(outd / f"data{level}.npz"),
+                *common,
+            ],
+        )
         h = load(hier)
         counts = [L.n_modules for L in h.layers]
         _say(f"[build{level}] modules per layer: {counts}", progress)
@@ -252,8 +338,19 @@ def run_demo(out: str | Path, *, seed: int = 0, budget: str | Budget = "default"
         if level + 1 >= max_layers:
             break
         level += 1
-        phase(f"explore{level}", b.explore(level), ["--mode", "explore", "--level", str(level),
-                                                    "--data-out", str(outd / f"data{level}.npz"), *common])
+        phase(
+            f"explore{level}",
+            b.explore(level),
+            [
+                "--mode",
+                "explore",
+                "--level",
+                str(level),
+                "--data-out",
+                str(outd / f"data{level}.npz"),
+                *common,
+            ],
+        )
         tr_path = outd / f"data{level}.npz"
         with np.load(tr_path) as z:
             if z["dt"].shape[0] == 0:
@@ -263,11 +360,31 @@ def run_demo(out: str | Path, *, seed: int = 0, budget: str | Budget = "default"
     # 4. the paper's task: far from the goal, facing away; target "front"
     rng = np.random.default_rng(seed)
     start = far_start(rng, *field_lw, goal_xy=goal_xy)
-    phase("task", b.task_s, ["--mode", "task", "--targets", str(outd / "targets.json"), "--target", "front",
-                             "--start=" + ",".join(f"{v:.6f}" for v in start), *common])
-    meta = {"seed": seed, "budget": asdict(b), "config": cfg, "phases": [asdict(p) for p in phases],
-            "task_start": list(start), "goal_xy": list(goal_xy), "field_m": list(field_lw),
-            "complete": complete, "wall_s": time.monotonic() - t_all}
+    phase(
+        "task",
+        b.task_s,
+        [
+            "--mode",
+            "task",
+            "--targets",
+            str(outd / "targets.json"),
+            "--target",
+            "front",
+            "--start=" + ",".join(f"{v:.6f}" for v in start),
+            *common,
+        ],
+    )
+    meta = {
+        "seed": seed,
+        "budget": asdict(b),
+        "config": cfg,
+        "phases": [asdict(p) for p in phases],
+        "task_start": list(start),
+        "goal_xy": list(goal_xy),
+        "field_m": list(field_lw),
+        "complete": complete,
+        "wall_s": time.monotonic() - t_all,
+    }
     (outd / "run.json").write_text(json.dumps(meta, indent=2, default=float))
     result = DemoResult(outd, phases, counts, complete, start)
     if report:

@@ -32,8 +32,14 @@ from controller.mcaplog.reader import iter_decoded
 
 log = logging.getLogger(__name__)
 
-FIGURES = ("demo_hierarchy.png", "demo_bottom_goals.png", "demo_counts.png", "demo_activations.png",
-           "demo_climb.png", "demo_path.png")
+FIGURES = (
+    "demo_hierarchy.png",
+    "demo_bottom_goals.png",
+    "demo_counts.png",
+    "demo_activations.png",
+    "demo_climb.png",
+    "demo_path.png",
+)
 
 
 # -- reading the logs ---------------------------------------------------------------------
@@ -43,8 +49,16 @@ def read_events(path: str | Path) -> list[dict[str, Any]]:
     out = []
     for m in iter_decoded(p, topics=_topics(p, ("/learner/events",))):
         e = m.message
-        out.append({"tick": int(e.tick), "kind": e.kind, "layer": int(e.layer), "module": int(e.module),
-                    "state": int(e.state), "detail": json.loads(e.detail_json or "{}")})
+        out.append(
+            {
+                "tick": int(e.tick),
+                "kind": e.kind,
+                "layer": int(e.layer),
+                "module": int(e.module),
+                "state": int(e.state),
+                "detail": json.loads(e.detail_json or "{}"),
+            }
+        )
     return out
 
 
@@ -72,8 +86,16 @@ def read_task(path: str | Path) -> dict[str, Any]:
             acts.append(m.message)
         elif m.topic.endswith("/learner/events"):
             e = m.message
-            events.append({"tick": int(e.tick), "kind": e.kind, "layer": int(e.layer), "module": int(e.module),
-                           "state": int(e.state), "detail": json.loads(e.detail_json or "{}")})
+            events.append(
+                {
+                    "tick": int(e.tick),
+                    "kind": e.kind,
+                    "layer": int(e.layer),
+                    "module": int(e.module),
+                    "state": int(e.state),
+                    "detail": json.loads(e.detail_json or "{}"),
+                }
+            )
         else:
             r = m.message.robot
             poses[int(m.message.tick)] = (float(r.x), float(r.y), float(r.yaw))
@@ -81,11 +103,18 @@ def read_task(path: str | Path) -> dict[str, Any]:
     steps = [a for a in acts if a.mode.startswith("task:L")]
     n_layers = max((len(a.layers) for a in steps), default=0)
     ticks = np.array([int(a.tick) for a in steps], dtype=np.int64)
-    chosen = np.array([int(a.mode.removeprefix("task:L")) if a.mode.removeprefix("task:L").isdigit() else -1
-                       for a in steps], dtype=np.int64)
+    chosen = np.array(
+        [
+            int(a.mode.removeprefix("task:L")) if a.mode.removeprefix("task:L").isdigit() else -1
+            for a in steps
+        ],
+        dtype=np.int64,
+    )
     layers = []
     for lv in range(n_layers):
-        width = max((len(a.layers[lv].goal_activation) for a in steps if lv < len(a.layers)), default=0)
+        width = max(
+            (len(a.layers[lv].goal_activation) for a in steps if lv < len(a.layers)), default=0
+        )
         G = np.full((len(steps), width), np.nan)
         for n, a in enumerate(steps):
             if lv < len(a.layers) and len(a.layers[lv].goal_activation) == width:
@@ -94,8 +123,14 @@ def read_task(path: str | Path) -> dict[str, Any]:
         target = np.array([a.layers[lv].target_module if lv < len(a.layers) else -1 for a in steps])
         q = np.array([a.layers[lv].q_active if lv < len(a.layers) else math.nan for a in steps])
         layers.append({"G": G, "active": active, "target": target, "q": q})
-    return {"ticks": ticks, "chosen": chosen, "layers": layers, "events": events, "poses": poses,
-            "modes": [a.mode for a in acts]}
+    return {
+        "ticks": ticks,
+        "chosen": chosen,
+        "layers": layers,
+        "events": events,
+        "poses": poses,
+        "modes": [a.mode for a in acts],
+    }
 
 
 # -- numbers ---------------------------------------------------------------------------------
@@ -134,8 +169,10 @@ def summarize(out: str | Path) -> dict[str, Any]:
     goals0 = builds[0]["goals"] if 0 in builds else []
     n_cell = int(run["config"].get("learning", {}).get("bottom", {}).get("grid_n", 9)) ** 2
     summary: dict[str, Any] = {
-        "seed": run["seed"], "budget": run["budget"]["name"],
-        "layers": len(counts), "modules_per_layer": counts,
+        "seed": run["seed"],
+        "budget": run["budget"]["name"],
+        "layers": len(counts),
+        "modules_per_layer": counts,
         "modules_from_events": [replayed.get(lv, 0) for lv in levels],
         "events_per_layer": [kinds.get(lv, {"add": 0, "move": 0, "delete": 0}) for lv in levels],
         "bottom_goals_wide": int(sum(1 for g in goals0 if g < n_cell)),
@@ -153,8 +190,10 @@ def summarize(out: str | Path) -> dict[str, Any]:
         if pr["name"].startswith("explore") and pr["name"] != "explore0":
             for e in read_events(outd / pr["log"]):
                 if e["kind"] == "phase_end":
-                    explore_outcomes[pr["name"]] = {"transitions": e["detail"].get("transitions"),
-                                                    "outcomes": e["detail"].get("outcomes")}
+                    explore_outcomes[pr["name"]] = {
+                        "transitions": e["detail"].get("transitions"),
+                        "outcomes": e["detail"].get("outcomes"),
+                    }
     summary["upper_exploration"] = explore_outcomes
     task_phase = next((p for p in run["phases"] if p["name"] == "task"), None)
     if task_phase is not None:
@@ -165,14 +204,22 @@ def summarize(out: str | Path) -> dict[str, Any]:
         segs = _segments(t["ticks"], t["chosen"])
         max_level = int(t["chosen"].max()) if t["chosen"].size else -1
         first_max = int(np.argmax(t["chosen"] == max_level)) if t["chosen"].size else 0
-        came_down = bool(t["chosen"].size and max_level > 0 and (t["chosen"][first_max:] < max_level).any())
+        came_down = bool(
+            t["chosen"].size and max_level > 0 and (t["chosen"][first_max:] < max_level).any()
+        )
         at_node = next((e for e in t["events"] if e["kind"] == "at_target_node"), None)
         task_start = next((e for e in t["events"] if e["kind"] == "task_start"), None)
         end_tick = reached["tick"] if reached else max(t["poses"], default=0)
         end_pose = t["poses"].get(end_tick)
-        tgt = next((x for x in json.loads((outd / "targets.json").read_text()) if x["name"] == "front"), None)
-        dist = (math.hypot(end_pose[0] - tgt["pose"][0], end_pose[1] - tgt["pose"][1])
-                if end_pose is not None and tgt and tgt.get("pose") else None)
+        tgt = next(
+            (x for x in json.loads((outd / "targets.json").read_text()) if x["name"] == "front"),
+            None,
+        )
+        dist = (
+            math.hypot(end_pose[0] - tgt["pose"][0], end_pose[1] - tgt["pose"][1])
+            if end_pose is not None and tgt and tgt.get("pose")
+            else None
+        )
         first_q = [float(L["q"][0]) if L["q"].size else math.nan for L in t["layers"]]
         summary["task"] = {
             "at_target_node_s": (at_node["tick"] - start_tick) * period if at_node else None,
@@ -180,14 +227,21 @@ def summarize(out: str | Path) -> dict[str, Any]:
             "end_distance_to_target_pose_m": dist,
             "theta_q": task_start["detail"]["theta_q"] if task_start else None,
             "candidate_q_at_start": first_q,
-            "start_pose": run["task_start"], "start_tick": int(start_tick),
+            "start_pose": run["task_start"],
+            "start_tick": int(start_tick),
             "reached": reached is not None,
             "time_s": (reached["tick"] - start_tick) * period if reached else None,
             "steps": int(t["ticks"].size),
-            "max_level": max_level, "climbed": max_level > 0, "came_down": came_down,
+            "max_level": max_level,
+            "climbed": max_level > 0,
+            "came_down": came_down,
             "final_level": int(t["chosen"][-1]) if t["chosen"].size else -1,
-            "level_segments": [[(a - start_tick) * period, (b - start_tick) * period, v] for a, b, v in segs],
-            "ticks_per_level": {str(lv): int((t["chosen"] == lv).sum()) for lv in sorted(set(t["chosen"].tolist()))},
+            "level_segments": [
+                [(a - start_tick) * period, (b - start_tick) * period, v] for a, b, v in segs
+            ],
+            "ticks_per_level": {
+                str(lv): int((t["chosen"] == lv).sum()) for lv in sorted(set(t["chosen"].tolist()))
+            },
         }
     summary["phases"] = run["phases"]
     summary["wall_s"] = run["wall_s"]
@@ -222,14 +276,17 @@ def fig_hierarchy(builds: list[dict[str, Any]], path: Path) -> None:
     ax.set_ylabel("layer")
     ax.set_xticks([])
     ax.set_xlim(-0.02, 1.25)
-    ax.set_title("The hierarchy: modules per layer (lines: an upper module's goal is a lower module)")
+    ax.set_title(
+        "The hierarchy: modules per layer (lines: an upper module's goal is a lower module)"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def fig_bottom_goals(goals: list[int], grid_n: int, cams: list[str], targets: list[dict[str, Any]],
-                     path: Path) -> None:
+def fig_bottom_goals(
+    goals: list[int], grid_n: int, cams: list[str], targets: list[dict[str, Any]], path: Path
+) -> None:
     plt = _plt()
     fig, axes = plt.subplots(1, len(cams), figsize=(5 * len(cams), 4.6))
     axes = np.atleast_1d(axes)
@@ -238,12 +295,23 @@ def fig_bottom_goals(goals: list[int], grid_n: int, cams: list[str], targets: li
         k = np.arange(cell)
         ax.scatter((k % grid_n) / (grid_n - 1), (k // grid_n) / (grid_n - 1), s=6, color="0.75")
         mine = [g - c * cell for g in goals if c * cell <= g < (c + 1) * cell]
-        ax.scatter([(g % grid_n) / (grid_n - 1) for g in mine], [(g // grid_n) / (grid_n - 1) for g in mine],
-                   s=70, marker="s", label=f"bottom module goals ({len(mine)})")
+        ax.scatter(
+            [(g % grid_n) / (grid_n - 1) for g in mine],
+            [(g // grid_n) / (grid_n - 1) for g in mine],
+            s=70,
+            marker="s",
+            label=f"bottom module goals ({len(mine)})",
+        )
         for t in targets:
             uv = t["features"].get(cam)
             if uv is not None:
-                ax.scatter([uv[0]], [uv[1]], marker="*", s=120, color="red" if t["name"] == "front" else "orange")
+                ax.scatter(
+                    [uv[0]],
+                    [uv[1]],
+                    marker="*",
+                    s=120,
+                    color="red" if t["name"] == "front" else "orange",
+                )
                 ax.annotate(t["name"], uv, textcoords="offset points", xytext=(4, 4), fontsize=8)
         ax.set_xlim(-0.05, 1.05)
         ax.set_ylim(1.05, -0.05)  # v down, as in the image
@@ -260,9 +328,16 @@ def fig_counts(builds: list[dict[str, Any]], path: Path) -> None:
     fig, ax = plt.subplots(figsize=(8, 4))
     for lv, b in enumerate(builds):
         t = np.asarray(b["count_times_s"], dtype=float) / 60.0
-        ax.step(t, b["counts"], where="post", label=f"layer {lv} ({b['n_modules']} at the end, "
-                                                  f"{b['passes']} pass(es), data {b['data_s'] / 60:.1f} min)")
-    ax.set_xlabel("robot time of the layer's exploration data swept (min; past its length = later passes)")
+        ax.step(
+            t,
+            b["counts"],
+            where="post",
+            label=f"layer {lv} ({b['n_modules']} at the end, "
+            f"{b['passes']} pass(es), data {b['data_s'] / 60:.1f} min)",
+        )
+    ax.set_xlabel(
+        "robot time of the layer's exploration data swept (min; past its length = later passes)"
+    )
     ax.set_ylabel("modules")
     ax.set_yscale("symlog", linthresh=5)
     ax.set_title("Module count per layer during self-distribution")
@@ -272,10 +347,14 @@ def fig_counts(builds: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def fig_activations(task: dict[str, Any], ids: list[list[int]], t0: int, period: float, path: Path) -> None:
+def fig_activations(
+    task: dict[str, Any], ids: list[list[int]], t0: int, period: float, path: Path
+) -> None:
     plt = _plt()
     L = task["layers"]
-    fig, axes = plt.subplots(len(L), 1, figsize=(10, 2.2 + 2.0 * len(L)), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(
+        len(L), 1, figsize=(10, 2.2 + 2.0 * len(L)), sharex=True, squeeze=False
+    )
     t = (task["ticks"] - t0) * period
     for lv, ax in enumerate(axes[::-1, 0]):
         d = L[lv]
@@ -283,7 +362,9 @@ def fig_activations(task: dict[str, Any], ids: list[list[int]], t0: int, period:
         if G.size == 0:
             continue
         ext = [t[0], t[-1] if len(t) > 1 else t[0] + period, G.shape[1] - 0.5, -0.5]
-        ax.imshow(G.T, aspect="auto", extent=ext, cmap="viridis", vmin=0, vmax=1, interpolation="nearest")
+        ax.imshow(
+            G.T, aspect="auto", extent=ext, cmap="viridis", vmin=0, vmax=1, interpolation="nearest"
+        )
         idx = {mid: i for i, mid in enumerate(ids[lv])} if lv < len(ids) else {}
         act = np.array([idx.get(int(a), np.nan) for a in d["active"]], dtype=float)
         tgt = np.array([idx.get(int(a), np.nan) for a in d["target"]], dtype=float)
@@ -293,19 +374,29 @@ def fig_activations(task: dict[str, Any], ids: list[list[int]], t0: int, period:
         if lv == len(L) - 1:
             ax.legend(loc="upper right", fontsize=7)
     axes[-1, 0].set_xlabel("task time (s)")
-    fig.suptitle("Goal activations per layer during the task (colour: g in [0, 1]; red: the active module)")
+    fig.suptitle(
+        "Goal activations per layer during the task (colour: g in [0, 1]; red: the active module)"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def fig_climb(task: dict[str, Any], ids: list[list[int]], t0: int, period: float, path: Path) -> None:
+def fig_climb(
+    task: dict[str, Any], ids: list[list[int]], t0: int, period: float, path: Path
+) -> None:
     """Left: the whole task; right: zoomed on the first layer changes (the climb is short)."""
     plt = _plt()
     L = task["layers"]
     rows = len(L) + 1
-    fig, axes = plt.subplots(rows, 2, figsize=(12, 2 + 1.3 * rows), sharey="row", squeeze=False,
-                             gridspec_kw={"width_ratios": [2, 1]})
+    fig, axes = plt.subplots(
+        rows,
+        2,
+        figsize=(12, 2 + 1.3 * rows),
+        sharey="row",
+        squeeze=False,
+        gridspec_kw={"width_ratios": [2, 1]},
+    )
     t = (task["ticks"] - t0) * period
     ch = task["chosen"]
     change = np.flatnonzero(np.diff(ch) != 0) if ch.size > 1 else np.zeros(0, dtype=int)
@@ -329,30 +420,60 @@ def fig_climb(task: dict[str, Any], ids: list[list[int]], t0: int, period: float
         if t.size:
             axes[r, 0].set_xlim(t[0] - period, t[-1] + period)
         axes[r, 1].set_xlim(*zoom)
-    axes[0, 0].set_title("The climb and descent: the chosen layer, each layer's active module (index)")
+    axes[0, 0].set_title(
+        "The climb and descent: the chosen layer, each layer's active module (index)"
+    )
     axes[0, 1].set_title(f"zoom: first {zoom[1]:.1f} s")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def fig_path(task: dict[str, Any], t0: int, field_m: list[float], goal_xy: list[float],
-             targets: list[dict[str, Any]], start: list[float], reached_tick: int | None, path: Path) -> None:
+def fig_path(
+    task: dict[str, Any],
+    t0: int,
+    field_m: list[float],
+    goal_xy: list[float],
+    targets: list[dict[str, Any]],
+    start: list[float],
+    reached_tick: int | None,
+    path: Path,
+) -> None:
     plt = _plt()
     fig, ax = plt.subplots(figsize=(8, 5.6))
     Lf, Wf = field_m
     ax.add_patch(plt.Rectangle((-Lf / 2, -Wf / 2), Lf, Wf, fill=False, lw=1.5))
-    ax.plot([goal_xy[0], goal_xy[0]], [goal_xy[1] - 1.0, goal_xy[1] + 1.0], color="gold", lw=6, label="goal")
+    ax.plot(
+        [goal_xy[0], goal_xy[0]],
+        [goal_xy[1] - 1.0, goal_xy[1] + 1.0],
+        color="gold",
+        lw=6,
+        label="goal",
+    )
     end = reached_tick if reached_tick is not None else max(task["poses"], default=t0)
     pts = np.array([task["poses"][k][:2] for k in sorted(task["poses"]) if t0 <= k <= end])
     if len(pts):
         ax.plot(pts[:, 0], pts[:, 1], "-", lw=1.2, label="robot path")
     ax.plot([start[0]], [start[1]], "go", label="start")
-    ax.arrow(start[0], start[1], 0.5 * math.cos(start[2]), 0.5 * math.sin(start[2]), color="g", width=0.02)
+    ax.arrow(
+        start[0],
+        start[1],
+        0.5 * math.cos(start[2]),
+        0.5 * math.sin(start[2]),
+        color="g",
+        width=0.02,
+    )
     for tg in targets:
         if tg.get("pose"):
             x, y, yaw = tg["pose"]
-            ax.plot([x], [y], marker="*", ls="none", ms=12, color="red" if tg["name"] == "front" else "orange")
+            ax.plot(
+                [x],
+                [y],
+                marker="*",
+                ls="none",
+                ms=12,
+                color="red" if tg["name"] == "front" else "orange",
+            )
             ax.annotate(tg["name"], (x, y), textcoords="offset points", xytext=(4, -10), fontsize=8)
     ax.set_aspect("equal")
     ax.set_xlim(-Lf / 2 - 0.2, Lf / 2 + 0.2)
@@ -399,8 +520,16 @@ def make_report(out: str | Path) -> Path:
         if task["ticks"].size:
             fig_activations(task, ids, t0, period, outd / "demo_activations.png")
             fig_climb(task, ids, t0, period, outd / "demo_climb.png")
-        fig_path(task, t0, run["field_m"], run["goal_xy"], targets, run["task_start"], reached,
-                 outd / "demo_path.png")
+        fig_path(
+            task,
+            t0,
+            run["field_m"],
+            run["goal_xy"],
+            targets,
+            run["task_start"],
+            reached,
+            outd / "demo_path.png",
+        )
     md = outd / "report.md"
     md.write_text(_markdown(summ, run, builds))
     return md
@@ -408,58 +537,119 @@ def make_report(out: str | Path) -> Path:
 
 def _markdown(s: dict[str, Any], run: dict[str, Any], builds: list[dict[str, Any]]) -> str:
     lines = [f"# Strata demo: seed {s['seed']}, budget {s['budget']}", ""]
-    lines += ["Every number below is recomputed from this directory's MCAP logs (`report.json`); "
-              "the figures are drawn from the same data.", ""]
-    lines += ["## The hierarchy (paper fig. 6)", "", "![hierarchy](demo_hierarchy.png)", "",
-              "| layer | modules | add / move / delete | passes | settled | data (robot min) | transitions | build wall (s) |",
-              "|---|---|---|---|---|---|---|---|"]
+    lines += [
+        "Every number below is recomputed from this directory's MCAP logs (`report.json`); "
+        "the figures are drawn from the same data.",
+        "",
+    ]
+    lines += [
+        "## The hierarchy (paper fig. 6)",
+        "",
+        "![hierarchy](demo_hierarchy.png)",
+        "",
+        "| layer | modules | add / move / delete | passes | settled | data (robot min) | transitions | build wall (s) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for lv, n in enumerate(s["modules_per_layer"]):
         k = s["events_per_layer"][lv]
-        lines.append(f"| {lv} | {n} | {k['add']} / {k['move']} / {k['delete']} | {s['passes'][lv]} | "
-                     f"{s['settled'][lv]} | {s['data_s'][lv] / 60:.1f} | {s['n_transitions'][lv]} | "
-                     f"{s['build_wall_s'][lv]:.1f} |")
-    lines += ["", f"- layers: **{s['layers']}**; one module at the top: **{s['one_at_top']}**; "
-                  f"counts falling layer by layer: **{s['falling']}**",
-              f"- bottom goals: {s['bottom_goals_wide']} on the wide camera, {s['bottom_goals_omni']} on the omni",
-              "", "![bottom goals](demo_bottom_goals.png)", "",
-              "## How the module counts evolved during exploration", "", "![counts](demo_counts.png)", ""]
+        lines.append(
+            f"| {lv} | {n} | {k['add']} / {k['move']} / {k['delete']} | {s['passes'][lv]} | "
+            f"{s['settled'][lv]} | {s['data_s'][lv] / 60:.1f} | {s['n_transitions'][lv]} | "
+            f"{s['build_wall_s'][lv]:.1f} |"
+        )
+    lines += [
+        "",
+        f"- layers: **{s['layers']}**; one module at the top: **{s['one_at_top']}**; "
+        f"counts falling layer by layer: **{s['falling']}**",
+        f"- bottom goals: {s['bottom_goals_wide']} on the wide camera, {s['bottom_goals_omni']} on the omni",
+        "",
+        "![bottom goals](demo_bottom_goals.png)",
+        "",
+        "## How the module counts evolved during exploration",
+        "",
+        "![counts](demo_counts.png)",
+        "",
+    ]
     if s.get("upper_exploration"):
-        lines += ["Upper-layer exploration (random activation of settled lower modules): outcomes of its steps", ""]
+        lines += [
+            "Upper-layer exploration (random activation of settled lower modules): outcomes of its steps",
+            "",
+        ]
         for name, d in s["upper_exploration"].items():
             lines.append(f"- {name}: {d['transitions']} transitions, {d['outcomes']}")
         lines.append("")
     t = s.get("task")
     if t:
-        lines += ["## The task (paper 3.2): start far from the goal facing away, target \"front\"", "",
-                  f"- start pose (x, y, yaw): {', '.join(f'{v:.2f}' for v in t['start_pose'])}",
-                  f"- reached (every camera within half a grid cell of the target state, "
-                  f"`controller.task.reached`): **{t['reached']}**"
-                  + (f" in {t['time_s']:.1f} s" if t["reached"] else " within the phase"),
-                  "- the strategy's own test (a nearest node in common with the target state) first held at "
-                  + (f"{t['at_target_node_s']:.1f} s" if t["at_target_node_s"] is not None else "no time"),
-                  "- robot at the end: " + (", ".join(f"{v:.2f}" for v in t["end_pose"]) if t["end_pose"] else "?")
-                  + (f", {t['end_distance_to_target_pose_m']:.2f} m from the target pose"
-                     if t["end_distance_to_target_pose_m"] is not None else ""),
-                  f"- each layer's candidate max Q at the start (theta_Q {t['theta_q']}): "
-                  + ", ".join(f"L{lv} {q:.3f}" for lv, q in enumerate(t["candidate_q_at_start"])),
-                  f"- highest layer used: **{t['max_level']}**; climbed above the bottom: **{t['climbed']}**; "
-                  f"came back down: **{t['came_down']}**; last layer used: {t['final_level']}",
-                  f"- control steps per chosen layer: {t['ticks_per_level']}", "",
-                  "Chosen layer over time (start s, end s, layer):", ""]
+        lines += [
+            '## The task (paper 3.2): start far from the goal facing away, target "front"',
+            "",
+            f"- start pose (x, y, yaw): {', '.join(f'{v:.2f}' for v in t['start_pose'])}",
+            f"- reached (every camera within half a grid cell of the target state, "
+            f"`controller.task.reached`): **{t['reached']}**"
+            + (f" in {t['time_s']:.1f} s" if t["reached"] else " within the phase"),
+            "- the strategy's own test (a nearest node in common with the target state) first held at "
+            + (
+                f"{t['at_target_node_s']:.1f} s" if t["at_target_node_s"] is not None else "no time"
+            ),
+            "- robot at the end: "
+            + (", ".join(f"{v:.2f}" for v in t["end_pose"]) if t["end_pose"] else "?")
+            + (
+                f", {t['end_distance_to_target_pose_m']:.2f} m from the target pose"
+                if t["end_distance_to_target_pose_m"] is not None
+                else ""
+            ),
+            f"- each layer's candidate max Q at the start (theta_Q {t['theta_q']}): "
+            + ", ".join(f"L{lv} {q:.3f}" for lv, q in enumerate(t["candidate_q_at_start"])),
+            f"- highest layer used: **{t['max_level']}**; climbed above the bottom: **{t['climbed']}**; "
+            f"came back down: **{t['came_down']}**; last layer used: {t['final_level']}",
+            f"- control steps per chosen layer: {t['ticks_per_level']}",
+            "",
+            "Chosen layer over time (start s, end s, layer):",
+            "",
+        ]
         for a, b, v in t["level_segments"][:40]:
             lines.append(f"- {a:.2f} - {b:.2f} s: layer {v}")
         if len(t["level_segments"]) > 40:
             lines.append(f"- ... ({len(t['level_segments'])} segments in all, see report.json)")
-        lines += ["", "![climb](demo_climb.png)", "", "![activations](demo_activations.png)", "",
-                  "![path](demo_path.png)", ""]
-    lines += ["## Phases", "", "| phase | robot s | wall s | ticks | ticks/s | log |", "|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "![climb](demo_climb.png)",
+            "",
+            "![activations](demo_activations.png)",
+            "",
+            "![path](demo_path.png)",
+            "",
+        ]
+    lines += [
+        "## Phases",
+        "",
+        "| phase | robot s | wall s | ticks | ticks/s | log |",
+        "|---|---|---|---|---|---|",
+    ]
     for p in s["phases"]:
-        lines.append(f"| {p['name']} | {p['robot_s']:g} | {p['wall_s']:.1f} | {p['ticks']} | "
-                     f"{p['ticks_per_s']:.0f} | {p['log']} |")
-    lines += ["", f"Total wall time: {s['wall_s']:.0f} s.", "",
-              "## Parameters", "", f"Seed {s['seed']} (phase k runs with seed {s['seed']} * 100 + k); "
-              f"budget `{s['budget']}`:", "", "```json", json.dumps(run["budget"], indent=1), "```", "",
-              "Learner settings (the defaults of `controller.learning.LearningConfig`, overridden by these):", "",
-              "```json", json.dumps(run["config"].get("learning", {}), indent=1), "```", "",
-              "The whole merged configuration is in `run.json` and in every log's metadata.", ""]
+        lines.append(
+            f"| {p['name']} | {p['robot_s']:g} | {p['wall_s']:.1f} | {p['ticks']} | "
+            f"{p['ticks_per_s']:.0f} | {p['log']} |"
+        )
+    lines += [
+        "",
+        f"Total wall time: {s['wall_s']:.0f} s.",
+        "",
+        "## Parameters",
+        "",
+        f"Seed {s['seed']} (phase k runs with seed {s['seed']} * 100 + k); budget `{s['budget']}`:",
+        "",
+        "```json",
+        json.dumps(run["budget"], indent=1),
+        "```",
+        "",
+        "Learner settings (the defaults of `controller.learning.LearningConfig`, overridden by these):",
+        "",
+        "```json",
+        json.dumps(run["config"].get("learning", {}), indent=1),
+        "```",
+        "",
+        "The whole merged configuration is in `run.json` and in every log's metadata.",
+        "",
+    ]
     return "\n".join(lines)

@@ -32,15 +32,28 @@ from controller.simsession import SimSession
 log = logging.getLogger(__name__)
 
 
-def flat_reach(cfg: dict[str, Any], minutes: list[float], *, starts: int, min_distance_m: float,
-               max_s: float, target: str = "front", seed: int = 0) -> dict[str, Any]:
+def flat_reach(
+    cfg: dict[str, Any],
+    minutes: list[float],
+    *,
+    starts: int,
+    min_distance_m: float,
+    max_s: float,
+    target: str = "front",
+    seed: int = 0,
+) -> dict[str, Any]:
     """Per exploration duration (robot minutes): the flat module's success from the starts."""
     lc = learning_config(cfg, seed)
     h = Hierarchy(lc)  # only for its bottom-state settings
     field_lw, goal = world_geometry(cfg)
     pts = make_starts(starts, seed, field_lw, goal, min_distance_m)
-    out: dict[str, Any] = {"target": target, "starts": starts, "min_distance_m": min_distance_m,
-                           "max_s": max_s, "runs": []}
+    out: dict[str, Any] = {
+        "target": target,
+        "starts": starts,
+        "min_distance_m": min_distance_m,
+        "max_s": max_s,
+        "runs": [],
+    }
     with SimSession(cfg, seed) as sim:
         dt = sim.period_s
         frames = random_frames(sim, cfg, seed, round(max(minutes) * 60 / dt))
@@ -54,17 +67,28 @@ def flat_reach(cfg: dict[str, Any], minutes: list[float], *, starts: int, min_di
             recs = []
             for k, p in enumerate(pts):
                 res = sim.episode(_FlatPolicy(h, flat), tgt, p, max_s=max_s)
-                recs.append(EpisodeRecord(target, "flat", k, p, 0.0, res.success, res.time_s, res.ticks, 0))
+                recs.append(
+                    EpisodeRecord(target, "flat", k, p, 0.0, res.success, res.time_s, res.ticks, 0)
+                )
             reached_goal = int(tr.reached(flat.layer.goals).sum())
-            out["runs"].append({"minutes": m, "transitions": len(tr), "transitions_at_goal": reached_goal,
-                                **summarize(recs), "success": [r.success for r in recs],
-                                "times": [r.time_s for r in recs]})
+            out["runs"].append(
+                {
+                    "minutes": m,
+                    "transitions": len(tr),
+                    "transitions_at_goal": reached_goal,
+                    **summarize(recs),
+                    "success": [r.success for r in recs],
+                    "times": [r.time_s for r in recs],
+                }
+            )
             log.info("%.0f min: %s", m, out["runs"][-1])
     return out
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--minutes", default="6,24", help="comma-separated robot minutes of motion")
     ap.add_argument("--starts", type=int, default=10)
     ap.add_argument("--min-distance", type=float, default=1.5)
@@ -75,8 +99,14 @@ def main() -> None:
     logging.basicConfig(level=logging.INFO)
     logging.getLogger("controller.learning.layer").setLevel(logging.ERROR)
     cfg = load_config(None, seed=args.seed)
-    res = flat_reach(cfg, [float(x) for x in args.minutes.split(",")], starts=args.starts,
-                     min_distance_m=args.min_distance, max_s=args.max_s, seed=args.seed)
+    res = flat_reach(
+        cfg,
+        [float(x) for x in args.minutes.split(",")],
+        starts=args.starts,
+        min_distance_m=args.min_distance,
+        max_s=args.max_s,
+        seed=args.seed,
+    )
     text = json.dumps(res, indent=1)
     if args.out:
         with open(args.out, "w") as f:

@@ -65,7 +65,9 @@ def parse_variant(text: str) -> dict[str, Any]:
             try:
                 out[key] = int(val)
             except ValueError:
-                raise ConfigError(f"variant {text!r}: first must be a whole number, got {val!r}") from None
+                raise ConfigError(
+                    f"variant {text!r}: first must be a whole number, got {val!r}"
+                ) from None
             continue
         out[key] = _literal(val)
     return out
@@ -91,20 +93,29 @@ def value_shape(flat: FlatQ, tr: Transitions, omni: range) -> dict[str, float]:
     f, c, _ = _pairs(tr, n_a)
     weight = np.bincount(f // n_a, c, minlength=flat.layer.n_states)
     Q = flat.layer.Q[0]
-    nodes = np.array([i for i in omni if weight[i] > 0 and i != flat.goal and Q[i].max() > 0], dtype=np.int64)
+    nodes = np.array(
+        [i for i in omni if weight[i] > 0 and i != flat.goal and Q[i].max() > 0], dtype=np.int64
+    )
     if nodes.size == 0:
         return {"nodes": 0}
     v = Q[nodes].max(axis=1)
     spin = np.isin(Q[nodes].argmax(axis=1), SPIN)
-    return {"nodes": int(nodes.size), "v_min": float(v.min()), "v_median": float(np.median(v)),
-            "v_max": float(v.max()), "spin_share": float(spin.mean())}
+    return {
+        "nodes": int(nodes.size),
+        "v_min": float(v.min()),
+        "v_median": float(np.median(v)),
+        "v_max": float(v.max()),
+        "spin_share": float(spin.mean()),
+    }
 
 
 def omni_block(h: Hierarchy) -> range:
     """The omni camera's bottom-layer state indices (ConfigError if it has none)."""
     cams, n = tuple(h.cfg.bottom.cameras), h.cfg.bottom.grid_n
     if "omni" not in cams:
-        raise ConfigError(f"the hierarchy's bottom layer has no omni camera (cameras: {', '.join(cams)})")
+        raise ConfigError(
+            f"the hierarchy's bottom layer has no omni camera (cameras: {', '.join(cams)})"
+        )
     c = cams.index("omni")
     return range(c * n * n, (c + 1) * n * n)
 
@@ -116,7 +127,9 @@ def _settings(base: LearningConfig, v: dict[str, Any], n: int) -> tuple[int | No
     settings = dict(v)
     first = settings.pop("first", None)
     if first is not None and not 1 <= first <= n:
-        raise ConfigError(f"variant {v}: first must be in [1, {n}] (the transitions stored), got {first}")
+        raise ConfigError(
+            f"variant {v}: first must be in [1, {n}] (the transitions stored), got {first}"
+        )
     d = base.to_dict()
     d["bottom_layer"].update(settings)
     try:
@@ -125,9 +138,18 @@ def _settings(base: LearningConfig, v: dict[str, Any], n: int) -> tuple[int | No
         raise ConfigError(f"variant {v}: {exc}") from None
 
 
-def refit(cfg: dict[str, Any], hierarchy: str | Path, variants: list[dict[str, Any]], *, starts: int,
-          seed: int, target: str, max_s: float, min_distance_m: float = 5.0,
-          show: bool = True) -> dict[str, Any]:
+def refit(
+    cfg: dict[str, Any],
+    hierarchy: str | Path,
+    variants: list[dict[str, Any]],
+    *,
+    starts: int,
+    seed: int,
+    target: str,
+    max_s: float,
+    min_distance_m: float = 5.0,
+    show: bool = True,
+) -> dict[str, Any]:
     """Per variant: the flat module refitted and run from the starts (the rows of the table)."""
     if max_s <= 0:
         raise ConfigError(f"--max-s must be > 0 s, got {max_s!r}")
@@ -138,8 +160,15 @@ def refit(cfg: dict[str, Any], hierarchy: str | Path, variants: list[dict[str, A
     plans = [(v, *_settings(h.cfg, v, len(h.data[0]))) for v in variants]  # all checked first
     field_lw, goal = world_geometry(cfg)
     pts = make_starts(starts, seed, field_lw, goal, min_distance_m)
-    out: dict[str, Any] = {"hierarchy": str(hierarchy), "target": target, "starts": starts, "seed": seed,
-                           "max_s": max_s, "min_distance_m": min_distance_m, "variants": []}
+    out: dict[str, Any] = {
+        "hierarchy": str(hierarchy),
+        "target": target,
+        "starts": starts,
+        "seed": seed,
+        "max_s": max_s,
+        "min_distance_m": min_distance_m,
+        "variants": [],
+    }
     with EpisodeRunner(cfg, h, max_s=max_s) as r:
         ts = target_state(h, r.target(target))
         for v, first, lc in plans:
@@ -156,15 +185,26 @@ def refit(cfg: dict[str, Any], hierarchy: str | Path, variants: list[dict[str, A
                 recs.append(r.run(Job(target, "flat", k, p), _FlatPolicy(h, flat)))
                 prog.update(k + 1)
             prog.close()
-            out["variants"].append({
-                "variant": v, "settings": dataclasses.asdict(lc), "transitions": len(tr),
-                "robot_s": float(tr.dt.sum()), "goal": flat.goal,
-                # SMDP steps of at most two control ticks (the node changed at once)
-                "short_step_share": float(np.mean(tr.dt <= 2 * float(cfg["hal"]["period_s"]) + 1e-9)),
-                "fit": dataclasses.asdict(fit) if fit else None,
-                **value_shape(flat, tr, omni), **summarize(recs),
-                "results": [{"success": x.success, "time_s": x.time_s, "ticks": x.ticks} for x in recs],
-                "wall_s": time.monotonic() - t0})
+            out["variants"].append(
+                {
+                    "variant": v,
+                    "settings": dataclasses.asdict(lc),
+                    "transitions": len(tr),
+                    "robot_s": float(tr.dt.sum()),
+                    "goal": flat.goal,
+                    # SMDP steps of at most two control ticks (the node changed at once)
+                    "short_step_share": float(
+                        np.mean(tr.dt <= 2 * float(cfg["hal"]["period_s"]) + 1e-9)
+                    ),
+                    "fit": dataclasses.asdict(fit) if fit else None,
+                    **value_shape(flat, tr, omni),
+                    **summarize(recs),
+                    "results": [
+                        {"success": x.success, "time_s": x.time_s, "ticks": x.ticks} for x in recs
+                    ],
+                    "wall_s": time.monotonic() - t0,
+                }
+            )
     return out
 
 
@@ -172,8 +212,10 @@ def _name(v: dict[str, Any]) -> str:
     return ",".join(f"{k}={x}" for k, x in v.items()) or "as saved"
 
 
-HEADER = (f"{'variant':<44} {'trans.':>7} {'motion':>7} {'goal':>5} {'reached':>7} {'time':>6}"
-          f"  {'max_a Q over omni nodes':>23} {'spin':>5}")
+HEADER = (
+    f"{'variant':<44} {'trans.':>7} {'motion':>7} {'goal':>5} {'reached':>7} {'time':>6}"
+    f"  {'max_a Q over omni nodes':>23} {'spin':>5}"
+)
 
 
 def _fmt(row: dict[str, Any]) -> str:
@@ -181,44 +223,80 @@ def _fmt(row: dict[str, Any]) -> str:
     ts = f"{t:.1f} s" if t is not None else "-"
     fit = row.get("fit") or {}
     name = _name(row["variant"]) + ("" if fit.get("converged", True) else " (fit not settled)")
-    vals = (f"{row['v_min']:.2f} / {row['v_median']:.2f} / {row['v_max']:.2f}" if row.get("nodes")
-            else "-")
+    vals = (
+        f"{row['v_min']:.2f} / {row['v_median']:.2f} / {row['v_max']:.2f}"
+        if row.get("nodes")
+        else "-"
+    )
     spin = f"{100 * row['spin_share']:.0f} %" if row.get("nodes") else "-"
-    return (f"{name:<44} {row['transitions']:>7} {row['robot_s'] / 60:>5.1f} m {row['goal']:>5}"
-            f" {row['successes']:>3}/{row['n']:<3} {ts:>6}  {vals:>23} {spin:>5}")
+    return (
+        f"{name:<44} {row['transitions']:>7} {row['robot_s'] / 60:>5.1f} m {row['goal']:>5}"
+        f" {row['successes']:>3}/{row['n']:<3} {ts:>6}  {vals:>23} {spin:>5}"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m controller.evaluation.refit", description=__doc__.split("\n")[0])
-    ap.add_argument("--hierarchy", required=True, help="a saved hierarchy (with its stored transitions)")
-    ap.add_argument("--variant", action="append", default=None,
-                    help="bottom-layer settings KEY=VALUE[,...] (and first=N: the first N transitions only); "
-                         "repeat for several; \"\" = as saved (default)")
+    ap = argparse.ArgumentParser(
+        prog="python -m controller.evaluation.refit", description=__doc__.split("\n")[0]
+    )
+    ap.add_argument(
+        "--hierarchy", required=True, help="a saved hierarchy (with its stored transitions)"
+    )
+    ap.add_argument(
+        "--variant",
+        action="append",
+        default=None,
+        help="bottom-layer settings KEY=VALUE[,...] (and first=N: the first N transitions only); "
+        'repeat for several; "" = as saved (default)',
+    )
     ap.add_argument("--starts", type=int, default=12)
-    ap.add_argument("--seed", type=int, default=0, help="seed of the starts (as strata evaluate's; default 0)")
+    ap.add_argument(
+        "--seed", type=int, default=0, help="seed of the starts (as strata evaluate's; default 0)"
+    )
     ap.add_argument("--target", default="front")
-    ap.add_argument("--max-s", type=float, default=60.0, help="robot seconds per episode (default 60)")
-    ap.add_argument("--min-distance", type=float, default=5.0, help="starts at least this far from the goal, m")
-    ap.add_argument("--config", default=None, help="a TOML file merged over the default configuration")
+    ap.add_argument(
+        "--max-s", type=float, default=60.0, help="robot seconds per episode (default 60)"
+    )
+    ap.add_argument(
+        "--min-distance", type=float, default=5.0, help="starts at least this far from the goal, m"
+    )
+    ap.add_argument(
+        "--config", default=None, help="a TOML file merged over the default configuration"
+    )
     ap.add_argument("--json", default=None, help="write the results here too")
     ap.add_argument("-q", "--quiet", action="store_true")
     a = ap.parse_args(argv)
     try:
         variants = [parse_variant(t) for t in (a.variant or [""])]
-        res = refit(load_config(a.config), a.hierarchy, variants, starts=a.starts, seed=a.seed,
-                    target=a.target, max_s=a.max_s, min_distance_m=a.min_distance, show=not a.quiet)
+        res = refit(
+            load_config(a.config),
+            a.hierarchy,
+            variants,
+            starts=a.starts,
+            seed=a.seed,
+            target=a.target,
+            max_s=a.max_s,
+            min_distance_m=a.min_distance,
+            show=not a.quiet,
+        )
         if a.json:
             Path(a.json).write_text(json.dumps(res, indent=1))
     except (ConfigError, LearningError, OSError) as exc:
         print(f"refit: {exc}", file=sys.stderr)
         return 2
-    print(f"{a.hierarchy}, target {a.target}, {a.starts} starts of seed {a.seed} (>= {a.min_distance:g} m), "
-          f"at most {a.max_s:g} s each")
+    print(
+        f"{a.hierarchy}, target {a.target}, {a.starts} starts of seed {a.seed} (>= {a.min_distance:g} m), "
+        f"at most {a.max_s:g} s each"
+    )
     print(HEADER)
     for row in res["variants"]:
         print(_fmt(row))
-    print("SMDP steps of at most 2 ticks: "
-          + ", ".join(f"{_name(r['variant'])} {100 * r['short_step_share']:.0f} %" for r in res["variants"]))
+    print(
+        "SMDP steps of at most 2 ticks: "
+        + ", ".join(
+            f"{_name(r['variant'])} {100 * r['short_step_share']:.0f} %" for r in res["variants"]
+        )
+    )
     if a.json:
         print(f"wrote {a.json}")
     return 0

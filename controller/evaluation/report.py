@@ -22,25 +22,36 @@ def _fmt_s(v: float | None) -> str:
 def table_markdown(doc: dict[str, Any]) -> str:
     """The result table: one row per (target, strategy); rates from the per-start results."""
     s = doc["settings"]
-    lines = [f"Starts: {s['starts']} far, facing-away starts (>= {s['min_distance_m']:g} m from the goal), "
-             f"seed {s['seed']}, at most {s['max_s']:g} s each; theta_Q {s['theta_q']:g}; "
-             f"hierarchy {doc['hierarchy']['module_counts']} modules per layer.", "",
-             "| target | strategy | reached | success rate | mean time (s) | median time (s) |",
-             "|---|---|---|---|---|---|"]
+    lines = [
+        f"Starts: {s['starts']} far, facing-away starts (>= {s['min_distance_m']:g} m from the goal), "
+        f"seed {s['seed']}, at most {s['max_s']:g} s each; theta_Q {s['theta_q']:g}; "
+        f"hierarchy {doc['hierarchy']['module_counts']} modules per layer.",
+        "",
+        "| target | strategy | reached | success rate | mean time (s) | median time (s) |",
+        "|---|---|---|---|---|---|",
+    ]
     for run in doc["runs"]:
-        lines.append(f"| {run['target']} | {LABELS.get(run['strategy'], run['strategy'])} | "
-                     f"{run['successes']}/{run['n']} | {100 * run['success_rate']:.0f} % | "
-                     f"{_fmt_s(run['time_mean_s'])} | {_fmt_s(run['time_median_s'])} |")
+        lines.append(
+            f"| {run['target']} | {LABELS.get(run['strategy'], run['strategy'])} | "
+            f"{run['successes']}/{run['n']} | {100 * run['success_rate']:.0f} % | "
+            f"{_fmt_s(run['time_mean_s'])} | {_fmt_s(run['time_median_s'])} |"
+        )
     pairs = paired(doc)
     if pairs:
-        lines += ["", "Layered against bottom layer only, start by start (time over the starts both reached):", "",
-                  "| target | both reached | layered faster | slower | same | mean difference (s) "
-                  "| only layered reached | only bottom only |",
-                  "|---|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "Layered against bottom layer only, start by start (time over the starts both reached):",
+            "",
+            "| target | both reached | layered faster | slower | same | mean difference (s) "
+            "| only layered reached | only bottom only |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for t, p in pairs.items():
             diff = "-" if p["mean_diff_s"] is None else f"{p['mean_diff_s']:+.2f}"
-            lines.append(f"| {t} | {p['both']} | {p['faster']} | {p['slower']} | {p['same']} | {diff} | "
-                         f"{p['only_layered']} | {p['only_bottom']} |")
+            lines.append(
+                f"| {t} | {p['both']} | {p['faster']} | {p['slower']} | {p['same']} | {diff} | "
+                f"{p['only_layered']} | {p['only_bottom']} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -54,10 +65,15 @@ def paired(doc: dict[str, Any], a: str = "layered", b: str = "bottom") -> dict[s
             continue
         pairs = list(zip(ra, runs[(t, b)], strict=True))
         d = [x["time_s"] - y["time_s"] for x, y in pairs if x["success"] and y["success"]]
-        out[t] = {"both": len(d), "faster": sum(x < -1e-9 for x in d), "slower": sum(x > 1e-9 for x in d),
-                  "same": sum(abs(x) <= 1e-9 for x in d), "mean_diff_s": float(np.mean(d)) if d else None,
-                  "only_layered": sum(x["success"] and not y["success"] for x, y in pairs),
-                  "only_bottom": sum(y["success"] and not x["success"] for x, y in pairs)}
+        out[t] = {
+            "both": len(d),
+            "faster": sum(x < -1e-9 for x in d),
+            "slower": sum(x > 1e-9 for x in d),
+            "same": sum(abs(x) <= 1e-9 for x in d),
+            "mean_diff_s": float(np.mean(d)) if d else None,
+            "only_layered": sum(x["success"] and not y["success"] for x, y in pairs),
+            "only_bottom": sum(y["success"] and not x["success"] for x, y in pairs),
+        }
     return out
 
 
@@ -79,9 +95,14 @@ def write_figures(doc: dict[str, Any], out: Path, prefix: str = "eval_") -> list
     names = [f"{r['target']}\n{LABELS.get(r['strategy'], r['strategy'])}" for r in runs]
 
     fig, ax = plt.subplots(figsize=(max(5, 1.1 * len(runs)), 3.5))
-    ax.bar(range(len(runs)), [100 * r["success_rate"] for r in runs],
-           color=["C0" if r["strategy"] == "layered" else "C1" if r["strategy"] == "bottom" else "C2"
-                  for r in runs])
+    ax.bar(
+        range(len(runs)),
+        [100 * r["success_rate"] for r in runs],
+        color=[
+            "C0" if r["strategy"] == "layered" else "C1" if r["strategy"] == "bottom" else "C2"
+            for r in runs
+        ],
+    )
     ax.set_xticks(range(len(runs)), names, fontsize=7)
     ax.set_ylabel("success rate (%)")
     ax.set_ylim(0, 105)
@@ -99,7 +120,12 @@ def write_figures(doc: dict[str, Any], out: Path, prefix: str = "eval_") -> list
         fig, axes = plt.subplots(1, len(front), figsize=(4.2 * len(front), 3.4), squeeze=False)
         for ax, run in zip(axes[0], front, strict=True):
             ax.add_patch(plt.Rectangle((-L / 2, -W / 2), L, W, fill=False, color="k"))
-            ax.plot([gx, gx], [gy - geo["goal_width_m"] / 2, gy + geo["goal_width_m"] / 2], color="gold", lw=5)
+            ax.plot(
+                [gx, gx],
+                [gy - geo["goal_width_m"] / 2, gy + geo["goal_width_m"] / 2],
+                color="gold",
+                lw=5,
+            )
             for k, res in enumerate(run["results"][:6]):
                 xy = res["path"]
                 if not xy:
@@ -107,14 +133,22 @@ def write_figures(doc: dict[str, Any], out: Path, prefix: str = "eval_") -> list
                 xs, ys = zip(*xy, strict=True)
                 ax.plot(xs, ys, lw=1, color=f"C{k}", ls="-" if res["success"] else ":")
                 ax.plot(xs[0], ys[0], "o", color=f"C{k}", ms=4)
-                ax.arrow(xs[0], ys[0], 0.4 * math.cos(res["start"][2]), 0.4 * math.sin(res["start"][2]),
-                         color=f"C{k}", head_width=0.12)
+                ax.arrow(
+                    xs[0],
+                    ys[0],
+                    0.4 * math.cos(res["start"][2]),
+                    0.4 * math.sin(res["start"][2]),
+                    color=f"C{k}",
+                    head_width=0.12,
+                )
             tp = doc["targets"][run["target"]]["pose"]
             ax.plot(tp[0], tp[1], "k*", ms=10)
             ax.set_aspect("equal")
             ax.set_xlim(-L / 2 - 0.2, L / 2 + 0.2)
             ax.set_ylim(-W / 2 - 0.2, W / 2 + 0.2)
-            ax.set_title(f"{LABELS.get(run['strategy'], run['strategy'])} (dotted: failed)", fontsize=8)
+            ax.set_title(
+                f"{LABELS.get(run['strategy'], run['strategy'])} (dotted: failed)", fontsize=8
+            )
         fig.tight_layout()
         paths.append(out / f"{prefix}paths.png")
         fig.savefig(paths[-1], dpi=110)
@@ -124,8 +158,14 @@ def write_figures(doc: dict[str, Any], out: Path, prefix: str = "eval_") -> list
     data = [[res["time_s"] for res in r["results"] if res["success"]] for r in runs]
     ax.boxplot([d if d else [math.nan] for d in data], showfliers=True)
     for k, d in enumerate(data):
-        ax.plot(np.full(len(d), k + 1) + np.linspace(-0.15, 0.15, len(d)) if d else [], d, ".", ms=3,
-                color="k", alpha=0.5)
+        ax.plot(
+            np.full(len(d), k + 1) + np.linspace(-0.15, 0.15, len(d)) if d else [],
+            d,
+            ".",
+            ms=3,
+            color="k",
+            alpha=0.5,
+        )
     ax.set_xticks(range(1, len(runs) + 1), names, fontsize=7)
     ax.set_ylabel("time to target (s), successes")
     fig.tight_layout()
@@ -156,4 +196,3 @@ def write_figures(doc: dict[str, Any], out: Path, prefix: str = "eval_") -> list
         fig.savefig(paths[-1], dpi=110)
         plt.close(fig)
     return paths
-

@@ -70,7 +70,9 @@ class EpisodeRecord:
     time_s: float
     ticks: int
     max_level: int  # the highest layer that had an active module during the episode (-1: none)
-    level_ticks: list[int] = field(default_factory=list)  # ticks on which each layer was the chosen one
+    level_ticks: list[int] = field(
+        default_factory=list
+    )  # ticks on which each layer was the chosen one
     path: list[tuple[float, float]] = field(default_factory=list)  # every PATH_EVERY-th tick, m
 
     def to_dict(self) -> dict[str, Any]:
@@ -89,15 +91,25 @@ def target_state(h: Hierarchy, target: Target) -> State:
     return s
 
 
-def flat_for(h: Hierarchy, ts: State, lc: LayerConfig | None = None, tr: Transitions | None = None) -> FlatQ:
+def flat_for(
+    h: Hierarchy, ts: State, lc: LayerConfig | None = None, tr: Transitions | None = None
+) -> FlatQ:
     """The flat baseline for target state ``ts``, learned from the bottom layer's transitions
     (or ``tr``, e.g. a part of them) with the bottom layer's settings (or ``lc``)."""
     if tr is None:
         if not h.data or len(h.data[0]) == 0:
-            raise ConfigError("the hierarchy file holds no bottom-layer transitions: the flat baseline "
-                              "cannot be learned from the same experience")
+            raise ConfigError(
+                "the hierarchy file holds no bottom-layer transitions: the flat baseline "
+                "cannot be learned from the same experience"
+            )
         tr = h.data[0]
-    flat = FlatQ(ts, h.n_bottom_states, h.n_bottom_actions, lc or h.cfg.layer(0), goal=FlatQ.best_goal(ts, tr))
+    flat = FlatQ(
+        ts,
+        h.n_bottom_states,
+        h.n_bottom_actions,
+        lc or h.cfg.layer(0),
+        goal=FlatQ.best_goal(ts, tr),
+    )
     flat.learn(tr)
     return flat
 
@@ -105,7 +117,9 @@ def flat_for(h: Hierarchy, ts: State, lc: LayerConfig | None = None, tr: Transit
 class _StrategyPolicy:
     """A SimSession policy around a :class:`TaskStrategy`, remembering the layers it used."""
 
-    def __init__(self, h: Hierarchy, ts: State, max_level: int | None, theta_q: float | None) -> None:
+    def __init__(
+        self, h: Hierarchy, ts: State, max_level: int | None, theta_q: float | None
+    ) -> None:
         self.h = h
         self.s = TaskStrategy(h, ts, theta_q=theta_q, max_level=max_level)
         self.level_ticks = [0] * len(h.layers)
@@ -141,8 +155,15 @@ class _FlatPolicy:
 class EpisodeRunner:
     """Runs jobs on one SimSession with one loaded hierarchy. Use as a context manager."""
 
-    def __init__(self, cfg: dict[str, Any], hierarchy: str | Path | Hierarchy, *, max_s: float,
-                 theta_q: float | None = None, tol: float = DEFAULT_TOL) -> None:
+    def __init__(
+        self,
+        cfg: dict[str, Any],
+        hierarchy: str | Path | Hierarchy,
+        *,
+        max_s: float,
+        theta_q: float | None = None,
+        tol: float = DEFAULT_TOL,
+    ) -> None:
         self.h = load(hierarchy) if not isinstance(hierarchy, Hierarchy) else hierarchy
         self.cfg, self.max_s, self.theta_q, self.tol = cfg, float(max_s), theta_q, float(tol)
         self.sim = SimSession(cfg)
@@ -177,14 +198,25 @@ class EpisodeRunner:
         """One episode of ``job`` (with ``policy`` instead of the job's strategy's, if given)."""
         pol = policy or self.policy(job.target, job.strategy)
         try:
-            res = self.sim.episode(pol, self.target(job.target), job.start, max_s=self.max_s, tol=self.tol)
+            res = self.sim.episode(
+                pol, self.target(job.target), job.start, max_s=self.max_s, tol=self.tol
+            )
         except LearningError as exc:
             raise ConfigError(f"episode {job}: the learner failed: {exc}") from None
         gx, gy = self.sim.goal_xy()
-        return EpisodeRecord(job.target, job.strategy, job.index, job.start,
-                             math.hypot(job.start[0] - gx, job.start[1] - gy), res.success,
-                             res.time_s, res.ticks, pol.max_level, list(pol.level_ticks),
-                             res.path[::PATH_EVERY] + res.path[-1:])
+        return EpisodeRecord(
+            job.target,
+            job.strategy,
+            job.index,
+            job.start,
+            math.hypot(job.start[0] - gx, job.start[1] - gy),
+            res.success,
+            res.time_s,
+            res.ticks,
+            pol.max_level,
+            list(pol.level_ticks),
+            res.path[::PATH_EVERY] + res.path[-1:],
+        )
 
 
 def world_geometry(cfg: dict[str, Any]) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -194,21 +226,29 @@ def world_geometry(cfg: dict[str, Any]) -> tuple[tuple[float, float], tuple[floa
         return (float(f["length_m"]), float(f["width_m"])), sim.goal_xy()
 
 
-def make_starts(n: int, seed: int, field_lw: tuple[float, float], goal_xy: tuple[float, float],
-                min_distance_m: float = 5.0) -> list[tuple[float, float, float]]:
+def make_starts(
+    n: int,
+    seed: int,
+    field_lw: tuple[float, float],
+    goal_xy: tuple[float, float],
+    min_distance_m: float = 5.0,
+) -> list[tuple[float, float, float]]:
     """``n`` seeded far, facing-away starts (:func:`controller.task.far_start`)."""
     if n < 1:
         raise ConfigError(f"need at least one start, got {n}")
     rng = np.random.default_rng(seed)
-    return [far_start(rng, *field_lw, min_distance_m=min_distance_m, goal_xy=goal_xy) for _ in range(n)]
+    return [
+        far_start(rng, *field_lw, min_distance_m=min_distance_m, goal_xy=goal_xy) for _ in range(n)
+    ]
 
 
 # -- running many jobs, serially or in worker processes ----------------------------------
 _worker: EpisodeRunner | None = None
 
 
-def _init_worker(cfg: dict[str, Any], hierarchy: str, max_s: float, theta_q: float | None,
-                 tol: float) -> None:
+def _init_worker(
+    cfg: dict[str, Any], hierarchy: str, max_s: float, theta_q: float | None, tol: float
+) -> None:
     global _worker
     logging.getLogger("controller.learning.layer").setLevel(logging.ERROR)
     _worker = EpisodeRunner(cfg, hierarchy, max_s=max_s, theta_q=theta_q, tol=tol).__enter__()
@@ -219,9 +259,17 @@ def _work(job: Job) -> EpisodeRecord:
     return _worker.run(job)
 
 
-def run_jobs(cfg: dict[str, Any], hierarchy: str | Path, jobs: list[Job], *, max_s: float,
-             theta_q: float | None = None, tol: float = DEFAULT_TOL, workers: int = 1,
-             on_done: Callable[[int], None] | None = None) -> list[EpisodeRecord]:
+def run_jobs(
+    cfg: dict[str, Any],
+    hierarchy: str | Path,
+    jobs: list[Job],
+    *,
+    max_s: float,
+    theta_q: float | None = None,
+    tol: float = DEFAULT_TOL,
+    workers: int = 1,
+    on_done: Callable[[int], None] | None = None,
+) -> list[EpisodeRecord]:
     """Run ``jobs``; results in the order of ``jobs`` whatever ``workers`` is.
 
     ``workers`` > 1 runs that many processes, each with its own SimSession and its own
@@ -250,6 +298,10 @@ def summarize(records: list[EpisodeRecord]) -> dict[str, Any]:
     """Success rate and time to target (over successes) of one group of episodes."""
     ok = [r.time_s for r in records if r.success]
     n = len(records)
-    return {"n": n, "successes": len(ok), "success_rate": len(ok) / n if n else math.nan,
-            "time_mean_s": statistics.fmean(ok) if ok else None,
-            "time_median_s": statistics.median(ok) if ok else None}
+    return {
+        "n": n,
+        "successes": len(ok),
+        "success_rate": len(ok) / n if n else math.nan,
+        "time_mean_s": statistics.fmean(ok) if ok else None,
+        "time_median_s": statistics.median(ok) if ok else None,
+    }

@@ -49,7 +49,9 @@ class LayerTrainReport:
     settled: bool
     passes: int
     counts: list[int] = field(default_factory=list)
-    outcomes: dict[str, int] = field(default_factory=dict)  # upper layers: how exploration steps ended
+    outcomes: dict[str, int] = field(
+        default_factory=dict
+    )  # upper layers: how exploration steps ended
     build_wall_s: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
@@ -65,12 +67,16 @@ class TrainReport:
         return [lr.modules for lr in self.layers]
 
     def to_dict(self) -> dict[str, Any]:
-        return {"layers": [lr.to_dict() for lr in self.layers], "wall_s": self.wall_s,
-                "module_counts": self.module_counts()}
+        return {
+            "layers": [lr.to_dict() for lr in self.layers],
+            "wall_s": self.wall_s,
+            "module_counts": self.module_counts(),
+        }
 
 
-def random_frames(sim: SimSession, cfg: dict[str, Any], seed: int, n: int,
-                  bar: Progress | None = None) -> list[FeatureFrame]:
+def random_frames(
+    sim: SimSession, cfg: dict[str, Any], seed: int, n: int, bar: Progress | None = None
+) -> list[FeatureFrame]:
     """``n`` ticks of the explorer peer's random motion (``RandomHold``), in process:
     the bottom layer's per-frame stream, as the learner peer would collect it."""
     ex = cfg["explorer"]
@@ -87,10 +93,17 @@ def random_frames(sim: SimSession, cfg: dict[str, Any], seed: int, n: int,
     return frames
 
 
-def train_sim(cfg: dict[str, Any], *, bottom_minutes: float, upper_minutes: float,
-              seed: int | None = None, lcfg: LearningConfig | None = None,
-              max_layers: int | None = None, max_passes: int = 3,
-              progress: bool = False) -> tuple[Hierarchy, TrainReport]:
+def train_sim(
+    cfg: dict[str, Any],
+    *,
+    bottom_minutes: float,
+    upper_minutes: float,
+    seed: int | None = None,
+    lcfg: LearningConfig | None = None,
+    max_layers: int | None = None,
+    max_passes: int = 3,
+    progress: bool = False,
+) -> tuple[Hierarchy, TrainReport]:
     """Explore and learn a whole hierarchy on the simulator.
 
     ``bottom_minutes``: robot minutes of random motion for the bottom layer;
@@ -120,9 +133,25 @@ def train_sim(cfg: dict[str, Any], *, bottom_minutes: float, upper_minutes: floa
         tr = bottom_transitions(frames, bc)
         tb = time.monotonic()
         br = _build(h, 0, tr, max_passes, seed, progress)
-        rep.layers.append(LayerTrainReport(0, n * dt, len(tr), br.n_modules, br.settled, br.passes,
-                                           list(br.counts), {}, time.monotonic() - tb))
-        log.info("layer 0: %d modules from %d transitions (%.0f s of motion)", br.n_modules, len(tr), n * dt)
+        rep.layers.append(
+            LayerTrainReport(
+                0,
+                n * dt,
+                len(tr),
+                br.n_modules,
+                br.settled,
+                br.passes,
+                list(br.counts),
+                {},
+                time.monotonic() - tb,
+            )
+        )
+        log.info(
+            "layer 0: %d modules from %d transitions (%.0f s of motion)",
+            br.n_modules,
+            len(tr),
+            n * dt,
+        )
         limit = lcfg.upper.max_layers if max_layers is None else int(max_layers)
         k_all = n
         while upper_minutes > 0 and h.needs_layer() and len(h.layers) < limit:
@@ -149,19 +178,35 @@ def train_sim(cfg: dict[str, Any], *, bottom_minutes: float, upper_minutes: floa
             except LearningError as exc:
                 log.warning("layer %d not built: %s", level, exc)
                 break
-            rep.layers.append(LayerTrainReport(level, m * dt, len(utr), br.n_modules, br.settled,
-                                               br.passes, list(br.counts), dict(explorer.outcomes),
-                                               time.monotonic() - tb))
-            log.info("layer %d: %d modules from %d steps (%s)", level, br.n_modules, len(utr),
-                     dict(explorer.outcomes))
+            rep.layers.append(
+                LayerTrainReport(
+                    level,
+                    m * dt,
+                    len(utr),
+                    br.n_modules,
+                    br.settled,
+                    br.passes,
+                    list(br.counts),
+                    dict(explorer.outcomes),
+                    time.monotonic() - tb,
+                )
+            )
+            log.info(
+                "layer %d: %d modules from %d steps (%s)",
+                level,
+                br.n_modules,
+                len(utr),
+                dict(explorer.outcomes),
+            )
     rep.wall_s = time.monotonic() - t0
     return h, rep
 
 
 def _build(h: Hierarchy, level: int, tr: Any, max_passes: int, seed: int, progress: bool) -> Any:
     """``h.build_layer`` with a progress bar over its passes (a layer can take minutes)."""
-    bar = Progress(max_passes * len(tr), "states", label=f"layer {level} self-distribution ",
-                   enabled=progress)
+    bar = Progress(
+        max_passes * len(tr), "states", label=f"layer {level} self-distribution ", enabled=progress
+    )
 
     def step(p: int, n: int, total: int, modules: int) -> None:
         bar.label = f"layer {level} self-distribution (pass {p + 1}, {modules} modules) "

@@ -70,7 +70,9 @@ class LayerConfig:
         _pos_int(where, "min_updates", self.min_updates, zero_ok=True)
         _pos_int(where, "max_modules", self.max_modules)
         if not isinstance(self.initial_goal, int) or self.initial_goal < -1:
-            raise LearningConfigError(f"{where}.initial_goal must be an integer >= -1, got {self.initial_goal!r}")
+            raise LearningConfigError(
+                f"{where}.initial_goal must be an integer >= -1, got {self.initial_goal!r}"
+            )
 
 
 def _bottom_default() -> LayerConfig:
@@ -98,9 +100,13 @@ class BottomConfig:
         if not isinstance(self.grid_n, int) or self.grid_n < 2:
             raise LearningConfigError(f"bottom.grid_n must be an integer >= 2, got {self.grid_n!r}")
         if not self.cameras or len(set(self.cameras)) != len(self.cameras):
-            raise LearningConfigError(f"bottom.cameras must be distinct names, got {self.cameras!r}")
+            raise LearningConfigError(
+                f"bottom.cameras must be distinct names, got {self.cameras!r}"
+            )
         if self.torque_levels != 3:
-            raise LearningConfigError(f"bottom.torque_levels: only 3 ({{-1, 0, 1}}) is implemented, got {self.torque_levels!r}")
+            raise LearningConfigError(
+                f"bottom.torque_levels: only 3 ({{-1, 0, 1}}) is implemented, got {self.torque_levels!r}"
+            )
         _choice("bottom", "cut", self.cut, CUTS)
         _in("bottom", "max_step_s", self.max_step_s, 0.0, 1e6, lo_open=True)
         _in("bottom", "action_tol", self.action_tol, 0.0, 1.0)
@@ -198,7 +204,9 @@ def _fill(obj: Any, d: dict[str, Any], where: str) -> Any:
     fields = {f.name: f for f in dataclasses.fields(obj)}
     for key, value in d.items():
         if key not in fields:
-            raise LearningConfigError(f"unknown setting {where}.{key}; known: {', '.join(sorted(fields))}")
+            raise LearningConfigError(
+                f"unknown setting {where}.{key}; known: {', '.join(sorted(fields))}"
+            )
         current = getattr(obj, key)
         path = f"{where}.{key}"
         if dataclasses.is_dataclass(current):
@@ -232,8 +240,16 @@ def _coerce(current: Any, value: Any, path: str) -> Any:
     raise LearningConfigError(f"{path}: unsupported setting type")  # pragma: no cover
 
 
-def _in(where: str, name: str, v: Any, lo: float, hi: float, *, lo_open: bool = False,
-        hi_open: bool = False) -> None:
+def _in(
+    where: str,
+    name: str,
+    v: Any,
+    lo: float,
+    hi: float,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+) -> None:
     ok = isinstance(v, (int, float)) and not isinstance(v, bool)
     if ok:
         ok = (v > lo if lo_open else v >= lo) and (v < hi if hi_open else v <= hi)
@@ -245,7 +261,9 @@ def _in(where: str, name: str, v: Any, lo: float, hi: float, *, lo_open: bool = 
 
 def _pos_int(where: str, name: str, v: Any, zero_ok: bool = False) -> None:
     if isinstance(v, bool) or not isinstance(v, int) or v < (0 if zero_ok else 1):
-        raise LearningConfigError(f"{where}.{name} must be an integer >= {0 if zero_ok else 1}, got {v!r}")
+        raise LearningConfigError(
+            f"{where}.{name} must be an integer >= {0 if zero_ok else 1}, got {v!r}"
+        )
 
 
 def _choice(where: str, name: str, v: Any, choices: tuple[str, ...]) -> None:

@@ -76,8 +76,9 @@ def grid_weights(u: float, v: float, n: int = 9) -> tuple[np.ndarray, np.ndarray
     """
     k0, fu = grid_weights_1d(u, n)
     l0, fv = grid_weights_1d(v, n)
-    idx = np.array([l0 * n + k0, l0 * n + k0 + 1, (l0 + 1) * n + k0, (l0 + 1) * n + k0 + 1],
-                   dtype=np.int64)
+    idx = np.array(
+        [l0 * n + k0, l0 * n + k0 + 1, (l0 + 1) * n + k0, (l0 + 1) * n + k0 + 1], dtype=np.int64
+    )
     w = np.array([(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv])
     return idx, w
 
@@ -89,8 +90,11 @@ def nearest_node(u: float, v: float, n: int = 9) -> int:
     return max(0, min(n - 1, l_)) * n + max(0, min(n - 1, k))
 
 
-def bottom_state(views: Mapping[str, tuple[float, float] | None], cameras: Iterable[str] = ("wide", "omni"),
-                 n: int = 9) -> State | None:
+def bottom_state(
+    views: Mapping[str, tuple[float, float] | None],
+    cameras: Iterable[str] = ("wide", "omni"),
+    n: int = 9,
+) -> State | None:
     """The bottom layer's state from each camera's goal centroid.
 
     ``views`` maps camera name to the normalised centroid (u, v) of the goal, or None
@@ -123,8 +127,9 @@ def torque_weights(left: float, right: float) -> tuple[np.ndarray, np.ndarray]:
         raise LearningError(f"torques must be finite, got ({left!r}, {right!r})")
     i0, fl = grid_weights_1d((left + 1.0) / 2.0, 3)
     j0, fr = grid_weights_1d((right + 1.0) / 2.0, 3)
-    idx = np.array([i0 * 3 + j0, i0 * 3 + j0 + 1, (i0 + 1) * 3 + j0, (i0 + 1) * 3 + j0 + 1],
-                   dtype=np.int64)
+    idx = np.array(
+        [i0 * 3 + j0, i0 * 3 + j0 + 1, (i0 + 1) * 3 + j0, (i0 + 1) * 3 + j0 + 1], dtype=np.int64
+    )
     w = np.array([(1 - fl) * (1 - fr), (1 - fl) * fr, fl * (1 - fr), fl * fr])
     return idx, w
 
@@ -135,7 +140,9 @@ def torques_from_weights(a: np.ndarray) -> tuple[float, float]:
     return float(t[0]), float(t[1])
 
 
-def pattern_state(g: np.ndarray, at: Iterable[int], top_k: int = 4, floor: float = 1e-3) -> State | None:
+def pattern_state(
+    g: np.ndarray, at: Iterable[int], top_k: int = 4, floor: float = 1e-3
+) -> State | None:
     """An upper layer's state: the normalised pattern of lower goal activations ``g``.
 
     Keeps the ``top_k`` largest activations that are at least ``floor`` and renormalises

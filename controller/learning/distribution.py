@@ -49,7 +49,9 @@ class ModuleEvent:
         return asdict(self)
 
 
-def distribute(layer: Layer, s: State, step: int = -1, G: np.ndarray | None = None) -> ModuleEvent | None:
+def distribute(
+    layer: Layer, s: State, step: int = -1, G: np.ndarray | None = None
+) -> ModuleEvent | None:
     """Steps (1)-(7) at state ``s``; applies the change to ``layer`` and returns it.
 
     A layer with an immature module (fewer than ``min_updates`` transitions learned)
@@ -77,33 +79,62 @@ def distribute(layer: Layer, s: State, step: int = -1, G: np.ndarray | None = No
     if query >= 0:
         others[query] = False
     v = G[others][:, nb].max(axis=0) if others.any() else np.zeros(nb.size)
-    common = dict(layer=layer.level, state_idx=[int(i) for i in s.idx], state_w=[float(x) for x in s.w],
-                  neighbors=[int(i) for i in nb], v_noquery=[float(x) for x in v], step=step)
+    common = dict(
+        layer=layer.level,
+        state_idx=[int(i) for i in s.idx],
+        state_w=[float(x) for x in s.w],
+        neighbors=[int(i) for i in nb],
+        v_noquery=[float(x) for x in v],
+        step=step,
+    )
     i_min = int(np.argmin(v))  # first minimum: ties go to the lower state index
     s_min = int(nb[i_min])
     if query < 0:
         vmax = float(v.max())
         if vmax < cfg.theta_add and layer.n_modules < cfg.max_modules:  # (5)
             mid = layer.add_module(s_min)
-            return ModuleEvent("add", module_id=mid, goal=s_min, old_goal=-1, value=vmax,
-                               threshold=cfg.theta_add, n_modules=layer.n_modules,
-                               reason=f"no module's goal near here and the others' best activation "
-                                      f"{vmax:.3f} < theta_add {cfg.theta_add}", **common)
+            return ModuleEvent(
+                "add",
+                module_id=mid,
+                goal=s_min,
+                old_goal=-1,
+                value=vmax,
+                threshold=cfg.theta_add,
+                n_modules=layer.n_modules,
+                reason=f"no module's goal near here and the others' best activation "
+                f"{vmax:.3f} < theta_add {cfg.theta_add}",
+                **common,
+            )
         return None
     qid, qgoal = int(layer.ids[query]), int(layer.goals[query])
     vmin = float(v.min())
     if vmin > cfg.theta_del and layer.n_modules > 1:  # (6)
         layer.delete_module(query)
-        return ModuleEvent("delete", module_id=qid, goal=-1, old_goal=qgoal, value=vmin,
-                           threshold=cfg.theta_del, n_modules=layer.n_modules,
-                           reason=f"the others' weakest activation here {vmin:.3f} > theta_del "
-                                  f"{cfg.theta_del}: this module is redundant", **common)
+        return ModuleEvent(
+            "delete",
+            module_id=qid,
+            goal=-1,
+            old_goal=qgoal,
+            value=vmin,
+            threshold=cfg.theta_del,
+            n_modules=layer.n_modules,
+            reason=f"the others' weakest activation here {vmin:.3f} > theta_del "
+            f"{cfg.theta_del}: this module is redundant",
+            **common,
+        )
     v_goal = float(v[int(np.flatnonzero(nb == qgoal)[0])])
     if s_min != qgoal and v[i_min] < v_goal - cfg.move_margin:  # (7)
         layer.move_module(query, s_min)
-        return ModuleEvent("move", module_id=qid, goal=s_min, old_goal=qgoal, value=float(v[i_min]),
-                           threshold=v_goal - cfg.move_margin, n_modules=layer.n_modules,
-                           reason=f"the others cover state {s_min} least ({v[i_min]:.3f} < "
-                                  f"{v_goal:.3f} at the goal {qgoal} - margin {cfg.move_margin})",
-                           **common)
+        return ModuleEvent(
+            "move",
+            module_id=qid,
+            goal=s_min,
+            old_goal=qgoal,
+            value=float(v[i_min]),
+            threshold=v_goal - cfg.move_margin,
+            n_modules=layer.n_modules,
+            reason=f"the others cover state {s_min} least ({v[i_min]:.3f} < "
+            f"{v_goal:.3f} at the goal {qgoal} - margin {cfg.move_margin})",
+            **common,
+        )
     return None

@@ -23,12 +23,22 @@ from controller.learning.transitions import Transitions
 class FlatQ:
     """Continuous Q-learning of one module toward ``target`` (a bottom-layer state)."""
 
-    def __init__(self, target: State, n_states: int, n_actions: int, cfg: LayerConfig | None = None,
-                 goal: int | None = None) -> None:
+    def __init__(
+        self,
+        target: State,
+        n_states: int,
+        n_actions: int,
+        cfg: LayerConfig | None = None,
+        goal: int | None = None,
+    ) -> None:
         if not target.at:
-            raise LearningError("the flat learner's target must be a known state (with a nearest node)")
+            raise LearningError(
+                "the flat learner's target must be a known state (with a nearest node)"
+            )
         if goal is not None and int(goal) not in target.at:
-            raise LearningError(f"the flat learner's goal {goal} is not one of the target's nodes {target.at}")
+            raise LearningError(
+                f"the flat learner's goal {goal} is not one of the target's nodes {target.at}"
+            )
         self.target = target
         self.goal = int(target.at[0] if goal is None else goal)
         self.layer = Layer(n_states, n_actions, cfg, level=0)
@@ -39,8 +49,14 @@ class FlatQ:
     def goal_counts(target: State, tr: Transitions) -> np.ndarray:
         """(len(target.at),) how many transitions of ``tr`` end at each of the target's nodes."""
         if not target.at:
-            raise LearningError("the flat learner's target must be a known state (with a nearest node)")
-        return tr.reached(np.asarray(target.at)).sum(axis=0) if len(tr) else np.zeros(len(target.at), int)
+            raise LearningError(
+                "the flat learner's target must be a known state (with a nearest node)"
+            )
+        return (
+            tr.reached(np.asarray(target.at)).sum(axis=0)
+            if len(tr)
+            else np.zeros(len(target.at), int)
+        )
 
     @staticmethod
     def best_goal(target: State, tr: Transitions) -> int:

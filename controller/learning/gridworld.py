@@ -36,7 +36,9 @@ class GridWorld:
 
     def __post_init__(self) -> None:
         if self.width < 2 or self.height < 1:
-            raise LearningError(f"grid world needs width >= 2 and height >= 1, got {self.width} x {self.height}")
+            raise LearningError(
+                f"grid world needs width >= 2 and height >= 1, got {self.width} x {self.height}"
+            )
         if not (0.0 <= self.blur < 1.0) or self.speed <= 0 or self.dt <= 0:
             raise LearningError("grid world: blur in [0, 1), speed and dt > 0")
         self.pos = np.zeros(2)
@@ -67,13 +69,20 @@ class GridWorld:
         for ix, fx in wx:
             for iy, fy in wy:
                 if fx * fy > 0:
-                    acc[self.node(ix, iy)] = acc.get(self.node(ix, iy), 0.0) + (1 - self.blur) * fx * fy
-        near = self.node(min(max(int(math.floor(x + 0.5)), 0), self.width - 1),
-                         min(max(int(math.floor(y + 0.5)), 0), self.height - 1))
+                    acc[self.node(ix, iy)] = (
+                        acc.get(self.node(ix, iy), 0.0) + (1 - self.blur) * fx * fy
+                    )
+        near = self.node(
+            min(max(int(math.floor(x + 0.5)), 0), self.width - 1),
+            min(max(int(math.floor(y + 0.5)), 0), self.height - 1),
+        )
         if self.blur > 0:
             nx, ny = self.xy(near)
-            nbrs = [(nx + dx, ny + dy) for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1))
-                    if 0 <= nx + dx < self.width and 0 <= ny + dy < self.height]
+            nbrs = [
+                (nx + dx, ny + dy)
+                for dx, dy in ((1, 0), (-1, 0), (0, 1), (0, -1))
+                if 0 <= nx + dx < self.width and 0 <= ny + dy < self.height
+            ]
             for bx, by in nbrs:
                 k = self.node(bx, by)
                 acc[k] = acc.get(k, 0.0) + self.blur / len(nbrs)
@@ -92,7 +101,9 @@ class GridWorld:
         elif "node" in options:
             self.pos = np.array(self.xy(options["node"]), dtype=float)
         else:
-            self.pos = np.array([self.rng.integers(self.width), self.rng.integers(self.height)], dtype=float)
+            self.pos = np.array(
+                [self.rng.integers(self.width), self.rng.integers(self.height)], dtype=float
+            )
         return self.state_of(self.pos), {"pos": self.pos.copy()}
 
     def step(self, action: int | np.ndarray) -> tuple[State, float, bool, bool, dict]:
@@ -101,12 +112,15 @@ class GridWorld:
         move = REP_TORQUES[j]
         if self.height == 1:
             move = np.array([move[0], 0.0])
-        self.pos = np.clip(self.pos + self.speed * self.dt * move, 0, [self.width - 1, self.height - 1])
+        self.pos = np.clip(
+            self.pos + self.speed * self.dt * move, 0, [self.width - 1, self.height - 1]
+        )
         return self.state_of(self.pos), 0.0, False, False, {"pos": self.pos.copy()}
 
     # ---- experience --------------------------------------------------------------------
-    def random_frames(self, n_frames: int, seed: int, hold: tuple[int, int] = (1, 1),
-                      start: int | None = None) -> tuple[list[State], list, list, list]:
+    def random_frames(
+        self, n_frames: int, seed: int, hold: tuple[int, int] = (1, 1), start: int | None = None
+    ) -> tuple[list[State], list, list, list]:
         """Random motion: an action drawn uniformly, held for hold[0]..hold[1] frames."""
         rng = np.random.default_rng(seed)
         s, _ = self.reset(seed=seed, options=None if start is None else {"node": start})
@@ -128,13 +142,21 @@ class GridWorld:
         dts.append(self.dt)
         return states, actions, keys, dts
 
-    def random_transitions(self, n_frames: int, seed: int, hold: tuple[int, int] = (1, 1),
-                           mode: str = "smdp", max_step_s: float = 3.0) -> Transitions:
+    def random_transitions(
+        self,
+        n_frames: int,
+        seed: int,
+        hold: tuple[int, int] = (1, 1),
+        mode: str = "smdp",
+        max_step_s: float = 3.0,
+    ) -> Transitions:
         """Transitions of ``n_frames`` of random motion, cut per frame or as SMDP steps."""
         st, ac, ke, dt = self.random_frames(n_frames, seed, hold)
         return cut(st, ac, ke, dt, mode=mode, max_step_s=max_step_s)
 
-    def rollout(self, policy, start: int | tuple[float, float], goal_node: int, max_steps: int) -> tuple[bool, int]:
+    def rollout(
+        self, policy, start: int | tuple[float, float], goal_node: int, max_steps: int
+    ) -> tuple[bool, int]:
         """Run ``policy(state) -> action`` from ``start``; (reached goal_node's cell, steps)."""
         opts = {"node": start} if isinstance(start, (int, np.integer)) else {"pos": start}
         s, _ = self.reset(options=opts)

@@ -41,8 +41,12 @@ class BuildReport:
 
     level: int
     events: list[ModuleEvent] = field(default_factory=list)
-    counts: list[int] = field(default_factory=list)  # module count after each distribution step that changed it
-    count_steps: list[int] = field(default_factory=list)  # (pass * N + transition) at each entry of counts
+    counts: list[int] = field(
+        default_factory=list
+    )  # module count after each distribution step that changed it
+    count_steps: list[int] = field(
+        default_factory=list
+    )  # (pass * N + transition) at each entry of counts
     passes: int = 0
     settled: bool = False
     n_modules: int = 0
@@ -57,8 +61,12 @@ class BuildReport:
 class Hierarchy:
     """Layers of learning modules, bottom first, and the data each was learned from."""
 
-    def __init__(self, cfg: LearningConfig | None = None, n_bottom_states: int | None = None,
-                 n_bottom_actions: int = N_ACTIONS) -> None:
+    def __init__(
+        self,
+        cfg: LearningConfig | None = None,
+        n_bottom_states: int | None = None,
+        n_bottom_actions: int = N_ACTIONS,
+    ) -> None:
         self.cfg = (cfg or LearningConfig()).validate()
         n = self.cfg.bottom.grid_n
         self.n_bottom_states = int(n_bottom_states or len(self.cfg.bottom.cameras) * n * n)
@@ -90,7 +98,9 @@ class Hierarchy:
         at = np.flatnonzero(member(lower.goals, below.at)) if below.at else []
         return pattern_state(g, at, self.cfg.upper.top_k, self.cfg.upper.activation_floor)
 
-    def act(self, level: int, m: int, bottom: State | None) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    def act(
+        self, level: int, m: int, bottom: State | None
+    ) -> tuple[np.ndarray, list[tuple[int, int]]]:
         """Run module ``m`` of ``level`` down to the bottom: (bottom a* (A0,), chain of (level, index)).
 
         Each module on the way picks the lower module its greedy a* weighs most (one
@@ -113,7 +123,9 @@ class Hierarchy:
             return np.zeros(self.n_bottom_actions), chain
         return self.layers[0].greedy(states[0])[m], chain
 
-    def applicable(self, level: int, below: State | None, exclude_at_goal: bool = False) -> np.ndarray:
+    def applicable(
+        self, level: int, below: State | None, exclude_at_goal: bool = False
+    ) -> np.ndarray:
         """(M_lower,) bool: the modules of layer ``level-1`` that layer ``level`` may activate here.
 
         Those whose activation here is at least ``upper.explore_min_g`` (they can reach
@@ -124,8 +136,11 @@ class Hierarchy:
         if below is None:
             return np.ones(lower.n_modules, dtype=bool)
         g = lower.activations(below)
-        free = (~member(lower.goals, below.at) if exclude_at_goal
-                else np.ones(lower.n_modules, dtype=bool))
+        free = (
+            ~member(lower.goals, below.at)
+            if exclude_at_goal
+            else np.ones(lower.n_modules, dtype=bool)
+        )
         for ok in ((g >= max(self.cfg.upper.explore_min_g, 1e-12)) & free, (g > 0) & free):
             if ok.any():
                 return ok
@@ -138,9 +153,15 @@ class Hierarchy:
         n = self.layers[level - 1].n_modules
         return Layer(n, n, self.cfg.layer(level), level)
 
-    def build_layer(self, level: int, tr: Transitions, *, max_passes: int = 5,
-                    seed: int | None = None,
-                    on_step: Callable[[int, int, int, int], None] | None = None) -> BuildReport:
+    def build_layer(
+        self,
+        level: int,
+        tr: Transitions,
+        *,
+        max_passes: int = 5,
+        seed: int | None = None,
+        on_step: Callable[[int, int, int, int], None] | None = None,
+    ) -> BuildReport:
         """(Re)build layer ``level`` from stored transitions by self-distribution.
 
         Sweeps the end states of ``tr`` in their recorded order, running steps (1)-(7) at
@@ -153,9 +174,13 @@ class Hierarchy:
         part) and at the end of each pass.
         """
         if level > len(self.layers) or level < 0:
-            raise LearningError(f"cannot build layer {level}: the hierarchy has {len(self.layers)} layers")
+            raise LearningError(
+                f"cannot build layer {level}: the hierarchy has {len(self.layers)} layers"
+            )
         if level > 0 and self.layers[level - 1].n_modules < 2:
-            raise LearningError(f"layer {level - 1} holds {self.layers[level - 1].n_modules} module(s): nothing to stack on")
+            raise LearningError(
+                f"layer {level - 1} holds {self.layers[level - 1].n_modules} module(s): nothing to stack on"
+            )
         if len(tr) == 0:
             raise LearningError(f"no transitions to build layer {level} from")
         del self.layers[level:]
@@ -169,8 +194,24 @@ class Hierarchy:
         first = cfg.initial_goal if cfg.initial_goal >= 0 else _first_goal(tr)
         mid = layer.add_module(first)
         self._train(layer, tr, [0])
-        rep.events.append(ModuleEvent("add", level, mid, first, -1, [first], [1.0], [first], [0.0], 0.0,
-                                      cfg.theta_add, 1, "first module, born where exploration starts", 0))
+        rep.events.append(
+            ModuleEvent(
+                "add",
+                level,
+                mid,
+                first,
+                -1,
+                [first],
+                [1.0],
+                [first],
+                [0.0],
+                0.0,
+                cfg.theta_add,
+                1,
+                "first module, born where exploration starts",
+                0,
+            )
+        )
         rep.counts.append(1)
         rep.count_steps.append(0)
         N = len(tr)
@@ -199,8 +240,14 @@ class Hierarchy:
                 rep.settled = True
                 break
         rep.n_modules = layer.n_modules
-        log.info("layer %d built: %d modules after %d passes (%s), settled=%s", level, layer.n_modules,
-                 rep.passes, rep.kinds(), rep.settled)
+        log.info(
+            "layer %d built: %d modules after %d passes (%s), settled=%s",
+            level,
+            layer.n_modules,
+            rep.passes,
+            rep.kinds(),
+            rep.settled,
+        )
         return rep
 
     def _train(self, layer: Layer, tr: Transitions, modules: list[int]) -> None:
@@ -249,8 +296,9 @@ class Hierarchy:
 
     def needs_layer(self) -> bool:
         """True while the top layer holds more than one module (and max_layers allows)."""
-        return (not self.layers or (self.layers[-1].n_modules > 1
-                                    and len(self.layers) < self.cfg.upper.max_layers))
+        return not self.layers or (
+            self.layers[-1].n_modules > 1 and len(self.layers) < self.cfg.upper.max_layers
+        )
 
     def explorer(self, level: int | None = None, seed: int | None = None) -> Explorer:
         """An explorer that gathers experience for layer ``level`` (default: the next one)."""
@@ -298,8 +346,10 @@ class Explorer:
 
     def __init__(self, hierarchy: Hierarchy, level: int, seed: int = 0) -> None:
         if level < 1 or level > len(hierarchy.layers):
-            raise LearningError(f"explorer: layer {level} needs layers 0..{level - 1} built "
-                                f"(the hierarchy has {len(hierarchy.layers)})")
+            raise LearningError(
+                f"explorer: layer {level} needs layers 0..{level - 1} built "
+                f"(the hierarchy has {len(hierarchy.layers)})"
+            )
         if hierarchy.layers[level - 1].n_modules < 2:
             raise LearningError(f"explorer: layer {level - 1} holds fewer than 2 modules")
         self.h = hierarchy
@@ -357,12 +407,20 @@ class Explorer:
             a = np.zeros(self.h.n_bottom_actions)
             a[self._interlude_action] = 1.0
             self.n_steps += 1
-            return ExplorerStep(None, None, a, torques_from_weights(a) if len(a) == N_ACTIONS
-                                else (0.0, 0.0), ended, reason or "interlude", made)
+            return ExplorerStep(
+                None,
+                None,
+                a,
+                torques_from_weights(a) if len(a) == N_ACTIONS else (0.0, 0.0),
+                ended,
+                reason or "interlude",
+                made,
+            )
         if self._active is None:
             if here is None or below is None:
-                return ExplorerStep(None, None, np.zeros(self.h.n_bottom_actions), (0.0, 0.0), ended,
-                                    reason, made)
+                return ExplorerStep(
+                    None, None, np.zeros(self.h.n_bottom_actions), (0.0, 0.0), ended, reason, made
+                )
             g = lower.activations(below)
             cand = np.flatnonzero(self.h.applicable(self.level, below, exclude_at_goal=True))
             self._active = int(self.rng.choice(cand))
@@ -370,5 +428,12 @@ class Explorer:
             self._best, self._since_best = float(g[self._active]), 0.0
         a, _ = self.h.act(self.level - 1, self._active, bottom)
         self.n_steps += 1
-        return ExplorerStep(self._active, int(lower.ids[self._active]), a, torques_from_weights(a)
-                            if len(a) == N_ACTIONS else (0.0, 0.0), ended, reason, made)
+        return ExplorerStep(
+            self._active,
+            int(lower.ids[self._active]),
+            a,
+            torques_from_weights(a) if len(a) == N_ACTIONS else (0.0, 0.0),
+            ended,
+            reason,
+            made,
+        )

@@ -62,7 +62,9 @@ class Layer:
     judged by self-distribution only once it reaches ``cfg.min_updates``).
     """
 
-    def __init__(self, n_states: int, n_actions: int, cfg: LayerConfig | None = None, level: int = 0) -> None:
+    def __init__(
+        self, n_states: int, n_actions: int, cfg: LayerConfig | None = None, level: int = 0
+    ) -> None:
         if n_states < 1 or n_actions < 1:
             raise LearningError(f"a layer needs states and actions, got {n_states} x {n_actions}")
         self.n_states = int(n_states)
@@ -84,7 +86,9 @@ class Layer:
         """A new module (Q = 0) with its goal at representative state ``goal``; returns its id."""
         self._check_state(goal)
         if self.n_modules >= self.cfg.max_modules:
-            raise LearningError(f"layer {self.level} already holds max_modules={self.cfg.max_modules}")
+            raise LearningError(
+                f"layer {self.level} already holds max_modules={self.cfg.max_modules}"
+            )
         self.Q = np.concatenate([self.Q, np.zeros((1, self.n_states, self.n_actions))])
         self.goals = np.append(self.goals, int(goal))
         mid = self.next_id
@@ -114,14 +118,16 @@ class Layer:
 
     def _check_state(self, i: int) -> None:
         if not (0 <= int(i) < self.n_states):
-            raise LearningError(f"state {i} out of range [0, {self.n_states}) in layer {self.level}")
+            raise LearningError(
+                f"state {i} out of range [0, {self.n_states}) in layer {self.level}"
+            )
 
     def discount(self, dt: np.ndarray | float) -> np.ndarray:
         """gamma ** dt (per second) or gamma (per step)."""
         dt = np.asarray(dt, dtype=float)
         if self.cfg.discount_per == "step":
             return np.full(dt.shape, self.cfg.gamma)
-        return self.cfg.gamma ** dt
+        return self.cfg.gamma**dt
 
     # ---- eqs. (1)-(3) ---------------------------------------------------------------
     def q_value(self, s: State, a_idx: np.ndarray, a_w: np.ndarray) -> np.ndarray:
@@ -215,7 +221,9 @@ class Layer:
             v = qrow[np.arange(Q.shape[0])[:, None], Qg.argmax(axis=2)] @ s2w
         at = tr.s2_at[n]
         done = (self.goals[:, None] == at[None, :]).any(axis=1)
-        disc = self.cfg.gamma if self.cfg.discount_per == "step" else self.cfg.gamma ** float(tr.dt[n])
+        disc = (
+            self.cfg.gamma if self.cfg.discount_per == "step" else self.cfg.gamma ** float(tr.dt[n])
+        )
         t = disc * np.where(done, 1.0, v)
         if self.cfg.value_floor > 0:
             t[self.cfg.value_floor > t] = 0.0
@@ -241,7 +249,11 @@ class Layer:
             keep = tr.s2_w > 0
             W2 = np.zeros((N, S))
             W2[np.nonzero(keep)[0], tr.s2_idx[keep]] = tr.s2_w[keep]
-            qrow = (W2 @ self.Q.transpose(1, 0, 2).reshape(S, M * A)).reshape(N, M, A).transpose(1, 0, 2)
+            qrow = (
+                (W2 @ self.Q.transpose(1, 0, 2).reshape(S, M * A))
+                .reshape(N, M, A)
+                .transpose(1, 0, 2)
+            )
             V = (tr.s2_w[None] * np.take_along_axis(qrow, pi, axis=2)).sum(axis=2)  # (M, N)
         T = self.discount(tr.dt)[None, :] * np.where(tr.reached(self.goals).T, 1.0, V)
         if self.cfg.value_floor > 0:
@@ -261,8 +273,9 @@ class Layer:
             step = np.minimum(self.cfg.alpha * D[hit], 1.0)
             Qf[:, hit] += step * (mean - Qf[:, hit])
 
-    def fit(self, tr: Transitions, modules: np.ndarray | list[int] | None = None, *,
-            warm: bool = False) -> FitReport:
+    def fit(
+        self, tr: Transitions, modules: np.ndarray | list[int] | None = None, *, warm: bool = False
+    ) -> FitReport:
         """Fitted solution over stored transitions for ``modules`` (default all), in place.
 
         Starts from Q = 0 (or the current Q with ``warm``); entries no transition touches
@@ -291,13 +304,20 @@ class Layer:
                 converged = True
                 break
         if not converged:
-            log.warning("layer %d fit: %d sweeps, last change %.2g > tol %.2g", self.level, it,
-                        change, self.cfg.fitted_tol)
+            log.warning(
+                "layer %d fit: %d sweeps, last change %.2g > tol %.2g",
+                self.level,
+                it,
+                change,
+                self.cfg.fitted_tol,
+            )
         self.Q[mods] = Qm
         self.n_updates[mods] = len(tr)
         return FitReport(it, change, converged, len(tr))
 
-    def learn(self, tr: Transitions, modules: np.ndarray | list[int] | None = None) -> FitReport | None:
+    def learn(
+        self, tr: Transitions, modules: np.ndarray | list[int] | None = None
+    ) -> FitReport | None:
         """The configured learner: ``fitted`` (over ``tr``) or ``online`` (in order)."""
         if self.cfg.learner == "fitted":
             return self.fit(tr, modules)

@@ -38,10 +38,21 @@ def save(h: Hierarchy, path: str | Path) -> Path:
     """Write ``h`` to ``path`` atomically; returns the path."""
     p = Path(path)
     header: dict[str, Any] = {
-        "format": FORMAT, "version": VERSION, "config": h.cfg.to_dict(),
-        "n_bottom_states": h.n_bottom_states, "n_bottom_actions": h.n_bottom_actions,
-        "layers": [{"level": L.level, "n_states": L.n_states, "n_actions": L.n_actions,
-                    "n_modules": L.n_modules, "next_id": L.next_id} for L in h.layers],
+        "format": FORMAT,
+        "version": VERSION,
+        "config": h.cfg.to_dict(),
+        "n_bottom_states": h.n_bottom_states,
+        "n_bottom_actions": h.n_bottom_actions,
+        "layers": [
+            {
+                "level": L.level,
+                "n_states": L.n_states,
+                "n_actions": L.n_actions,
+                "n_modules": L.n_modules,
+                "next_id": L.next_id,
+            }
+            for L in h.layers
+        ],
     }
     arrays: dict[str, np.ndarray] = {"header": np.array(json.dumps(header))}
     for k, L in enumerate(h.layers):
@@ -53,8 +64,9 @@ def save(h: Hierarchy, path: str | Path) -> Path:
             for f in Transitions.FIELDS:
                 arrays[f"L{k}_tr_{f}"] = getattr(h.data[k], f)
     # host and pid in the name: a later save removes what a killed one left (_remove_stale)
-    fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.{_owner()}.", suffix=".tmp",
-                               dir=p.parent if str(p.parent) else ".")
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{p.name}.{_owner()}.", suffix=".tmp", dir=p.parent if str(p.parent) else "."
+    )
     try:
         with os.fdopen(fd, "wb") as f:
             np.savez(f, **arrays)
@@ -76,7 +88,9 @@ def _owner(pid: int | None = None) -> str:
 def _remove_stale(p: Path) -> None:
     """Delete the temporary files of saves to ``p`` whose process, on this host, is gone
     (killed mid-save). Best effort: a failure here never fails the save that just ended."""
-    pat = re.compile(rf"\.{re.escape(p.name)}\.{re.escape(socket.gethostname())}-(\d+)\.[A-Za-z0-9_]+\.tmp")
+    pat = re.compile(
+        rf"\.{re.escape(p.name)}\.{re.escape(socket.gethostname())}-(\d+)\.[A-Za-z0-9_]+\.tmp"
+    )
     try:
         for tmp in (p.parent if str(p.parent) else Path(".")).iterdir():
             m = pat.fullmatch(tmp.name)
@@ -102,7 +116,9 @@ def load(path: str | Path) -> Hierarchy:
         with np.load(p, allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as exc:
-        raise HierarchyFileError(f"{p} is not a readable hierarchy file (truncated or foreign?): {exc}") from None
+        raise HierarchyFileError(
+            f"{p} is not a readable hierarchy file (truncated or foreign?): {exc}"
+        ) from None
     if "header" not in arrays:
         raise HierarchyFileError(f"{p} has no header: not a {FORMAT} file")
     try:
@@ -110,9 +126,13 @@ def load(path: str | Path) -> Hierarchy:
     except json.JSONDecodeError as exc:
         raise HierarchyFileError(f"{p}: header is not JSON: {exc}") from None
     if not isinstance(header, dict) or header.get("format") != FORMAT:
-        raise HierarchyFileError(f"{p} is not a {FORMAT} file (format {header.get('format') if isinstance(header, dict) else None!r})")
+        raise HierarchyFileError(
+            f"{p} is not a {FORMAT} file (format {header.get('format') if isinstance(header, dict) else None!r})"
+        )
     if header.get("version") != VERSION:
-        raise HierarchyFileError(f"{p}: format version {header.get('version')!r}, this code reads {VERSION}")
+        raise HierarchyFileError(
+            f"{p}: format version {header.get('version')!r}, this code reads {VERSION}"
+        )
     try:
         cfg = LearningConfig.from_dict(header["config"])
     except LearningConfigError as exc:
@@ -126,20 +146,36 @@ def load(path: str | Path) -> Hierarchy:
         except KeyError as exc:
             raise HierarchyFileError(f"{p}: layer {k} is incomplete (missing {exc})") from None
         M = meta["n_modules"]
-        if Q.shape != (M, L.n_states, L.n_actions) or goals.shape != (M,) or ids.shape != (M,) or nu.shape != (M,):
-            raise HierarchyFileError(f"{p}: layer {k} arrays do not match its header "
-                                     f"(Q {Q.shape}, expected {(M, L.n_states, L.n_actions)})")
+        if (
+            Q.shape != (M, L.n_states, L.n_actions)
+            or goals.shape != (M,)
+            or ids.shape != (M,)
+            or nu.shape != (M,)
+        ):
+            raise HierarchyFileError(
+                f"{p}: layer {k} arrays do not match its header "
+                f"(Q {Q.shape}, expected {(M, L.n_states, L.n_actions)})"
+            )
         if M and (goals.min() < 0 or goals.max() >= L.n_states):
             raise HierarchyFileError(f"{p}: layer {k} has a goal outside its {L.n_states} states")
         if k > 0 and L.n_states != h.layers[k - 1].n_modules:
-            raise HierarchyFileError(f"{p}: layer {k} has {L.n_states} states but layer {k - 1} "
-                                     f"holds {h.layers[k - 1].n_modules} modules")
-        L.Q, L.goals, L.ids, L.n_updates = Q.astype(float), goals.astype(np.int64), ids.astype(np.int64), nu.astype(np.int64)
+            raise HierarchyFileError(
+                f"{p}: layer {k} has {L.n_states} states but layer {k - 1} "
+                f"holds {h.layers[k - 1].n_modules} modules"
+            )
+        L.Q, L.goals, L.ids, L.n_updates = (
+            Q.astype(float),
+            goals.astype(np.int64),
+            ids.astype(np.int64),
+            nu.astype(np.int64),
+        )
         L.next_id = int(meta["next_id"])
         h.layers.append(L)
         if f"L{k}_tr_dt" in arrays:
             try:
                 h.data.append(Transitions(*(arrays[f"L{k}_tr_{f}"] for f in Transitions.FIELDS)))
             except KeyError as exc:
-                raise HierarchyFileError(f"{p}: layer {k} transitions incomplete (missing {exc})") from None
+                raise HierarchyFileError(
+                    f"{p}: layer {k} transitions incomplete (missing {exc})"
+                ) from None
     return h

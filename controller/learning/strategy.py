@@ -53,7 +53,9 @@ class LayerDecision:
     active_id: int | None = None
     activations: np.ndarray = field(default_factory=lambda: np.zeros(0))
     considered: bool = True  # False: the strategy stopped climbing below this layer
-    progress: bool = False  # its g at the target exceeds its g here (or did, since it was last at its goal)
+    progress: bool = (
+        False  # its g at the target exceeds its g here (or did, since it was last at its goal)
+    )
     target_g: float = math.nan  # the candidate's g at this layer's target state
     at_goal: bool = False  # the robot is at the candidate's goal (climbing stops there)
 
@@ -79,9 +81,14 @@ class Decision:
         return [ld.active_id for ld in self.layers]
 
     def to_dict(self) -> dict[str, Any]:
-        return {"torques": list(self.torques), "action": [float(x) for x in self.action],
-                "chosen_level": self.chosen_level, "reason": self.reason, "at_target": self.at_target,
-                "layers": [ld.to_dict() for ld in self.layers]}
+        return {
+            "torques": list(self.torques),
+            "action": [float(x) for x in self.action],
+            "chosen_level": self.chosen_level,
+            "reason": self.reason,
+            "at_target": self.at_target,
+            "layers": [ld.to_dict() for ld in self.layers],
+        }
 
 
 class TaskStrategy:
@@ -91,11 +98,21 @@ class TaskStrategy:
     whatever its Q, as the baseline of the climb).
     """
 
-    def __init__(self, hierarchy: Hierarchy, target: State, *, theta_q: float | None = None,
-                 max_level: int | None = None) -> None:
+    def __init__(
+        self,
+        hierarchy: Hierarchy,
+        target: State,
+        *,
+        theta_q: float | None = None,
+        max_level: int | None = None,
+    ) -> None:
         if not hierarchy.layers or hierarchy.layers[0].n_modules == 0:
             raise LearningError("the task strategy needs a hierarchy with a bottom layer")
-        if target.idx.size == 0 or target.idx.max() >= hierarchy.layers[0].n_states or target.idx.min() < 0:
+        if (
+            target.idx.size == 0
+            or target.idx.max() >= hierarchy.layers[0].n_states
+            or target.idx.min() < 0
+        ):
             raise LearningError("the target is not a state of the bottom layer")
         self.h = hierarchy
         self.target = target
@@ -104,7 +121,9 @@ class TaskStrategy:
         # The candidates depend only on the target and the hierarchy: compute them once.
         self.require_progress = hierarchy.cfg.strategy.require_progress
         self._committed = [False] * (self.max_level + 1)
-        self._ceiling = self.max_level  # the highest layer still asked (lowers as control passes down)
+        self._ceiling = (
+            self.max_level
+        )  # the highest layer still asked (lowers as control passes down)
         self.candidates: list[int] = []
         self.target_g: list[float] = []  # each candidate's activation at its layer's target
         L0 = hierarchy.layers[0]
@@ -167,9 +186,20 @@ class TaskStrategy:
                     self._committed[lv] = True
                 progress = (progress or self._committed[lv]) and not at_goal
                 can = q >= self.theta_q and (progress or not self.require_progress)
-            layers.append(LayerDecision(lv, cand, int(layer.ids[cand]), q, self.theta_q, can,
-                                        activations=g, progress=progress,
-                                        target_g=float(self.target_g[lv]), at_goal=at_goal))
+            layers.append(
+                LayerDecision(
+                    lv,
+                    cand,
+                    int(layer.ids[cand]),
+                    q,
+                    self.theta_q,
+                    can,
+                    activations=g,
+                    progress=progress,
+                    target_g=float(self.target_g[lv]),
+                    at_goal=at_goal,
+                )
+            )
             if can:
                 chosen = lv
                 break
@@ -177,41 +207,67 @@ class TaskStrategy:
                 stop_at = lv
                 break
         for lv in range(len(layers), h.top + 1):
-            layers.append(LayerDecision(lv, None, None, math.nan, self.theta_q, False, considered=False))
+            layers.append(
+                LayerDecision(lv, None, None, math.nan, self.theta_q, False, considered=False)
+            )
         tried = [ld for ld in layers if ld.considered]
-        if (chosen is None and top < self.max_level
-                and not any(ld.candidate_q > 0 and ld.level != stop_at for ld in tried)):
+        if (
+            chosen is None
+            and top < self.max_level
+            and not any(ld.candidate_q > 0 and ld.level != stop_at for ld in tried)
+        ):
             # below the ceiling nothing knows this situation (pushed away?): climb afresh
             self._ceiling = self.max_level
             return self.decide(bottom)
         if chosen is not None:
-            reason = (f"layer {chosen}'s candidate can reach the target (max Q "
-                      f"{layers[chosen].candidate_q:.3f} >= theta_Q {self.theta_q})")
+            reason = (
+                f"layer {chosen}'s candidate can reach the target (max Q "
+                f"{layers[chosen].candidate_q:.3f} >= theta_Q {self.theta_q})"
+            )
             if chosen > 0:
                 reason += f"; the layers below cannot: climbed to {chosen}"
         elif stop_at == 0:
             chosen = 0
-            reason = "at the goal of the bottom module nearest the target: as near as the modules get"
+            reason = (
+                "at the goal of the bottom module nearest the target: as near as the modules get"
+            )
         else:
             # No layer can: run the lowest candidate that has at least experienced this
             # situation (Q > 0: within its horizon) and would make progress; else the one
             # below the layer whose goal we are at (control passes down); else the top tried.
-            known = [ld.level for ld in tried if ld.level != stop_at and ld.candidate_q > 0
-                     and (ld.progress or not self.require_progress)]
+            known = [
+                ld.level
+                for ld in tried
+                if ld.level != stop_at
+                and ld.candidate_q > 0
+                and (ld.progress or not self.require_progress)
+            ]
             if known:
                 chosen = known[0]
-                reason = (f"no layer can (max Q < theta_Q {self.theta_q}); layer {chosen}'s candidate "
-                          f"knows this situation (max Q {layers[chosen].candidate_q:.3f} > 0) and runs")
+                reason = (
+                    f"no layer can (max Q < theta_Q {self.theta_q}); layer {chosen}'s candidate "
+                    f"knows this situation (max Q {layers[chosen].candidate_q:.3f} > 0) and runs"
+                )
             elif stop_at is not None:
                 chosen = stop_at - 1
-                reason = (f"at the goal of layer {stop_at}'s candidate: control passes down to "
-                          f"layer {chosen}'s candidate")
+                reason = (
+                    f"at the goal of layer {stop_at}'s candidate: control passes down to "
+                    f"layer {chosen}'s candidate"
+                )
             elif states[tried[-1].level] is not None:
                 chosen = tried[-1].level
-                reason = f"no layer can or knows this situation: layer {chosen}'s candidate runs anyway"
+                reason = (
+                    f"no layer can or knows this situation: layer {chosen}'s candidate runs anyway"
+                )
             else:
-                return Decision((0.0, 0.0), np.zeros(h.n_bottom_actions), None, layers,
-                                "state unknown at every layer tried: no torque", self.at_target(bottom))
+                return Decision(
+                    (0.0, 0.0),
+                    np.zeros(h.n_bottom_actions),
+                    None,
+                    layers,
+                    "state unknown at every layer tried: no torque",
+                    self.at_target(bottom),
+                )
         if self.require_progress:
             # Control only passes down: once a layer's candidate can, or the one above it
             # has delivered us to its goal, the layers above are not asked again.
@@ -224,8 +280,10 @@ class TaskStrategy:
             missing = [k for k in group if int(h.layers[0].goals[k]) not in states[0].at]
             if missing and len(missing) < len(group):
                 m = max(missing, key=lambda k: float(q0[k]))
-                reason += (f"; at {len(group) - len(missing)} of the target's {len(group)} module "
-                           f"goals: module {int(h.layers[0].ids[m])} finishes")
+                reason += (
+                    f"; at {len(group) - len(missing)} of the target's {len(group)} module "
+                    f"goals: module {int(h.layers[0].ids[m])} finishes"
+                )
         a, chain = h.act(chosen, m, bottom)
         for lv, m in chain:
             layers[lv].active_index = m

@@ -51,7 +51,9 @@ class Transitions:
         return cls(zi, z, zi, z, zi, z, zi - 1, np.zeros(0))
 
     @classmethod
-    def from_list(cls, items: Sequence[tuple[State, tuple[np.ndarray, np.ndarray], State, float]]) -> Transitions:
+    def from_list(
+        cls, items: Sequence[tuple[State, tuple[np.ndarray, np.ndarray], State, float]]
+    ) -> Transitions:
         """From (s, (a_idx, a_w), s', dt) tuples."""
         if not items:
             return cls.empty()
@@ -67,9 +69,12 @@ class Transitions:
         a = [it[1] for it in items]
         s2 = [it[2] for it in items]
         return cls(
-            s_idx=pad([x.idx for x in s], 0, np.int64), s_w=pad([x.w for x in s], 0.0, np.float64),
-            a_idx=pad([x[0] for x in a], 0, np.int64), a_w=pad([x[1] for x in a], 0.0, np.float64),
-            s2_idx=pad([x.idx for x in s2], 0, np.int64), s2_w=pad([x.w for x in s2], 0.0, np.float64),
+            s_idx=pad([x.idx for x in s], 0, np.int64),
+            s_w=pad([x.w for x in s], 0.0, np.float64),
+            a_idx=pad([x[0] for x in a], 0, np.int64),
+            a_w=pad([x[1] for x in a], 0.0, np.float64),
+            s2_idx=pad([x.idx for x in s2], 0, np.int64),
+            s2_w=pad([x.w for x in s2], 0.0, np.float64),
             s2_at=pad([np.array(x.at, dtype=np.int64) for x in s2], -1, np.int64),
             dt=np.array([float(it[3]) for it in items]),
         )
@@ -82,14 +87,24 @@ class Transitions:
 
         def cat(x: np.ndarray, y: np.ndarray, fill: float) -> np.ndarray:
             w = max(x.shape[1], y.shape[1])
+
             def widen(z: np.ndarray) -> np.ndarray:
                 if z.shape[1] == w:
                     return z
-                return np.concatenate([z, np.full((z.shape[0], w - z.shape[1]), fill, dtype=z.dtype)], 1)
+                return np.concatenate(
+                    [z, np.full((z.shape[0], w - z.shape[1]), fill, dtype=z.dtype)], 1
+                )
+
             return np.concatenate([widen(x), widen(y)], 0)
 
-        return Transitions(*(cat(getattr(self, f), getattr(other, f), -1 if f == "s2_at" else 0)
-                             if f != "dt" else np.concatenate([self.dt, other.dt]) for f in self.FIELDS))
+        return Transitions(
+            *(
+                cat(getattr(self, f), getattr(other, f), -1 if f == "s2_at" else 0)
+                if f != "dt"
+                else np.concatenate([self.dt, other.dt])
+                for f in self.FIELDS
+            )
+        )
 
     def subset(self, sel: np.ndarray | slice) -> Transitions:
         return Transitions(*(getattr(self, f)[sel] for f in self.FIELDS))
@@ -115,9 +130,16 @@ class Transitions:
             raise LearningError("transition durations must be finite and >= 0 s")
 
 
-def cut(states: Sequence[State | None], actions: Sequence[tuple[np.ndarray, np.ndarray]],
-        keys: Sequence[tuple[float, ...]], dts: Sequence[float], *, mode: str = "smdp",
-        max_step_s: float = 3.0, action_tol: float = 1e-6) -> Transitions:
+def cut(
+    states: Sequence[State | None],
+    actions: Sequence[tuple[np.ndarray, np.ndarray]],
+    keys: Sequence[tuple[float, ...]],
+    dts: Sequence[float],
+    *,
+    mode: str = "smdp",
+    max_step_s: float = 3.0,
+    action_tol: float = 1e-6,
+) -> Transitions:
     """Cut a per-frame stream into transitions.
 
     Frame k has state ``states[k]`` (None: unknown), then the action ``actions[k]``
@@ -170,9 +192,15 @@ class FeatureFrame:
     dt: float
 
 
-def frames_to_transitions(frames: Iterable[FeatureFrame], *, cameras: Iterable[str] = ("wide", "omni"),
-                          grid_n: int = 9, mode: str = "smdp", max_step_s: float = 3.0,
-                          action_tol: float = 1e-6) -> Transitions:
+def frames_to_transitions(
+    frames: Iterable[FeatureFrame],
+    *,
+    cameras: Iterable[str] = ("wide", "omni"),
+    grid_n: int = 9,
+    mode: str = "smdp",
+    max_step_s: float = 3.0,
+    action_tol: float = 1e-6,
+) -> Transitions:
     """The bottom layer's transitions from a per-frame stream (peer and offline alike)."""
     cams = tuple(cameras)
     states, actions, keys, dts = [], [], [], []
@@ -193,5 +221,11 @@ def bottom_transitions(frames: Iterable[FeatureFrame], bottom: BottomConfig) -> 
     """:func:`frames_to_transitions` with the bottom layer's own settings: the one cut
     the learner peer, ``strata train --log`` and the evaluation tools all use, so the
     same frames always give the same transitions."""
-    return frames_to_transitions(frames, cameras=bottom.cameras, grid_n=bottom.grid_n, mode=bottom.cut,
-                                 max_step_s=bottom.max_step_s, action_tol=bottom.action_tol)
+    return frames_to_transitions(
+        frames,
+        cameras=bottom.cameras,
+        grid_n=bottom.grid_n,
+        mode=bottom.cut,
+        max_step_s=bottom.max_step_s,
+        action_tol=bottom.action_tol,
+    )

@@ -16,5 +16,13 @@ from controller.mcaplog.errors import (
 )
 from controller.mcaplog.writer import LogWriter, WriterStats, install_signal_handlers
 
-__all__ = ["LogError", "LogFileError", "LogFormatError", "LogTruncatedError", "LogWriter",
-           "LogWriterClosedError", "WriterStats", "install_signal_handlers"]
+__all__ = [
+    "LogError",
+    "LogFileError",
+    "LogFormatError",
+    "LogTruncatedError",
+    "LogWriter",
+    "LogWriterClosedError",
+    "WriterStats",
+    "install_signal_handlers",
+]

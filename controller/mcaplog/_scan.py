@@ -28,8 +28,17 @@ FOOTER_AND_MAGIC_SIZE = 1 + 8 + 8 + 8 + 4 + MAGIC_SIZE
 
 # What a damaged record can raise from inside the mcap library and its decompressors.
 _DECODE_ERRORS: tuple[type[BaseException], ...] = (
-    McapError, ValueError, struct.error, UnicodeDecodeError, EOFError, RuntimeError,
-    MemoryError, OverflowError, KeyError, IndexError)
+    McapError,
+    ValueError,
+    struct.error,
+    UnicodeDecodeError,
+    EOFError,
+    RuntimeError,
+    MemoryError,
+    OverflowError,
+    KeyError,
+    IndexError,
+)
 try:
     import zstandard
 
@@ -103,15 +112,19 @@ def scan(f: IO[bytes], size: int, name: str, *, validate_crcs: bool = True) -> I
             where = f"after byte {at} of {size}" if at < size else f"at its end ({size} bytes)"
             raise LogTruncatedError(
                 f"{name}: truncated MCAP file: it stops {where} without a footer "
-                f"(writer killed or still running, or an incomplete copy)", at) from e
+                f"(writer killed or still running, or an incomplete copy)",
+                at,
+            ) from e
         except _DECODE_ERRORS as e:
             if _record_overruns(f, last_end, size):
                 raise LogTruncatedError(
                     f"{name}: truncated (or corrupt) MCAP file: the record at byte {last_end} "
                     f"runs past the end of the file (byte {size}); there is no footer",
-                    last_end) from None
-            raise LogFormatError(f"{name}: corrupt MCAP record after byte {last_end}: "
-                                 f"{_short(e)}") from None
+                    last_end,
+                ) from None
+            raise LogFormatError(
+                f"{name}: corrupt MCAP record after byte {last_end}: {_short(e)}"
+            ) from None
         end = f.tell()
         start, last_end = last_end, end
         if isinstance(record, Chunk):
@@ -130,8 +143,9 @@ def scan(f: IO[bytes], size: int, name: str, *, validate_crcs: bool = True) -> I
             except StopIteration:
                 return
             except _DECODE_ERRORS + (EndOfFile,) as e:
-                raise LogFormatError(f"{name}: bad closing magic after the footer: "
-                                     f"{_short(e)}") from None
+                raise LogFormatError(
+                    f"{name}: bad closing magic after the footer: {_short(e)}"
+                ) from None
             return
 
 
@@ -149,12 +163,12 @@ def read_footer(f: IO[bytes], size: int) -> Footer | None:
     summary_start, summary_offset_start, crc = struct.unpack_from("<QQI", tail, 9)
     if summary_start > size or summary_offset_start > size:
         return None
-    return Footer(summary_start=summary_start, summary_offset_start=summary_offset_start,
-                  summary_crc=crc)
+    return Footer(
+        summary_start=summary_start, summary_offset_start=summary_offset_start, summary_crc=crc
+    )
 
 
-def read_summary_records(f: IO[bytes], size: int, footer: Footer,
-                         name: str) -> list[McapRecord]:
+def read_summary_records(f: IO[bytes], size: int, footer: Footer, name: str) -> list[McapRecord]:
     """The records of the summary section (checked against the footer's CRC if set)."""
     f.seek(footer.summary_start)
     # Summary section + footer record up to (not including) its CRC field.

@@ -24,56 +24,90 @@ from hal.errors import StrataError
 def register(subparsers: Any) -> None:
     """Add the ``info``, ``recover``, ``plot`` and ``replay`` sub-commands to ``subparsers``."""
     p = subparsers.add_parser(
-        "info", help="what an MCAP file holds (any MCAP file)",
+        "info",
+        help="what an MCAP file holds (any MCAP file)",
         description="Duration, channels (topic, schema, encoding, message count and rate), "
-                    "metadata, attachments, and whether the file was finished.")
+        "metadata, attachments, and whether the file was finished.",
+    )
     p.add_argument("file", help="an MCAP file")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
-    p.add_argument("--scan", action="store_true",
-                   help="ignore the summary: read every record and check chunk CRCs")
+    p.add_argument(
+        "--scan",
+        action="store_true",
+        help="ignore the summary: read every record and check chunk CRCs",
+    )
     p.set_defaults(func=run_info)
 
     p = subparsers.add_parser(
-        "recover", help="rewrite an unfinished log from its complete chunks",
+        "recover",
+        help="rewrite an unfinished log from its complete chunks",
         description="Read FILE in order as far as its records are whole and write every "
-                    "message of every complete chunk, with schemas, channels and metadata, "
-                    "to a new finished file OUT.")
+        "message of every complete chunk, with schemas, channels and metadata, "
+        "to a new finished file OUT.",
+    )
     p.add_argument("file", help="the damaged MCAP file")
     p.add_argument("-o", "--output", required=True, help="the recovered MCAP file to write")
     p.set_defaults(func=run_recover)
 
     p = subparsers.add_parser(
-        "plot", help="PNGs of what a run did: path, wheels, vision, learner",
+        "plot",
+        help="PNGs of what a run did: path, wheels, vision, learner",
         description="Write PNG plots of a finished Strata log into DIR: the robot's and the "
-                    "ball's path on the field, wheel torques, vision centroids over time and "
-                    "over each image plane, and (if logged) the learner's activations per "
-                    "layer and the bottom modules' goals. Prints the files written.")
+        "ball's path on the field, wheel torques, vision centroids over time and "
+        "over each image plane, and (if logged) the learner's activations per "
+        "layer and the bottom modules' goals. Prints the files written.",
+    )
     p.add_argument("file", help="a finished Strata MCAP log")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="directory for the PNGs")
     p.set_defaults(func=run_plot)
 
     p = subparsers.add_parser(
-        "replay", help="republish a log onto Zenoh with its original timing",
+        "replay",
+        help="republish a log onto Zenoh with its original timing",
         description="Put every message of FILE (or of --topics) back on the bus: original key "
-                    "expressions, payload bytes unchanged, envelope (sequence, stamp) from the "
-                    "log. Needs --connect (a peer's listen endpoint), --listen or --zenoh-config.")
+        "expressions, payload bytes unchanged, envelope (sequence, stamp) from the "
+        "log. Needs --connect (a peer's listen endpoint), --listen or --zenoh-config.",
+    )
     p.add_argument("file", help="a finished MCAP log")
     pace = p.add_mutually_exclusive_group()
-    pace.add_argument("--rate", type=float, default=1.0,
-                      help="playback speed, > 0 (default 1.0: as recorded; 2: twice as fast)")
-    pace.add_argument("--fast", action="store_true",
-                      help="as fast as the subscribers take it (blocking, nothing dropped)")
-    p.add_argument("--topics", nargs="+", metavar="T",
-                   help="topics to replay: names (camera/wide/image) or full keys; default all")
+    pace.add_argument(
+        "--rate",
+        type=float,
+        default=1.0,
+        help="playback speed, > 0 (default 1.0: as recorded; 2: twice as fast)",
+    )
+    pace.add_argument(
+        "--fast",
+        action="store_true",
+        help="as fast as the subscribers take it (blocking, nothing dropped)",
+    )
+    p.add_argument(
+        "--topics",
+        nargs="+",
+        metavar="T",
+        help="topics to replay: names (camera/wide/image) or full keys; default all",
+    )
     p.add_argument("--listen", help="comma-separated Zenoh endpoints to listen on")
-    p.add_argument("--connect", help="comma-separated Zenoh endpoints to connect to "
-                                     "(default: $STRATA_CONNECT)")
-    p.add_argument("--zenoh-config", help="a Zenoh json5 config file (replaces the loopback default)")
-    p.add_argument("--wait", type=float, default=10.0, metavar="S",
-                   help="wait up to S s for subscribers before the first put (default 10)")
-    p.add_argument("--linger", type=float, default=1.0, metavar="S",
-                   help="keep the session open S s after the last put so slow subscribers "
-                        "drain (default 1)")
+    p.add_argument(
+        "--connect", help="comma-separated Zenoh endpoints to connect to (default: $STRATA_CONNECT)"
+    )
+    p.add_argument(
+        "--zenoh-config", help="a Zenoh json5 config file (replaces the loopback default)"
+    )
+    p.add_argument(
+        "--wait",
+        type=float,
+        default=10.0,
+        metavar="S",
+        help="wait up to S s for subscribers before the first put (default 10)",
+    )
+    p.add_argument(
+        "--linger",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="keep the session open S s after the last put so slow subscribers drain (default 1)",
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress display")
     p.set_defaults(func=run_replay)
 
@@ -123,16 +157,28 @@ def run_replay(args: argparse.Namespace) -> int:
 
     bus = bus_from_args(args.listen, args.connect, args.zenoh_config)
     if not (bus.listen or bus.connect or bus.config_file):
-        print("strata log replay: error: nowhere to publish: pass --connect tcp/HOST:PORT (a "
-              "peer's listen endpoint), --listen ENDPOINT or --zenoh-config FILE", file=sys.stderr)
+        print(
+            "strata log replay: error: nowhere to publish: pass --connect tcp/HOST:PORT (a "
+            "peer's listen endpoint), --listen ENDPOINT or --zenoh-config FILE",
+            file=sys.stderr,
+        )
         return 1
     stop = threading.Event()
     # Ctrl-C ends the replay between two puts; the session is then closed cleanly.
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:
-        report = replay(args.file, bus, rate=args.rate, fast=args.fast, topics=args.topics,
-                        wait_s=args.wait, linger_s=args.linger, progress=not args.quiet, stop=stop)
+        report = replay(
+            args.file,
+            bus,
+            rate=args.rate,
+            fast=args.fast,
+            topics=args.topics,
+            wait_s=args.wait,
+            linger_s=args.linger,
+            progress=not args.quiet,
+            stop=stop,
+        )
     except StrataError as e:  # a log error, or a bad --zenoh-config
         print(f"strata log replay: error: {e}", file=sys.stderr)
         return 1

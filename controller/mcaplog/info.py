@@ -171,11 +171,13 @@ def _from_summary(info: LogInfo, records: list[Any]) -> bool:
         return False
     # Without the channel and schema records, or the indexes that name metadata and
     # attachments, the summary cannot say everything: read the file instead.
-    if (len(channels) != stats.channel_count
-            or any(cid not in channels for cid in stats.channel_message_counts)
-            or any(c.schema_id != 0 and c.schema_id not in schemas for c in channels.values())
-            or len(metadata_indexes) != stats.metadata_count
-            or len(attachment_indexes) != stats.attachment_count):
+    if (
+        len(channels) != stats.channel_count
+        or any(cid not in channels for cid in stats.channel_message_counts)
+        or any(c.schema_id != 0 and c.schema_id not in schemas for c in channels.values())
+        or len(metadata_indexes) != stats.metadata_count
+        or len(attachment_indexes) != stats.attachment_count
+    ):
         return False
     info.message_count = stats.message_count
     if stats.message_count:
@@ -185,13 +187,22 @@ def _from_summary(info: LogInfo, records: list[Any]) -> bool:
     for cid in sorted(channels):
         c = channels[cid]
         s = schemas.get(c.schema_id)
-        info.channels.append(ChannelInfo(
-            id=cid, topic=c.topic, schema_name=s.name if s else "",
-            schema_encoding=s.encoding if s else "", message_encoding=c.message_encoding,
-            message_count=stats.channel_message_counts.get(cid, 0), rate_hz=None))
+        info.channels.append(
+            ChannelInfo(
+                id=cid,
+                topic=c.topic,
+                schema_name=s.name if s else "",
+                schema_encoding=s.encoding if s else "",
+                message_encoding=c.message_encoding,
+                message_count=stats.channel_message_counts.get(cid, 0),
+                rate_hz=None,
+            )
+        )
     info.metadata = [m.name for m in sorted(metadata_indexes, key=lambda m: m.offset)]
-    info.attachments = [AttachmentInfo(a.name, a.media_type, a.data_size)
-                        for a in sorted(attachment_indexes, key=lambda a: a.offset)]
+    info.attachments = [
+        AttachmentInfo(a.name, a.media_type, a.data_size)
+        for a in sorted(attachment_indexes, key=lambda a: a.offset)
+    ]
     return True
 
 
@@ -222,8 +233,9 @@ def _from_scan(f: Any, size: int, name: str, info: LogInfo, footer: Footer | Non
                 info.profile, info.library = r.profile, r.library
             elif isinstance(r, Chunk):
                 if item.error is not None:
-                    raise LogFormatError(f"{name}: the chunk at byte {item.start} does not "
-                                         f"decode: {item.error}")
+                    raise LogFormatError(
+                        f"{name}: the chunk at byte {item.start} does not decode: {item.error}"
+                    )
                 info.chunk_count += 1
                 compressions.add(r.compression or "none")
                 for inner in item.inner or []:
@@ -255,26 +267,43 @@ def _from_scan(f: Any, size: int, name: str, info: LogInfo, footer: Footer | Non
     _fill_channels(info, schemas, channels, counts, compressions)
 
 
-def _partial(info: LogInfo, e: LogTruncatedError, schemas: dict[int, Schema],
-             channels: dict[int, Channel], counts: dict[int, int], compressions: set[str]) -> None:
+def _partial(
+    info: LogInfo,
+    e: LogTruncatedError,
+    schemas: dict[int, Schema],
+    channels: dict[int, Channel],
+    counts: dict[int, int],
+    compressions: set[str],
+) -> None:
     info.truncated_at = e.offset
     _fill_channels(info, schemas, channels, counts, compressions)
     _finish(info)
     e.partial = info  # type: ignore[attr-defined]
 
 
-def _fill_channels(info: LogInfo, schemas: dict[int, Schema], channels: dict[int, Channel],
-                   counts: dict[int, int], compressions: set[str]) -> None:
+def _fill_channels(
+    info: LogInfo,
+    schemas: dict[int, Schema],
+    channels: dict[int, Channel],
+    counts: dict[int, int],
+    compressions: set[str],
+) -> None:
     info.compressions = sorted(compressions)
     info.channels = []
     for cid in sorted(set(channels) | set(counts)):
         c = channels.get(cid)
         s = schemas.get(c.schema_id) if c else None
-        info.channels.append(ChannelInfo(
-            id=cid, topic=c.topic if c else "?", schema_name=s.name if s else "",
-            schema_encoding=s.encoding if s else "",
-            message_encoding=c.message_encoding if c else "", message_count=counts.get(cid, 0),
-            rate_hz=None))
+        info.channels.append(
+            ChannelInfo(
+                id=cid,
+                topic=c.topic if c else "?",
+                schema_name=s.name if s else "",
+                schema_encoding=s.encoding if s else "",
+                message_encoding=c.message_encoding if c else "",
+                message_count=counts.get(cid, 0),
+                rate_hz=None,
+            )
+        )
 
 
 def _finish(info: LogInfo) -> None:
@@ -306,11 +335,15 @@ def format_info(info: LogInfo) -> str:
         f"header:      profile {info.profile!r}, library {info.library!r}",
     ]
     if info.finished:
-        lines.append(f"finished:    yes; summary: {yes[info.has_summary]} (statistics: "
-                     f"{yes[info.has_statistics]}); counted from: {info.source}")
+        lines.append(
+            f"finished:    yes; summary: {yes[info.has_summary]} (statistics: "
+            f"{yes[info.has_statistics]}); counted from: {info.source}"
+        )
     else:
-        lines.append(f"finished:    NO: no footer, readable up to byte {info.truncated_at}"
-                     " (run `strata log recover`)")
+        lines.append(
+            f"finished:    NO: no footer, readable up to byte {info.truncated_at}"
+            " (run `strata log recover`)"
+        )
     if info.message_count and info.start_ns is not None and info.end_ns is not None:
         lines.append(f"messages:    {info.message_count} over {info.duration_s:.3f} s")
         lines.append(f"start:       {_fmt_time(info.start_ns)}")
@@ -324,14 +357,26 @@ def format_info(info: LogInfo) -> str:
         rows = [("id", "topic", "messages", "rate Hz", "schema", "schema enc.", "msg enc.")]
         for c in info.channels:
             rate = f"{c.rate_hz:.2f}" if c.rate_hz is not None else "-"
-            rows.append((str(c.id), c.topic, str(c.message_count), rate, c.schema_name or "-",
-                         c.schema_encoding or "-", c.message_encoding or "-"))
+            rows.append(
+                (
+                    str(c.id),
+                    c.topic,
+                    str(c.message_count),
+                    rate,
+                    c.schema_name or "-",
+                    c.schema_encoding or "-",
+                    c.message_encoding or "-",
+                )
+            )
         widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
         for r in rows:
-            lines.append("  " + "  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True))
-                         .rstrip())
-    lines.append(f"metadata:    {len(info.metadata)}"
-                 + (f": {', '.join(info.metadata)}" if info.metadata else ""))
+            lines.append(
+                "  " + "  ".join(v.ljust(w) for v, w in zip(r, widths, strict=True)).rstrip()
+            )
+    lines.append(
+        f"metadata:    {len(info.metadata)}"
+        + (f": {', '.join(info.metadata)}" if info.metadata else "")
+    )
     lines.append(f"attachments: {len(info.attachments)}")
     for a in info.attachments:
         lines.append(f"  {a.name} ({a.media_type or '-'}, {a.size_bytes} B)")
@@ -344,8 +389,9 @@ def format_json(info: LogInfo) -> str:
     return json.dumps(info.to_dict(), indent=2, sort_keys=True)
 
 
-def main_info(path: str | Path, *, as_json: bool = False, scan_all: bool = False) -> tuple[
-        int, str, str]:
+def main_info(
+    path: str | Path, *, as_json: bool = False, scan_all: bool = False
+) -> tuple[int, str, str]:
     """Run ``strata log info``: returns (exit code, stdout text, stderr text)."""
     from controller.mcaplog.errors import LogError
 

@@ -44,8 +44,14 @@ log = logging.getLogger(__name__)
 GRID = 9
 STATES_PER_CAMERA = GRID * GRID
 
-_PLOT_TOPICS = ("sim/pose", "wheels/state", "wheels/command", "vision/goal",
-                "learner/activations", "learner/events")
+_PLOT_TOPICS = (
+    "sim/pose",
+    "wheels/state",
+    "wheels/command",
+    "vision/goal",
+    "learner/activations",
+    "learner/events",
+)
 _CAM_COLOURS = {"goal": "#c9a000", "ball": "#e8590c"}
 _DPI = 110
 
@@ -68,13 +74,17 @@ class LogData:
 
     @property
     def ticks(self) -> int:
-        ts = [m.tick for t in ("sim/pose", "wheels/state", "vision/goal") for m in self.msgs[t][-1:]]
+        ts = [
+            m.tick for t in ("sim/pose", "wheels/state", "vision/goal") for m in self.msgs[t][-1:]
+        ]
         return int(max(ts)) + 1 if ts else 0
 
     def title(self, what: str) -> str:
         seed = "?" if self.seed is None else str(self.seed)
-        return (f"{what}\n{self.path.name}: seed {seed}, {self.ticks * self.period_s:.1f} s robot "
-                f"time ({self.ticks} ticks), {self.log_span_s:.1f} s wall")
+        return (
+            f"{what}\n{self.path.name}: seed {seed}, {self.ticks * self.period_s:.1f} s robot "
+            f"time ({self.ticks} ticks), {self.log_span_s:.1f} s wall"
+        )
 
 
 def load_log(path: str | os.PathLike[str]) -> LogData:
@@ -93,7 +103,9 @@ def load_log(path: str | os.PathLike[str]) -> LogData:
         robot = str(cfg["robot"]["id"])
         period_s = float(cfg["hal"]["period_s"])
     except (KeyError, TypeError, ValueError):
-        raise LogFormatError(f"{p}: the run config in the log lacks robot.id or hal.period_s") from None
+        raise LogFormatError(
+            f"{p}: the run config in the log lacks robot.id or hal.period_s"
+        ) from None
     data = LogData(p, robot, run["seed"], cfg, period_s, 0.0)
     keys = [messages.key(robot, t) for t in _PLOT_TOPICS]
     first = last = None
@@ -102,8 +114,9 @@ def load_log(path: str | os.PathLike[str]) -> LogData:
         try:
             data.msgs[topic].append(messages.decode(topic, m.data))
         except messages.MessageError as e:
-            raise LogFormatError(f"{p}: a {topic} message at log time {m.log_time_ns} ns does "
-                                 f"not decode: {e}") from None
+            raise LogFormatError(
+                f"{p}: a {topic} message at log time {m.log_time_ns} ns does not decode: {e}"
+            ) from None
         first = m.log_time_ns if first is None else first
         last = m.log_time_ns
     if first is not None and last is not None:
@@ -139,15 +152,19 @@ def field_geometry(cfg: dict[str, Any]) -> FieldGeometry | None:
     try:
         w = load_world_config(world_path)
     except Exception as e:  # a world file that moved or broke must not stop the plots
-        log.warning("world config %r not usable (%s); plotting the path without the field",
-                    world_path, e)
+        log.warning(
+            "world config %r not usable (%s); plotting the path without the field", world_path, e
+        )
         return None
-    return FieldGeometry(float(w["field"]["length_m"]), float(w["field"]["width_m"]),
-                         float(w["goal"]["width_m"]))
+    return FieldGeometry(
+        float(w["field"]["length_m"]), float(w["field"]["width_m"]), float(w["goal"]["width_m"])
+    )
 
 
 # -- the plots -------------------------------------------------------------------------------
-def _figure(nrows: int = 1, ncols: int = 1, *, size: tuple[float, float], **kw: Any) -> tuple[Any, Any]:
+def _figure(
+    nrows: int = 1, ncols: int = 1, *, size: tuple[float, float], **kw: Any
+) -> tuple[Any, Any]:
     from matplotlib.figure import Figure
 
     # Figure() directly (not pyplot): no global state, no GUI backend, thread-safe.
@@ -157,8 +174,15 @@ def _figure(nrows: int = 1, ncols: int = 1, *, size: tuple[float, float], **kw: 
 
 
 def _no_data(ax: Any, what: str) -> None:
-    ax.text(0.5, 0.5, f"no {what} in this log", ha="center", va="center",
-            transform=ax.transAxes, color="0.4")
+    ax.text(
+        0.5,
+        0.5,
+        f"no {what} in this log",
+        ha="center",
+        va="center",
+        transform=ax.transAxes,
+        color="0.4",
+    )
 
 
 def fig_path(data: LogData) -> Any:
@@ -168,8 +192,9 @@ def fig_path(data: LogData) -> Any:
     geo = field_geometry(data.config)
     if geo is not None:
         hx, hy = geo.half
-        ax.plot([-hx, hx, hx, -hx, -hx], [-hy, -hy, hy, hy, -hy], color="0.3", lw=2,
-                label="field walls")
+        ax.plot(
+            [-hx, hx, hx, -hx, -hx], [-hy, -hy, hy, hy, -hy], color="0.3", lw=2, label="field walls"
+        )
         g = geo.goal_width_m / 2
         ax.plot([hx, hx], [-g, g], color="#f2c200", lw=7, solid_capstyle="butt", label="goal")
         margin = 0.3
@@ -188,9 +213,18 @@ def fig_path(data: LogData) -> Any:
         ax.plot(rx, ry, color="0.5", lw=0.6, zorder=2, label="robot (colour: time)")
         # heading arrows (0.25 m long) about every 15th of the run: shows the turning
         step = max(1, len(rx) // 15)
-        ax.quiver(rx[::step], ry[::step], np.cos(yaw[::step]), np.sin(yaw[::step]),
-                  angles="xy", scale_units="xy", scale=4.0, width=0.003, color="0.15",
-                  zorder=4)
+        ax.quiver(
+            rx[::step],
+            ry[::step],
+            np.cos(yaw[::step]),
+            np.sin(yaw[::step]),
+            angles="xy",
+            scale_units="xy",
+            scale=4.0,
+            width=0.003,
+            color="0.15",
+            zorder=4,
+        )
         ax.plot(rx[0], ry[0], "s", color="k", ms=7, label="robot start", zorder=5)
         ax.plot(rx[-1], ry[-1], "^", color="k", ms=8, label="robot end", zorder=5)
         fig.colorbar(pts, ax=ax, label="robot time [s]", shrink=0.8)
@@ -217,11 +251,23 @@ def fig_wheels(data: LogData) -> Any:
     for ax, side in zip(axes[:, 0], ("left", "right"), strict=True):
         if cmds:
             # drawn wide and pale under the applied torque: where they agree, both show
-            ax.step(tc, [getattr(m, side) * limit for m in cmds], where="post", color="#74a9cf",
-                    lw=3.5, alpha=0.7, label=f"command x limit ({limit:g} N m)")
+            ax.step(
+                tc,
+                [getattr(m, side) * limit for m in cmds],
+                where="post",
+                color="#74a9cf",
+                lw=3.5,
+                alpha=0.7,
+                label=f"command x limit ({limit:g} N m)",
+            )
         if states:
-            ax.plot(ts, [getattr(m, side).torque_nm for m in states], color="#d62728", lw=1.0,
-                    label="applied (wheels/state)")
+            ax.plot(
+                ts,
+                [getattr(m, side).torque_nm for m in states],
+                color="#d62728",
+                lw=1.0,
+                label="applied (wheels/state)",
+            )
         if not cmds and not states:
             _no_data(ax, "wheel messages")
         ax.axhline(0, color="0.6", lw=0.6)
@@ -254,8 +300,15 @@ def fig_vision_time(data: LogData) -> Any:
                 u, v = _blob_series(goals, f"{obj}_{cam}")
                 series = u if coord == "u" else v
                 seen = int(np.count_nonzero(~np.isnan(series)))
-                ax.plot(t, series, ".-", ms=2, lw=0.8, color=_CAM_COLOURS[obj],
-                        label=f"{obj} (seen {seen}/{len(goals)})")
+                ax.plot(
+                    t,
+                    series,
+                    ".-",
+                    ms=2,
+                    lw=0.8,
+                    color=_CAM_COLOURS[obj],
+                    label=f"{obj} (seen {seen}/{len(goals)})",
+                )
             ax.set_ylim(-0.03, 1.03)
             ax.grid(alpha=0.3)
             ax.set_ylabel(f"{cam}: {coord} [0-1, {'right' if coord == 'u' else 'down'}]")
@@ -303,12 +356,27 @@ def fig_vision_image(data: LogData) -> Any:
             u, v = _blob_series(goals, f"{obj}_{cam}")
             ok = ~np.isnan(u)
             if obj == "goal":
-                sc = ax.scatter(u[ok], v[ok], c=t[ok], cmap="viridis", s=10, marker=marker,
-                                vmin=t.min() if len(t) else 0, vmax=t.max() if len(t) else 1,
-                                label=f"goal ({int(ok.sum())})")
+                sc = ax.scatter(
+                    u[ok],
+                    v[ok],
+                    c=t[ok],
+                    cmap="viridis",
+                    s=10,
+                    marker=marker,
+                    vmin=t.min() if len(t) else 0,
+                    vmax=t.max() if len(t) else 1,
+                    label=f"goal ({int(ok.sum())})",
+                )
             else:
-                ax.scatter(u[ok], v[ok], color=_CAM_COLOURS["ball"], s=10, marker=marker,
-                           alpha=0.6, label=f"ball ({int(ok.sum())})")
+                ax.scatter(
+                    u[ok],
+                    v[ok],
+                    color=_CAM_COLOURS["ball"],
+                    s=10,
+                    marker=marker,
+                    alpha=0.6,
+                    label=f"ball ({int(ok.sum())})",
+                )
         if not goals:
             _no_data(ax, "vision/goal messages")
         _image_axes(ax, cam, aspect[cam])
@@ -342,7 +410,7 @@ def fig_activations(data: LogData) -> Any:
         for k, r in enumerate(recs):
             if r is None:
                 continue
-            g[k, :len(r.goal_activation)] = r.goal_activation
+            g[k, : len(r.goal_activation)] = r.goal_activation
             active[k] = r.active_module
             q[k] = r.q_active if r.active_module >= 0 else np.nan
         for j in range(n):
@@ -365,11 +433,17 @@ def fig_activations(data: LogData) -> Any:
         ax.set_ylabel(f"layer {layer}\ngoal activation [0-1]")
         ax.grid(alpha=0.3)
         if n <= 20:
-            ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=7, title="module",
-                      title_fontsize=7)
+            ax.legend(
+                loc="center left",
+                bbox_to_anchor=(1.0, 0.5),
+                fontsize=7,
+                title="module",
+                title_fontsize=7,
+            )
     axes[-1, 0].set_xlabel("robot time [s]")
-    axes[0, 0].set_title(data.title("Goal-state activations per layer; bars: active module"),
-                         fontsize=10)
+    axes[0, 0].set_title(
+        data.title("Goal-state activations per layer; bars: active module"), fontsize=10
+    )
     return fig
 
 
@@ -414,16 +488,27 @@ def fig_goals(data: LogData) -> Any:
         ax.scatter(uu.ravel(), vv.ravel(), s=6, color="0.75", label="representative states")
         pts = per_cam.get(cam, [])
         if pts:
-            ax.scatter([p[1] for p in pts], [p[2] for p in pts], s=160, facecolor="#ffe066",
-                       edgecolor="k", zorder=3, label=f"goal of a module ({len(pts)})")
+            ax.scatter(
+                [p[1] for p in pts],
+                [p[2] for p in pts],
+                s=160,
+                facecolor="#ffe066",
+                edgecolor="k",
+                zorder=3,
+                label=f"goal of a module ({len(pts)})",
+            )
             for module, u, v in pts:
                 ax.text(u, v, str(module), ha="center", va="center", fontsize=7, zorder=4)
         _image_axes(ax, cam, aspect[cam])
         ax.set_xlim(-0.07, 1.07)
         ax.set_ylim(1.07, -0.07)
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), fontsize=8, ncols=2)
-    fig.suptitle(data.title(f"Bottom-layer modules' goal states ({len(goals)} modules, "
-                            "from learner/events)"), fontsize=10)
+    fig.suptitle(
+        data.title(
+            f"Bottom-layer modules' goal states ({len(goals)} modules, from learner/events)"
+        ),
+        fontsize=10,
+    )
     return fig
 
 
@@ -431,12 +516,14 @@ def make_figures(data: LogData) -> dict[str, Any]:
     """name -> matplotlib Figure of every plot the log's data allows, in a fixed order:
     path, wheels, vision_time, vision_image, activations, goals; a plot whose topics
     the log lacks is left out. ``plot_log`` writes each as ``log_<name>.png``."""
-    makers = [("path", ("sim/pose",), fig_path),
-              ("wheels", ("wheels/state", "wheels/command"), fig_wheels),
-              ("vision_time", ("vision/goal",), fig_vision_time),
-              ("vision_image", ("vision/goal",), fig_vision_image),
-              ("activations", ("learner/activations",), fig_activations),
-              ("goals", ("learner/events",), fig_goals)]
+    makers = [
+        ("path", ("sim/pose",), fig_path),
+        ("wheels", ("wheels/state", "wheels/command"), fig_wheels),
+        ("vision_time", ("vision/goal",), fig_vision_time),
+        ("vision_image", ("vision/goal",), fig_vision_image),
+        ("activations", ("learner/activations",), fig_activations),
+        ("goals", ("learner/events",), fig_goals),
+    ]
     figs: dict[str, Any] = {}
     for name, topics, make in makers:
         if any(data.msgs[t] for t in topics):
@@ -467,8 +554,10 @@ def plot_log(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]) -> l
     except OSError as e:
         raise LogFileError(f"cannot create the output directory {out}: {e}") from None
     if not any(data.msgs[t] for t in _PLOT_TOPICS):
-        raise LogFormatError(f"{path}: a Strata log, but it holds none of the plotted topics "
-                             f"({', '.join(_PLOT_TOPICS)}) for robot {data.robot!r}")
+        raise LogFormatError(
+            f"{path}: a Strata log, but it holds none of the plotted topics "
+            f"({', '.join(_PLOT_TOPICS)}) for robot {data.robot!r}"
+        )
     written: list[Path] = []
     for name, fig in make_figures(data).items():
         f = out / f"log_{name}.png"
@@ -478,5 +567,13 @@ def plot_log(path: str | os.PathLike[str], out_dir: str | os.PathLike[str]) -> l
     return written
 
 
-__all__ = ["FieldGeometry", "LogData", "bottom_goals", "field_geometry", "load_log",
-           "make_figures", "plot_log", "state_to_image"]
+__all__ = [
+    "FieldGeometry",
+    "LogData",
+    "bottom_goals",
+    "field_geometry",
+    "load_log",
+    "make_figures",
+    "plot_log",
+    "state_to_image",
+]

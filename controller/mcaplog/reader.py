@@ -64,8 +64,11 @@ def _open_finished(path: str | os.PathLike[str]) -> tuple[IO[bytes], McapReader]
     f, size = open_log(path)
     if read_footer(f, size) is None:
         f.close()
-        raise LogTruncatedError(f"{path}: unfinished log (no footer); run "
-                                f"`strata log recover {path} -o FIXED.mcap` first", 0)
+        raise LogTruncatedError(
+            f"{path}: unfinished log (no footer); run "
+            f"`strata log recover {path} -o FIXED.mcap` first",
+            0,
+        )
     f.seek(0)
     return f, make_reader(f, decoder_factories=[DecoderFactory()])
 
@@ -76,8 +79,10 @@ def _topics(topics: Iterable[str] | str | None) -> list[str] | None:
     return [topics] if isinstance(topics, str) else list(topics)
 
 
-def iter_raw(path: str | os.PathLike[str], topics: Iterable[str] | str | None = None,
-             ) -> Iterator[RawMessage]:
+def iter_raw(
+    path: str | os.PathLike[str],
+    topics: Iterable[str] | str | None = None,
+) -> Iterator[RawMessage]:
     """Messages of ``topics`` (all if None) in log-time order, as the bytes recorded.
 
     Raises:
@@ -86,20 +91,28 @@ def iter_raw(path: str | os.PathLike[str], topics: Iterable[str] | str | None = 
     f, reader = _open_finished(path)
     with f:
         try:
-            for schema, channel, msg in reader.iter_messages(topics=_topics(topics),
-                                                             log_time_order=True):
+            for schema, channel, msg in reader.iter_messages(
+                topics=_topics(topics), log_time_order=True
+            ):
                 yield RawMessage(
-                    topic=channel.topic, channel_id=channel.id,
+                    topic=channel.topic,
+                    channel_id=channel.id,
                     schema_name=schema.name if schema else "",
                     schema_encoding=schema.encoding if schema else "",
-                    message_encoding=channel.message_encoding, log_time_ns=msg.log_time,
-                    publish_time_ns=msg.publish_time, sequence=msg.sequence, data=msg.data)
+                    message_encoding=channel.message_encoding,
+                    log_time_ns=msg.log_time,
+                    publish_time_ns=msg.publish_time,
+                    sequence=msg.sequence,
+                    data=msg.data,
+                )
         except _READ_ERRORS as e:
             raise LogFormatError(f"{path}: cannot read messages: {e}") from None
 
 
-def iter_decoded(path: str | os.PathLike[str], topics: Iterable[str] | str | None = None,
-                 ) -> Iterator[DecodedMessage]:
+def iter_decoded(
+    path: str | os.PathLike[str],
+    topics: Iterable[str] | str | None = None,
+) -> Iterator[DecodedMessage]:
     """Messages of ``topics`` in log-time order, decoded from their protobuf schema.
 
     Raises:
@@ -109,10 +122,16 @@ def iter_decoded(path: str | os.PathLike[str], topics: Iterable[str] | str | Non
     with f:
         try:
             for schema, channel, msg, decoded in reader.iter_decoded_messages(
-                    topics=_topics(topics), log_time_order=True):
-                yield DecodedMessage(topic=channel.topic, schema_name=schema.name if schema else "",
-                                     log_time_ns=msg.log_time, publish_time_ns=msg.publish_time,
-                                     sequence=msg.sequence, message=decoded)
+                topics=_topics(topics), log_time_order=True
+            ):
+                yield DecodedMessage(
+                    topic=channel.topic,
+                    schema_name=schema.name if schema else "",
+                    log_time_ns=msg.log_time,
+                    publish_time_ns=msg.publish_time,
+                    sequence=msg.sequence,
+                    message=decoded,
+                )
         except _READ_ERRORS as e:
             raise LogFormatError(f"{path}: cannot decode messages: {e}") from None
 

@@ -65,29 +65,43 @@ class RecoveryReport:
 
     def summary(self) -> str:
         """One paragraph for the CLI."""
-        lines = [f"recovered {self.messages_recovered} messages from "
-                 f"{self.chunks_recovered} complete chunks into {self.output} "
-                 f"({self.schemas} schemas, {self.channels} channels, {self.metadata} "
-                 f"metadata, {self.attachments} attachments)"]
+        lines = [
+            f"recovered {self.messages_recovered} messages from "
+            f"{self.chunks_recovered} complete chunks into {self.output} "
+            f"({self.schemas} schemas, {self.channels} channels, {self.metadata} "
+            f"metadata, {self.attachments} attachments)"
+        ]
         if self.source_finished:
             lines.append("the source was a finished file: nothing was lost")
         elif self.bytes_lost_at_end:
-            lines.append(f"lost: the last {self.bytes_lost_at_end} bytes ({self.stop_reason}); "
-                         "messages there were never complete on disk")
+            lines.append(
+                f"lost: the last {self.bytes_lost_at_end} bytes ({self.stop_reason}); "
+                "messages there were never complete on disk"
+            )
         else:
-            lines.append("the source had no footer (its writer was killed) but ends on a "
-                         "whole record: no bytes lost on disk")
+            lines.append(
+                "the source had no footer (its writer was killed) but ends on a "
+                "whole record: no bytes lost on disk"
+            )
         if self.chunks_lost:
-            lines.append(f"lost: {self.chunks_lost} damaged chunk(s), "
-                         f"{self.bytes_in_lost_chunks} bytes")
+            lines.append(
+                f"lost: {self.chunks_lost} damaged chunk(s), {self.bytes_in_lost_chunks} bytes"
+            )
         if self.messages_without_channel:
-            lines.append(f"lost: {self.messages_without_channel} messages whose channel record "
-                         "was in a damaged chunk")
+            lines.append(
+                f"lost: {self.messages_without_channel} messages whose channel record "
+                "was in a damaged chunk"
+            )
         return "\n".join(lines)
 
 
-def recover(source: str | os.PathLike[str], output: str | os.PathLike[str], *,
-            chunk_size: int = 1024 * 1024, compression: str = "zstd") -> RecoveryReport:
+def recover(
+    source: str | os.PathLike[str],
+    output: str | os.PathLike[str],
+    *,
+    chunk_size: int = 1024 * 1024,
+    compression: str = "zstd",
+) -> RecoveryReport:
     """Salvage ``source`` into the finished MCAP file ``output``.
 
     Raises:
@@ -106,13 +120,17 @@ def recover(source: str | os.PathLike[str], output: str | os.PathLike[str], *,
         except OSError as e:
             raise LogFileError(f"{out}: cannot create: {e.strerror or e}") from None
         report = RecoveryReport(source=str(src), output=str(out), source_finished=False)
-        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                "none": CompressionType.NONE}[compression]
+        comp = {
+            "zstd": CompressionType.ZSTD,
+            "lz4": CompressionType.LZ4,
+            "none": CompressionType.NONE,
+        }[compression]
         writer = McapWriter(out_file, chunk_size=chunk_size, compression=comp)
         try:
             _copy(f, size, src, writer, report)
-            writer.add_metadata(RECOVERY_METADATA_NAME,
-                                {k: str(v) for k, v in asdict(report).items()})
+            writer.add_metadata(
+                RECOVERY_METADATA_NAME, {k: str(v) for k, v in asdict(report).items()}
+            )
             writer.finish()
         except LogError:
             out_file.close()
@@ -138,10 +156,14 @@ def _copy(f: object, size: int, src: Path, writer: McapWriter, report: RecoveryR
             if r.id not in channel_ids:
                 schema_id = schema_ids.get(r.schema_id, 0)
                 if r.schema_id and not schema_id:
-                    logger.warning("channel %s: its schema %d was lost; kept without schema",
-                                   r.topic, r.schema_id)
-                channel_ids[r.id] = writer.register_channel(r.topic, r.message_encoding,
-                                                            schema_id, r.metadata)
+                    logger.warning(
+                        "channel %s: its schema %d was lost; kept without schema",
+                        r.topic,
+                        r.schema_id,
+                    )
+                channel_ids[r.id] = writer.register_channel(
+                    r.topic, r.message_encoding, schema_id, r.metadata
+                )
                 report.channels += 1
         elif isinstance(r, Message):
             cid = channel_ids.get(r.channel_id)
@@ -184,12 +206,12 @@ def _copy(f: object, size: int, src: Path, writer: McapWriter, report: RecoveryR
                 take(r)
     except LogTruncatedError as e:
         if not started:
-            raise LogFormatError(f"{src}: truncated before the end of its header; "
-                                 "nothing to recover") from None
+            raise LogFormatError(
+                f"{src}: truncated before the end of its header; nothing to recover"
+            ) from None
         report.readable_bytes = e.offset
         report.bytes_lost_at_end = size - e.offset
-        report.stop_reason = "torn record, no footer" if report.bytes_lost_at_end else \
-            "no footer"
+        report.stop_reason = "torn record, no footer" if report.bytes_lost_at_end else "no footer"
     except LogFormatError as e:
         if not started:
             raise

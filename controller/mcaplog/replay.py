@@ -76,10 +76,12 @@ class ReplayReport:
     def summary(self) -> str:
         pace = "fast" if self.rate is None else f"rate {self.rate:g}"
         rate = self.messages / self.wall_s if self.wall_s > 0 else float("nan")
-        lines = [f"replayed {self.messages} messages on {len(self.sent)} topics from "
-                 f"{self.path.name} ({pace}): {self.log_span_s:.2f} s of log in "
-                 f"{self.wall_s:.2f} s wall ({rate:.0f} msg/s)"
-                 + ("; STOPPED before the end" if self.stopped else "")]
+        lines = [
+            f"replayed {self.messages} messages on {len(self.sent)} topics from "
+            f"{self.path.name} ({pace}): {self.log_span_s:.2f} s of log in "
+            f"{self.wall_s:.2f} s wall ({rate:.0f} msg/s)"
+            + ("; STOPPED before the end" if self.stopped else "")
+        ]
         lines += [f"  {k}: {n}" for k, n in sorted(self.sent.items())]
         if self.rate is not None:
             lines.append(f"  latest put behind schedule: {self.max_late_s * 1e3:.1f} ms")
@@ -111,8 +113,9 @@ def select_topics(available: Iterable[str], wanted: Iterable[str] | None) -> lis
     return chosen
 
 
-def _wait_matched(pubs: dict[str, zenoh.Publisher], wait_s: float,
-                  stop: threading.Event) -> list[str]:
+def _wait_matched(
+    pubs: dict[str, zenoh.Publisher], wait_s: float, stop: threading.Event
+) -> list[str]:
     deadline = time.monotonic() + wait_s
     while not stop.is_set():
         missing = [k for k, p in pubs.items() if not p.matching_status.matching]
@@ -122,10 +125,18 @@ def _wait_matched(pubs: dict[str, zenoh.Publisher], wait_s: float,
     return []
 
 
-def replay(path: str | os.PathLike[str], bus: BusOptions, *, rate: float = 1.0,
-           fast: bool = False, topics: Iterable[str] | None = None, wait_s: float = 10.0,
-           linger_s: float = 1.0, progress: bool = False,
-           stop: threading.Event | None = None) -> ReplayReport:
+def replay(
+    path: str | os.PathLike[str],
+    bus: BusOptions,
+    *,
+    rate: float = 1.0,
+    fast: bool = False,
+    topics: Iterable[str] | None = None,
+    wait_s: float = 10.0,
+    linger_s: float = 1.0,
+    progress: bool = False,
+    stop: threading.Event | None = None,
+) -> ReplayReport:
     """Republish the messages of a finished log onto Zenoh; returns when all are out.
 
     Args:
@@ -157,14 +168,22 @@ def replay(path: str | os.PathLike[str], bus: BusOptions, *, rate: float = 1.0,
     report = ReplayReport(p, {k: 0 for k in keys}, rate=None if fast else float(rate))
     session = zenoh.open(zenoh_config(bus))
     try:
-        pubs = {k: session.declare_publisher(k, congestion_control=zenoh.CongestionControl.BLOCK,
-                                             reliability=zenoh.Reliability.RELIABLE)
-                for k in keys}
+        pubs = {
+            k: session.declare_publisher(
+                k,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE,
+            )
+            for k in keys
+        }
         if wait_s > 0:
             report.unmatched = _wait_matched(pubs, wait_s, stop)
             if report.unmatched:
-                log.warning("replay: no subscriber after %.1f s on %s; replaying anyway",
-                            wait_s, ", ".join(report.unmatched))
+                log.warning(
+                    "replay: no subscriber after %.1f s on %s; replaying anyway",
+                    wait_s,
+                    ", ".join(report.unmatched),
+                )
         bar = Progress(total, "msgs", label="replay ", enabled=progress)
         sent = Counter[str]()
         first_log = last_log = None
@@ -188,8 +207,9 @@ def replay(path: str | os.PathLike[str], bus: BusOptions, *, rate: float = 1.0,
                         break
                 else:
                     report.max_late_s = max(report.max_late_s, -ahead)
-            pubs[m.topic].put(m.data, attachment=messages.pack_envelope(m.sequence,
-                                                                        m.publish_time_ns))
+            pubs[m.topic].put(
+                m.data, attachment=messages.pack_envelope(m.sequence, m.publish_time_ns)
+            )
             sent[m.topic] += 1
             n += 1
             if n % 64 == 0:

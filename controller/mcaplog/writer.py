@@ -49,8 +49,12 @@ RUN_METADATA_NAME = "strata.run"
 #: opcode (1) + record length (8) + channel id (2) + sequence (4) + log and publish time (16).
 MESSAGE_RECORD_OVERHEAD = 31
 
-_COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                 "none": CompressionType.NONE, "": CompressionType.NONE}
+_COMPRESSIONS = {
+    "zstd": CompressionType.ZSTD,
+    "lz4": CompressionType.LZ4,
+    "none": CompressionType.NONE,
+    "": CompressionType.NONE,
+}
 _U64_MAX = 2**64 - 1
 _U32_MAX = 2**32 - 1
 
@@ -145,8 +149,7 @@ class LogWriter:
         if not isinstance(chunk_size, int) or chunk_size <= 0:
             raise LogUsageError(f"chunk_size must be a positive int of bytes, got {chunk_size!r}")
         if compression not in _COMPRESSIONS:
-            raise LogUsageError(
-                f"compression must be one of zstd, lz4, none; got {compression!r}")
+            raise LogUsageError(f"compression must be one of zstd, lz4, none; got {compression!r}")
         if not isinstance(queue_size, int) or queue_size < 0:
             raise LogUsageError(f"queue_size must be an int >= 0, got {queue_size!r}")
         if not isinstance(queue_max_bytes, int) or queue_max_bytes <= 0:
@@ -163,8 +166,9 @@ class LogWriter:
             raise LogFileError(f"cannot create log {self.path}: {e.strerror or e}") from None
         # The library's size trigger is disabled: we finish chunks ourselves so that we
         # know which messages are on disk.
-        self._mcap = McapWriter(self._file, chunk_size=2**62,
-                                compression=_COMPRESSIONS[compression])
+        self._mcap = McapWriter(
+            self._file, chunk_size=2**62, compression=_COMPRESSIONS[compression]
+        )
         self._lock = threading.Lock()
         self._lock_owner: int | None = None
         # Re-entrant: a signal handler that closes the file can land while this thread
@@ -192,8 +196,9 @@ class LogWriter:
         self._queued_bytes = 0
         self._queue_max_bytes = queue_max_bytes
         try:
-            self._mcap.start(profile=profile,
-                             library=f"strata/{software_version()} {LIBRARY_IDENTIFIER}")
+            self._mcap.start(
+                profile=profile, library=f"strata/{software_version()} {LIBRARY_IDENTIFIER}"
+            )
             run = {
                 "software_version": software_version(),
                 "python": platform.python_version(),
@@ -212,17 +217,29 @@ class LogWriter:
         self._thread: threading.Thread | None = None
         if queue_size > 0:
             self._queue = queue.Queue(maxsize=queue_size)
-            self._thread = threading.Thread(target=self._run, name=f"mcap-writer:{self.path.name}",
-                                            daemon=True)
+            self._thread = threading.Thread(
+                target=self._run, name=f"mcap-writer:{self.path.name}", daemon=True
+            )
             self._thread.start()
-        logger.info("logging to %s (chunks of %d B, %s, queue %d)", self.path, chunk_size,
-                    compression, queue_size)
+        logger.info(
+            "logging to %s (chunks of %d B, %s, queue %d)",
+            self.path,
+            chunk_size,
+            compression,
+            queue_size,
+        )
 
     # -- registration ---------------------------------------------------------------
 
-    def add_channel(self, topic: str, schema_name: str, schema_encoding: str,
-                    schema_data: bytes, message_encoding: str,
-                    metadata: Mapping[str, str] | None = None) -> int:
+    def add_channel(
+        self,
+        topic: str,
+        schema_name: str,
+        schema_encoding: str,
+        schema_data: bytes,
+        message_encoding: str,
+        metadata: Mapping[str, str] | None = None,
+    ) -> int:
         """Register a channel (and its schema, once per distinct schema); return its id.
 
         ``schema_encoding`` is e.g. ``"protobuf"`` with ``schema_data`` a serialized
@@ -240,14 +257,16 @@ class LogWriter:
                 skey = (schema_name, schema_encoding, bytes(schema_data))
                 schema_id = self._schemas.get(skey, 0)
                 if schema_id == 0:
-                    schema_id = self._mcap.register_schema(schema_name, schema_encoding,
-                                                           bytes(schema_data))
+                    schema_id = self._mcap.register_schema(
+                        schema_name, schema_encoding, bytes(schema_data)
+                    )
                     self._schemas[skey] = schema_id
             ckey = (topic, schema_id, message_encoding, meta)
             channel_id = self._channels.get(ckey)
             if channel_id is None:
-                channel_id = self._mcap.register_channel(topic, message_encoding, schema_id,
-                                                         dict(meta))
+                channel_id = self._mcap.register_channel(
+                    topic, message_encoding, schema_id, dict(meta)
+                )
                 self._channels[ckey] = channel_id
                 self._channel_ids.add(channel_id)
                 logger.debug("channel %d: %s (%s)", channel_id, topic, schema_name or "no schema")
@@ -260,8 +279,9 @@ class LogWriter:
                 raise LogWriterClosedError(f"log {self.path} is closed")
             self._mcap.add_metadata(str(name), {str(k): str(v) for k, v in data.items()})
 
-    def add_attachment(self, name: str, media_type: str, data: bytes,
-                       log_time_ns: int = 0, create_time_ns: int = 0) -> None:
+    def add_attachment(
+        self, name: str, media_type: str, data: bytes, log_time_ns: int = 0, create_time_ns: int = 0
+    ) -> None:
         """Attach a file (e.g. the config TOML); times in integer nanoseconds."""
         with self._locked():
             if self._closing:
@@ -270,8 +290,14 @@ class LogWriter:
 
     # -- messages -----------------------------------------------------------------
 
-    def write(self, channel_id: int, data: bytes, log_time_ns: int, publish_time_ns: int,
-              sequence: int = 0) -> bool:
+    def write(
+        self,
+        channel_id: int,
+        data: bytes,
+        log_time_ns: int,
+        publish_time_ns: int,
+        sequence: int = 0,
+    ) -> bool:
         """Log one message: the very bytes given, under ``channel_id``.
 
         Returns True if the message was accepted, False if it was dropped (queue full, or
@@ -330,11 +356,14 @@ class LogWriter:
                 if not over:
                     self._queued_bytes -= n_bytes
                 self._dropped += 1
-                self._dropped_by_channel[channel_id] = self._dropped_by_channel.get(channel_id, 0) + 1
+                self._dropped_by_channel[channel_id] = (
+                    self._dropped_by_channel.get(channel_id, 0) + 1
+                )
                 n = self._dropped
             if n == 1 or n % 1000 == 0:
-                logger.warning("log %s: write queue full, %d message(s) dropped so far",
-                               self.path, n)
+                logger.warning(
+                    "log %s: write queue full, %d message(s) dropped so far", self.path, n
+                )
             return False
         with self._count_lock:
             self._received += 1
@@ -371,11 +400,16 @@ class LogWriter:
             except (OSError, ValueError):
                 size = 0
             return WriterStats(
-                messages_received=self._received, messages_written=self._written,
-                messages_flushed=self._flushed, messages_dropped=self._dropped,
-                dropped_after_close=self._dropped_after_close, chunks_written=self._chunks,
-                bytes_on_disk=size, queue_high_water=self._high_water,
-                dropped_by_channel=dict(self._dropped_by_channel))
+                messages_received=self._received,
+                messages_written=self._written,
+                messages_flushed=self._flushed,
+                messages_dropped=self._dropped,
+                dropped_after_close=self._dropped_after_close,
+                chunks_written=self._chunks,
+                bytes_on_disk=size,
+                queue_high_water=self._high_water,
+                dropped_by_channel=dict(self._dropped_by_channel),
+            )
 
     @property
     def closed(self) -> bool:
@@ -425,12 +459,21 @@ class LogWriter:
                     self._file.close()
                     self._closed = True
         st = self.stats()
-        logger.info("closed log %s: %d messages in %d chunks, %d bytes", self.path,
-                    st.messages_flushed, st.chunks_written, st.bytes_on_disk)
+        logger.info(
+            "closed log %s: %d messages in %d chunks, %d bytes",
+            self.path,
+            st.messages_flushed,
+            st.chunks_written,
+            st.bytes_on_disk,
+        )
         if st.messages_dropped or st.dropped_after_close:
-            logger.warning("log %s: %d message(s) dropped (queue full), %d after close; by "
-                           "channel %s", self.path, st.messages_dropped,
-                           st.dropped_after_close, st.dropped_by_channel)
+            logger.warning(
+                "log %s: %d message(s) dropped (queue full), %d after close; by channel %s",
+                self.path,
+                st.messages_dropped,
+                st.dropped_after_close,
+                st.dropped_by_channel,
+            )
         if error is not None:
             raise LogFileError(f"log {self.path} was not finished: {error}")
         return st
@@ -438,8 +481,12 @@ class LogWriter:
     def __enter__(self) -> LogWriter:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         self.close()
 
     # -- internals ---------------------------------------------------------------
@@ -459,15 +506,23 @@ class LogWriter:
             self._close_pending = False
             self.close()
 
-    def _write_locked(self, channel_id: int, data: bytes, log_time_ns: int,
-                      publish_time_ns: int, sequence: int) -> None:
-        self._mcap.add_message(channel_id=channel_id, log_time=log_time_ns, data=data,
-                               publish_time=publish_time_ns, sequence=sequence)
+    def _write_locked(
+        self, channel_id: int, data: bytes, log_time_ns: int, publish_time_ns: int, sequence: int
+    ) -> None:
+        self._mcap.add_message(
+            channel_id=channel_id,
+            log_time=log_time_ns,
+            data=data,
+            publish_time=publish_time_ns,
+            sequence=sequence,
+        )
         self._written += 1
         self._pending_msgs += 1
         self._pending_bytes += len(data) + MESSAGE_RECORD_OVERHEAD
-        if (self._pending_bytes >= self._chunk_size
-                or time.monotonic_ns() - self._chunk_started_ns >= self._flush_interval_ns):
+        if (
+            self._pending_bytes >= self._chunk_size
+            or time.monotonic_ns() - self._chunk_started_ns >= self._flush_interval_ns
+        ):
             self._flush_chunk_locked()
 
     def _flush_chunk_locked(self) -> None:
@@ -551,7 +606,8 @@ def _as_uint(value: Any, name: str, limit: int) -> int:
 
 
 def install_signal_handlers(
-    writer: LogWriter, signals: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM),
+    writer: LogWriter,
+    signals: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM),
 ) -> Callable[[], None]:
     """Make SIGINT / SIGTERM finish ``writer``'s file, then stop the program as before.
 

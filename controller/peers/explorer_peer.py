@@ -53,8 +53,13 @@ def run(cfg: dict[str, Any], bus: BusOptions) -> int:
         def on_vision(msg: Any, seq: int, stamp_ns: int) -> None:
             left, right = policy.act(int(msg.tick))
             now = time.time_ns()
-            pub.put(messages.WheelCommand(tick=msg.tick, stamp_ns=now, left=left, right=right,
-                                          source="explorer"), seq=int(msg.tick), stamp_ns=now)
+            pub.put(
+                messages.WheelCommand(
+                    tick=msg.tick, stamp_ns=now, left=left, right=right, source="explorer"
+                ),
+                seq=int(msg.tick),
+                stamp_ns=now,
+            )
 
         node.subscribe("vision/goal", on_vision)
         node.announce()

@@ -64,8 +64,13 @@ class WallClockGate:
             return None
 
 
-def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
-        wait_for: list[str] | None = None) -> int:
+def run(
+    cfg: dict[str, Any],
+    bus: BusOptions,
+    *,
+    ticks: int | None = None,
+    wait_for: list[str] | None = None,
+) -> int:
     robot = cfg["robot"]["id"]
     hal_cfg = cfg["hal"]
     hw = open_hardware(hal_cfg["backend"], cfg, cfg["seed"])
@@ -166,12 +171,19 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
             if node.stop.is_set():
                 return 130
             if missing:
-                log.error("hal: peers %s did not come up within %.0f s; not starting",
-                          sorted(missing), hal_cfg["ready_timeout_s"])
+                log.error(
+                    "hal: peers %s did not come up within %.0f s; not starting",
+                    sorted(missing),
+                    hal_cfg["ready_timeout_s"],
+                )
                 return 2
             time.sleep(0.2)  # let their subscriptions reach this session too
-        log.info("hal: running %s ticks of %.1f ms (%s)", ticks if ticks is not None else "unlimited",
-                 hw.period_s * 1e3, "lockstep" if hw.lockstep else "wall clock")
+        log.info(
+            "hal: running %s ticks of %.1f ms (%s)",
+            ticks if ticks is not None else "unlimited",
+            hw.period_s * 1e3,
+            "lockstep" if hw.lockstep else "wall clock",
+        )
         period_ns = round(hw.period_s * 1e9)
         timeout = float(hal_cfg["lockstep_timeout_s"])
         waits_timed_out = 0
@@ -185,21 +197,36 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
                 slot.tick, slot.command = k, None
             for name, cam in hw.cameras.items():
                 frame = cam.read()
-                img_pubs[name].put(messages.image_message(frame.image, frame.stamp_ns, name),
-                                   seq=k, stamp_ns=frame.stamp_ns)
+                img_pubs[name].put(
+                    messages.image_message(frame.image, frame.stamp_ns, name),
+                    seq=k,
+                    stamp_ns=frame.stamp_ns,
+                )
             now = time.time_ns()
             st = drive.state()
-            state_pub.put(_state_message(k, st, limit, drive.command_age_s), seq=k, stamp_ns=st.stamp_ns)
+            state_pub.put(
+                _state_message(k, st, limit, drive.command_age_s), seq=k, stamp_ns=st.stamp_ns
+            )
             gt = hw.ground_truth()
             if gt is not None:
                 pose_pub.put(_pose_message(k, hw.sim_time_ns, gt), seq=k, stamp_ns=now)
-            clock_pub.put(messages.Clock(tick=k, sim_time_ns=hw.sim_time_ns, period_ns=period_ns,
-                                         stamp_ns=now, lockstep=hw.lockstep), seq=k, stamp_ns=now)
+            clock_pub.put(
+                messages.Clock(
+                    tick=k,
+                    sim_time_ns=hw.sim_time_ns,
+                    period_ns=period_ns,
+                    stamp_ns=now,
+                    lockstep=hw.lockstep,
+                ),
+                seq=k,
+                stamp_ns=now,
+            )
             if hw.lockstep:
                 with slot.cond:
                     if slot.command is None:
-                        slot.cond.wait_for(lambda: slot.command is not None or node.stop.is_set(),
-                                           timeout=timeout)
+                        slot.cond.wait_for(
+                            lambda: slot.command is not None or node.stop.is_set(), timeout=timeout
+                        )
                     cmd = slot.command
                 if cmd is not None:
                     apply(cmd)
@@ -210,21 +237,38 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, ticks: int | None = None,
             hw.advance()
         elapsed = time.monotonic() - t0
         drive.stop()
-        node.report.update(ticks=hw.tick, ticks_without_command=waits_timed_out,
-                           commands_applied=applied, wall_s=round(elapsed, 3), drive=drive.stats)
-        log.info("hal: %d ticks in %.1f s (%.1f ticks/s); %d ticks without a command; drops %s",
-                 hw.tick, elapsed, hw.tick / max(elapsed, 1e-9), waits_timed_out, node.drop_summary())
+        node.report.update(
+            ticks=hw.tick,
+            ticks_without_command=waits_timed_out,
+            commands_applied=applied,
+            wall_s=round(elapsed, 3),
+            drive=drive.stats,
+        )
+        log.info(
+            "hal: %d ticks in %.1f s (%.1f ticks/s); %d ticks without a command; drops %s",
+            hw.tick,
+            elapsed,
+            hw.tick / max(elapsed, 1e-9),
+            waits_timed_out,
+            node.drop_summary(),
+        )
     return 0
 
 
 def _state_message(tick: int, st: Any, limit: float, age_s: float | None) -> Any:
-    m = messages.WheelStateMsg(tick=tick, stamp_ns=st.stamp_ns, health=st.health.value,
-                               fault=st.fault, engaged=st.engaged, bus=st.bus,
-                               torque_limit_nm=limit,
-                               command_age_ms=-1.0 if age_s is None else age_s * 1e3,
-                               commands=st.stats.get("commands", 0),
-                               timeouts=st.stats.get("timeouts", 0),
-                               rejected=st.stats.get("rejected_nonfinite", 0) + st.stats.get("rejected_fault", 0))
+    m = messages.WheelStateMsg(
+        tick=tick,
+        stamp_ns=st.stamp_ns,
+        health=st.health.value,
+        fault=st.fault,
+        engaged=st.engaged,
+        bus=st.bus,
+        torque_limit_nm=limit,
+        command_age_ms=-1.0 if age_s is None else age_s * 1e3,
+        commands=st.stats.get("commands", 0),
+        timeouts=st.stats.get("timeouts", 0),
+        rejected=st.stats.get("rejected_nonfinite", 0) + st.stats.get("rejected_fault", 0),
+    )
     for w, s in ((m.left, st.left), (m.right, st.right)):
         w.angle_rad, w.velocity_rad_s, w.torque_nm = s.angle_rad, s.velocity_rad_s, s.torque_nm
     return m
@@ -235,5 +279,9 @@ def _pose_message(tick: int, sim_time_ns: int, gt: dict[str, Any]) -> Any:
     for name in ("robot", "ball", "goal"):
         p = gt.get(name) or {}
         dst = getattr(m, name)
-        dst.x, dst.y, dst.yaw = float(p.get("x", 0.0)), float(p.get("y", 0.0)), float(p.get("yaw", 0.0))
+        dst.x, dst.y, dst.yaw = (
+            float(p.get("x", 0.0)),
+            float(p.get("y", 0.0)),
+            float(p.get("yaw", 0.0)),
+        )
     return m

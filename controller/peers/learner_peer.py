@@ -72,21 +72,42 @@ MODES = ("explore", "task", "build")
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """The learner's flags on the ``strata node`` sub-parser."""
     g = p.add_argument_group("learner")
-    g.add_argument("--mode", choices=MODES, default="explore", help="learner: explore, task or build")
-    g.add_argument("--level", type=int, default=0,
-                   help="learner explore: the layer to gather experience for (0: random torques)")
+    g.add_argument(
+        "--mode", choices=MODES, default="explore", help="learner: explore, task or build"
+    )
+    g.add_argument(
+        "--level",
+        type=int,
+        default=0,
+        help="learner explore: the layer to gather experience for (0: random torques)",
+    )
     g.add_argument("--hierarchy", help="learner: the hierarchy file (.npz) to load and save")
     g.add_argument("--data-out", help="learner explore: write the gathered transitions here (.npz)")
-    g.add_argument("--build-level", type=int, help="learner: build this layer before the first tick")
+    g.add_argument(
+        "--build-level", type=int, help="learner: build this layer before the first tick"
+    )
     g.add_argument("--build-data", help="learner: transitions (.npz) to build --build-level from")
-    g.add_argument("--max-passes", type=int, default=5, help="learner: self-distribution passes (default 5)")
+    g.add_argument(
+        "--max-passes", type=int, default=5, help="learner: self-distribution passes (default 5)"
+    )
     g.add_argument("--targets", help="learner task: targets JSON (controller.task.save_targets)")
-    g.add_argument("--target", default="front", help="learner task: the target's name (default front)")
-    g.add_argument("--start", help="learner task: start pose x,y,yaw (m, m, rad) placed via sim/place")
-    g.add_argument("--wait-recorder", action="store_true",
-                   help="learner: wait (up to 10 s) for the recorder before publishing anything")
-    g.add_argument("--vision-timeout", type=float, default=1.0,
-                   help="learner: no vision for this long (s, wall): command zero torques")
+    g.add_argument(
+        "--target", default="front", help="learner task: the target's name (default front)"
+    )
+    g.add_argument(
+        "--start", help="learner task: start pose x,y,yaw (m, m, rad) placed via sim/place"
+    )
+    g.add_argument(
+        "--wait-recorder",
+        action="store_true",
+        help="learner: wait (up to 10 s) for the recorder before publishing anything",
+    )
+    g.add_argument(
+        "--vision-timeout",
+        type=float,
+        default=1.0,
+        help="learner: no vision for this long (s, wall): command zero torques",
+    )
 
 
 # -- files ------------------------------------------------------------------------------
@@ -153,20 +174,39 @@ class LearnerPeer:
         self.ev_pub = node.publisher("learner/events")
 
     # -- setup ----------------------------------------------------------------------
-    def event(self, kind: str, layer: int = 0, module: int = -1, state: int = -1,
-              detail: dict[str, Any] | str | None = None, tick: int | None = None) -> None:
+    def event(
+        self,
+        kind: str,
+        layer: int = 0,
+        module: int = -1,
+        state: int = -1,
+        detail: dict[str, Any] | str | None = None,
+        tick: int | None = None,
+    ) -> None:
         now = time.time_ns()
         detail_json = detail if isinstance(detail, str) else json.dumps(detail or {}, default=float)
-        self.ev_pub.put(messages.LearnerEvent(tick=max(0, self.last_tick if tick is None else tick),
-                                              stamp_ns=now, kind=kind, layer=layer, module=module,
-                                              state=state, detail_json=detail_json), stamp_ns=now)
+        self.ev_pub.put(
+            messages.LearnerEvent(
+                tick=max(0, self.last_tick if tick is None else tick),
+                stamp_ns=now,
+                kind=kind,
+                layer=layer,
+                module=module,
+                state=state,
+                detail_json=detail_json,
+            ),
+            stamp_ns=now,
+        )
 
     def load_hierarchy(self) -> None:
         path = self.args.hierarchy
         if path and Path(path).is_file():
             self.h = load(path)
-            log.info("learner: loaded hierarchy %s: %s modules per layer", path,
-                     [L.n_modules for L in self.h.layers])
+            log.info(
+                "learner: loaded hierarchy %s: %s modules per layer",
+                path,
+                [L.n_modules for L in self.h.layers],
+            )
         else:
             self.h = Hierarchy(self.lcfg)
 
@@ -179,14 +219,20 @@ class LearnerPeer:
             raise ConfigError("--build-level needs --build-data FILE")
         assert self.h is not None
         tr = load_transitions(data)
-        log.info("learner: building layer %d from %d transitions (%.0f s of robot time)", level,
-                 len(tr), float(tr.dt.sum()))
+        log.info(
+            "learner: building layer %d from %d transitions (%.0f s of robot time)",
+            level,
+            len(tr),
+            float(tr.dt.sum()),
+        )
         t0 = time.monotonic()
         done = threading.Event()
 
         def heartbeat() -> None:
             while not done.wait(5.0):
-                log.info("learner: still building layer %d, %.0f s so far", level, time.monotonic() - t0)
+                log.info(
+                    "learner: still building layer %d, %.0f s so far", level, time.monotonic() - t0
+                )
 
         hb = threading.Thread(target=heartbeat, daemon=True)
         hb.start()
@@ -202,14 +248,37 @@ class LearnerPeer:
         N = len(tr)
         times = [float(p // N * cum[-1] + cum[min(p % N + 1, N)]) for p in rep.count_steps]
         L = self.h.layers[level]
-        self.event("layer_built", level, -1, -1, {
-            "level": level, "n_modules": rep.n_modules, "passes": rep.passes, "settled": rep.settled,
-            "kinds": rep.kinds(), "counts": rep.counts, "count_steps": rep.count_steps,
-            "count_times_s": times, "n_transitions": N, "data_s": float(cum[-1]),
-            "goals": [int(x) for x in L.goals], "ids": [int(x) for x in L.ids], "build_wall_s": wall,
-        }, tick=0)
-        log.info("learner: layer %d built in %.1f s: %d modules, %d passes, settled=%s, %s", level,
-                 wall, rep.n_modules, rep.passes, rep.settled, rep.kinds())
+        self.event(
+            "layer_built",
+            level,
+            -1,
+            -1,
+            {
+                "level": level,
+                "n_modules": rep.n_modules,
+                "passes": rep.passes,
+                "settled": rep.settled,
+                "kinds": rep.kinds(),
+                "counts": rep.counts,
+                "count_steps": rep.count_steps,
+                "count_times_s": times,
+                "n_transitions": N,
+                "data_s": float(cum[-1]),
+                "goals": [int(x) for x in L.goals],
+                "ids": [int(x) for x in L.ids],
+                "build_wall_s": wall,
+            },
+            tick=0,
+        )
+        log.info(
+            "learner: layer %d built in %.1f s: %d modules, %d passes, settled=%s, %s",
+            level,
+            wall,
+            rep.n_modules,
+            rep.passes,
+            rep.settled,
+            rep.kinds(),
+        )
         self.save()
 
     def save(self) -> None:
@@ -225,27 +294,43 @@ class LearnerPeer:
             self.random = RandomHold(seed, self.period_s, ex["hold_min_s"], ex["hold_max_s"])
         elif self.mode == "explore":
             if self.level != len(self.h.layers):
-                raise ConfigError(f"explore --level {self.level} needs layers 0..{self.level - 1} "
-                                  f"built; the hierarchy has {len(self.h.layers)}")
+                raise ConfigError(
+                    f"explore --level {self.level} needs layers 0..{self.level - 1} "
+                    f"built; the hierarchy has {len(self.h.layers)}"
+                )
             self.explorer = self.h.explorer(self.level)
         elif self.mode == "task":
             if not self.args.targets:
                 raise ConfigError("task mode needs --targets FILE")
             targets = {t.name: t for t in load_targets(self.args.targets)}
             if self.args.target not in targets:
-                raise ConfigError(f"target {self.args.target!r} not in {self.args.targets}; "
-                                  f"known: {', '.join(targets)}")
+                raise ConfigError(
+                    f"target {self.args.target!r} not in {self.args.targets}; "
+                    f"known: {', '.join(targets)}"
+                )
             t = targets[self.args.target]
             st = bottom_state(t.features.views(), self.cams, self.grid_n)
             if st is None:
                 raise ConfigError(f"target {t.name!r}: no camera sees the goal there")
             self.strategy = TaskStrategy(self.h, st)
             self.target = t
-            self.event("task_start", self.h.top, -1, -1, {
-                "target": t.to_dict(), "candidates": self.strategy.candidates,
-                "candidate_ids": [int(self.h.layers[lv].ids[m]) for lv, m in enumerate(self.strategy.candidates)],
-                "target_g": self.strategy.target_g, "theta_q": self.strategy.theta_q,
-                "start": self.args.start})
+            self.event(
+                "task_start",
+                self.h.top,
+                -1,
+                -1,
+                {
+                    "target": t.to_dict(),
+                    "candidates": self.strategy.candidates,
+                    "candidate_ids": [
+                        int(self.h.layers[lv].ids[m])
+                        for lv, m in enumerate(self.strategy.candidates)
+                    ],
+                    "target_g": self.strategy.target_g,
+                    "theta_q": self.strategy.theta_q,
+                    "start": self.args.start,
+                },
+            )
 
     def place_start(self) -> None:
         """Ask the hal to place the robot at --start; retried until it answers."""
@@ -253,7 +338,9 @@ class LearnerPeer:
         payload = json.dumps({"x": pose[0], "y": pose[1], "yaw": pose[2]})
         deadline = time.monotonic() + 30.0
         while not self.node.stop.is_set() and time.monotonic() < deadline:
-            for reply in self.node.session.get(self.node.key("sim/place"), payload=payload, timeout=5.0):
+            for reply in self.node.session.get(
+                self.node.key("sim/place"), payload=payload, timeout=5.0
+            ):
                 ok = getattr(reply, "ok", None)
                 if ok is None:
                     continue
@@ -265,7 +352,9 @@ class LearnerPeer:
                     return
                 with self.lock:
                     self.start_tick = int(ans["tick"])
-                self.event("placed", detail={"pose": pose, "tick": int(ans["tick"])}, tick=int(ans["tick"]))
+                self.event(
+                    "placed", detail={"pose": pose, "tick": int(ans["tick"])}, tick=int(ans["tick"])
+                )
                 log.info("learner: robot placed at %s at tick %d", pose, ans["tick"])
                 return
             time.sleep(0.1)
@@ -276,8 +365,11 @@ class LearnerPeer:
     # -- every tick -----------------------------------------------------------------
     def command(self, tick: int, left: float, right: float, source: str) -> None:
         now = time.time_ns()
-        self.cmd_pub.put(messages.WheelCommand(tick=tick, stamp_ns=now, left=left, right=right,
-                                               source=source), seq=tick, stamp_ns=now)
+        self.cmd_pub.put(
+            messages.WheelCommand(tick=tick, stamp_ns=now, left=left, right=right, source=source),
+            seq=tick,
+            stamp_ns=now,
+        )
 
     def on_vision(self, msg: Any, seq: int, stamp_ns: int) -> None:
         tick = int(msg.tick)
@@ -292,11 +384,14 @@ class LearnerPeer:
             bottom = bottom_state(views, self.cams, self.grid_n)
             left, right, source, layers = self.step(tick, views, bottom, feats)
         self.command(tick, left, right, source)
-        self.act_pub.put(messages.Activations(tick=tick, stamp_ns=time.time_ns(), mode=source,
-                                              layers=layers), seq=tick)
+        self.act_pub.put(
+            messages.Activations(tick=tick, stamp_ns=time.time_ns(), mode=source, layers=layers),
+            seq=tick,
+        )
 
-    def step(self, tick: int, views: dict[str, Any], bottom: Any,
-             feats: Features | None = None) -> tuple[float, float, str, list[Any]]:
+    def step(
+        self, tick: int, views: dict[str, Any], bottom: Any, feats: Features | None = None
+    ) -> tuple[float, float, str, list[Any]]:
         """This tick's torques, the command's source, and each layer's activation record."""
         h = self.h
         assert h is not None
@@ -312,7 +407,12 @@ class LearnerPeer:
             if st.lower_index is not None:
                 _, chain = h.act(self.level - 1, st.lower_index, bottom)
                 active = {lv: (m, -1) for lv, m in chain}
-            return st.torques[0], st.torques[1], f"explore{self.level}", self.layer_records(bottom, active)
+            return (
+                st.torques[0],
+                st.torques[1],
+                f"explore{self.level}",
+                self.layer_records(bottom, active),
+            )
         if self.strategy is not None:
             if self.start_tick is None or tick < self.start_tick:
                 return 0.0, 0.0, "task:placing", self.layer_records(bottom, {})
@@ -323,15 +423,28 @@ class LearnerPeer:
             if d.at_target and self.at_node_tick is None:
                 # the strategy's own test: a nearest node in common with the target state
                 self.at_node_tick = tick
-                self.event("at_target_node", detail={"tick": tick, "time_s": t_s, "target": self.args.target},
-                           tick=tick)
+                self.event(
+                    "at_target_node",
+                    detail={"tick": tick, "time_s": t_s, "target": self.args.target},
+                    tick=tick,
+                )
             # The task is judged on the target state itself (controller.task.reached: the
             # same cameras see the goal, each within half a grid cell), as strata evaluate does.
             if feats is not None and reached(feats, self.target.features, DEFAULT_TOL):
                 self.reached_tick = tick
-                self.event("reached", detail={"tick": tick, "time_s": t_s, "target": self.args.target,
-                                              "tol": DEFAULT_TOL}, tick=tick)
-                log.info("learner: target %s reached at tick %d (%.1f s)", self.args.target, tick, t_s)
+                self.event(
+                    "reached",
+                    detail={
+                        "tick": tick,
+                        "time_s": t_s,
+                        "target": self.args.target,
+                        "tol": DEFAULT_TOL,
+                    },
+                    tick=tick,
+                )
+                log.info(
+                    "learner: target %s reached at tick %d (%.1f s)", self.args.target, tick, t_s
+                )
                 return 0.0, 0.0, "task:reached", self.layer_records(bottom, {})
             # every layer's activations here (the strategy fills only the layers it asked)
             recs = self.layer_records(bottom, {})
@@ -355,9 +468,15 @@ class LearnerPeer:
             g = L.activations(s) if s is not None else np.zeros(L.n_modules)
             m = active.get(lv, (-1, -1))[0]
             q = float(L.max_q(s)[m]) if (s is not None and m >= 0) else math.nan
-            out.append(messages.LayerActivation(layer=lv, goal_activation=[float(x) for x in g],
-                                                active_module=int(L.ids[m]) if m >= 0 else -1,
-                                                q_active=q, target_module=-1))
+            out.append(
+                messages.LayerActivation(
+                    layer=lv,
+                    goal_activation=[float(x) for x in g],
+                    active_module=int(L.ids[m]) if m >= 0 else -1,
+                    q_active=q,
+                    target_module=-1,
+                )
+            )
         return out
 
     # -- watchdog and end -----------------------------------------------------------
@@ -370,8 +489,11 @@ class LearnerPeer:
                 if stale < timeout or self.last_tick < 0:
                     continue
                 if not self.blind:
-                    log.warning("learner: no vision for %.1f s (last tick %d): commanding zero torques",
-                                stale, self.last_tick)
+                    log.warning(
+                        "learner: no vision for %.1f s (last tick %d): commanding zero torques",
+                        stale,
+                        self.last_tick,
+                    )
                     self.blind = True
                 tick = self.last_tick + 1
             self.command(tick, 0.0, 0.0, "learner:no-vision")
@@ -381,8 +503,11 @@ class LearnerPeer:
         out: dict[str, Any] = {"mode": self.mode, "level": self.level, "last_tick": self.last_tick}
         if self.random is not None:
             tr = bottom_transitions(self.frames, self.lcfg.bottom)
-            out.update(frames=len(self.frames), transitions=len(tr),
-                       visible=sum(1 for f in self.frames if any(v is not None for v in f.views.values())))
+            out.update(
+                frames=len(self.frames),
+                transitions=len(tr),
+                visible=sum(1 for f in self.frames if any(v is not None for v in f.views.values())),
+            )
             if self.args.data_out:
                 save_transitions(tr, self.args.data_out)
         if self.explorer is not None:
@@ -391,8 +516,11 @@ class LearnerPeer:
             if self.args.data_out:
                 save_transitions(tr, self.args.data_out)
         if self.strategy is not None:
-            out.update(start_tick=self.start_tick, reached_tick=self.reached_tick,
-                       at_target_node_tick=self.at_node_tick)
+            out.update(
+                start_tick=self.start_tick,
+                reached_tick=self.reached_tick,
+                at_target_node_tick=self.at_node_tick,
+            )
         self.save()
         return out
 

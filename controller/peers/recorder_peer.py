@@ -50,8 +50,9 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, out: str) -> int:
                             ch = writer.add_channel(key_expr, "", "", b"", "")
                         else:
                             s = messages.schema_of(messages.TOPICS[parsed[1]])
-                            ch = writer.add_channel(key_expr, s.name, s.encoding, s.data,
-                                                    s.message_encoding)
+                            ch = writer.add_channel(
+                                key_expr, s.name, s.encoding, s.data, s.message_encoding
+                            )
                         channels[key_expr] = ch
             return ch
 
@@ -59,7 +60,13 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, out: str) -> int:
             now = time.time_ns()
             att = sample.attachment
             parsed = messages.split_key(str(sample.key_expr))
-            kind = "foreign" if parsed is None else "ours" if parsed[0] == node.robot else "other_robot"
+            kind = (
+                "foreign"
+                if parsed is None
+                else "ours"
+                if parsed[0] == node.robot
+                else "other_robot"
+            )
             try:
                 seq, stamp = messages.unpack_envelope(None if att is None else att.to_bytes())
             except messages.MessageError:
@@ -67,8 +74,13 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, out: str) -> int:
                 kind = "no_envelope"
             with lock:
                 heard[kind] += 1
-            writer.write(channel_for(str(sample.key_expr)), sample.payload.to_bytes(),
-                         log_time_ns=now, publish_time_ns=stamp, sequence=seq & 0xFFFFFFFF)
+            writer.write(
+                channel_for(str(sample.key_expr)),
+                sample.payload.to_bytes(),
+                log_time_ns=now,
+                publish_time_ns=stamp,
+                sequence=seq & 0xFFFFFFFF,
+            )
 
         node.subscribe_raw("strata/**", on_sample)
         node.announce()
@@ -77,6 +89,10 @@ def run(cfg: dict[str, Any], bus: BusOptions, *, out: str) -> int:
         # the Counter itself: the report is written when the session has closed
         node.report.update(heard=heard, channels=len(channels), out=str(path))
     stats = writer.stats()
-    log.info("recorder: %s finished; %s; heard %s", path,
-             json.dumps(dataclasses.asdict(stats)), json.dumps(heard))
+    log.info(
+        "recorder: %s finished; %s; heard %s",
+        path,
+        json.dumps(dataclasses.asdict(stats)),
+        json.dumps(heard),
+    )
     return 0

@@ -26,7 +26,9 @@ def _fill(dst: Any, b: BlobResult) -> None:
 
 def run(cfg: dict[str, Any], bus: BusOptions) -> int:
     seg = Segmenter.from_config(cfg["vision"])
-    circles = {"omni": tuple(cfg["vision"]["omni_circle"])} if cfg["vision"].get("omni_circle") else {}
+    circles = (
+        {"omni": tuple(cfg["vision"]["omni_circle"])} if cfg["vision"].get("omni_circle") else {}
+    )
     node = Node("vision", cfg["robot"]["id"], bus)
     node.install_signal_handlers()
     pending: dict[int, dict[str, tuple[Any, int]]] = {}

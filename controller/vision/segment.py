@@ -37,7 +37,9 @@ class ColourRange:
             lo_t = tuple(int(x) for x in lo)
             hi_t = tuple(int(x) for x in hi)
         except (TypeError, ValueError):
-            raise ConfigError(f"{what}: HSV bounds must be three integers, got {lo!r}, {hi!r}") from None
+            raise ConfigError(
+                f"{what}: HSV bounds must be three integers, got {lo!r}, {hi!r}"
+            ) from None
         if len(lo_t) != 3 or len(hi_t) != 3:
             raise ConfigError(f"{what}: HSV bounds must be three integers, got {lo!r}, {hi!r}")
         limits = (179, 255, 255)
@@ -57,9 +59,15 @@ class Segmenter:
 
     @classmethod
     def from_config(cls, vision_cfg: dict[str, Any]) -> Segmenter:
-        return cls(ColourRange.from_lists(vision_cfg["goal_hsv_lo"], vision_cfg["goal_hsv_hi"], "vision.goal"),
-                   ColourRange.from_lists(vision_cfg["ball_hsv_lo"], vision_cfg["ball_hsv_hi"], "vision.ball"),
-                   int(vision_cfg.get("min_area_px", 3)))
+        return cls(
+            ColourRange.from_lists(
+                vision_cfg["goal_hsv_lo"], vision_cfg["goal_hsv_hi"], "vision.goal"
+            ),
+            ColourRange.from_lists(
+                vision_cfg["ball_hsv_lo"], vision_cfg["ball_hsv_hi"], "vision.ball"
+            ),
+            int(vision_cfg.get("min_area_px", 3)),
+        )
 
     def _circle(self, h: int, w: int, circle: tuple[float, float, float]) -> np.ndarray:
         k = (h, w, *circle)
@@ -70,8 +78,9 @@ class Segmenter:
             self._masks[k] = m
         return m
 
-    def find(self, image: np.ndarray, *,
-             circle: tuple[float, float, float] | None = None) -> tuple[BlobResult, BlobResult]:
+    def find(
+        self, image: np.ndarray, *, circle: tuple[float, float, float] | None = None
+    ) -> tuple[BlobResult, BlobResult]:
         """(goal, ball) in an H x W x 3 uint8 RGB image. ``circle`` = (cx, cy, r) px
         keeps only that disc (an omni mirror's image in a real donut picture)."""
         hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV)
@@ -79,8 +88,9 @@ class Segmenter:
         roi = self._circle(h, w, circle) if circle else None
         return self._blob(hsv, self.goal, roi, w, h), self._blob(hsv, self.ball, roi, w, h)
 
-    def _blob(self, hsv: np.ndarray, rng: ColourRange, roi: np.ndarray | None,
-              w: int, h: int) -> BlobResult:
+    def _blob(
+        self, hsv: np.ndarray, rng: ColourRange, roi: np.ndarray | None, w: int, h: int
+    ) -> BlobResult:
         mask = cv2.inRange(hsv, rng.lo, rng.hi)
         if roi is not None:
             mask = cv2.bitwise_and(mask, roi)
@@ -89,4 +99,6 @@ class Segmenter:
         if area < self.min_area_px:
             return BlobResult(False, 0.0, 0.0, float(area))
         # moments use integer pixel coordinates; +0.5 moves them to pixel centres.
-        return BlobResult(True, (m["m10"] / area + 0.5) / w, (m["m01"] / area + 0.5) / h, float(area))
+        return BlobResult(
+            True, (m["m10"] / area + 0.5) / w, (m["m01"] / area + 0.5) / h, float(area)
+        )

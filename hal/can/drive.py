@@ -89,7 +89,9 @@ class CanDriveConfig:
             try:
                 a, b = (int(x) for x in v)
             except (TypeError, ValueError):
-                raise ConfigError(f"can.{name} must be two integers [left, right], got {v!r}") from None
+                raise ConfigError(
+                    f"can.{name} must be two integers [left, right], got {v!r}"
+                ) from None
             object.__setattr__(self, name, (a, b))
             return a, b
 
@@ -97,18 +99,32 @@ class CanDriveConfig:
         if ids[0] == ids[1] or not all(0 <= n <= p.MAX_NODE_ID for n in ids):
             raise ConfigError(f"can.node_ids must be two different ids in 0..63, got {list(ids)}")
         if not all(d in (1, -1) for d in pair("direction")):
-            raise ConfigError(f"can.direction must be +1 or -1 per wheel, got {list(self.direction)}")
-        for name in ("gear_ratio", "wheel_radius_m", "heartbeat_period_s", "heartbeat_missing_periods",
-                     "encoder_timeout_s", "setpoint_period_s", "startup_timeout_s", "reopen_backoff_s",
-                     "reopen_backoff_max_s"):
+            raise ConfigError(
+                f"can.direction must be +1 or -1 per wheel, got {list(self.direction)}"
+            )
+        for name in (
+            "gear_ratio",
+            "wheel_radius_m",
+            "heartbeat_period_s",
+            "heartbeat_missing_periods",
+            "encoder_timeout_s",
+            "setpoint_period_s",
+            "startup_timeout_s",
+            "reopen_backoff_s",
+            "reopen_backoff_max_s",
+        ):
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"can.{name} must be a positive number, got {v!r}")
         if not (isinstance(self.tx_retry_s, int | float) and self.tx_retry_s >= 0):
             raise ConfigError(f"can.tx_retry_s must be >= 0, got {self.tx_retry_s!r}")
-        if not (isinstance(self.interface, str) and self.interface and isinstance(self.channel, str)):
-            raise ConfigError(f"can.interface and can.channel must be names, got "
-                              f"{self.interface!r}, {self.channel!r}")
+        if not (
+            isinstance(self.interface, str) and self.interface and isinstance(self.channel, str)
+        ):
+            raise ConfigError(
+                f"can.interface and can.channel must be names, got "
+                f"{self.interface!r}, {self.channel!r}"
+            )
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> CanDriveConfig:
@@ -141,9 +157,12 @@ class CanWheelDrive(WheelDrive):
     it is called again on every reopen.
     """
 
-    def __init__(self, can_config: CanDriveConfig | None = None,
-                 config: DriveConfig | None = None,
-                 bus_factory: Callable[[], can.BusABC] | None = None) -> None:
+    def __init__(
+        self,
+        can_config: CanDriveConfig | None = None,
+        config: DriveConfig | None = None,
+        bus_factory: Callable[[], can.BusABC] | None = None,
+    ) -> None:
         super().__init__(config)
         self.can_config = cc = can_config or CanDriveConfig()
         self._bus_factory = bus_factory or self._default_bus
@@ -151,9 +170,19 @@ class CanWheelDrive(WheelDrive):
         self._nodes = [_Node(n) for n in cc.node_ids]
         self._by_id = {n: i for i, n in enumerate(cc.node_ids)}
         self._motor_per_wheel = [d / cc.gear_ratio for d in cc.direction]
-        self._stats.update({"tx_frames": 0, "tx_retries": 0, "tx_dropped": 0, "tx_errors": 0,
-                            "rx_frames": 0, "rx_garbage": 0, "rx_foreign": 0, "bus_errors": 0,
-                            "bus_reopens": 0})
+        self._stats.update(
+            {
+                "tx_frames": 0,
+                "tx_retries": 0,
+                "tx_dropped": 0,
+                "tx_errors": 0,
+                "rx_frames": 0,
+                "rx_garbage": 0,
+                "rx_foreign": 0,
+                "bus_errors": 0,
+                "bus_reopens": 0,
+            }
+        )
         # Setpoint (motor N m) and the ordered queue the tx loop drains; None in the
         # queue means "send the current setpoint here".
         self._tx_lock = threading.Lock()
@@ -175,22 +204,41 @@ class CanWheelDrive(WheelDrive):
         try:
             self._open_bus()
         except Exception as exc:  # python-can raises CanError, OSError or ValueError here
-            raise DriveError(f"cannot open CAN bus {cc.interface}/{cc.channel}: {exc} "
-                             "(is the interface up? deploy/can-up.sh)") from exc
+            raise DriveError(
+                f"cannot open CAN bus {cc.interface}/{cc.channel}: {exc} "
+                "(is the interface up? deploy/can-up.sh)"
+            ) from exc
         self._start("tx", self._tx_loop)
         self._start("supervisor", self._supervise)
         try:
-            self._wait(lambda: all(n.hb_time is not None for n in self._nodes), cc.startup_timeout_s,
-                       lambda: "no heartbeat at start-up from " + ", ".join(
-                           self._name(i) for i, n in enumerate(self._nodes) if n.hb_time is None))
-            self._wait(lambda: all(n.enc_time is not None for n in self._nodes), cc.encoder_timeout_s,
-                       lambda: "no encoder estimates at start-up from " + ", ".join(
-                           self._name(i) for i, n in enumerate(self._nodes) if n.enc_time is None)
-                       + " (set axis.config.can.encoder_msg_rate_ms on the ODrive, e.g. 10)")
+            self._wait(
+                lambda: all(n.hb_time is not None for n in self._nodes),
+                cc.startup_timeout_s,
+                lambda: (
+                    "no heartbeat at start-up from "
+                    + ", ".join(
+                        self._name(i) for i, n in enumerate(self._nodes) if n.hb_time is None
+                    )
+                ),
+            )
+            self._wait(
+                lambda: all(n.enc_time is not None for n in self._nodes),
+                cc.encoder_timeout_s,
+                lambda: (
+                    "no encoder estimates at start-up from "
+                    + ", ".join(
+                        self._name(i) for i, n in enumerate(self._nodes) if n.enc_time is None
+                    )
+                    + " (set axis.config.can.encoder_msg_rate_ms on the ODrive, e.g. 10)"
+                ),
+            )
             self._send_all(p.encode_clear_errors)
             self._configure_and_engage()
-            self._wait(lambda: all(self._fresh_closed_loop()), cc.startup_timeout_s,
-                       lambda: "axes did not enter closed loop: " + self._axis_summary())
+            self._wait(
+                lambda: all(self._fresh_closed_loop()),
+                cc.startup_timeout_s,
+                lambda: "axes did not enter closed loop: " + self._axis_summary(),
+            )
         except BaseException:
             self._shutdown_threads()
             raise
@@ -246,8 +294,11 @@ class CanWheelDrive(WheelDrive):
         t0 = time.monotonic()
         for n in self._nodes:
             n.axis_error = 0 if n.hb_time is not None else n.axis_error
-        self._wait(lambda: all(n.hb_time is not None and n.hb_time > t0 for n in self._nodes),
-                   cc.heartbeat_period_s * 2.5, None)
+        self._wait(
+            lambda: all(n.hb_time is not None and n.hb_time > t0 for n in self._nodes),
+            cc.heartbeat_period_s * 2.5,
+            None,
+        )
 
     def _read_state(self) -> tuple[WheelSample, WheelSample]:
         out = []
@@ -269,10 +320,16 @@ class CanWheelDrive(WheelDrive):
     def axis_report(self) -> list[dict[str, Any]]:
         """Per wheel: node id, heartbeat age s, axis state name, decoded error."""
         now = time.monotonic()
-        return [{"wheel": self._name(i), "node_id": n.node_id,
-                 "heartbeat_age_s": None if n.hb_time is None else now - n.hb_time,
-                 "axis_state": p.describe_state(n.axis_state),
-                 "axis_error": p.describe_error(n.axis_error)} for i, n in enumerate(self._nodes)]
+        return [
+            {
+                "wheel": self._name(i),
+                "node_id": n.node_id,
+                "heartbeat_age_s": None if n.hb_time is None else now - n.hb_time,
+                "axis_state": p.describe_state(n.axis_state),
+                "axis_error": p.describe_error(n.axis_error),
+            }
+            for i, n in enumerate(self._nodes)
+        ]
 
     @property
     def motor_setpoint_nm(self) -> tuple[float, float]:
@@ -295,7 +352,9 @@ class CanWheelDrive(WheelDrive):
         return f"{WHEELS[i]} wheel (node {self._nodes[i].node_id})"
 
     def _axis_summary(self) -> str:
-        return "; ".join(f"{r['wheel']}: {r['axis_state']}, {r['axis_error']}" for r in self.axis_report())
+        return "; ".join(
+            f"{r['wheel']}: {r['axis_state']}, {r['axis_error']}" for r in self.axis_report()
+        )
 
     def _fresh_closed_loop(self) -> list[bool]:
         return [n.axis_state == p.AxisState.CLOSED_LOOP_CONTROL for n in self._nodes]
@@ -310,8 +369,11 @@ class CanWheelDrive(WheelDrive):
         return can.Bus(**kwargs)
 
     def _configure_and_engage(self) -> None:
-        self._send_all(lambda n: p.encode_set_controller_mode(
-            n, p.ControlMode.TORQUE_CONTROL, p.InputMode.PASSTHROUGH))
+        self._send_all(
+            lambda n: p.encode_set_controller_mode(
+                n, p.ControlMode.TORQUE_CONTROL, p.InputMode.PASSTHROUGH
+            )
+        )
         self._apply(0.0, 0.0)  # a zero setpoint before the axes go live
         self._send_all(lambda n: p.encode_set_axis_state(n, p.AxisState.CLOSED_LOOP_CONTROL))
 
@@ -321,8 +383,9 @@ class CanWheelDrive(WheelDrive):
                 self._txq.append(make(n.node_id))
         self._tx_wake.set()
 
-    def _wait(self, cond: Callable[[], bool], timeout: float,
-              reason: Callable[[], str] | None) -> bool:
+    def _wait(
+        self, cond: Callable[[], bool], timeout: float, reason: Callable[[], str] | None
+    ) -> bool:
         end = time.monotonic() + timeout
         while not cond():
             if time.monotonic() > end:
@@ -369,8 +432,9 @@ class CanWheelDrive(WheelDrive):
         self._bus = self._bus_factory()
         self._bus_broken.clear()
         self._bus_status = "ok"
-        self._rx_thread = threading.Thread(target=self._rx_loop, args=(self._bus,),
-                                           name="can-drive-rx", daemon=True)
+        self._rx_thread = threading.Thread(
+            target=self._rx_loop, args=(self._bus,), name="can-drive-rx", daemon=True
+        )
         self._rx_thread.start()
 
     def _bus_error(self, reason: str) -> None:
@@ -482,8 +546,12 @@ class CanWheelDrive(WheelDrive):
             if self._stop.is_set():
                 return
             now = time.monotonic()
-            if (not sent_setpoint and self._engaged and self._connected
-                    and now - self._last_setpoint_tx >= period * 0.9):
+            if (
+                not sent_setpoint
+                and self._engaged
+                and self._connected
+                and now - self._last_setpoint_tx >= period * 0.9
+            ):
                 with self._tx_lock:
                     sp = self._setpoint
                 self._send_setpoint(sp)

@@ -48,8 +48,9 @@ class MotorPlant(Plant):
     inertia_kgm2: rotor + reflected load inertia; damping_nms: viscous friction N m s/rad.
     """
 
-    def __init__(self, n_axes: int = 2, inertia_kgm2: float = 2e-4,
-                 damping_nms: float = 2e-3) -> None:
+    def __init__(
+        self, n_axes: int = 2, inertia_kgm2: float = 2e-4, damping_nms: float = 2e-3
+    ) -> None:
         if inertia_kgm2 <= 0 or damping_nms < 0:
             raise ConfigError("motor plant inertia must be > 0 and damping >= 0")
         self.j, self.b = inertia_kgm2, damping_nms
@@ -122,11 +123,20 @@ class EmulatedODrive:
     call :meth:`start` / :meth:`stop`.
     """
 
-    def __init__(self, channel: str = "strata-can", node_ids: tuple[int, ...] = (0, 1), *,
-                 interface: str = "virtual", plant: Plant | None = None,
-                 heartbeat_period_s: float = 0.1, encoder_period_s: float = 0.01,
-                 watchdog_timeout_s: float = 0.5, tick_s: float = 0.002, seed: int = 0,
-                 log_size: int = 20000) -> None:
+    def __init__(
+        self,
+        channel: str = "strata-can",
+        node_ids: tuple[int, ...] = (0, 1),
+        *,
+        interface: str = "virtual",
+        plant: Plant | None = None,
+        heartbeat_period_s: float = 0.1,
+        encoder_period_s: float = 0.01,
+        watchdog_timeout_s: float = 0.5,
+        tick_s: float = 0.002,
+        seed: int = 0,
+        log_size: int = 20000,
+    ) -> None:
         if len(set(node_ids)) != len(node_ids):
             raise ConfigError(f"node ids must differ, got {node_ids}")
         if heartbeat_period_s <= 0 or encoder_period_s <= 0:
@@ -145,20 +155,25 @@ class EmulatedODrive:
         self._threads: list[threading.Thread] = []
         self._bus: can.BusABC | None = None
         # bounded: a long emulated run receives 200 setpoints a second
-        self.log: collections.deque[tuple[float, int, str, float]] = collections.deque(maxlen=log_size)
+        self.log: collections.deque[tuple[float, int, str, float]] = collections.deque(
+            maxlen=log_size
+        )
         self.rx_count = 0
         self.rx_malformed = 0
 
     # -- life cycle ---------------------------------------------------------------------
     def start(self) -> EmulatedODrive:
-        self._bus = can.Bus(interface=self.interface, channel=self.channel,
-                            receive_own_messages=False)
+        self._bus = can.Bus(
+            interface=self.interface, channel=self.channel, receive_own_messages=False
+        )
         self._stop.clear()
         now = time.monotonic()
         for a in self.axes:
             a.last_rx = now
-        self._threads = [threading.Thread(target=self._rx_loop, name="odrive-emu-rx", daemon=True),
-                         threading.Thread(target=self._tx_loop, name="odrive-emu-tx", daemon=True)]
+        self._threads = [
+            threading.Thread(target=self._rx_loop, name="odrive-emu-rx", daemon=True),
+            threading.Thread(target=self._tx_loop, name="odrive-emu-tx", daemon=True),
+        ]
         for t in self._threads:
             t.start()
         return self
@@ -199,17 +214,29 @@ class EmulatedODrive:
             node = self._rng.choice(nodes)
             kind = k % 4
             if kind == 0:  # a heartbeat two bytes short
-                msg = can.Message(arbitration_id=p.arbitration_id(node, p.HEARTBEAT),
-                                  data=self._rng.randbytes(3), is_extended_id=False)
+                msg = can.Message(
+                    arbitration_id=p.arbitration_id(node, p.HEARTBEAT),
+                    data=self._rng.randbytes(3),
+                    is_extended_id=False,
+                )
             elif kind == 1:  # an encoder estimate of the wrong length
-                msg = can.Message(arbitration_id=p.arbitration_id(node, p.GET_ENCODER_ESTIMATES),
-                                  data=self._rng.randbytes(5), is_extended_id=False)
+                msg = can.Message(
+                    arbitration_id=p.arbitration_id(node, p.GET_ENCODER_ESTIMATES),
+                    data=self._rng.randbytes(5),
+                    is_extended_id=False,
+                )
             elif kind == 2:  # an extended id that aliases our node's heartbeat
-                msg = can.Message(arbitration_id=p.arbitration_id(node, p.HEARTBEAT) | 0x1000000,
-                                  data=self._rng.randbytes(8), is_extended_id=True)
+                msg = can.Message(
+                    arbitration_id=p.arbitration_id(node, p.HEARTBEAT) | 0x1000000,
+                    data=self._rng.randbytes(8),
+                    is_extended_id=True,
+                )
             else:  # an encoder estimate full of NaN
-                msg = can.Message(arbitration_id=p.arbitration_id(node, p.GET_ENCODER_ESTIMATES),
-                                  data=b"\x00\x00\xc0\x7f" * 2, is_extended_id=False)
+                msg = can.Message(
+                    arbitration_id=p.arbitration_id(node, p.GET_ENCODER_ESTIMATES),
+                    data=b"\x00\x00\xc0\x7f" * 2,
+                    is_extended_id=False,
+                )
             self._bus.send(msg)
         return count
 
@@ -229,8 +256,11 @@ class EmulatedODrive:
         """Send every axis's encoder estimates now (besides the periodic ones): the
         simulator coupling calls it right after a world step."""
         with self._lock:
-            frames = [p.encode_encoder_estimates(a.node_id, *self.plant.estimate(i))
-                      for i, a in enumerate(self.axes) if not a.silent]
+            frames = [
+                p.encode_encoder_estimates(a.node_id, *self.plant.estimate(i))
+                for i, a in enumerate(self.axes)
+                if not a.silent
+            ]
         for f in frames:
             self._send(f)
 
@@ -295,8 +325,10 @@ class EmulatedODrive:
             log.debug("emulated ODrive: malformed frame: %s", exc)
 
     def _update_torque(self, i: int, a: _Axis) -> None:
-        live = (a.state == p.AxisState.CLOSED_LOOP_CONTROL
-                and a.control_mode == p.ControlMode.TORQUE_CONTROL)
+        live = (
+            a.state == p.AxisState.CLOSED_LOOP_CONTROL
+            and a.control_mode == p.ControlMode.TORQUE_CONTROL
+        )
         self.plant.set_torque(i, a.input_torque if live else 0.0)
 
     def _send(self, msg: can.Message) -> None:
@@ -331,8 +363,10 @@ class EmulatedODrive:
             with self._lock:
                 if self.watchdog_timeout_s > 0:
                     for a in self.axes:
-                        if (a.state == p.AxisState.CLOSED_LOOP_CONTROL
-                                and now - a.last_rx > self.watchdog_timeout_s):
+                        if (
+                            a.state == p.AxisState.CLOSED_LOOP_CONTROL
+                            and now - a.last_rx > self.watchdog_timeout_s
+                        ):
                             a.error |= p.ODriveError.WATCHDOG_TIMER_EXPIRED
                             self._disarm(a)
                 frames = []
@@ -346,7 +380,10 @@ class EmulatedODrive:
                     next_hb = max(next_hb + self.heartbeat_period_s, now)
                     for a in self.axes:
                         if not a.silent:
-                            frames.append(p.encode_heartbeat(
-                                a.node_id, p.Heartbeat(a.error, a.state, 0, True)))
+                            frames.append(
+                                p.encode_heartbeat(
+                                    a.node_id, p.Heartbeat(a.error, a.state, 0, True)
+                                )
+                            )
             for f in frames:
                 self._send(f)

@@ -53,7 +53,9 @@ class CanHardware(Hardware):
         known = EXTRA_KEYS | set(CanDriveConfig.__dataclass_fields__)
         unknown = set(can_cfg) - known
         if unknown:
-            raise ConfigError(f"unknown [can] settings {sorted(unknown)}; expected some of {sorted(known)}")
+            raise ConfigError(
+                f"unknown [can] settings {sorted(unknown)}; expected some of {sorted(known)}"
+            )
         self.can_config = cc = CanDriveConfig.from_dict(can_cfg)
         self.seed = int(seed)
         self.emulate = bool(can_cfg.get("emulate", False))
@@ -63,8 +65,10 @@ class CanHardware(Hardware):
         self._sim_hw: Any = None
         if self.emulate:
             if cc.interface != "virtual":
-                raise ConfigError(f"can.emulate needs can.interface = 'virtual' (got {cc.interface!r}): "
-                                  "an emulated ODrive on a real bus would fight the real ones")
+                raise ConfigError(
+                    f"can.emulate needs can.interface = 'virtual' (got {cc.interface!r}): "
+                    "an emulated ODrive on a real bus would fight the real ones"
+                )
             plant_kind = can_cfg.get("emulate_plant", "sim")
             if plant_kind not in ("sim", "motor"):
                 raise ConfigError(f"can.emulate_plant must be 'sim' or 'motor', got {plant_kind!r}")
@@ -74,9 +78,14 @@ class CanHardware(Hardware):
                 self.lockstep = True
             plant = self._plant or MotorPlant(2)
             self.emulator = EmulatedODrive(
-                cc.channel, cc.node_ids, interface="virtual", plant=plant,
+                cc.channel,
+                cc.node_ids,
+                interface="virtual",
+                plant=plant,
                 heartbeat_period_s=cc.heartbeat_period_s,
-                watchdog_timeout_s=float(can_cfg.get("emulator_watchdog_s", 0.5)), seed=self.seed)
+                watchdog_timeout_s=float(can_cfg.get("emulator_watchdog_s", 0.5)),
+                seed=self.seed,
+            )
         self.drive = CanWheelDrive(cc, DriveConfig.from_dict(dict(hal_cfg.get("drive", {}))))
         if not self.cameras:
             self.cameras = self._make_cameras(can_cfg)
@@ -101,8 +110,10 @@ class CanHardware(Hardware):
             raise
         # Only where nobody handles SIGTERM yet: a peer that installs its own handler
         # (to stop its loop and leave its ``with`` block) keeps it.
-        if (threading.current_thread() is threading.main_thread()
-                and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL):
+        if (
+            threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+        ):
             self._old_sigterm = signal.signal(signal.SIGTERM, _sigterm_to_exit)
 
     def close(self) -> None:
@@ -110,7 +121,10 @@ class CanHardware(Hardware):
             super().close()
         finally:
             self._close_emulation()
-            if self._old_sigterm is not None and threading.current_thread() is threading.main_thread():
+            if (
+                self._old_sigterm is not None
+                and threading.current_thread() is threading.main_thread()
+            ):
                 signal.signal(signal.SIGTERM, self._old_sigterm)
                 self._old_sigterm = None
 
@@ -134,8 +148,9 @@ class CanHardware(Hardware):
         wheel = [motor[i] * cc.direction[i] * cc.gear_ratio for i in range(2)]
         # An idle ODrive axis makes no torque and lets the wheel turn freely: the sim's
         # disengaged motors. An idle axis's torque is already 0 in the plant.
-        engaged = any(self.emulator.axis(n).state == AxisState.CLOSED_LOOP_CONTROL
-                      for n in cc.node_ids)
+        engaged = any(
+            self.emulator.axis(n).state == AxisState.CLOSED_LOOP_CONTROL for n in cc.node_ids
+        )
         if engaged != self.world.wheels_engaged:
             self.world.set_wheels_engaged(engaged)
         self.world.set_wheel_torques(wheel[0], wheel[1])
@@ -163,8 +178,10 @@ class CanHardware(Hardware):
             from sim_backend.hardware import make_sim_cameras
             from sim_backend.world import SimWorld, load_world_config
         except ImportError as exc:
-            raise ConfigError("can.emulate_plant = 'sim' needs the simulator (sim_backend): "
-                              f"{exc}; use emulate_plant = 'motor' without it") from exc
+            raise ConfigError(
+                "can.emulate_plant = 'sim' needs the simulator (sim_backend): "
+                f"{exc}; use emulate_plant = 'motor' without it"
+            ) from exc
         path = config.get("sim", {}).get("world") or None  # None: sim_backend/world.toml
         self.world = SimWorld(load_world_config(path), self.seed)
         self.cameras = make_sim_cameras(self.world)

@@ -32,9 +32,13 @@ SET_INPUT_TORQUE = 0x0E  # host -> ODrive, Input_Torque f32 (N m at the motor)
 CLEAR_ERRORS = 0x18  # host -> ODrive, Identify u8 (0.6; 0.5.x: no payload)
 
 COMMAND_NAMES: dict[int, str] = {
-    HEARTBEAT: "Heartbeat", ESTOP: "Estop", SET_AXIS_STATE: "Set_Axis_State",
-    GET_ENCODER_ESTIMATES: "Get_Encoder_Estimates", SET_CONTROLLER_MODE: "Set_Controller_Mode",
-    SET_INPUT_TORQUE: "Set_Input_Torque", CLEAR_ERRORS: "Clear_Errors",
+    HEARTBEAT: "Heartbeat",
+    ESTOP: "Estop",
+    SET_AXIS_STATE: "Set_Axis_State",
+    GET_ENCODER_ESTIMATES: "Get_Encoder_Estimates",
+    SET_CONTROLLER_MODE: "Set_Controller_Mode",
+    SET_INPUT_TORQUE: "Set_Input_Torque",
+    CLEAR_ERRORS: "Clear_Errors",
 }
 
 MAX_NODE_ID = 0x3F
@@ -157,8 +161,9 @@ def split_id(arbitration: int) -> tuple[int, int]:
 
 
 def _msg(node_id: int, cmd_id: int, data: bytes) -> can.Message:
-    return can.Message(arbitration_id=arbitration_id(node_id, cmd_id), data=data,
-                       is_extended_id=False)
+    return can.Message(
+        arbitration_id=arbitration_id(node_id, cmd_id), data=data, is_extended_id=False
+    )
 
 
 # -- host -> ODrive ---------------------------------------------------------------------
@@ -172,10 +177,15 @@ def encode_set_axis_state(node_id: int, state: int) -> can.Message:
     return _msg(node_id, SET_AXIS_STATE, struct.pack("<I", int(state)))
 
 
-def encode_set_controller_mode(node_id: int, control_mode: int = ControlMode.TORQUE_CONTROL,
-                               input_mode: int = InputMode.PASSTHROUGH) -> can.Message:
+def encode_set_controller_mode(
+    node_id: int,
+    control_mode: int = ControlMode.TORQUE_CONTROL,
+    input_mode: int = InputMode.PASSTHROUGH,
+) -> can.Message:
     """Set_Controller_Mode (0x0B): Control_Mode u32 at byte 0, Input_Mode u32 at byte 4."""
-    return _msg(node_id, SET_CONTROLLER_MODE, struct.pack("<II", int(control_mode), int(input_mode)))
+    return _msg(
+        node_id, SET_CONTROLLER_MODE, struct.pack("<II", int(control_mode), int(input_mode))
+    )
 
 
 def encode_set_input_torque(node_id: int, torque_nm: float) -> can.Message:
@@ -203,9 +213,17 @@ class Heartbeat:
 
 
 def encode_heartbeat(node_id: int, hb: Heartbeat) -> can.Message:
-    return _msg(node_id, HEARTBEAT, struct.pack("<IBBBx", hb.axis_error & 0xFFFFFFFF,
-                                                hb.axis_state, hb.procedure_result,
-                                                1 if hb.trajectory_done else 0))
+    return _msg(
+        node_id,
+        HEARTBEAT,
+        struct.pack(
+            "<IBBBx",
+            hb.axis_error & 0xFFFFFFFF,
+            hb.axis_state,
+            hb.procedure_result,
+            1 if hb.trajectory_done else 0,
+        ),
+    )
 
 
 def decode_heartbeat(data: bytes | bytearray) -> Heartbeat:

@@ -39,8 +39,12 @@ def test_malformed_payloads_are_counted_and_dropped(node_pair: tuple[Node, Node]
     s.put(key, m.encode(m.WheelCommand(left=float("nan"))), attachment=m.pack_envelope(1, 0))
     pub.put(m.WheelCommand(tick=9, left=0.25))  # and a good one still gets through
     assert wait_until(lambda: good == [0.25] and sum(a.drops.values()) == 4)
-    assert a.drops == {("wheels/command", "undecodable"): 1, ("wheels/command", "no_envelope"): 1,
-                       ("wheels/command", "bad_envelope"): 1, ("wheels/command", "non_finite"): 1}
+    assert a.drops == {
+        ("wheels/command", "undecodable"): 1,
+        ("wheels/command", "no_envelope"): 1,
+        ("wheels/command", "bad_envelope"): 1,
+        ("wheels/command", "non_finite"): 1,
+    }
 
 
 def test_handler_exception_is_counted_not_fatal(node_pair: tuple[Node, Node]) -> None:

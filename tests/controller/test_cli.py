@@ -17,22 +17,50 @@ from controller.run import PACKAGE_ROOT, bus_file, peer_env, run_stack
 
 def test_strata_run_records_and_says_where(tmp_path: Path) -> None:
     rec = tmp_path / "first.mcap"
-    out = subprocess.run([sys.executable, "-m", "controller", "run", "--explore", "2", "--record",
-                          str(rec), "--seed", "5"], capture_output=True, text=True, timeout=120,
-                         env=peer_env(), cwd=PACKAGE_ROOT)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "controller",
+            "run",
+            "--explore",
+            "2",
+            "--record",
+            str(rec),
+            "--seed",
+            "5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=peer_env(),
+        cwd=PACKAGE_ROOT,
+    )
     assert out.returncode == 0, out.stderr
     assert f"log: {rec}" in out.stdout
     assert "seed 5" in out.stderr and "60/60 ticks" in out.stderr  # progress shown
-    info = subprocess.run([sys.executable, "-m", "controller", "log", "info", str(rec)],
-                          capture_output=True, text=True, timeout=60, env=peer_env(), cwd=PACKAGE_ROOT)
+    info = subprocess.run(
+        [sys.executable, "-m", "controller", "log", "info", str(rec)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=peer_env(),
+        cwd=PACKAGE_ROOT,
+    )
     assert info.returncode == 0 and "strata/r0/wheels/command" in info.stdout
 
 
 def test_bad_config_is_a_clear_error(tmp_path: Path) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text("[hal]\nno_such_key = 1\n")
-    out = subprocess.run([sys.executable, "-m", "controller", "run", "--config", str(bad)],
-                         capture_output=True, text=True, timeout=60, env=peer_env(), cwd=PACKAGE_ROOT)
+    out = subprocess.run(
+        [sys.executable, "-m", "controller", "run", "--config", str(bad)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=peer_env(),
+        cwd=PACKAGE_ROOT,
+    )
     assert out.returncode == 2
     assert "unknown config key 'hal.no_such_key'" in out.stderr and "Traceback" not in out.stderr
 
@@ -40,9 +68,12 @@ def test_bad_config_is_a_clear_error(tmp_path: Path) -> None:
 def test_doctor_and_rearm_on_a_live_run(tmp_path: Path) -> None:
     cfg = load_config(seed=1)
     cfg["robot"]["id"] = "doc"
-    t = threading.Thread(target=run_stack, args=(cfg,), daemon=True,
-                         kwargs={"seconds": 40.0, "record": None, "progress": False,
-                                 "log_dir": tmp_path / "logs"})
+    t = threading.Thread(
+        target=run_stack,
+        args=(cfg,),
+        daemon=True,
+        kwargs={"seconds": 40.0, "record": None, "progress": False, "log_dir": tmp_path / "logs"},
+    )
     t.start()
     deadline = time.monotonic() + 30
     while not bus_file("doc").exists() and time.monotonic() < deadline:
@@ -52,8 +83,14 @@ def test_doctor_and_rearm_on_a_live_run(tmp_path: Path) -> None:
     args = argparse.Namespace(connect=None, zenoh_config=None, seconds=1.0, acl=None)
     assert doctor(cfg, args, out=out) == 0
     text = out.getvalue()
-    rearm = subprocess.run([sys.executable, "-m", "controller", "rearm", "--robot", "doc"],
-                           capture_output=True, text=True, timeout=30, env=peer_env(), cwd=PACKAGE_ROOT)
+    rearm = subprocess.run(
+        [sys.executable, "-m", "controller", "rearm", "--robot", "doc"],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        env=peer_env(),
+        cwd=PACKAGE_ROOT,
+    )
     t.join(timeout=60)
     assert rearm.returncode == 0 and "drive: ready" in rearm.stdout, rearm.stderr
     assert "bus: reachable" in text

@@ -56,10 +56,23 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
 
 def test_every_channel_is_logged_and_lockstep_lost_nothing(runs: dict[str, Any]) -> None:
     log = runs["a"]
-    for topic in ("camera/wide/image", "camera/omni/image", "vision/goal", "wheels/command",
-                  "wheels/state", "sim/pose", "clock"):
+    for topic in (
+        "camera/wide/image",
+        "camera/omni/image",
+        "vision/goal",
+        "wheels/command",
+        "wheels/state",
+        "sim/pose",
+        "clock",
+    ):
         assert len(log[topic]) == TICKS, (topic, len(log[topic]))
-    for topic in ("camera/wide/image", "camera/omni/image", "vision/goal", "wheels/command", "clock"):
+    for topic in (
+        "camera/wide/image",
+        "camera/omni/image",
+        "vision/goal",
+        "wheels/command",
+        "clock",
+    ):
         assert [seq for seq, _ in log[topic]] == list(range(TICKS)), topic
     assert [m.tick for _, m in log["wheels/command"]] == list(range(TICKS))
     assert {m.source for _, m in log["wheels/command"]} == {"explorer"}
@@ -99,7 +112,12 @@ def test_logged_vision_agrees_with_ground_truth_projection(runs: dict[str, Any])
                 big = gt["visible"] and gt["area_px"] >= 6
                 if big:
                     assert seen.visible, (tick, cam, gt)
-                    assert abs(seen.u - gt["u"]) < TOL_UV and abs(seen.v - gt["v"]) < TOL_UV, (tick, cam, seen, gt)
+                    assert abs(seen.u - gt["u"]) < TOL_UV and abs(seen.v - gt["v"]) < TOL_UV, (
+                        tick,
+                        cam,
+                        seen,
+                        gt,
+                    )
                     compared[cam] += 1
                 if not gt["visible"]:
                     assert not seen.visible, (tick, cam)

@@ -41,10 +41,17 @@ def test_frames_are_the_logged_vision_and_commands(exploration: Path) -> None:
 
 
 def test_train_cli_builds_a_loadable_hierarchy_equal_to_the_same_learning_in_process(
-        exploration: Path, tmp_path: Path) -> None:
+    exploration: Path, tmp_path: Path
+) -> None:
     out = tmp_path / "h.npz"
-    r = subprocess.run([sys.executable, "-m", "controller", "train", "--log", str(exploration), "-o", str(out)],
-                       capture_output=True, text=True, timeout=300, env=peer_env(), cwd=PACKAGE_ROOT)
+    r = subprocess.run(
+        [sys.executable, "-m", "controller", "train", "--log", str(exploration), "-o", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=peer_env(),
+        cwd=PACKAGE_ROOT,
+    )
     assert r.returncode == 0, r.stderr
     assert f"hierarchy: {out}" in r.stdout and "modules" in r.stderr
     h = load(out)
@@ -61,8 +68,14 @@ def test_train_cli_builds_a_loadable_hierarchy_equal_to_the_same_learning_in_pro
 def test_not_an_exploration_log_is_a_clear_error(tmp_path: Path) -> None:
     bad = tmp_path / "x.mcap"
     bad.write_bytes(b"not an mcap file")
-    r = subprocess.run([sys.executable, "-m", "controller", "train", "--log", str(bad), "-o", str(tmp_path / "h")],
-                       capture_output=True, text=True, timeout=60, env=peer_env(), cwd=PACKAGE_ROOT)
+    r = subprocess.run(
+        [sys.executable, "-m", "controller", "train", "--log", str(bad), "-o", str(tmp_path / "h")],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=peer_env(),
+        cwd=PACKAGE_ROOT,
+    )
     assert r.returncode != 0 and "Traceback" not in r.stderr and "error" in r.stderr
 
 
@@ -73,9 +86,23 @@ def test_offline_transitions_equal_the_learner_peers_online_ones(tmp_path: Path)
 
     cfg = load_config(seed=6)
     rec, data = tmp_path / "explore.mcap", tmp_path / "data0.npz"
-    res = run_stack(cfg, seconds=30.0, record=rec, progress=False, controller="learner",
-                    controller_args=["--mode", "explore", "--level", "0",
-                                     "--hierarchy", str(tmp_path / "h.npz"), "--data-out", str(data)])
+    res = run_stack(
+        cfg,
+        seconds=30.0,
+        record=rec,
+        progress=False,
+        controller="learner",
+        controller_args=[
+            "--mode",
+            "explore",
+            "--level",
+            "0",
+            "--hierarchy",
+            str(tmp_path / "h.npz"),
+            "--data-out",
+            str(data),
+        ],
+    )
     assert res.ok, res.exit_codes
     online = load_transitions(data)
     lf = frames_from_log(rec)

@@ -19,16 +19,26 @@ from controller.mcaplog.reader import iter_decoded
 pytestmark = pytest.mark.timeout(240)
 
 #: tiny phases; a 5 x 5 grid per camera so a few seconds of motion make a layer
-TINY = Budget("tiny", [25.0, 15.0, 10.0], task_s=6.0, build_s=0.3, max_passes=1,
-              learning={**DEMO_LEARNING, "bottom": {"grid_n": 5}})
+TINY = Budget(
+    "tiny",
+    [25.0, 15.0, 10.0],
+    task_s=6.0,
+    build_s=0.3,
+    max_passes=1,
+    learning={**DEMO_LEARNING, "bottom": {"grid_n": 5}},
+)
 
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp_path_factory.mktemp("demo")
     res = run_demo(out, seed=3, budget=TINY, progress=False)
-    return {"out": out, "res": res, "report": json.loads((out / "report.json").read_text()),
-            "run": json.loads((out / "run.json").read_text())}
+    return {
+        "out": out,
+        "res": res,
+        "report": json.loads((out / "report.json").read_text()),
+        "run": json.loads((out / "run.json").read_text()),
+    }
 
 
 def _messages(path: Path, suffix: str) -> list[Any]:
@@ -59,7 +69,11 @@ def test_phase_ticks_are_the_clock_messages_logged(demo: dict[str, Any]) -> None
         if p["name"] == "targets":
             continue
         clocks = _messages(out / p["log"], "/clock")
-        assert len(clocks) == p["ticks"] == round(p["robot_s"] / demo["run"]["config"]["hal"]["period_s"])
+        assert (
+            len(clocks)
+            == p["ticks"]
+            == round(p["robot_s"] / demo["run"]["config"]["hal"]["period_s"])
+        )
 
 
 def test_task_numbers_come_from_the_task_log(demo: dict[str, Any]) -> None:
@@ -84,15 +98,20 @@ def test_task_numbers_come_from_the_task_log(demo: dict[str, Any]) -> None:
     from controller.task import reached as at_target
 
     target = {x.name: x for x in load_targets(out / "targets.json")}["front"]
-    hits = sorted(int(v.tick) for v in _messages(log, "/vision/goal")
-                  if v.tick >= t["start_tick"] and at_target(Features.from_message(v), target.features))
+    hits = sorted(
+        int(v.tick)
+        for v in _messages(log, "/vision/goal")
+        if v.tick >= t["start_tick"] and at_target(Features.from_message(v), target.features)
+    )
     assert (hits[0] if hits else None) == (reached[0].tick if reached else None)
     # chosen layer per step: the highest layer with an active module
     acts = [a for a in _messages(log, "/learner/activations") if a.mode.startswith("task:L")]
     assert len(acts) == t["steps"] > 0
     levels = [max((la.layer for la in a.layers if la.active_module >= 0), default=-1) for a in acts]
     assert max(levels) == t["max_level"]
-    assert Counter(str(v) for v in levels) == Counter({k: v for k, v in t["ticks_per_level"].items()})
+    assert Counter(str(v) for v in levels) == Counter(
+        {k: v for k, v in t["ticks_per_level"].items()}
+    )
     for a in acts:  # every step carries every built layer's activations
         assert len(a.layers) == demo["report"]["layers"]
 
@@ -100,7 +119,11 @@ def test_task_numbers_come_from_the_task_log(demo: dict[str, Any]) -> None:
 def test_lockstep_every_vision_tick_got_one_learner_command(demo: dict[str, Any]) -> None:
     log = demo["out"] / "task.mcap"
     vision = sorted(int(m.tick) for m in _messages(log, "/vision/goal"))
-    cmds = Counter(int(m.tick) for m in _messages(log, "/wheels/command") if m.source.startswith(("task", "learner")))
+    cmds = Counter(
+        int(m.tick)
+        for m in _messages(log, "/wheels/command")
+        if m.source.startswith(("task", "learner"))
+    )
     assert vision and all(cmds[k] == 1 for k in vision)
 
 

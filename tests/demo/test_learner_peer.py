@@ -34,11 +34,32 @@ def learner(tmp_path: Path) -> Any:
     mine, theirs = loopback_endpoint(free_port()), loopback_endpoint(free_port())
     log_path = tmp_path / "learner.log"
     with log_path.open("wb") as fh:
-        proc = subprocess.Popen([sys.executable, "-m", "controller", "node", "learner", "--run-config",
-                                 str(run_cfg), "--listen", theirs, "--connect", mine, "--mode", "explore",
-                                 "--level", "0", "--vision-timeout", "0.3",
-                                 "--data-out", str(tmp_path / "d.npz")],
-                                stdout=fh, stderr=subprocess.STDOUT, env=peer_env())
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "controller",
+                "node",
+                "learner",
+                "--run-config",
+                str(run_cfg),
+                "--listen",
+                theirs,
+                "--connect",
+                mine,
+                "--mode",
+                "explore",
+                "--level",
+                "0",
+                "--vision-timeout",
+                "0.3",
+                "--data-out",
+                str(tmp_path / "d.npz"),
+            ],
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+            env=peer_env(),
+        )
     node = Node("test", cfg["robot"]["id"], BusOptions([mine], [theirs]))
     try:
         with node:
@@ -88,7 +109,9 @@ def test_demo_config_merges_a_config_files_learning_setting_by_setting(tmp_path)
     assert cfg["learning"]["strategy"] == DEMO_LEARNING["strategy"]
     cfg = demo_config(0, BUDGETS["default"], None, {"learning": {"bottom_layer": {"gamma": 0.6}}})
     assert cfg["learning"]["bottom_layer"]["gamma"] == 0.6
-    assert cfg["learning"]["bottom_layer"]["theta_add"] == DEMO_LEARNING["bottom_layer"]["theta_add"]
+    assert (
+        cfg["learning"]["bottom_layer"]["theta_add"] == DEMO_LEARNING["bottom_layer"]["theta_add"]
+    )
     f.write_text("[learning.bottom_layer]\nvalue_floor = 2.0\n")
     with pytest.raises(ConfigError):
         demo_config(0, BUDGETS["default"], str(f))

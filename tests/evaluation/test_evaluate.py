@@ -27,7 +27,9 @@ def tiny(tmp_path_factory):
     lc = learning_config(cfg)
     lc.bottom_layer.fitted_max_iter = 60  # a rough fit is enough here and keeps the test short
     lc.upper_layer.fitted_max_iter = 60
-    h, rep = train_sim(cfg, bottom_minutes=0.75, upper_minutes=0.5, lcfg=lc, max_passes=1, max_layers=2)
+    h, rep = train_sim(
+        cfg, bottom_minutes=0.75, upper_minutes=0.5, lcfg=lc, max_passes=1, max_layers=2
+    )
     path = tmp_path_factory.mktemp("h") / "tiny.npz"
     save(h, path)
     return cfg, path, rep
@@ -36,8 +38,14 @@ def tiny(tmp_path_factory):
 @pytest.fixture(scope="module")
 def evaluated(tiny, tmp_path_factory):
     cfg, path, _ = tiny
-    kw = dict(starts=2, targets=["front", "left", "side=1.5:0.6"], other_strategies=["layered", "bottom"],
-              seed=5, max_s=4.0, min_distance_m=1.5)
+    kw = dict(
+        starts=2,
+        targets=["front", "left", "side=1.5:0.6"],
+        other_strategies=["layered", "bottom"],
+        seed=5,
+        max_s=4.0,
+        min_distance_m=1.5,
+    )
     serial = evaluate(cfg, path, workers=1, **kw)
     parallel = evaluate(cfg, path, workers=2, **kw)
     out = tmp_path_factory.mktemp("eval")
@@ -58,8 +66,14 @@ def test_json_and_table_agree_with_the_per_start_results(evaluated):
     serial, _, out = evaluated
     doc = json.loads((out / "evaluation.json").read_text())
     assert [(r["target"], r["strategy"]) for r in doc["runs"]] == [
-        ("front", "layered"), ("front", "bottom"), ("front", "flat"), ("left", "layered"), ("left", "bottom"),
-        ("side=1.5:0.6", "layered"), ("side=1.5:0.6", "bottom")]
+        ("front", "layered"),
+        ("front", "bottom"),
+        ("front", "flat"),
+        ("left", "layered"),
+        ("left", "bottom"),
+        ("side=1.5:0.6", "layered"),
+        ("side=1.5:0.6", "bottom"),
+    ]
     # the spec target was recorded where it says: 1.5 m in front of the goal, 0.6 m to its left
     gx, gy = doc["world"]["goal_xy"]
     x, y, yaw = doc["targets"]["side=1.5:0.6"]["pose"]
@@ -80,14 +94,27 @@ def test_json_and_table_agree_with_the_per_start_results(evaluated):
         assert [r["start"] for r in run["results"]] == doc["starts_poses"]
         for r in run["results"]:
             assert r["success"] or r["time_s"] == pytest.approx(4.0, abs=0.04)
-            d = np.hypot(r["start"][0] - doc["world"]["goal_xy"][0], r["start"][1] - doc["world"]["goal_xy"][1])
+            d = np.hypot(
+                r["start"][0] - doc["world"]["goal_xy"][0],
+                r["start"][1] - doc["world"]["goal_xy"][1],
+            )
             assert r["distance_m"] == pytest.approx(d) and d >= 1.5
-        label = {"layered": "layered", "bottom": "bottom layer only", "flat": "flat Q \\(this target\\)"}
-        m = re.search(rf"\| {run['target']} \| {label[run['strategy']]} \| (\d+)/(\d+) \| (\d+) % \|", table)
+        label = {
+            "layered": "layered",
+            "bottom": "bottom layer only",
+            "flat": "flat Q \\(this target\\)",
+        }
+        m = re.search(
+            rf"\| {run['target']} \| {label[run['strategy']]} \| (\d+)/(\d+) \| (\d+) % \|", table
+        )
         assert m, table
         assert (int(m[1]), int(m[2])) == (len(ok), 2)
         assert int(m[3]) == round(100 * len(ok) / 2)
-    for t in ("front", "left", "side=1.5:0.6"):  # the start-by-start table: targets with both strategies
+    for t in (
+        "front",
+        "left",
+        "side=1.5:0.6",
+    ):  # the start-by-start table: targets with both strategies
         assert re.search(rf"^\| {re.escape(t)} \| \d+ \| \d+ \| \d+ \| \d+ \|", table, re.M), table
     for name in ("eval_success.png", "eval_paths.png", "eval_times.png", "eval_distance.png"):
         assert (out / name).stat().st_size > 1000
@@ -97,13 +124,31 @@ def test_paired_compares_layered_and_bottom_start_by_start():
     from controller.evaluation.report import paired
 
     def run(target, strategy, results):
-        return {"target": target, "strategy": strategy, "results": [{"success": ok, "time_s": t} for ok, t in results]}
+        return {
+            "target": target,
+            "strategy": strategy,
+            "results": [{"success": ok, "time_s": t} for ok, t in results],
+        }
 
-    doc = {"runs": [run("a", "layered", [(True, 5.0), (True, 7.0), (True, 3.0), (False, 9.0), (True, 2.0)]),
-                    run("a", "bottom", [(True, 6.0), (True, 6.0), (True, 3.0), (True, 4.0), (False, 9.0)]),
-                    run("b", "layered", [(True, 1.0)]), run("c", "flat", [(True, 1.0)])]}
-    assert paired(doc) == {"a": {"both": 3, "faster": 1, "slower": 1, "same": 1, "mean_diff_s": 0.0,
-                                 "only_layered": 1, "only_bottom": 1}}
+    doc = {
+        "runs": [
+            run("a", "layered", [(True, 5.0), (True, 7.0), (True, 3.0), (False, 9.0), (True, 2.0)]),
+            run("a", "bottom", [(True, 6.0), (True, 6.0), (True, 3.0), (True, 4.0), (False, 9.0)]),
+            run("b", "layered", [(True, 1.0)]),
+            run("c", "flat", [(True, 1.0)]),
+        ]
+    }
+    assert paired(doc) == {
+        "a": {
+            "both": 3,
+            "faster": 1,
+            "slower": 1,
+            "same": 1,
+            "mean_diff_s": 0.0,
+            "only_layered": 1,
+            "only_bottom": 1,
+        }
+    }
 
 
 def test_same_seed_same_json_serial_or_two_workers(evaluated):
@@ -160,11 +205,22 @@ def test_an_episode_started_at_the_target_succeeds_at_once(tiny):
 def test_cli_bad_hierarchy_file_is_a_clear_error(tmp_path, capsys):
     bad = tmp_path / "h.npz"
     bad.write_bytes(b"not a zip")
-    assert main(["evaluate", "--hierarchy", str(bad), "--starts", "1", "--out", str(tmp_path / "o")]) == 2
+    assert (
+        main(["evaluate", "--hierarchy", str(bad), "--starts", "1", "--out", str(tmp_path / "o")])
+        == 2
+    )
     assert "not a readable hierarchy file" in capsys.readouterr().err
     assert main(["evaluate", "--hierarchy", str(bad), "--targets", "moon"]) == 2
     assert "unknown target" in capsys.readouterr().err
-    for spec in ("side=0.7", "side=x:0", "side=-1:0", "=1:0", "side=1:0:0:0", "side=nan:0", "front=1:0"):
+    for spec in (
+        "side=0.7",
+        "side=x:0",
+        "side=-1:0",
+        "=1:0",
+        "side=1:0:0:0",
+        "side=nan:0",
+        "front=1:0",
+    ):
         assert main(["evaluate", "--hierarchy", str(bad), "--targets", spec]) == 2
         assert "bad target spec" in capsys.readouterr().err, spec
     assert main(["evaluate", "--hierarchy", str(bad), "--targets", "a=1:0,a=2:0"]) == 2
@@ -184,18 +240,34 @@ def test_a_target_outside_the_field_is_a_clear_error(tiny):
 def test_refit_runs_each_variant_on_the_stored_experience(tiny, evaluated, capsys):
     from controller.evaluation.refit import main as refit_main
     from controller.evaluation.refit import parse_variant, refit
+
     cfg, path, _ = tiny
     serial = evaluated[0]
     h = load(path)
     n = len(h.data[0])
-    variants = [parse_variant(""), parse_variant(f"first={n // 2}"), parse_variant(" gamma = 0.9, discount_per=step")]
+    variants = [
+        parse_variant(""),
+        parse_variant(f"first={n // 2}"),
+        parse_variant(" gamma = 0.9, discount_per=step"),
+    ]
     # the evaluation's flat run on front: same starts, seed, limits
-    res = refit(cfg, path, variants, starts=2, seed=5, target="front", max_s=4.0, min_distance_m=1.5, show=False)
+    res = refit(
+        cfg,
+        path,
+        variants,
+        starts=2,
+        seed=5,
+        target="front",
+        max_s=4.0,
+        min_distance_m=1.5,
+        show=False,
+    )
     rows = res["variants"]
     flat = next(r for r in serial["runs"] if r["target"] == "front" and r["strategy"] == "flat")
     # as saved, the refit is the evaluation's flat baseline, episode for episode
     assert [(x["success"], x["time_s"], x["ticks"]) for x in rows[0]["results"]] == [
-        (e["success"], e["time_s"], e["ticks"]) for e in flat["results"]]
+        (e["success"], e["time_s"], e["ticks"]) for e in flat["results"]
+    ]
     assert rows[0]["successes"] == flat["successes"]
     # first=N learns from the first N transitions: their count and their robot time
     assert [r["transitions"] for r in rows] == [n, n // 2, n]
@@ -206,23 +278,70 @@ def test_refit_runs_each_variant_on_the_stored_experience(tiny, evaluated, capsy
         assert r["nodes"] == 0 or 0.0 < r["v_min"] <= r["v_median"] <= r["v_max"] <= 1.0
     # bad variants are refused before anything runs, saying what is known
     with pytest.raises(ConfigError, match="unknown setting learning.bottom_layer.gama"):
-        refit(cfg, path, [{}, parse_variant("gama=0.9")], starts=1, seed=5, target="left", max_s=1.0)
+        refit(
+            cfg, path, [{}, parse_variant("gama=0.9")], starts=1, seed=5, target="left", max_s=1.0
+        )
     with pytest.raises(ConfigError, match=r"first must be in \[1, "):
-        refit(cfg, path, [parse_variant(f"first={n + 1}")], starts=1, seed=5, target="left", max_s=1.0)
-    for bad, msg in (("first=half", "first must be a whole number"), ("gamma=0.9,gamma=0.8", "given twice"),
-                     ("gamma", "expected KEY=VALUE")):
+        refit(
+            cfg, path, [parse_variant(f"first={n + 1}")], starts=1, seed=5, target="left", max_s=1.0
+        )
+    for bad, msg in (
+        ("first=half", "first must be a whole number"),
+        ("gamma=0.9,gamma=0.8", "given twice"),
+        ("gamma", "expected KEY=VALUE"),
+    ):
         with pytest.raises(ConfigError, match=msg):
             parse_variant(bad)
-    assert refit_main(["--hierarchy", str(path), "--starts", "1", "--max-s", "1", "--target", "left", "-q",
-                       "--variant", "gamma=2"]) == 2
+    assert (
+        refit_main(
+            [
+                "--hierarchy",
+                str(path),
+                "--starts",
+                "1",
+                "--max-s",
+                "1",
+                "--target",
+                "left",
+                "-q",
+                "--variant",
+                "gamma=2",
+            ]
+        )
+        == 2
+    )
     assert "gamma must be in" in capsys.readouterr().err
     out = path.parent / "refit.json"
-    assert refit_main(["--hierarchy", str(path), "--starts", "1", "--seed", "5", "--max-s", "1", "--min-distance",
-                       "1.5", "--target", "left", "-q", "--variant", "", "--json", str(out)]) == 0
+    assert (
+        refit_main(
+            [
+                "--hierarchy",
+                str(path),
+                "--starts",
+                "1",
+                "--seed",
+                "5",
+                "--max-s",
+                "1",
+                "--min-distance",
+                "1.5",
+                "--target",
+                "left",
+                "-q",
+                "--variant",
+                "",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     doc = json.loads(out.read_text())
     assert "SMDP steps of at most 2 ticks: as saved " in printed
-    assert "max_a Q over omni nodes" in printed and f"{doc['variants'][0]['successes']}/1" in printed
+    assert (
+        "max_a Q over omni nodes" in printed and f"{doc['variants'][0]['successes']}/1" in printed
+    )
     assert doc["variants"][0]["transitions"] == n and doc["seed"] == 5
 
 
@@ -234,11 +353,19 @@ def test_value_shape_counts_the_omni_nodes_transitions_start_from():
 
     flat = FlatQ(State.one_hot(95), 162, 9)
     Q = flat.layer.Q[0]
-    Q[90, 2] = 0.5   # a turn on the spot (-1, 1) is best
-    Q[91, 8] = 0.3   # full forward is best
-    Q[95, :] = 0.9   # the goal: left out
-    Q[93, 8] = 0.8   # valued, but no transition starts there: left out
+    Q[90, 2] = 0.5  # a turn on the spot (-1, 1) is best
+    Q[91, 8] = 0.3  # full forward is best
+    Q[95, :] = 0.9  # the goal: left out
+    Q[93, 8] = 0.8  # valued, but no transition starts there: left out
     a = (np.array([8]), np.array([1.0]))
-    tr = Transitions.from_list([(State.one_hot(i), a, State.one_hot(95), 0.1) for i in (90, 91, 92, 95, 10)])
+    tr = Transitions.from_list(
+        [(State.one_hot(i), a, State.one_hot(95), 0.1) for i in (90, 91, 92, 95, 10)]
+    )
     shape = value_shape(flat, tr, range(81, 162))  # 92 has no value, 10 is the wide camera's
-    assert shape == {"nodes": 2, "v_min": 0.3, "v_median": pytest.approx(0.4), "v_max": 0.5, "spin_share": 0.5}
+    assert shape == {
+        "nodes": 2,
+        "v_min": 0.3,
+        "v_median": pytest.approx(0.4),
+        "v_max": 0.5,
+        "spin_share": 0.5,
+    }

@@ -13,8 +13,10 @@ _FIGURES: list[str] = []
 @pytest.fixture
 def figure(request: pytest.FixtureRequest) -> Callable[[str], None]:
     """``figure("text")``: one line in the summary, prefixed with the test's name."""
+
     def add(text: str) -> None:
         _FIGURES.append(f"{request.node.name}: {text}")
+
     return add
 
 

@@ -30,12 +30,42 @@ U64 = 2**64 - 1
 
 #: categories per target; each maps to a builder below
 CATEGORIES: dict[str, tuple[str, ...]] = {
-    "hal": ("random", "truncated", "wrong_schema", "non_finite", "huge", "stale", "future",
-            "duplicate", "seq_mismatch", "no_envelope", "bad_envelope"),
-    "vision": ("random", "truncated", "wrong_schema", "bad_image", "stale", "future",
-               "duplicate", "no_envelope", "bad_envelope"),
-    "explorer": ("random", "truncated", "wrong_schema", "non_finite", "out_of_range", "stale",
-                 "future", "duplicate", "no_envelope", "bad_envelope"),
+    "hal": (
+        "random",
+        "truncated",
+        "wrong_schema",
+        "non_finite",
+        "huge",
+        "stale",
+        "future",
+        "duplicate",
+        "seq_mismatch",
+        "no_envelope",
+        "bad_envelope",
+    ),
+    "vision": (
+        "random",
+        "truncated",
+        "wrong_schema",
+        "bad_image",
+        "stale",
+        "future",
+        "duplicate",
+        "no_envelope",
+        "bad_envelope",
+    ),
+    "explorer": (
+        "random",
+        "truncated",
+        "wrong_schema",
+        "non_finite",
+        "out_of_range",
+        "stale",
+        "future",
+        "duplicate",
+        "no_envelope",
+        "bad_envelope",
+    ),
     "recorder": ("other_robot", "foreign_key", "foreign_no_envelope"),
 }
 
@@ -45,8 +75,14 @@ Put = tuple[str, bytes, bytes | None]  # key expression, payload, attachment
 class Fuzzer:
     """Builds and puts hostile payloads; :attr:`sent` counts (target, category)."""
 
-    def __init__(self, session: zenoh.Session, robot: str, current_tick: Callable[[], int],
-                 seed: int, other_robot: str = "r-other") -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        robot: str,
+        current_tick: Callable[[], int],
+        seed: int,
+        other_robot: str = "r-other",
+    ) -> None:
         self.session = session
         self.robot = robot
         self.other = other_robot
@@ -61,8 +97,11 @@ class Fuzzer:
         pub = self._pubs.get(key)
         if pub is None:
             # reliable and blocking: every payload must arrive, or the counts mean nothing
-            pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK,
-                                                 reliability=zenoh.Reliability.RELIABLE)
+            pub = self.session.declare_publisher(
+                key,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+                reliability=zenoh.Reliability.RELIABLE,
+            )
             self._pubs[key] = pub
         return pub
 
@@ -90,7 +129,11 @@ class Fuzzer:
         return messages.pack_envelope(seq, time.time_ns())
 
     def _bad_env(self) -> bytes:
-        n = int(self.rng.choice([*range(1, messages.ENVELOPE_SIZE), *range(messages.ENVELOPE_SIZE + 1, 40)]))
+        n = int(
+            self.rng.choice(
+                [*range(1, messages.ENVELOPE_SIZE), *range(messages.ENVELOPE_SIZE + 1, 40)]
+            )
+        )
         return self.rng.bytes(n)
 
     def _random(self) -> bytes:
@@ -107,8 +150,9 @@ class Fuzzer:
         return min(U64, self.tick() + 10 ** int(self.rng.integers(4, 20)))
 
     def _command(self, tick: int, left: float = 0.1, right: float = -0.1) -> bytes:
-        return messages.WheelCommand(tick=tick, stamp_ns=time.time_ns(), left=left, right=right,
-                                     source="fuzz").SerializeToString()
+        return messages.WheelCommand(
+            tick=tick, stamp_ns=time.time_ns(), left=left, right=right, source="fuzz"
+        ).SerializeToString()
 
     def _wheel_state(self) -> bytes:
         m = messages.WheelStateMsg(tick=self.tick(), health="ready")
@@ -116,8 +160,13 @@ class Fuzzer:
         return m.SerializeToString()
 
     def _clock(self) -> bytes:
-        return messages.Clock(tick=self.tick(), sim_time_ns=123, period_ns=33_333_333,
-                              stamp_ns=time.time_ns(), lockstep=True).SerializeToString()
+        return messages.Clock(
+            tick=self.tick(),
+            sim_time_ns=123,
+            period_ns=33_333_333,
+            stamp_ns=time.time_ns(),
+            lockstep=True,
+        ).SerializeToString()
 
     def _image(self, camera: str, h: int = 8, w: int = 8, **over: Any) -> bytes:
         img = self.rng.integers(0, 256, size=(h, w, 3), dtype=np.uint8)
@@ -181,8 +230,12 @@ class Fuzzer:
             return [(key, self._goal(now), env)]
         if cat == "bad_image":
             kind = int(self.rng.integers(4))
-            over: dict[str, Any] = [{"encoding": "bgr8"}, {"step": 7}, {"width": 2**31 - 1},
-                                    {"height": 0}][kind]
+            over: dict[str, Any] = [
+                {"encoding": "bgr8"},
+                {"step": 7},
+                {"width": 2**31 - 1},
+                {"height": 0},
+            ][kind]
             return [(key, self._image(cam, **over), env)]
         if cat == "stale":
             t = self._stale_tick()
@@ -231,9 +284,18 @@ class Fuzzer:
     def _recorder(self, cat: str) -> list[Put]:
         now = self.tick()
         if cat == "other_robot":
-            return [(messages.key(self.other, "wheels/command"), self._command(now, 1e9, -1e9),
-                     self._env(now))]
-        sub = f"garbage/{int(self.rng.integers(4))}" if self.rng.random() < 0.5 else "wheels/command/extra"
+            return [
+                (
+                    messages.key(self.other, "wheels/command"),
+                    self._command(now, 1e9, -1e9),
+                    self._env(now),
+                )
+            ]
+        sub = (
+            f"garbage/{int(self.rng.integers(4))}"
+            if self.rng.random() < 0.5
+            else "wheels/command/extra"
+        )
         key = messages.key(self.robot, sub)
         if cat == "foreign_key":
             return [(key, self._random(), self._env(now))]

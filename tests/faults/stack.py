@@ -61,6 +61,7 @@ class Probe:
                 self.seen[topic].append(Seen(msg, seq, time.time_ns()))
                 if topic == "clock":
                     self.last_tick = max(self.last_tick, int(msg.tick))
+
         return on
 
     def snapshot(self, topic: str) -> list[Seen]:
@@ -79,9 +80,17 @@ class FaultStack:
     the others with SIGINT (their exit reports land in their logs).
     """
 
-    def __init__(self, tmp: Path, ticks: int, *, seed: int = 0, record: bool = True,
-                 cfg: dict[str, Any] | None = None, controller: str = "explorer",
-                 controller_args: list[str] | None = None) -> None:
+    def __init__(
+        self,
+        tmp: Path,
+        ticks: int,
+        *,
+        seed: int = 0,
+        record: bool = True,
+        cfg: dict[str, Any] | None = None,
+        controller: str = "explorer",
+        controller_args: list[str] | None = None,
+    ) -> None:
         self.tmp = tmp
         self.ticks = ticks
         self.cfg = cfg or load_config(seed=seed)
@@ -109,10 +118,16 @@ class FaultStack:
             extra = ["--out", str(self.record)] if n == "recorder" and self.record else []
             if n == self.controller:
                 extra = list(self.controller_args)
-            self.peers[n] = spawn_peer(n, self.run_config, self.buses[n], self.tmp / f"{n}.log", extra)
-        self.peers["hal"] = spawn_peer("hal", self.run_config, self.buses["hal"], self.tmp / "hal.log",
-                                       ["--ticks", str(self.ticks), "--wait-for",
-                                        ",".join([*self.names, "probe"])])
+            self.peers[n] = spawn_peer(
+                n, self.run_config, self.buses[n], self.tmp / f"{n}.log", extra
+            )
+        self.peers["hal"] = spawn_peer(
+            "hal",
+            self.run_config,
+            self.buses["hal"],
+            self.tmp / "hal.log",
+            ["--ticks", str(self.ticks), "--wait-for", ",".join([*self.names, "probe"])],
+        )
         self.started = time.monotonic()
         return self
 
@@ -121,11 +136,15 @@ class FaultStack:
         deadline = time.monotonic() + timeout_s
         while self.probe.last_tick < tick:
             if time.monotonic() > deadline:
-                raise TimeoutError(f"tick {tick} not reached in {timeout_s} s; at {self.probe.last_tick}\n"
-                                   + self.peers["hal"].tail())
+                raise TimeoutError(
+                    f"tick {tick} not reached in {timeout_s} s; at {self.probe.last_tick}\n"
+                    + self.peers["hal"].tail()
+                )
             if self.peers["hal"].proc.poll() is not None:
-                raise RuntimeError(f"hal exited ({self.peers['hal'].proc.returncode}) before tick {tick}\n"
-                                   + self.peers["hal"].tail())
+                raise RuntimeError(
+                    f"hal exited ({self.peers['hal'].proc.returncode}) before tick {tick}\n"
+                    + self.peers["hal"].tail()
+                )
             time.sleep(0.002)
         return self.probe.last_tick
 
@@ -143,8 +162,11 @@ class FaultStack:
         old = self.peers[name]
         assert old.proc.poll() is not None, f"{name} is still running"
         self.retired.append(old)
-        live = [self.buses[n].listen[0] for n, p in self.peers.items()
-                if n != name and p.proc.poll() is None] + self.buses["probe"].listen
+        live = [
+            self.buses[n].listen[0]
+            for n, p in self.peers.items()
+            if n != name and p.proc.poll() is None
+        ] + self.buses["probe"].listen
         bus = BusOptions([loopback_endpoint(free_port())], live)
         k = sum(1 for p in self.retired if p.name == name) + 1
         p = spawn_peer(name, self.run_config, bus, self.tmp / f"{name}-{k}.log", extra)
@@ -181,8 +203,9 @@ class FaultStack:
         return reps[-1]
 
 
-def read_log(path: Path, topics: tuple[str, ...] | None = None, robot: str = "r0",
-             skip_bad: bool = False) -> dict[str, list[tuple[int, int, Any]]]:
+def read_log(
+    path: Path, topics: tuple[str, ...] | None = None, robot: str = "r0", skip_bad: bool = False
+) -> dict[str, list[tuple[int, int, Any]]]:
     """topic -> [(mcap sequence, log_time ns, decoded message)] in file order, for
     ``robot``'s ``topics`` (default all). ``skip_bad``: leave out what does not decode
     (a fuzzed log holds the hostile payloads too)."""
@@ -219,25 +242,43 @@ class StopLatency:
     sim_ms: float  # (zero_state_tick - last_command_tick) control periods
 
     def row(self) -> str:
-        return (f"last command tick {self.last_command_tick}, first stopped state tick "
-                f"{self.zero_state_tick}: {self.wall_ms:.0f} ms wall after the last command "
-                f"({self.after_fault_ms:.0f} ms after the signal), {self.sim_ms:.1f} ms sim time")
+        return (
+            f"last command tick {self.last_command_tick}, first stopped state tick "
+            f"{self.zero_state_tick}: {self.wall_ms:.0f} ms wall after the last command "
+            f"({self.after_fault_ms:.0f} ms after the signal), {self.sim_ms:.1f} ms sim time"
+        )
 
 
-def stop_latency(commands: list[Any], states: list[Any], fault_ns: int, period_s: float) -> StopLatency:
+def stop_latency(
+    commands: list[Any], states: list[Any], fault_ns: int, period_s: float
+) -> StopLatency:
     """``commands`` / ``states``: decoded WheelCommand / WheelState messages (any order).
     The last command is the newest one stamped before the fault."""
     before = [c for c in commands if c.stamp_ns < fault_ns]
     assert before, "no command before the fault"
     last = max(before, key=lambda c: c.tick)
-    zero = min((s for s in states if s.tick > last.tick and is_stopped(s)), key=lambda s: s.tick,
-               default=None)
+    zero = min(
+        (s for s in states if s.tick > last.tick and is_stopped(s)),
+        key=lambda s: s.tick,
+        default=None,
+    )
     assert zero is not None, f"no stopped wheel state after tick {last.tick}"
-    return StopLatency(int(last.tick), int(zero.tick), (zero.stamp_ns - last.stamp_ns) / 1e6,
-                       (zero.stamp_ns - fault_ns) / 1e6, (zero.tick - last.tick) * period_s * 1e3)
+    return StopLatency(
+        int(last.tick),
+        int(zero.tick),
+        (zero.stamp_ns - last.stamp_ns) / 1e6,
+        (zero.stamp_ns - fault_ns) / 1e6,
+        (zero.tick - last.tick) * period_s * 1e3,
+    )
 
 
 def strata_cli(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess[str]:
     """Run ``strata ARGS`` (``python -m controller``) from this checkout."""
-    return subprocess.run([sys.executable, "-m", "controller", *args], capture_output=True, text=True,
-                          env=peer_env(), cwd=ROOT, timeout=timeout_s)
+    return subprocess.run(
+        [sys.executable, "-m", "controller", *args],
+        capture_output=True,
+        text=True,
+        env=peer_env(),
+        cwd=ROOT,
+        timeout=timeout_s,
+    )

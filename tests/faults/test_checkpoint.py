@@ -48,8 +48,13 @@ def test_sigkill_during_save_leaves_a_complete_file(tmp_path: Path) -> None:
     kills = 0
     seen: list[int] = []
     for _ in range(8):
-        proc = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE,
-                                text=True, env=peer_env(), cwd=PACKAGE_ROOT)
+        proc = subprocess.Popen(
+            [sys.executable, "-c", CHILD, str(path)],
+            stdout=subprocess.PIPE,
+            text=True,
+            env=peer_env(),
+            cwd=PACKAGE_ROOT,
+        )
         assert proc.stdout is not None
         line = proc.stdout.readline()  # one save done: there is a previous file
         assert line.startswith("saved"), line
@@ -63,10 +68,14 @@ def test_sigkill_during_save_leaves_a_complete_file(tmp_path: Path) -> None:
         assert np.all(q == q.flat[0]), "a mix of two saves"
         seen.append(int(q.flat[0]))
     leftovers = [p.name for p in tmp_path.iterdir() if p.name != path.name]
-    print(f"\n{kills} SIGKILLs during saving: the file loaded every time, holding save "
-          f"#{seen}; {len(leftovers)} temporary file(s) left (the next save removes them)")
+    print(
+        f"\n{kills} SIGKILLs during saving: the file loaded every time, holding save "
+        f"#{seen}; {len(leftovers)} temporary file(s) left (the next save removes them)"
+    )
     assert kills == 8
     # each child's first save removed what the killed one before it left: at most the
     # last killed save's temporary file is left, a dot-file beside the hierarchy
-    assert len(leftovers) <= 1 and all(p.startswith(".hierarchy.npz.") for p in leftovers), leftovers
+    assert len(leftovers) <= 1 and all(p.startswith(".hierarchy.npz.") for p in leftovers), (
+        leftovers
+    )
     assert os.path.getsize(path) > 100_000

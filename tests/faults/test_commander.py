@@ -26,7 +26,9 @@ def _wait(pred: Callable[[], bool], timeout_s: float, what: str) -> None:
 
 
 def _zero_after(st: FaultStack, tick: int) -> Callable[[], bool]:
-    return lambda: any(s.msg.tick > tick and is_stopped(s.msg) for s in st.probe.snapshot("wheels/state"))
+    return lambda: any(
+        s.msg.tick > tick and is_stopped(s.msg) for s in st.probe.snapshot("wheels/state")
+    )
 
 
 def _command_after(st: FaultStack, t_ns: int) -> Callable[[], bool]:
@@ -49,8 +51,13 @@ def test_killed_explorer_stops_the_wheels_and_a_new_one_rejoins(tmp_path: Path, 
         codes = st.finish()
     finally:
         st.kill_all()
-    assert codes == {"hal": 0, "explorer": 0, "vision": 0, "recorder": 0,
-                     "explorer (replaced)": -signal.SIGKILL}, codes
+    assert codes == {
+        "hal": 0,
+        "explorer": 0,
+        "vision": 0,
+        "recorder": 0,
+        "explorer (replaced)": -signal.SIGKILL,
+    }, codes
 
     log = read_log(st.record)
     cmds = [m for _, _, m in log["wheels/command"]]
@@ -77,9 +84,11 @@ def test_killed_explorer_stops_the_wheels_and_a_new_one_rejoins(tmp_path: Path, 
     assert hal["ticks"] == ticks and len(gap) <= hal["ticks_without_command"] <= len(gap) + 2, hal
     assert st.report("explorer")["commands"] == ticks - first_new
     figure(f"SIGKILL explorer at tick {kill_tick}: {lat.row()}")
-    figure(f"restart: new explorer's first command at tick {first_new} "
-           f"({(min(c.stamp_ns for c in cmds if c.stamp_ns > respawn_ns) - respawn_ns) / 1e9:.2f} s "
-           f"after spawn); {len(gap)} ticks without a command; all {ticks} ticks ran")
+    figure(
+        f"restart: new explorer's first command at tick {first_new} "
+        f"({(min(c.stamp_ns for c in cmds if c.stamp_ns > respawn_ns) - respawn_ns) / 1e9:.2f} s "
+        f"after spawn); {len(gap)} ticks without a command; all {ticks} ticks ran"
+    )
 
 
 @pytest.mark.slow
@@ -126,7 +135,11 @@ def test_frozen_explorer_stops_the_wheels_by_the_command_timeout(tmp_path: Path,
     late = [int(c.tick) for c in cmds if lat.last_command_tick < c.tick < first]
     assert len(frozen_ticks) <= hal["ticks_without_command"] <= len(frozen_ticks) + 2, hal
     assert len(late) <= hal["drops"].get("wheels/command:stale", 0) <= len(late) + 2, hal
-    figure(f"SIGSTOP explorer at tick {stop_tick} for {(cont_ns - stop_ns) / 1e9:.2f} s: "
-           f"{lat.row()}; explorer still alive to Zenoh during the freeze")
-    figure(f"SIGCONT at tick {cont_tick}: commands again from tick {first}; "
-           f"{len(frozen_ticks)} ticks without a command; {len(late)} late answers dropped as stale")
+    figure(
+        f"SIGSTOP explorer at tick {stop_tick} for {(cont_ns - stop_ns) / 1e9:.2f} s: "
+        f"{lat.row()}; explorer still alive to Zenoh during the freeze"
+    )
+    figure(
+        f"SIGCONT at tick {cont_tick}: commands again from tick {first}; "
+        f"{len(frozen_ticks)} ticks without a command; {len(late)} late answers dropped as stale"
+    )

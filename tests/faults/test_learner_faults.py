@@ -14,10 +14,22 @@ pytestmark = pytest.mark.slow
 
 
 def test_vision_dies_the_learner_commands_zero_and_says_why(tmp_path: Path) -> None:
-    st = FaultStack(tmp_path, ticks=100, seed=3, controller="learner",
-                    controller_args=["--mode", "explore", "--level", "0",
-                                     "--hierarchy", str(tmp_path / "h.npz"),
-                                     "--vision-timeout", "0.5"]).start()
+    st = FaultStack(
+        tmp_path,
+        ticks=100,
+        seed=3,
+        controller="learner",
+        controller_args=[
+            "--mode",
+            "explore",
+            "--level",
+            "0",
+            "--hierarchy",
+            str(tmp_path / "h.npz"),
+            "--vision-timeout",
+            "0.5",
+        ],
+    ).start()
     try:
         st.wait_tick(60)
         t_kill = st.signal("vision", signal.SIGKILL)
@@ -46,6 +58,8 @@ def test_vision_dies_the_learner_commands_zero_and_says_why(tmp_path: Path) -> N
     states = [m for _, _, m in log["wheels/state"] if m.tick > last_motion_tick + 1]
     assert states and all(s.left.torque_nm == 0.0 and s.right.torque_nm == 0.0 for s in states)
     assert codes["learner"] == 0 and codes["hal"] == 0
-    print(f"\nvision SIGKILLed at tick ~60: the learner commanded zero ('learner:no-vision') "
-          f"{first_blind_s * 1e3:.0f} ms later ({len(blind)} such commands) and logged why; "
-          f"{len(states)} wheel states after it, all zero torque")
+    print(
+        f"\nvision SIGKILLed at tick ~60: the learner commanded zero ('learner:no-vision') "
+        f"{first_blind_s * 1e3:.0f} ms later ({len(blind)} such commands) and logged why; "
+        f"{len(states)} wheel states after it, all zero torque"
+    )

@@ -33,8 +33,13 @@ def test_killed_recorder_the_run_goes_on_and_the_log_recovers(tmp_path: Path, fi
         codes = st.finish()
     finally:
         st.kill_all()
-    assert codes == {"hal": 0, "explorer": 0, "vision": 0, "recorder": 0,
-                     "recorder (replaced)": -signal.SIGKILL}, codes
+    assert codes == {
+        "hal": 0,
+        "explorer": 0,
+        "vision": 0,
+        "recorder": 0,
+        "recorder (replaced)": -signal.SIGKILL,
+    }, codes
     assert after_kill > kill_tick, "no tick after the recorder died"
 
     # The others ran on: every tick reached the probe, every tick was commanded.
@@ -70,9 +75,13 @@ def test_killed_recorder_the_run_goes_on_and_the_log_recovers(tmp_path: Path, fi
     nticks = [m.tick for _, _, m in new["clock"]]
     assert nticks == list(range(nticks[0], ticks)), (nticks[:3], nticks[-3:])
     assert st.report("recorder")["heard"].get("no_envelope", 0) == 0
-    figure(f"SIGKILL recorder at tick {kill_tick}: {after_kill - kill_tick} ticks in the next 0.3 s, "
-           f"all {ticks} ticks ran, {hal['ticks_without_command']} without a command; "
-           f"recover kept ticks 0..{len(rticks) - 1} "
-           f"({lost} ticks lost with the unfinished chunk): {out.stdout.strip().splitlines()[0].split(' into ')[0]}")
-    figure(f"restarted recorder: a finished file with ticks {nticks[0]}..{ticks - 1} "
-           f"(joined {nticks[0] - kill_tick} ticks after the kill)")
+    figure(
+        f"SIGKILL recorder at tick {kill_tick}: {after_kill - kill_tick} ticks in the next 0.3 s, "
+        f"all {ticks} ticks ran, {hal['ticks_without_command']} without a command; "
+        f"recover kept ticks 0..{len(rticks) - 1} "
+        f"({lost} ticks lost with the unfinished chunk): {out.stdout.strip().splitlines()[0].split(' into ')[0]}"
+    )
+    figure(
+        f"restarted recorder: a finished file with ticks {nticks[0]}..{ticks - 1} "
+        f"(joined {nticks[0] - kill_tick} ticks after the kill)"
+    )

@@ -39,8 +39,10 @@ def test_hostile_sequence_numbers_do_not_lose_real_ticks(tmp_path: Path, figure)
     rng = np.random.default_rng(1)
     try:
         with Node("cam", cfg["robot"]["id"], buses["cam"]) as cam:
-            cam.subscribe("vision/goal", lambda m, s, t: (lock.acquire(), got.append(int(m.tick)),
-                                                          lock.release()))
+            cam.subscribe(
+                "vision/goal",
+                lambda m, s, t: (lock.acquire(), got.append(int(m.tick)), lock.release()),
+            )
             cam.announce()
             assert not cam.wait_for_peers(["vision"], 30.0), vision.tail()
             pubs = {c: cam.publisher(f"camera/{c}/image") for c in messages.CAMERAS}
@@ -99,16 +101,20 @@ def test_hostile_sequence_numbers_do_not_lose_real_ticks(tmp_path: Path, figure)
         code = stop_peer(vision)
     assert code == 0, vision.tail()
     real = sorted(t for t in got if base <= t < base + TICKS)
-    assert real == list(range(base, base + TICKS)), f"lost ticks {sorted(set(range(base, base + TICKS)) - set(real))}"
+    assert real == list(range(base, base + TICKS)), (
+        f"lost ticks {sorted(set(range(base, base + TICKS)) - set(real))}"
+    )
     healed = sorted(t for t in got if t in heal)
     assert healed == list(heal), f"after the burst, lost ticks {sorted(set(heal) - set(healed))}"
     report = parse_exit_reports(vision.log_path.read_text())[-1]
     pending_cap = report["pending_max"]
     assert pending_cap <= 64, report  # bounded, however many distinct ticks arrive
-    figure(f"{TICKS} real ticks with {hostile} hostile frames between their halves: all "
-           f"{len(real)} paired and published, and all {len(heal)} after a burst that took over "
-           f"the newest paired tick; pending ticks never above {pending_cap}; "
-           f"drops {report['drops']}")
+    figure(
+        f"{TICKS} real ticks with {hostile} hostile frames between their halves: all "
+        f"{len(real)} paired and published, and all {len(heal)} after a burst that took over "
+        f"the newest paired tick; pending ticks never above {pending_cap}; "
+        f"drops {report['drops']}"
+    )
 
 
 @pytest.mark.parametrize("hostile_tick", [10**19, 2**64 - 1])

@@ -68,8 +68,9 @@ def emulator(channel: str) -> Iterator[EmulatedODrive]:
 
 
 def make_drive(channel: str, **drive_kw: float | str) -> CanWheelDrive:
-    cc = CanDriveConfig(interface="virtual", channel=channel, heartbeat_period_s=0.05,
-                        startup_timeout_s=1.0)
+    cc = CanDriveConfig(
+        interface="virtual", channel=channel, heartbeat_period_s=0.05, startup_timeout_s=1.0
+    )
     return CanWheelDrive(cc, DriveConfig(**drive_kw))  # type: ignore[arg-type]
 
 

@@ -34,10 +34,14 @@ def test_startup_sends_clear_mode_zero_closed_loop_in_that_order(channel, emulat
         first = _frames(sniffer)[:8]
     # Hand-written from the 0.6 table: node 0 ids 0x000.., node 1 ids 0x020..
     assert first == [
-        (0x018, bytes.fromhex("00")), (0x038, bytes.fromhex("00")),
-        (0x00B, bytes.fromhex("01000000 01000000")), (0x02B, bytes.fromhex("01000000 01000000")),
-        (0x00E, bytes.fromhex("00000000")), (0x02E, bytes.fromhex("00000000")),
-        (0x007, bytes.fromhex("08000000")), (0x027, bytes.fromhex("08000000")),
+        (0x018, bytes.fromhex("00")),
+        (0x038, bytes.fromhex("00")),
+        (0x00B, bytes.fromhex("01000000 01000000")),
+        (0x02B, bytes.fromhex("01000000 01000000")),
+        (0x00E, bytes.fromhex("00000000")),
+        (0x02E, bytes.fromhex("00000000")),
+        (0x007, bytes.fromhex("08000000")),
+        (0x027, bytes.fromhex("08000000")),
     ]
 
 
@@ -58,8 +62,13 @@ def test_shutdown_sends_zero_torque_then_idle(channel, emulator, sniffer):
 
 
 def test_torques_reach_the_drive_with_direction_and_gear(channel, emulator, sniffer):
-    cc = CanDriveConfig(interface="virtual", channel=channel, heartbeat_period_s=0.05,
-                        gear_ratio=2.0, direction=(1, -1))
+    cc = CanDriveConfig(
+        interface="virtual",
+        channel=channel,
+        heartbeat_period_s=0.05,
+        gear_ratio=2.0,
+        direction=(1, -1),
+    )
     with CanWheelDrive(cc, DriveConfig(torque_limit_nm=0.6)) as drive:
         applied = drive.apply(1.0, 0.5)  # left clamped to 0.6
         assert applied == (0.6, 0.5)
@@ -71,8 +80,13 @@ def test_torques_reach_the_drive_with_direction_and_gear(channel, emulator, snif
 
 
 def test_encoder_estimates_become_wheel_state(channel, emulator):
-    cc = CanDriveConfig(interface="virtual", channel=channel, heartbeat_period_s=0.05,
-                        gear_ratio=2.0, direction=(1, -1))
+    cc = CanDriveConfig(
+        interface="virtual",
+        channel=channel,
+        heartbeat_period_s=0.05,
+        gear_ratio=2.0,
+        direction=(1, -1),
+    )
     with CanWheelDrive(cc, DriveConfig()) as drive:
         for _ in range(15):  # both wheels forward
             drive.apply(0.2, 0.2)
@@ -149,7 +163,10 @@ def test_axis_error_stops_both_wheels_with_decoded_reason(channel, emulator, cap
         drive.apply(0.3, 0.3)
         emulator.inject_error(0, p.ODriveError.DRV_FAULT | p.ODriveError.MOTOR_OVER_TEMP)
         assert wait_for(lambda: drive.health is DriveHealth.FAULT, 0.5)
-        assert drive.fault_reason == "left wheel (node 0) axis error DRV_FAULT|MOTOR_OVER_TEMP (0x00002020)"
+        assert (
+            drive.fault_reason
+            == "left wheel (node 0) axis error DRV_FAULT|MOTOR_OVER_TEMP (0x00002020)"
+        )
         assert "DRV_FAULT|MOTOR_OVER_TEMP" in caplog.text
         assert wait_for(lambda: emulator.axis(1).state == p.AxisState.IDLE)  # the healthy one too
         # rearm sends Clear_Errors; the emulated ODrive clears and the drive is READY again
@@ -214,8 +231,9 @@ def test_startup_without_encoder_estimates_says_what_to_set(channel):
     from hal.can.emulator import EmulatedODrive
 
     with EmulatedODrive(channel, (0, 1), heartbeat_period_s=0.05, encoder_period_s=60.0) as emu:
-        cc = CanDriveConfig(interface="virtual", channel=channel, heartbeat_period_s=0.05,
-                            encoder_timeout_s=0.3)
+        cc = CanDriveConfig(
+            interface="virtual", channel=channel, heartbeat_period_s=0.05, encoder_timeout_s=0.3
+        )
         drive = CanWheelDrive(cc, DriveConfig())
         try:
             with pytest.raises(DriveTimeoutError, match="encoder_msg_rate_ms"):
@@ -272,8 +290,9 @@ def test_full_transmit_queue_is_retried_then_counted(channel, emulator):
         buses.append(FlakyBus(channel))
         return buses[-1]
 
-    cc = CanDriveConfig(interface="virtual", channel=channel, heartbeat_period_s=0.05,
-                        tx_retry_s=0.05)
+    cc = CanDriveConfig(
+        interface="virtual", channel=channel, heartbeat_period_s=0.05, tx_retry_s=0.05
+    )
     with CanWheelDrive(cc, DriveConfig(), bus_factory=factory) as drive:
         buses[0].enobufs = 3  # a short burst: retried, then sent
         drive.apply(0.25, 0.25)
@@ -295,8 +314,9 @@ def test_bus_error_is_reported_faults_and_the_bus_is_reopened(channel, emulator)
         buses.append(FlakyBus(channel))
         return buses[-1]
 
-    cc = CanDriveConfig(interface="virtual", channel=channel, heartbeat_period_s=0.05,
-                        reopen_backoff_s=0.05)
+    cc = CanDriveConfig(
+        interface="virtual", channel=channel, heartbeat_period_s=0.05, reopen_backoff_s=0.05
+    )
     with CanWheelDrive(cc, DriveConfig(), bus_factory=factory) as drive:
         drive.apply(0.2, 0.2)
         buses[0].recv_error = True

@@ -28,8 +28,10 @@ def _recv(bus: can.BusABC, arb: int, timeout: float = 0.5) -> can.Message | None
 
 
 def test_heartbeat_and_encoder_rates(channel):
-    with EmulatedODrive(channel, (2, 5), heartbeat_period_s=0.05, encoder_period_s=0.01), \
-            _host(channel) as bus:
+    with (
+        EmulatedODrive(channel, (2, 5), heartbeat_period_s=0.05, encoder_period_s=0.01),
+        _host(channel) as bus,
+    ):
         t0 = time.monotonic()
         got: dict[int, int] = {}
         while time.monotonic() - t0 < 0.5:
@@ -37,8 +39,8 @@ def test_heartbeat_and_encoder_rates(channel):
             if m is not None:
                 got[m.arbitration_id] = got.get(m.arbitration_id, 0) + 1
     # node 2: ids 0x41 heartbeat, 0x49 encoder; node 5: 0xA1, 0xA9
-    assert 7 <= got[0x041] <= 12 and 7 <= got[0x0A1] <= 12       # ~20 Hz for 0.5 s
-    assert 30 <= got[0x049] <= 55 and 30 <= got[0x0A9] <= 55     # ~100 Hz, tick-limited
+    assert 7 <= got[0x041] <= 12 and 7 <= got[0x0A1] <= 12  # ~20 Hz for 0.5 s
+    assert 30 <= got[0x049] <= 55 and 30 <= got[0x0A9] <= 55  # ~100 Hz, tick-limited
 
 
 def test_torque_acts_only_in_closed_loop_torque_mode(channel):
@@ -79,7 +81,9 @@ def test_encoder_estimates_on_request(channel):
     with EmulatedODrive(channel, (3,), encoder_period_s=10.0) as emu, _host(channel) as bus:
         emu.plant.pos_rev[0] = 1.5
         time.sleep(0.02)
-        bus.send(can.Message(arbitration_id=0x069, is_remote_frame=True, dlc=8, is_extended_id=False))
+        bus.send(
+            can.Message(arbitration_id=0x069, is_remote_frame=True, dlc=8, is_extended_id=False)
+        )
         m = _recv(bus, 0x069)
         assert m is not None and struct.unpack("<ff", m.data) == (1.5, 0.0)
 

@@ -25,8 +25,16 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _config(channel: str, **can_over) -> dict:
     cfg = load_config()
-    cfg["can"].update({"interface": "virtual", "channel": channel, "emulate": True,
-                       "emulate_plant": "motor", "heartbeat_period_s": 0.05, **can_over})
+    cfg["can"].update(
+        {
+            "interface": "virtual",
+            "channel": channel,
+            "emulate": True,
+            "emulate_plant": "motor",
+            "heartbeat_period_s": 0.05,
+            **can_over,
+        }
+    )
     return cfg
 
 
@@ -94,8 +102,14 @@ def test_sigterm_stops_with_zero_torque_then_idle(channel, tmp_path):
     script = tmp_path / "peer.py"
     script.write_text(SCRIPT)
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.Popen([sys.executable, str(script), channel], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    proc = subprocess.Popen(
+        [sys.executable, str(script), channel],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
     assert proc.stdout.readline().strip() == "ready"
     time.sleep(0.2)
     proc.send_signal(signal.SIGTERM)

@@ -29,8 +29,11 @@ GOLDEN = [
     (lambda: p.encode_clear_errors(1), 0x038, "00"),
     # Heartbeat 0x01 (what the emulator sends): error 0x01000020, closed loop, result 0,
     # trajectory done
-    (lambda: p.encode_heartbeat(1, p.Heartbeat(0x01000020, 8, 0, True)), 0x021,
-     "20 00 00 01 08 00 01 00"),
+    (
+        lambda: p.encode_heartbeat(1, p.Heartbeat(0x01000020, 8, 0, True)),
+        0x021,
+        "20 00 00 01 08 00 01 00",
+    ),
     # Get_Encoder_Estimates 0x09: pos 1.0 = 0x3F800000, vel -2.0 = 0xC0000000
     (lambda: p.encode_encoder_estimates(0, 1.0, -2.0), 0x009, "00 00 80 3F 00 00 00 C0"),
 ]
@@ -47,8 +50,9 @@ def test_frames_match_the_spec_byte_for_byte(make, arb, data) -> None:
 
 def test_heartbeat_decodes_the_spec_layout() -> None:
     hb = p.decode_heartbeat(bytes.fromhex("20 00 00 01 08 03 00 00"))
-    assert hb == p.Heartbeat(axis_error=0x01000020, axis_state=8, procedure_result=3,
-                             trajectory_done=False)
+    assert hb == p.Heartbeat(
+        axis_error=0x01000020, axis_state=8, procedure_result=3, trajectory_done=False
+    )
     assert p.split_id(0x021) == (1, p.HEARTBEAT)
 
 
@@ -56,14 +60,17 @@ def test_encoder_estimates_decode() -> None:
     assert p.decode_encoder_estimates(bytes.fromhex("00 00 80 3F 00 00 00 C0")) == (1.0, -2.0)
 
 
-@pytest.mark.parametrize(("decode", "data"), [
-    (p.decode_heartbeat, "20 00 00"),
-    (p.decode_heartbeat, ""),
-    (p.decode_encoder_estimates, "00 00 80 3F 00 00 00"),
-    (p.decode_set_axis_state, "08"),
-    (p.decode_set_controller_mode, "01 00 00 00"),
-    (p.decode_set_input_torque, "00 00"),
-])
+@pytest.mark.parametrize(
+    ("decode", "data"),
+    [
+        (p.decode_heartbeat, "20 00 00"),
+        (p.decode_heartbeat, ""),
+        (p.decode_encoder_estimates, "00 00 80 3F 00 00 00"),
+        (p.decode_set_axis_state, "08"),
+        (p.decode_set_controller_mode, "01 00 00 00"),
+        (p.decode_set_input_torque, "00 00"),
+    ],
+)
 def test_short_frames_are_rejected_with_a_clear_error(decode, data: str) -> None:
     with pytest.raises(p.CanFrameError, match="needs"):
         decode(bytes.fromhex(data))

@@ -47,8 +47,13 @@ def test_zenoh_configs_load_and_form_a_full_mesh_without_multicast():
 
 def test_systemd_units_run_known_peers_with_existing_files():
     units = sorted((DEPLOY / "systemd").glob("*.service"))
-    assert {u.stem for u in units} == {"strata-can", "strata-hal", "strata-vision",
-                                       "strata-explorer", "strata-recorder"}
+    assert {u.stem for u in units} == {
+        "strata-can",
+        "strata-hal",
+        "strata-vision",
+        "strata-explorer",
+        "strata-recorder",
+    }
     for u in units:
         cp = configparser.ConfigParser(strict=False, interpolation=None)
         cp.read(u)
@@ -71,7 +76,9 @@ def test_can_up_script_checks_its_arguments():
     bad = subprocess.run(["bash", script, "can0", "300000"], capture_output=True, text=True)
     assert bad.returncode == 2 and "bitrate must be" in bad.stderr
     if shutil.which("ip"):
-        gone = subprocess.run(["bash", script, "nosuchcan7", "500000"], capture_output=True, text=True)
+        gone = subprocess.run(
+            ["bash", script, "nosuchcan7", "500000"], capture_output=True, text=True
+        )
         assert gone.returncode == 1 and "no interface nosuchcan7" in gone.stderr
 
 

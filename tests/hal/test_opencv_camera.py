@@ -18,8 +18,17 @@ from hal.errors import CameraError, ConfigError, NotConnectedError
 from hal.opencv_camera import OpenCVCamera, model_from_config, parse_source
 
 W, H = 160, 120
-OMNI = {"model": "omni", "width": W, "height": H, "cx": 84.0, "cy": 58.0, "radius_px": 50.0,
-        "f_px": 40.0, "mirror_height_m": 0.3, "xi": 0.8}
+OMNI = {
+    "model": "omni",
+    "width": W,
+    "height": H,
+    "cx": 84.0,
+    "cy": 58.0,
+    "radius_px": 50.0,
+    "f_px": 40.0,
+    "mirror_height_m": 0.3,
+    "xi": 0.8,
+}
 GOAL_BEARING = math.radians(40.0)  # to the robot's left
 GOAL_RHO_M = 1.5
 
@@ -32,7 +41,7 @@ def _donut(model: OmniMirrorModel, k: int) -> np.ndarray:
     cv2.circle(img, (round(model.cx), round(model.cy)), 8, (0, 0, 0), -1)  # the camera's own hole
     u, v = model.pixel_of(GOAL_RHO_M, GOAL_BEARING)
     cv2.circle(img, (round(float(u)), round(float(v))), 6, (0, 230, 230), -1)  # BGR yellow
-    img[0:8, 0:8 + 4 * k] = (255, 255, 255)
+    img[0:8, 0 : 8 + 4 * k] = (255, 255, 255)
     return img
 
 
@@ -103,11 +112,19 @@ def test_the_vision_hsv_range_finds_the_goal_in_the_donut(video):
     with _camera(video) as cam:
         rgb = cam.read().image
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
-    mask = cv2.inRange(hsv, np.array(vision["goal_hsv_lo"], np.uint8),
-                       np.array(vision["goal_hsv_hi"], np.uint8)) > 0
+    mask = (
+        cv2.inRange(
+            hsv,
+            np.array(vision["goal_hsv_lo"], np.uint8),
+            np.array(vision["goal_hsv_hi"], np.uint8),
+        )
+        > 0
+    )
     vs, us = np.nonzero(mask)
     assert len(us) >= vision["min_area_px"]
-    assert float(cam.model.bearing_of_pixel(us.mean(), vs.mean())) == pytest.approx(GOAL_BEARING, abs=0.05)
+    assert float(cam.model.bearing_of_pixel(us.mean(), vs.mean())) == pytest.approx(
+        GOAL_BEARING, abs=0.05
+    )
 
 
 def test_frames_are_rgb_and_the_goal_is_at_its_bearing(video):
@@ -153,21 +170,42 @@ def test_a_source_that_disappears_gives_camera_error(video, tmp_path):
 def test_missing_source_and_wrong_size_are_clear_errors(video, tmp_path):
     with pytest.raises(CameraError, match="cannot open"):
         OpenCVCamera.from_config("x", {**OMNI, "source": str(tmp_path / "none.avi")}).connect()
-    wrong = OpenCVCamera.from_config("x", {**OMNI, "width": 320, "height": 240, "cx": 160,
-                                           "cy": 120, "source": str(video)})
+    wrong = OpenCVCamera.from_config(
+        "x", {**OMNI, "width": 320, "height": 240, "cx": 160, "cy": 120, "source": str(video)}
+    )
     with wrong, pytest.raises(CameraError, match="160x120"):
         wrong.read()
-    half = OpenCVCamera.from_config("x", {**OMNI, "width": 80, "height": 60, "cx": 42,
-                                          "cy": 29, "radius_px": 25, "source": str(video),
-                                          "resize": True})
+    half = OpenCVCamera.from_config(
+        "x",
+        {
+            **OMNI,
+            "width": 80,
+            "height": 60,
+            "cx": 42,
+            "cy": 29,
+            "radius_px": 25,
+            "source": str(video),
+            "resize": True,
+        },
+    )
     with half:
         assert half.read().image.shape == (60, 80, 3)
 
 
 def test_crop_then_resize_keeps_the_mirror_centred(video):
     # a 100 x 100 square around the mirror centre (84, 58), scaled to 50 x 50
-    cfg = {**OMNI, "width": 50, "height": 50, "cx": 25.0, "cy": 25.0, "radius_px": 25.0,
-           "f_px": 20.0, "source": str(video), "resize": True, "crop": [34, 8, 100, 100]}
+    cfg = {
+        **OMNI,
+        "width": 50,
+        "height": 50,
+        "cx": 25.0,
+        "cy": 25.0,
+        "radius_px": 25.0,
+        "f_px": 20.0,
+        "source": str(video),
+        "resize": True,
+        "crop": [34, 8, 100, 100],
+    }
     with OpenCVCamera.from_config("omni", cfg) as cam:
         img = cam.read().image.astype(int)
     grey = (abs(img[..., 0] - 90) < 25) & (abs(img[..., 1] - img[..., 2]) < 20)
@@ -185,6 +223,14 @@ def test_config_errors():
         model_from_config({k: v for k, v in OMNI.items() if k != "radius_px"})
     with pytest.raises(ConfigError, match="source"):
         OpenCVCamera.from_config("x", OMNI)
-    pin = model_from_config({"model": "pinhole", "width": 64, "height": 48, "hfov_deg": 35,
-                             "vfov_deg": 30, "tilt_deg": 23.5})
+    pin = model_from_config(
+        {
+            "model": "pinhole",
+            "width": 64,
+            "height": 48,
+            "hfov_deg": 35,
+            "vfov_deg": 30,
+            "tilt_deg": 23.5,
+        }
+    )
     assert pin.tilt_deg == 23.5 and pin.cx == 32

@@ -85,7 +85,9 @@ def test_torque_weights_are_bilinear_over_the_3x3_grid() -> None:
 def test_pattern_state_keeps_top_k_and_normalises() -> None:
     g = np.array([0.1, 0.9, 0.0, 0.5, 0.3, 0.0005])
     s = pattern_state(g, at=[1], top_k=2, floor=1e-3)
-    assert s.idx.tolist() == [1, 3] and s.w == pytest.approx([0.9 / 1.4, 0.5 / 1.4]) and s.at == (1,)
+    assert (
+        s.idx.tolist() == [1, 3] and s.w == pytest.approx([0.9 / 1.4, 0.5 / 1.4]) and s.at == (1,)
+    )
     assert pattern_state(np.zeros(4), at=[]) is None
 
 

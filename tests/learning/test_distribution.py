@@ -30,7 +30,7 @@ def test_add_fires_where_no_other_module_is_active() -> None:
     assert ev is not None and ev.kind == "add" and ev.goal == 8 and ev.step == 42
     # why: the best other activation at S_neighbor = {8} is gamma^8 < theta_add
     assert ev.neighbors == [8]
-    assert ev.value == pytest.approx(GAMMA ** 8) and ev.value < ev.threshold == 0.7
+    assert ev.value == pytest.approx(GAMMA**8) and ev.value < ev.threshold == 0.7
     assert L.n_modules == 2 and L.goals.tolist() == [0, 8] and ev.module_id == 1
 
 
@@ -78,21 +78,34 @@ def nn_spacing_cv(world: GridWorld, goals: np.ndarray) -> float:
 @pytest.mark.parametrize("shape", [(30, 1), (12, 12)])
 def test_self_distribution_spreads_goals_evenly_and_settles(shape: tuple[int, int]) -> None:
     world = GridWorld(*shape, blur=0.6)
-    cfg = LearningConfig.from_dict({"bottom_layer": {"gamma": GAMMA, "theta_add": 0.5, "theta_del": 0.9,
-                                                     "min_updates": 0, "v_form": "node_max"}})
+    cfg = LearningConfig.from_dict(
+        {
+            "bottom_layer": {
+                "gamma": GAMMA,
+                "theta_add": 0.5,
+                "theta_del": 0.9,
+                "min_updates": 0,
+                "v_form": "node_max",
+            }
+        }
+    )
     h = Hierarchy(cfg, world.n_states, 9)
     rep = h.build_layer(0, world.random_transitions(8000, seed=1, hold=(1, 3)), max_passes=6)
     goals = h.layers[0].goals
     assert rep.settled and rep.n_modules >= 5 and rep.kinds()["add"] == rep.n_modules
     cv = nn_spacing_cv(world, goals)
     rng = np.random.default_rng(0)
-    random_cv = np.mean([nn_spacing_cv(world, rng.choice(world.n_states, goals.size, replace=False))
-                         for _ in range(50)])
+    random_cv = np.mean(
+        [
+            nn_spacing_cv(world, rng.choice(world.n_states, goals.size, replace=False))
+            for _ in range(50)
+        ]
+    )
     # measured: CV 0.13 (corridor), 0.14 (grid) against 0.67 and 0.51 for random goals
     assert cv < 0.25 and cv < 0.5 * random_cv
     # every state is within reach of some goal: the largest gap is bounded by theta_add
     far = max(min(world.distance(s, g) for g in goals) for s in range(world.n_states))
-    assert GAMMA ** far >= 0.5 * GAMMA
+    assert GAMMA**far >= 0.5 * GAMMA
 
 
 def test_live_extension_and_the_online_learner_build_the_same_kind_of_layer() -> None:
@@ -101,8 +114,17 @@ def test_live_extension_and_the_online_learner_build_the_same_kind_of_layer() ->
     first, second = tr.subset(slice(0, 1500)), tr.subset(slice(1500, None))
     results = {}
     for learner in ("fitted", "online"):
-        cfg = LearningConfig.from_dict({"bottom_layer": {"gamma": GAMMA, "theta_add": 0.5, "min_updates": 0,
-                                                         "learner": learner, "alpha": 0.5}})
+        cfg = LearningConfig.from_dict(
+            {
+                "bottom_layer": {
+                    "gamma": GAMMA,
+                    "theta_add": 0.5,
+                    "min_updates": 0,
+                    "learner": learner,
+                    "alpha": 0.5,
+                }
+            }
+        )
         h = Hierarchy(cfg, world.n_states, 9)
         ev1 = h.extend_bottom(first)  # the first call builds the layer
         ev2 = h.extend_bottom(second)

@@ -22,7 +22,9 @@ def test_flat_learner_reaches_its_target_from_everywhere() -> None:
     target = world.state_of((10, 0))
     flat = FlatQ(target, world.n_states, 9, LayerConfig(gamma=0.7))
     assert flat.learn(tr).converged
-    assert flat.value(target) == 1.0 and flat.value(world.state_of((0, 0))) < flat.value(world.state_of((9, 0)))
+    assert flat.value(target) == 1.0 and flat.value(world.state_of((0, 0))) < flat.value(
+        world.state_of((9, 0))
+    )
     for start in (0, 3, 13):
         reached, frames = world.rollout(flat.action, start, 10, 30 * 3 * 14)
         assert reached, start

@@ -11,17 +11,31 @@ from controller.learning.gridworld import GridWorld
 LENGTH = 48  # cells; a bottom module's horizon is 10 cells (gamma 0.8, value floor 0.1)
 CFG = {
     "seed": 3,
-    "bottom_layer": {"gamma": 0.8, "value_floor": 0.1, "theta_add": 0.5, "theta_del": 0.95,
-                     "min_updates": 0, "v_form": "node_max"},
-    "upper_layer": {"gamma": 0.7, "discount_per": "step", "value_floor": 0.0, "theta_add": 0.45,
-                    "theta_del": 0.9, "min_updates": 0, "v_form": "node_max"},
+    "bottom_layer": {
+        "gamma": 0.8,
+        "value_floor": 0.1,
+        "theta_add": 0.5,
+        "theta_del": 0.95,
+        "min_updates": 0,
+        "v_form": "node_max",
+    },
+    "upper_layer": {
+        "gamma": 0.7,
+        "discount_per": "step",
+        "value_floor": 0.0,
+        "theta_add": 0.45,
+        "theta_del": 0.9,
+        "min_updates": 0,
+        "v_form": "node_max",
+    },
     "upper": {"top_k": 1, "stall_s": 6.0, "step_max_s": 60.0, "explore_min_g": 0.3},
     "strategy": {"theta_q": 0.5},
 }
 
 
-def build(seed: int = 3, steps_per_layer: int = 700, n_bottom: int = 12000,
-          length: int = LENGTH) -> tuple[Hierarchy, GridWorld, list]:
+def build(
+    seed: int = 3, steps_per_layer: int = 700, n_bottom: int = 12000, length: int = LENGTH
+) -> tuple[Hierarchy, GridWorld, list]:
     world = GridWorld(length, 1)
     h = Hierarchy(LearningConfig.from_dict({**CFG, "seed": seed}), world.n_states, 9)
     reports = [h.build_layer(0, world.random_transitions(n_bottom, seed=seed, hold=(1, 3)))]
@@ -79,7 +93,9 @@ def rollout(h: Hierarchy, world: GridWorld, start: int, target: int, max_level: 
     return reached, steps, decisions
 
 
-def test_strategy_reaches_far_targets_by_climbing_and_descending_and_bottom_only_does_not(built) -> None:
+def test_strategy_reaches_far_targets_by_climbing_and_descending_and_bottom_only_does_not(
+    built,
+) -> None:
     h, world, _ = built
     pairs = far_pairs(h, world)
     layered = [rollout(h, world, a, b, None) for a, b in pairs]
@@ -103,7 +119,7 @@ def test_strategy_reaches_far_targets_by_climbing_and_descending_and_bottom_only
         for d in decisions:
             act = d.active()
             assert all(a is not None for a in act[: d.chosen_level + 1])
-            assert all(a is None for a in act[d.chosen_level + 1:])
+            assert all(a is None for a in act[d.chosen_level + 1 :])
 
 
 def test_decisions_are_plain_records(built) -> None:

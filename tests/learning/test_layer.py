@@ -50,7 +50,9 @@ def test_online_g_approaches_gamma_to_the_distance(form: str) -> None:
 
 def test_online_update_matches_eq4_written_out() -> None:
     rng = np.random.default_rng(5)
-    L = layer(GridWorld(9, 9), [10, 40], learner="online", online_form="eq4", alpha=0.3, v_form="eq3")
+    L = layer(
+        GridWorld(9, 9), [10, 40], learner="online", online_form="eq4", alpha=0.3, v_form="eq3"
+    )
     L.Q[:] = rng.uniform(0, 0.6, size=L.Q.shape)
     from controller.learning.contrib import State
 
@@ -69,7 +71,7 @@ def test_online_update_matches_eq4_written_out() -> None:
         for i in range(81):
             astar[int(np.argmax(before[m, i]))] += ws2[i]
         vmax = ws2 @ before[m] @ astar
-        target = GAMMA ** 0.5 * vmax
+        target = GAMMA**0.5 * vmax
         expected = before[m] + 0.3 * np.outer(ws, wa) * (target - q)
         np.testing.assert_allclose(L.Q[m], expected, atol=1e-12)
 
@@ -97,8 +99,8 @@ def test_fit_of_some_modules_leaves_the_others_alone_and_floor_limits_the_horizo
     G = L.rep_activations()[1]
     d = np.array([world.distance(i, 19) for i in range(20)])
     # beyond the horizon (gamma^d < floor) the module has learned nothing
-    assert (G[GAMMA ** d < 0.1] == 0).all()
-    np.testing.assert_allclose(G[GAMMA ** d >= 0.1], (GAMMA ** d)[GAMMA ** d >= 0.1], atol=1e-9)
+    assert (G[GAMMA**d < 0.1] == 0).all()
+    np.testing.assert_allclose(G[GAMMA**d >= 0.1], (GAMMA**d)[GAMMA**d >= 0.1], atol=1e-9)
 
 
 def test_bad_transitions_and_states_are_refused() -> None:
@@ -124,8 +126,18 @@ def test_the_batch_path_on_one_transition_is_the_sequential_rule(form: str, v_fo
     tr = Transitions.from_list([(s, torque_weights(0.4, -0.7), s2, 0.4)])
     out = []
     for batch in (1, 256):
-        L = Layer(162, 9, LayerConfig(gamma=0.7, learner="online", online_form=form, v_form=v_form,
-                                      online_batch=batch, alpha=0.2))
+        L = Layer(
+            162,
+            9,
+            LayerConfig(
+                gamma=0.7,
+                learner="online",
+                online_form=form,
+                v_form=v_form,
+                online_batch=batch,
+                alpha=0.2,
+            ),
+        )
         for g in (5, 40, s2.at[0]):
             L.add_module(int(g))
         L.Q[:] = rng.uniform(0, 0.8, size=L.Q.shape) if not out else out[0][1]

@@ -24,8 +24,13 @@ from hal.errors import ConfigError
 @pytest.fixture(scope="module")
 def small() -> tuple[Hierarchy, GridWorld]:
     world = GridWorld(16, 1)
-    cfg = LearningConfig.from_dict({"seed": 9, "bottom_layer": {"gamma": 0.8, "theta_add": 0.5, "min_updates": 0},
-                                    "upper_layer": {"min_updates": 0, "theta_add": 0.45}})
+    cfg = LearningConfig.from_dict(
+        {
+            "seed": 9,
+            "bottom_layer": {"gamma": 0.8, "theta_add": 0.5, "min_updates": 0},
+            "upper_layer": {"min_updates": 0, "theta_add": 0.45},
+        }
+    )
     h = Hierarchy(cfg, world.n_states, 9)
     h.build_layer(0, world.random_transitions(3000, seed=1))
     ex = h.explorer(1)
@@ -128,10 +133,12 @@ def test_a_save_removes_only_what_dead_saves_of_the_same_file_left(tmp_path) -> 
     host = socket.gethostname()
     path = tmp_path / "h.npz"
     stale = tmp_path / f".h.npz.{host}-{dead.pid}.abc_12.tmp"  # a killed save of h.npz
-    keep = [tmp_path / f".h.npz.{host}-{os.getppid()}.xyz.tmp",  # a live process's save
-            tmp_path / f".h.npz.other-host-{dead.pid}.q1.tmp",  # another machine's
-            tmp_path / f".h.npz.424242.{host}-{dead.pid}.z.tmp",  # a save of h.npz.424242
-            tmp_path / f".h.npz.{host}-99999999999999999999.z.tmp"]  # not a pid
+    keep = [
+        tmp_path / f".h.npz.{host}-{os.getppid()}.xyz.tmp",  # a live process's save
+        tmp_path / f".h.npz.other-host-{dead.pid}.q1.tmp",  # another machine's
+        tmp_path / f".h.npz.424242.{host}-{dead.pid}.z.tmp",  # a save of h.npz.424242
+        tmp_path / f".h.npz.{host}-99999999999999999999.z.tmp",
+    ]  # not a pid
     for f in [stale, *keep]:
         f.write_bytes(b"partial")
     store.save(h, path)

@@ -8,9 +8,13 @@ import pytest
 from controller.learning import FeatureFrame, LearningError, frames_to_transitions
 
 
-def frames_along_u(us: list[float | None], torques: list[tuple[float, float]], dt: float = 1 / 30) -> list[FeatureFrame]:
-    return [FeatureFrame({"wide": None if u is None else (u, 0.5), "omni": None}, t, dt)
-            for u, t in zip(us, torques, strict=True)]
+def frames_along_u(
+    us: list[float | None], torques: list[tuple[float, float]], dt: float = 1 / 30
+) -> list[FeatureFrame]:
+    return [
+        FeatureFrame({"wide": None if u is None else (u, 0.5), "omni": None}, t, dt)
+        for u, t in zip(us, torques, strict=True)
+    ]
 
 
 def test_smdp_cut_where_the_nearest_node_changes() -> None:

@@ -25,10 +25,12 @@ def payload(i: int, size: int) -> bytes:
 def main() -> None:
     out, mode = sys.argv[1], sys.argv[2]
     # Large chunks: a chunk is only finished by flush(), so what is on disk is known.
-    w = LogWriter(out, chunk_size=64 * 1024 * 1024, flush_interval_s=3600.0, seed=7,
-                  config={"mode": mode})
-    img = w.add_channel("strata/camera/front", "foxglove.RawImage", "protobuf", b"\x01\x02",
-                        "protobuf")
+    w = LogWriter(
+        out, chunk_size=64 * 1024 * 1024, flush_interval_s=3600.0, seed=7, config={"mode": mode}
+    )
+    img = w.add_channel(
+        "strata/camera/front", "foxglove.RawImage", "protobuf", b"\x01\x02", "protobuf"
+    )
     odo = w.add_channel("strata/odometry", "strata.Odometry", "protobuf", b"\x03", "protobuf")
     i = 0
 
@@ -52,10 +54,10 @@ def main() -> None:
         # Free-running, chunks finished by size (~64 kB) in the writer thread: the
         # parent kills it at an arbitrary moment.
         w2 = LogWriter(out + ".run.mcap", chunk_size=64 * 1024)
-        img = w2.add_channel("strata/camera/front", "foxglove.RawImage", "protobuf",
-                             b"\x01\x02", "protobuf")
-        odo = w2.add_channel("strata/odometry", "strata.Odometry", "protobuf", b"\x03",
-                             "protobuf")
+        img = w2.add_channel(
+            "strata/camera/front", "foxglove.RawImage", "protobuf", b"\x01\x02", "protobuf"
+        )
+        odo = w2.add_channel("strata/odometry", "strata.Odometry", "protobuf", b"\x03", "protobuf")
         w, last = w2, -1
         print("ready", flush=True)
         while True:

@@ -67,15 +67,27 @@ def expected_counts(spec: dict[str, Any]) -> dict[int, int]:
 def rebuild(spec: dict[str, Any]) -> bytes:
     features = set(spec["meta"]["variant"]["features"])
     index = IndexType.NONE
-    for flag, kind in (("ax", IndexType.ATTACHMENT), ("chx", IndexType.CHUNK),
-                       ("mx", IndexType.MESSAGE), ("mdx", IndexType.METADATA)):
+    for flag, kind in (
+        ("ax", IndexType.ATTACHMENT),
+        ("chx", IndexType.CHUNK),
+        ("mx", IndexType.MESSAGE),
+        ("mdx", IndexType.METADATA),
+    ):
         if flag in features:
             index |= kind
     out = io.BytesIO()
-    w = Writer(out, index_types=index, compression=CompressionType.NONE,
-               repeat_channels="rch" in features, repeat_schemas="rsh" in features,
-               use_chunking="ch" in features, use_statistics="st" in features,
-               use_summary_offsets="sum" in features, enable_crcs=True, enable_data_crcs=True)
+    w = Writer(
+        out,
+        index_types=index,
+        compression=CompressionType.NONE,
+        repeat_channels="rch" in features,
+        repeat_schemas="rsh" in features,
+        use_chunking="ch" in features,
+        use_statistics="st" in features,
+        use_summary_offsets="sum" in features,
+        enable_crcs=True,
+        enable_data_crcs=True,
+    )
     topics: set[str] = set()
     schemas: set[str] = set()
     for r in records_of(spec):

@@ -16,14 +16,14 @@ from controller.mcaplog.writer import LogWriter
 TICKS = 300
 #: (tick, kind, layer, module, state): bottom goals end as {0: 40, 2: 80, 3: 121, 4: 162 - 1}
 EVENTS = [
-    (0, "add", 0, 0, 40),      # wide, node (4, 4): centre of the image
-    (10, "add", 0, 1, 81),     # omni, node (0, 0)
-    (20, "add", 0, 2, 10),     # wide, node (1, 1)
-    (30, "move", 0, 2, 80),    # -> wide, node (8, 8): bottom right
-    (40, "add", 0, 3, 121),    # omni, node (4, 4)
+    (0, "add", 0, 0, 40),  # wide, node (4, 4): centre of the image
+    (10, "add", 0, 1, 81),  # omni, node (0, 0)
+    (20, "add", 0, 2, 10),  # wide, node (1, 1)
+    (30, "move", 0, 2, 80),  # -> wide, node (8, 8): bottom right
+    (40, "add", 0, 3, 121),  # omni, node (4, 4)
     (50, "delete", 0, 1, 81),  # module 1 gone
-    (60, "add", 0, 4, 161),    # omni, node (8, 8)
-    (70, "add", 1, 0, 2),      # an upper layer's goal: not on the image planes
+    (60, "add", 0, 4, 161),  # omni, node (8, 8)
+    (70, "add", 1, 0, 2),  # an upper layer's goal: not on the image planes
     (80, "layer", 1, -1, -1),  # a layer built: no goal change
 ]
 FINAL_BOTTOM_GOALS = {0: 40, 2: 80, 3: 121, 4: 161}
@@ -47,22 +47,31 @@ def write_learner_log(path: Path, seed: int = 11, world: str = "") -> dict[str, 
         ch = {}
         for topic in ("learner/activations", "learner/events", "sim/pose"):
             s = messages.schema_of(messages.TOPICS[topic])
-            ch[topic] = w.add_channel(messages.key(robot, topic), s.name, s.encoding, s.data,
-                                      s.message_encoding)
+            ch[topic] = w.add_channel(
+                messages.key(robot, topic), s.name, s.encoding, s.data, s.message_encoding
+            )
         ev = iter(EVENTS)
         nxt = next(ev, None)
         for tick in range(TICKS):
             stamp = t0 + round(tick * period * 1e9)
             while nxt is not None and nxt[0] == tick:
                 _, kind, layer, module, state = nxt
-                m = messages.LearnerEvent(tick=tick, stamp_ns=stamp, kind=kind, layer=layer,
-                                          module=module, state=state, detail_json="{}")
+                m = messages.LearnerEvent(
+                    tick=tick,
+                    stamp_ns=stamp,
+                    kind=kind,
+                    layer=layer,
+                    module=module,
+                    state=state,
+                    detail_json="{}",
+                )
                 w.write(ch["learner/events"], m.SerializeToString(), stamp, stamp, tick)
                 nxt = next(ev, None)
             acts = messages.Activations(tick=tick, stamp_ns=stamp, mode="task")
             for layer, n in enumerate(LAYER_SIZES):
-                la = acts.layers.add(layer=layer, active_module=active_module(layer, tick),
-                                     target_module=0)
+                la = acts.layers.add(
+                    layer=layer, active_module=active_module(layer, tick), target_module=0
+                )
                 la.goal_activation.extend(0.5 + 0.5 * math.sin(0.02 * tick + j) for j in range(n))
                 la.q_active = la.goal_activation[la.active_module] if la.active_module >= 0 else 0.0
             w.write(ch["learner/activations"], acts.SerializeToString(), stamp, stamp, tick)

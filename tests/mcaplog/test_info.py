@@ -45,9 +45,10 @@ def test_info_agrees_with_every_conformance_json(conformance: list, scan_all: bo
         atts = [dict(r["fields"])["name"] for r in spec["records"] if r["type"] == "Attachment"]
         assert [a.name for a in info.attachments] == atts, path.name
         assert info.finished
-        assert info.has_summary == any(r["type"] == "Footer" and
-                                       dict(r["fields"])["summary_start"] != "0"
-                                       for r in spec["records"])
+        assert info.has_summary == any(
+            r["type"] == "Footer" and dict(r["fields"])["summary_start"] != "0"
+            for r in spec["records"]
+        )
         sources.add(info.source)
     assert sources == ({"scan"} if scan_all else {"scan", "summary"})
 
@@ -57,8 +58,14 @@ def test_padded_records_are_skipped(tmp_path: Path) -> None:
     # an unchunked file without summary (no offsets to fix) by 5 bytes.
     w_path = tmp_path / "plain.mcap"
     with open(w_path, "wb") as f:
-        w = Writer(f, use_chunking=False, use_summary_offsets=False, use_statistics=False,
-                   repeat_channels=False, repeat_schemas=False)
+        w = Writer(
+            f,
+            use_chunking=False,
+            use_summary_offsets=False,
+            use_statistics=False,
+            repeat_channels=False,
+            repeat_schemas=False,
+        )
         w.start("", "")
         ch = w.register_channel("a", "raw", 0)
         for i in range(7):
@@ -69,9 +76,9 @@ def test_padded_records_are_skipped(tmp_path: Path) -> None:
     while pos < len(data) - 8:
         op = data[pos]
         (n,) = struct.unpack_from("<Q", data, pos + 1)
-        body = data[pos + 9: pos + 9 + n]
+        body = data[pos + 9 : pos + 9 + n]
         if op == 0x02:  # the footer stays exact
-            out += data[pos: pos + 9 + n]
+            out += data[pos : pos + 9 + n]
         else:
             out += bytes([op]) + struct.pack("<Q", n + 5) + body + b"\x00" * 5
         pos += 9 + n
@@ -99,9 +106,13 @@ def test_ros2_style_bag(tmp_path: Path) -> None:
         w.finish()
     info = describe(bag)
     assert info.profile == "ros2" and info.compressions == ["lz4"]
-    assert [(c.topic, c.schema_name, c.schema_encoding, c.message_encoding, c.message_count)
-            for c in info.channels] == [("/chatter", "std_msgs/msg/String", "ros2msg", "cdr", 100),
-                                        ("/imu", "sensor_msgs/msg/Imu", "ros2msg", "cdr", 100)]
+    assert [
+        (c.topic, c.schema_name, c.schema_encoding, c.message_encoding, c.message_count)
+        for c in info.channels
+    ] == [
+        ("/chatter", "std_msgs/msg/String", "ros2msg", "cdr", 100),
+        ("/imu", "sensor_msgs/msg/Imu", "ros2msg", "cdr", 100),
+    ]
     assert info.duration_s == pytest.approx(9.9)
     assert info.channels[0].rate_hz == pytest.approx(100 / 9.9)
     assert describe(bag, scan_all=True).channel_counts() == info.channel_counts()
@@ -125,8 +136,14 @@ def test_damaged_summary_falls_back_to_the_data(tmp_path: Path) -> None:
 
 def _run_cli(*args: str) -> subprocess.CompletedProcess[str]:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run([sys.executable, "-m", "controller.mcaplog", *args], cwd=ROOT,
-                          env=env, capture_output=True, text=True, timeout=60)
+    return subprocess.run(
+        [sys.executable, "-m", "controller.mcaplog", *args],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
 
 
 def test_cli_text_and_json(tmp_path: Path) -> None:
@@ -159,9 +176,15 @@ def test_bad_files_give_one_line_errors(tmp_path: Path) -> None:
     garbage = bytearray(data)
     garbage[8:40] = b"\xff" * 32  # a header record with an absurd length
     (tmp_path / "garbage.mcap").write_bytes(bytes(garbage))
-    cases = {"cut.mcap": "truncated", "empty.mcap": "truncated", "text.mcap": "not an MCAP",
-             "missing.mcap": "no such file", "magic_only.mcap": "truncated",
-             "garbage.mcap": "", ".": "is a directory"}
+    cases = {
+        "cut.mcap": "truncated",
+        "empty.mcap": "truncated",
+        "text.mcap": "not an MCAP",
+        "missing.mcap": "no such file",
+        "magic_only.mcap": "truncated",
+        "garbage.mcap": "",
+        ".": "is a directory",
+    }
     for name, words in cases.items():
         r = _run_cli("info", str(tmp_path / name))
         assert r.returncode == 1, name

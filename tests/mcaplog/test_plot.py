@@ -59,7 +59,10 @@ def test_path_plot_shows_the_logged_path_inside_the_field(run_log: Path) -> None
     assert "seed 7" in ax.get_title() and run_log.name in ax.get_title()
     assert ax.get_xlabel().startswith("x [m]") and ax.get_ylabel().startswith("y [m]")
     walls = _line(ax, "field walls")
-    assert sorted(set(walls.get_xdata())) == [-hx, hx] and sorted(set(walls.get_ydata())) == [-hy, hy]
+    assert sorted(set(walls.get_xdata())) == [-hx, hx] and sorted(set(walls.get_ydata())) == [
+        -hy,
+        hy,
+    ]
     goal = _line(ax, "goal")
     g = world["goal"]["width_m"] / 2
     assert list(goal.get_xdata()) == [hx, hx] and list(goal.get_ydata()) == [-g, g]
@@ -86,7 +89,9 @@ def test_wheel_and_vision_plots_hold_the_logged_values(run_log: Path) -> None:
     assert left.get_ylabel() == "left wheel torque [N m]"
     # the scatter of the wide goal holds exactly the ticks the goal was seen
     goals = [m.message for m in iter_decoded(run_log, "strata/r0/vision/goal")]
-    seen = np.array([(g.goal_wide.u, g.goal_wide.v) for g in goals if g.goal_wide.visible]).reshape(-1, 2)
+    seen = np.array([(g.goal_wide.u, g.goal_wide.v) for g in goals if g.goal_wide.visible]).reshape(
+        -1, 2
+    )
     wide = figs["vision_image"].axes[0]
     offsets = wide.collections[0].get_offsets()
     assert np.allclose(offsets, seen)
@@ -103,8 +108,9 @@ def test_learner_plots_replay_the_events_and_show_each_layer(tmp_path: Path) -> 
     assert bottom_goals(data.msgs["learner/events"]) == FINAL_BOTTOM_GOALS
     figs = make_figures(data)
     planes = {ax.get_title().split()[0]: ax for ax in figs["goals"].axes}
-    labels = {cam: {t.get_text(): t.get_position() for t in planes[cam].texts}
-              for cam in messages.CAMERAS}
+    labels = {
+        cam: {t.get_text(): t.get_position() for t in planes[cam].texts} for cam in messages.CAMERAS
+    }
     assert labels["wide"] == {"0": (0.5, 0.5), "2": (1.0, 1.0)}
     assert labels["omni"] == {"3": (0.5, 0.5), "4": (1.0, 1.0)}
     act_axes = [ax for ax in figs["activations"].axes if ax.get_ylabel().startswith("layer")]
@@ -157,17 +163,36 @@ def test_bad_logs_give_clear_errors(run_log: Path, tmp_path: Path) -> None:
     short.write_bytes(run_log.read_bytes()[: run_log.stat().st_size // 3])
     with pytest.raises(LogTruncatedError, match="recover"):
         plot_log(short, tmp_path / "out")
-    res = subprocess.run([sys.executable, "-m", "controller", "log", "plot", str(short), "-o",
-                          str(tmp_path / "out")], capture_output=True, text=True, env=peer_env(),
-                         cwd=PACKAGE_ROOT, timeout=60)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "controller",
+            "log",
+            "plot",
+            str(short),
+            "-o",
+            str(tmp_path / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        env=peer_env(),
+        cwd=PACKAGE_ROOT,
+        timeout=60,
+    )
     assert res.returncode == 1
     assert "error:" in res.stderr and "recover" in res.stderr and "Traceback" not in res.stderr
 
 
 def test_cli_plot_prints_the_files(run_log: Path, tmp_path: Path) -> None:
     out = tmp_path / "cli"
-    res = subprocess.run([sys.executable, "-m", "controller", "log", "plot", str(run_log), "-o",
-                          str(out)], capture_output=True, text=True, env=peer_env(),
-                         cwd=PACKAGE_ROOT, timeout=120)
+    res = subprocess.run(
+        [sys.executable, "-m", "controller", "log", "plot", str(run_log), "-o", str(out)],
+        capture_output=True,
+        text=True,
+        env=peer_env(),
+        cwd=PACKAGE_ROOT,
+        timeout=120,
+    )
     assert res.returncode == 0, res.stderr
     assert res.stdout.split() == [str(out / n) for n in RUN_PNGS]

@@ -20,9 +20,15 @@ from controller.mcaplog.writer import LogWriter
 def _image(i: int, rng: np.random.Generator) -> RawImage:
     pixels = rng.integers(0, 256, size=(24, 32, 3), dtype=np.uint8)
     t = 1_700_000_000_000_000_000 + i * 6_666_667
-    return RawImage(timestamp=Timestamp(seconds=t // 10**9, nanos=t % 10**9),
-                    frame_id="front", width=32, height=24, encoding="rgb8", step=96,
-                    data=pixels.tobytes())
+    return RawImage(
+        timestamp=Timestamp(seconds=t // 10**9, nanos=t % 10**9),
+        frame_id="front",
+        width=32,
+        height=24,
+        encoding="rgb8",
+        step=96,
+        data=pixels.tobytes(),
+    )
 
 
 def test_rawimage_roundtrip_through_the_mcap_protobuf_decoder(tmp_path: Path) -> None:
@@ -31,8 +37,9 @@ def test_rawimage_roundtrip_through_the_mcap_protobuf_decoder(tmp_path: Path) ->
     rng = np.random.default_rng(5)
     images = [_image(i, rng) for i in range(20)]
     with LogWriter(log, chunk_size=10_000) as w:
-        ch = w.add_channel("strata/camera/front/image", RawImage.DESCRIPTOR.full_name, "protobuf",
-                           fds, "protobuf")
+        ch = w.add_channel(
+            "strata/camera/front/image", RawImage.DESCRIPTOR.full_name, "protobuf", fds, "protobuf"
+        )
         other = w.add_channel("strata/raw", "", "", b"", "application/octet-stream")
         for i, img in enumerate(images):
             t = img.timestamp.seconds * 10**9 + img.timestamp.nanos
@@ -42,8 +49,10 @@ def test_rawimage_roundtrip_through_the_mcap_protobuf_decoder(tmp_path: Path) ->
     # The mcap library itself, as Foxglove-side tools read it.
     with open(log, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        decoded = [(s.name, s.encoding, m.log_time, d) for s, _, m, d in
-                   reader.iter_decoded_messages(topics=["strata/camera/front/image"])]
+        decoded = [
+            (s.name, s.encoding, m.log_time, d)
+            for s, _, m, d in reader.iter_decoded_messages(topics=["strata/camera/front/image"])
+        ]
     assert len(decoded) == 20
     for (name, enc, t, d), img in zip(decoded, images, strict=True):
         assert (name, enc) == ("foxglove.RawImage", "protobuf")

@@ -31,8 +31,12 @@ def _sizes(i: int) -> int:
 
 def test_sigkilled_writer_recovers_exactly_the_flushed_messages(tmp_path: Path) -> None:
     log = tmp_path / "killed.mcap"
-    child = subprocess.Popen([sys.executable, "-m", "tests.mcaplog._child_writer", str(log),
-                              "kill"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    child = subprocess.Popen(
+        [sys.executable, "-m", "tests.mcaplog._child_writer", str(log), "kill"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     assert child.stdout is not None
     flushed = []
     try:
@@ -92,8 +96,12 @@ def _stream_reader_count(path: Path) -> int:
 def test_sigkill_at_an_arbitrary_moment(tmp_path: Path) -> None:
     base = tmp_path / "free.mcap"
     log = Path(str(base) + ".run.mcap")
-    child = subprocess.Popen([sys.executable, "-m", "tests.mcaplog._child_writer", str(base),
-                              "run"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    child = subprocess.Popen(
+        [sys.executable, "-m", "tests.mcaplog._child_writer", str(base), "run"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     assert child.stdout is not None
     last_reported = 0
     try:
@@ -132,8 +140,12 @@ def _chunk_ends(path: Path) -> list[tuple[int, int, int]]:
         assert summary is not None
         out = []
         for ci in summary.chunk_indexes:
-            count = sum(1 for _ in reader.iter_messages(starting_at=ci.message_start_time,
-                                                        ending_at=ci.message_end_time))
+            count = sum(
+                1
+                for _ in reader.iter_messages(
+                    starting_at=ci.message_start_time, ending_at=ci.message_end_time
+                )
+            )
             out.append((ci.chunk_start_offset, ci.chunk_start_offset + ci.chunk_length, count))
         return out
 
@@ -186,13 +198,39 @@ def test_recover_cli(tmp_path: Path) -> None:
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(full.read_bytes()[:-500])
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    r = subprocess.run([sys.executable, "-m", "controller.mcaplog", "recover", str(cut), "-o",
-                        str(tmp_path / "o.mcap")], capture_output=True, text=True, env=env,
-                       cwd=ROOT, timeout=60)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "controller.mcaplog",
+            "recover",
+            str(cut),
+            "-o",
+            str(tmp_path / "o.mcap"),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stderr
     assert "recovered 100 messages" in r.stdout
-    r = subprocess.run([sys.executable, "-m", "controller.mcaplog", "recover", str(tmp_path),
-                        "-o", str(tmp_path / "o2.mcap")], capture_output=True, text=True,
-                       env=env, cwd=ROOT, timeout=60)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "controller.mcaplog",
+            "recover",
+            str(tmp_path),
+            "-o",
+            str(tmp_path / "o2.mcap"),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+        timeout=60,
+    )
     assert r.returncode == 1 and "Traceback" not in r.stderr
     assert r.stderr.count("\n") == 1 and "is a directory" in r.stderr

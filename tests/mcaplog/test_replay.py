@@ -49,8 +49,9 @@ def vision_rows(path: Path) -> list[tuple[Any, ...]]:
     return rows
 
 
-def test_replayed_images_into_a_fresh_vision_peer_give_the_same_goals(run_log: Path,
-                                                                     tmp_path: Path) -> None:
+def test_replayed_images_into_a_fresh_vision_peer_give_the_same_goals(
+    run_log: Path, tmp_path: Path
+) -> None:
     original = vision_rows(run_log)
     assert [r[0] for r in original] == list(range(RUN_TICKS))
     # the run saw the goal now and then: the comparison is not only of empty blobs
@@ -61,9 +62,16 @@ def test_replayed_images_into_a_fresh_vision_peer_give_the_same_goals(run_log: P
     run_config.write_text(json.dumps(cfg))
     buses = mesh(["vision", "recorder", "replay", "watch"])
     out = tmp_path / "replayed.mcap"
-    peers = [spawn_peer("vision", run_config, buses["vision"], tmp_path / "vision.log"),
-             spawn_peer("recorder", run_config, buses["recorder"], tmp_path / "recorder.log",
-                        ["--out", str(out)])]
+    peers = [
+        spawn_peer("vision", run_config, buses["vision"], tmp_path / "vision.log"),
+        spawn_peer(
+            "recorder",
+            run_config,
+            buses["recorder"],
+            tmp_path / "recorder.log",
+            ["--out", str(out)],
+        ),
+    ]
     seen: list[int] = []
     try:
         with Node("watch", cfg["robot"]["id"], buses["watch"]) as watch:
@@ -74,8 +82,9 @@ def test_replayed_images_into_a_fresh_vision_peer_give_the_same_goals(run_log: P
             # at the recorded pace: see replay.py on --fast and the vision peer's pairing
             report = replay(run_log, buses["replay"], rate=1.0, topics=IMAGE_TOPICS, wait_s=10)
             assert report.unmatched == []
-            assert report.sent == {messages.key(cfg["robot"]["id"], t): RUN_TICKS
-                                   for t in IMAGE_TOPICS}
+            assert report.sent == {
+                messages.key(cfg["robot"]["id"], t): RUN_TICKS for t in IMAGE_TOPICS
+            }
             deadline = time.monotonic() + 30
             while len(seen) < RUN_TICKS and time.monotonic() < deadline:
                 time.sleep(0.05)
@@ -94,7 +103,9 @@ def test_replayed_images_into_a_fresh_vision_peer_give_the_same_goals(run_log: P
 
 
 @contextlib.contextmanager
-def listening(slow_s: float = 0.0) -> Iterator[tuple[BusOptions, list[tuple[str, bytes, bytes | None, float]]]]:
+def listening(
+    slow_s: float = 0.0,
+) -> Iterator[tuple[BusOptions, list[tuple[str, bytes, bytes | None, float]]]]:
     """A session on a free loopback port recording every sample on strata/** as (key,
     payload, attachment, arrival monotonic time); ``slow_s`` per sample makes it a slow
     subscriber. Yields the replay side's BusOptions and the list."""
@@ -107,8 +118,14 @@ def listening(slow_s: float = 0.0) -> Iterator[tuple[BusOptions, list[tuple[str,
     def on_sample(s: Any) -> None:
         att = s.attachment
         with lock:
-            got.append((str(s.key_expr), s.payload.to_bytes(), None if att is None else att.to_bytes(),
-                        time.monotonic()))
+            got.append(
+                (
+                    str(s.key_expr),
+                    s.payload.to_bytes(),
+                    None if att is None else att.to_bytes(),
+                    time.monotonic(),
+                )
+            )
         if slow_s:
             time.sleep(slow_s)
 
@@ -128,20 +145,25 @@ def listener() -> Iterator[tuple[BusOptions, list[tuple[str, bytes, bytes | None
 
 def test_fast_replay_to_a_slow_subscriber_loses_nothing(run_log: Path) -> None:
     keys = [messages.key("r0", t) for t in IMAGE_TOPICS]
-    expected = [(m.topic, m.data, messages.pack_envelope(m.sequence, m.publish_time_ns))
-                for m in iter_raw(run_log, keys)]
+    expected = [
+        (m.topic, m.data, messages.pack_envelope(m.sequence, m.publish_time_ns))
+        for m in iter_raw(run_log, keys)
+    ]
     with listening(slow_s=0.002) as (bus, got):  # ~1 s of work for the 480 frames
         report = replay(run_log, bus, fast=True, topics=IMAGE_TOPICS, wait_s=10, linger_s=2.0)
         assert report.rate is None and report.messages == 2 * RUN_TICKS
     assert [(k, p, a) for k, p, a, _ in got] == expected
 
 
-def test_replay_keeps_keys_bytes_and_envelopes_and_scales_timing(run_log: Path,
-                                                                 listener: Any) -> None:
+def test_replay_keeps_keys_bytes_and_envelopes_and_scales_timing(
+    run_log: Path, listener: Any
+) -> None:
     bus, got = listener
     topics = ["clock", "strata/r0/wheels/command"]
-    expected = [(m.topic, m.data, messages.pack_envelope(m.sequence, m.publish_time_ns), m.log_time_ns)
-                for m in iter_raw(run_log, ["strata/r0/clock", "strata/r0/wheels/command"])]
+    expected = [
+        (m.topic, m.data, messages.pack_envelope(m.sequence, m.publish_time_ns), m.log_time_ns)
+        for m in iter_raw(run_log, ["strata/r0/clock", "strata/r0/wheels/command"])
+    ]
     assert len(expected) == 2 * RUN_TICKS
     span_s = (expected[-1][3] - expected[0][3]) / 1e9
     rate = 4.0
@@ -151,12 +173,16 @@ def test_replay_keeps_keys_bytes_and_envelopes_and_scales_timing(run_log: Path,
     # the schedule is the log's spacing over the rate: never earlier; later only by the
     # lateness the report admits (a loaded machine), and that stays well under a second
     assert report.wall_s >= span_s / rate * 0.98, (report.wall_s, span_s)
-    assert report.wall_s <= span_s / rate + report.max_late_s + 0.05, (report.wall_s, report.max_late_s)
+    assert report.wall_s <= span_s / rate + report.max_late_s + 0.05, (
+        report.wall_s,
+        report.max_late_s,
+    )
     assert report.max_late_s < 1.0
     assert [(k, p, a) for k, p, a, _ in got] == [(k, p, a) for k, p, a, _ in expected]
     # the sequence carried is the tick (lockstep publishers), so peers pair by it
-    assert [messages.unpack_envelope(a)[0] for k, _, a, _ in got if k.endswith("/clock")] == \
-        list(range(RUN_TICKS))
+    assert [messages.unpack_envelope(a)[0] for k, _, a, _ in got if k.endswith("/clock")] == list(
+        range(RUN_TICKS)
+    )
     arrival_span = got[-1][3] - got[0][3]
     assert arrival_span >= span_s / rate * 0.7, (arrival_span, span_s / rate)
 
@@ -184,21 +210,41 @@ def test_topic_selection_and_errors(run_log: Path, tmp_path: Path) -> None:
         replay(junk, bus)
 
 
-def test_cli_replay_says_what_it_did_and_refuses_without_a_bus(run_log: Path, listener: Any) -> None:
+def test_cli_replay_says_what_it_did_and_refuses_without_a_bus(
+    run_log: Path, listener: Any
+) -> None:
     bus, got = listener
-    cmd = [sys.executable, "-m", "controller", "log", "replay", str(run_log), "--fast",
-           "--topics", "sim/pose", "--connect", bus.connect[0], "--listen", bus.listen[0], "-q"]
-    res = subprocess.run(cmd, capture_output=True, text=True, env=peer_env(), cwd=PACKAGE_ROOT,
-                         timeout=60)
+    cmd = [
+        sys.executable,
+        "-m",
+        "controller",
+        "log",
+        "replay",
+        str(run_log),
+        "--fast",
+        "--topics",
+        "sim/pose",
+        "--connect",
+        bus.connect[0],
+        "--listen",
+        bus.listen[0],
+        "-q",
+    ]
+    res = subprocess.run(
+        cmd, capture_output=True, text=True, env=peer_env(), cwd=PACKAGE_ROOT, timeout=60
+    )
     assert res.returncode == 0, res.stderr
     assert f"replayed {RUN_TICKS} messages on 1 topics" in res.stdout
     assert f"strata/r0/sim/pose: {RUN_TICKS}" in res.stdout
     assert len([g for g in got if g[0] == "strata/r0/sim/pose"]) == RUN_TICKS
 
-    nowhere = subprocess.run([sys.executable, "-m", "controller", "log", "replay", str(run_log)],
-                             capture_output=True, text=True, env={**peer_env(), "STRATA_CONNECT": ""},
-                             cwd=PACKAGE_ROOT, timeout=60)
+    nowhere = subprocess.run(
+        [sys.executable, "-m", "controller", "log", "replay", str(run_log)],
+        capture_output=True,
+        text=True,
+        env={**peer_env(), "STRATA_CONNECT": ""},
+        cwd=PACKAGE_ROOT,
+        timeout=60,
+    )
     assert nowhere.returncode == 1
     assert "--connect" in nowhere.stderr and "Traceback" not in nowhere.stderr
-
-

@@ -31,11 +31,17 @@ def test_roundtrip_bytes_times_metadata_and_schema_dedup(tmp_path: Path) -> None
     log = tmp_path / "run.mcap"
     cfg = {"sim": {"rate_hz": 150}, "seed": 42}
     with LogWriter(log, chunk_size=200_000, config=cfg, seed=42) as w:
-        a = w.add_channel("strata/camera/front", "foxglove.RawImage", "protobuf", b"fds", "protobuf")
+        a = w.add_channel(
+            "strata/camera/front", "foxglove.RawImage", "protobuf", b"fds", "protobuf"
+        )
         b = w.add_channel("strata/camera/omni", "foxglove.RawImage", "protobuf", b"fds", "protobuf")
         c = w.add_channel("strata/odometry", "strata.Odometry", "protobuf", b"fds2", "protobuf")
-        assert w.add_channel("strata/camera/front", "foxglove.RawImage", "protobuf", b"fds",
-                             "protobuf") == a
+        assert (
+            w.add_channel(
+                "strata/camera/front", "foxglove.RawImage", "protobuf", b"fds", "protobuf"
+            )
+            == a
+        )
         sent = []
         for i in range(300):
             ch = (a, b, c)[i % 3]
@@ -50,8 +56,9 @@ def test_roundtrip_bytes_times_metadata_and_schema_dedup(tmp_path: Path) -> None
     assert len(s.chunk_indexes) >= 20
     assert all(ci.compression == "zstd" for ci in s.chunk_indexes)
     assert max(ci.uncompressed_size for ci in s.chunk_indexes) < 200_000 + 41_000 + 500
-    got = [(m.channel_id, m.data, m.log_time_ns, m.publish_time_ns, m.sequence)
-           for m in iter_raw(log)]
+    got = [
+        (m.channel_id, m.data, m.log_time_ns, m.publish_time_ns, m.sequence) for m in iter_raw(log)
+    ]
     assert got == sent
     run = run_metadata(log)
     assert run["config"] == cfg and run["seed"] == 42
@@ -61,8 +68,7 @@ def test_roundtrip_bytes_times_metadata_and_schema_dedup(tmp_path: Path) -> None
 def test_concurrent_writers_lose_nothing(tmp_path: Path) -> None:
     log = tmp_path / "threads.mcap"
     with LogWriter(log, chunk_size=100_000, queue_size=20_000) as w:
-        chans = [w.add_channel(f"strata/t{k}", "S", "protobuf", b"s", "protobuf")
-                 for k in range(4)]
+        chans = [w.add_channel(f"strata/t{k}", "S", "protobuf", b"s", "protobuf") for k in range(4)]
 
         def run(k: int) -> None:
             for i in range(2000):
@@ -79,8 +85,9 @@ def test_concurrent_writers_lose_nothing(tmp_path: Path) -> None:
     for m in iter_raw(log):
         assert m.data == payload(m.sequence, 200)
         seqs.setdefault(m.topic, []).append(m.sequence)
-    assert {t: sorted(v) for t, v in seqs.items()} == {f"strata/t{k}": list(range(2000))
-                                                       for k in range(4)}
+    assert {t: sorted(v) for t, v in seqs.items()} == {
+        f"strata/t{k}": list(range(2000)) for k in range(4)
+    }
 
 
 def test_full_queue_drops_and_counts(tmp_path: Path) -> None:
@@ -118,8 +125,12 @@ def test_queue_bytes_bound(tmp_path: Path) -> None:
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 128 + 15), (signal.SIGINT, 130)])
 def test_signal_finishes_the_file(tmp_path: Path, sig: signal.Signals, code: int) -> None:
     log = tmp_path / "sig.mcap"
-    child = subprocess.Popen([sys.executable, "-m", "tests.mcaplog._child_writer", str(log),
-                              "signal"], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    child = subprocess.Popen(
+        [sys.executable, "-m", "tests.mcaplog._child_writer", str(log), "signal"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     assert child.stdout is not None
     assert child.stdout.readline().strip() == "ready"
     time.sleep(0.3)

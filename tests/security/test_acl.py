@@ -94,12 +94,29 @@ def test_only_the_controller_commands_the_wheels() -> None:
 
 def test_wrong_password_and_no_credentials_get_no_link() -> None:
     with Hal() as hal:
-        wrong = zenoh.open(config("controller", [hal.endpoint],
-                                  **{"transport.auth.usrpwd.password": "not-the-password"}))
-        anonymous = zenoh.open(config("controller", [hal.endpoint], **{
-            "transport.auth.usrpwd": {"user": None, "password": None, "dictionary_file": None}}))
-        unknown = zenoh.open(config("controller", [hal.endpoint],
-                                    **{"transport.auth.usrpwd.user": "strata-mallory"}))
+        wrong = zenoh.open(
+            config(
+                "controller",
+                [hal.endpoint],
+                **{"transport.auth.usrpwd.password": "not-the-password"},
+            )
+        )
+        anonymous = zenoh.open(
+            config(
+                "controller",
+                [hal.endpoint],
+                **{
+                    "transport.auth.usrpwd": {
+                        "user": None,
+                        "password": None,
+                        "dictionary_file": None,
+                    }
+                },
+            )
+        )
+        unknown = zenoh.open(
+            config("controller", [hal.endpoint], **{"transport.auth.usrpwd.user": "strata-mallory"})
+        )
         try:
             controller = Node("explorer", "r0", bus("controller", [hal.endpoint]))
             with controller:
@@ -109,9 +126,11 @@ def test_wrong_password_and_no_credentials_get_no_link() -> None:
                 assert wait_until(lambda: pub.matched)
                 for s in (wrong, anonymous, unknown):
                     for k in range(5):
-                        s.put(m.key("r0", "wheels/command"),
-                              m.encode(m.WheelCommand(tick=k, left=1.0, source="bad")),
-                              attachment=m.pack_envelope(k, 0))
+                        s.put(
+                            m.key("r0", "wheels/command"),
+                            m.encode(m.WheelCommand(tick=k, left=1.0, source="bad")),
+                            attachment=m.pack_envelope(k, 0),
+                        )
                 pub.put(m.WheelCommand(tick=0, source="controller"))
                 assert wait_until(lambda: hal.commands["controller"] == 1)
                 time.sleep(0.5)  # give a straggler from a bad session the time to arrive
@@ -132,8 +151,11 @@ def test_the_shipped_topology_carries_every_flow() -> None:
         with controller:
             vision = Node("vision", "r0", bus("vision", [hal.endpoint, controller.bus.listen[0]]))
             with vision:
-                recorder = Node("recorder", "r0", bus(
-                    "recorder", [hal.endpoint, controller.bus.listen[0], vision.bus.listen[0]]))
+                recorder = Node(
+                    "recorder",
+                    "r0",
+                    bus("recorder", [hal.endpoint, controller.bus.listen[0], vision.bus.listen[0]]),
+                )
                 with recorder:
                     heard: Counter[str] = Counter()
                     lock = threading.Lock()
@@ -146,15 +168,18 @@ def test_the_shipped_topology_carries_every_flow() -> None:
                     goals: list[int] = []
                     controller.subscribe("vision/goal", lambda msg, seq, st: goals.append(msg.tick))
                     assert wait_until(lambda: hal.links() == 3)
-                    pubs = {"goal": vision.publisher("vision/goal"),
-                            "cmd": controller.publisher("wheels/command"),
-                            "state": hal.node.publisher("wheels/state")}
+                    pubs = {
+                        "goal": vision.publisher("vision/goal"),
+                        "cmd": controller.publisher("wheels/command"),
+                        "state": hal.node.publisher("wheels/state"),
+                    }
                     assert wait_until(lambda: all(p.matched for p in pubs.values()))
                     # A subscription reaches each publisher on its own link and in its own
                     # time (matched may already be true thanks to another subscriber):
                     # publish until every subscriber has heard.
-                    want = {m.key("r0", t) for t in ("vision/goal", "wheels/command",
-                                                     "wheels/state")}
+                    want = {
+                        m.key("r0", t) for t in ("vision/goal", "wheels/command", "wheels/state")
+                    }
 
                     def publish_round() -> bool:
                         pubs["goal"].put(m.VisionGoal(tick=5))
@@ -162,8 +187,11 @@ def test_the_shipped_topology_carries_every_flow() -> None:
                         pubs["state"].put(m.WheelStateMsg(tick=5))
                         time.sleep(0.05)
                         with lock:
-                            return (set(heard) == want and bool(goals)
-                                    and hal.commands["controller"] >= 1)
+                            return (
+                                set(heard) == want
+                                and bool(goals)
+                                and hal.commands["controller"] >= 1
+                            )
 
                     assert wait_until(publish_round), (dict(heard), goals, hal.commands)
                     assert set(goals) == {5} and set(hal.commands) == {"controller"}

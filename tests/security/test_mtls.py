@@ -19,35 +19,61 @@ from controller.bus import free_port
 from controller.security import describe, may_put
 from tests.security.conftest import DEPLOY, shipped, wait_until
 
-pytestmark = pytest.mark.skipif(shutil.which("openssl") is None or shutil.which("sh") is None,
-                                reason="openssl CLI (and sh) needed to make test certificates")
+pytestmark = pytest.mark.skipif(
+    shutil.which("openssl") is None or shutil.which("sh") is None,
+    reason="openssl CLI (and sh) needed to make test certificates",
+)
 
 
 @pytest.fixture(scope="module")
 def certs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("certs")
-    subprocess.run(["sh", str(DEPLOY / "make-certs.sh"), str(out / "good")], check=True,
-                   capture_output=True, timeout=60)
+    subprocess.run(
+        ["sh", str(DEPLOY / "make-certs.sh"), str(out / "good")],
+        check=True,
+        capture_output=True,
+        timeout=60,
+    )
     # A second authority that signs a certificate claiming to be the controller.
-    subprocess.run(["sh", str(DEPLOY / "make-certs.sh"), str(out / "rogue"), "controller"],
-                   check=True, capture_output=True, timeout=60)
+    subprocess.run(
+        ["sh", str(DEPLOY / "make-certs.sh"), str(out / "rogue"), "controller"],
+        check=True,
+        capture_output=True,
+        timeout=60,
+    )
     return out
 
 
-def tls_config(name: str, certs: Path, *, listen: list[str] | None = None,
-               connect: list[str] | None = None, cert_name: str | None = None,
-               ca: str = "good") -> zenoh.Config:
+def tls_config(
+    name: str,
+    certs: Path,
+    *,
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+    cert_name: str | None = None,
+    ca: str = "good",
+) -> zenoh.Config:
     """The shipped file of ``name`` switched to mTLS as docs/security.md says: usrpwd
     off, certificates in transport/link/tls, tls/ the only protocol."""
     cfg = zenoh.Config.from_file(shipped(name))
     own = certs / ca / (cert_name or name)
-    cfg.insert_json5("transport/auth/usrpwd", json.dumps(
-        {"user": None, "password": None, "dictionary_file": None}))
-    cfg.insert_json5("transport/link/tls", json.dumps({
-        "root_ca_certificate": str(certs / "good" / "ca.pem"),
-        "listen_certificate": f"{own}.pem", "listen_private_key": f"{own}.key",
-        "connect_certificate": f"{own}.pem", "connect_private_key": f"{own}.key",
-        "enable_mtls": True}))
+    cfg.insert_json5(
+        "transport/auth/usrpwd",
+        json.dumps({"user": None, "password": None, "dictionary_file": None}),
+    )
+    cfg.insert_json5(
+        "transport/link/tls",
+        json.dumps(
+            {
+                "root_ca_certificate": str(certs / "good" / "ca.pem"),
+                "listen_certificate": f"{own}.pem",
+                "listen_private_key": f"{own}.key",
+                "connect_certificate": f"{own}.pem",
+                "connect_private_key": f"{own}.key",
+                "enable_mtls": True,
+            }
+        ),
+    )
     cfg.insert_json5("transport/link/protocols", '["tls"]')
     cfg.insert_json5("listen/endpoints", json.dumps(listen or []))
     cfg.insert_json5("connect/endpoints", json.dumps(connect or []))
@@ -68,8 +94,9 @@ def test_mtls_common_names_drive_the_acl(certs: Path) -> None:
         hal = zenoh.open(tls_config("hal", certs, listen=[hal_end]))
         sessions.append(hal)
         hal.declare_subscriber("strata/r0/**", on_sample)
-        good = {n: zenoh.open(tls_config(n, certs, connect=[hal_end]))
-                for n in ("controller", "vision")}
+        good = {
+            n: zenoh.open(tls_config(n, certs, connect=[hal_end])) for n in ("controller", "vision")
+        }
         sessions += good.values()
         assert wait_until(lambda: len(list(hal.info.peers_zid())) == 2)
         rogue = zenoh.open(tls_config("controller", certs, connect=[hal_end], ca="rogue"))
@@ -92,10 +119,22 @@ def test_mtls_common_names_drive_the_acl(certs: Path) -> None:
 
 def test_describe_reads_the_certificate_common_name(certs: Path, tmp_path: Path) -> None:
     cfg = tmp_path / "controller-mtls.json5"
-    cfg.write_text(json.dumps({"transport": {"link": {"tls": {
-        "root_ca_certificate": str(certs / "good" / "ca.pem"),
-        "connect_certificate": str(certs / "good" / "controller.pem"),
-        "connect_private_key": str(certs / "good" / "controller.key"), "enable_mtls": True}}}}))
+    cfg.write_text(
+        json.dumps(
+            {
+                "transport": {
+                    "link": {
+                        "tls": {
+                            "root_ca_certificate": str(certs / "good" / "ca.pem"),
+                            "connect_certificate": str(certs / "good" / "controller.pem"),
+                            "connect_private_key": str(certs / "good" / "controller.key"),
+                            "enable_mtls": True,
+                        }
+                    }
+                }
+            }
+        )
+    )
     ident = describe(str(cfg))
     assert (ident.user, ident.cert_common_name, ident.mtls) == (None, "strata-controller", True)
     assert may_put(shipped("hal"), ident) == ["strata/*/wheels/command", "strata/*/learner/**"]

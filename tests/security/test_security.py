@@ -27,12 +27,20 @@ PEERS = ("controller", "vision", "recorder", "operator")
 def test_describe_names_each_shipped_identity() -> None:
     ids = {name: describe(shipped(name)) for name in ("hal", *PEERS)}
     assert {n: i.user for n, i in ids.items()} == {
-        "hal": "strata-hal", "controller": "strata-controller", "vision": "strata-vision",
-        "recorder": "strata-recorder", "operator": "strata-operator"}
+        "hal": "strata-hal",
+        "controller": "strata-controller",
+        "vision": "strata-vision",
+        "recorder": "strata-recorder",
+        "operator": "strata-operator",
+    }
     assert [n for n, i in ids.items() if i.acl_enabled] == ["hal"]
     assert ids["hal"].default_permission == "deny"
-    assert ids["hal"].accepts_users == ("strata-controller", "strata-vision",
-                                        "strata-recorder", "strata-operator")
+    assert ids["hal"].accepts_users == (
+        "strata-controller",
+        "strata-vision",
+        "strata-recorder",
+        "strata-operator",
+    )
     assert ids["controller"].accepts_users == ("strata-vision", "strata-recorder")
     assert ids["recorder"].accepts_users == ()
     assert ids["hal"].connect == ()  # the hal only accepts: see hal.json5
@@ -41,8 +49,10 @@ def test_describe_names_each_shipped_identity() -> None:
 
 
 def test_may_put_per_the_hal_acl() -> None:
-    assert may_put(HAL, describe(shipped("controller"))) == ["strata/*/wheels/command",
-                                                             "strata/*/learner/**"]
+    assert may_put(HAL, describe(shipped("controller"))) == [
+        "strata/*/wheels/command",
+        "strata/*/learner/**",
+    ]
     assert may_put(HAL, "strata-vision") == ["strata/*/vision/**"]
     assert may_put(HAL, "strata-recorder") == []
     assert may_put(HAL, "strata-operator") == []
@@ -59,8 +69,9 @@ def test_report_lines_for_doctor() -> None:
     assert report(shipped("recorder"), HAL)[-1].endswith("strata-recorder on: nothing")
     # The hal's own file holds an ACL, so it is used without --acl.
     assert "ENABLED (default deny)" in "\n".join(report(HAL))
-    assert report(shipped("vision"))[-1] == ("  may put on: not known (pass --acl with the "
-                                             "hal's config)")
+    assert report(shipped("vision"))[-1] == (
+        "  may put on: not known (pass --acl with the hal's config)"
+    )
 
 
 def _write(tmp_path: Path, name: str, body: dict) -> str:
@@ -70,23 +81,59 @@ def _write(tmp_path: Path, name: str, body: dict) -> str:
 
 
 def test_acl_variants(tmp_path: Path) -> None:
-    rule = {"id": "r", "messages": ["put"], "flows": ["ingress"], "permission": "deny",
-            "key_exprs": ["strata/*/wheels/command"]}
-    allow_all = _write(tmp_path, "allow.json5", {"access_control": {
-        "enabled": True, "default_permission": "allow", "rules": [rule],
-        "subjects": [{"id": "everyone"}], "policies": [{"rules": ["r"], "subjects": ["everyone"]}]}})
+    rule = {
+        "id": "r",
+        "messages": ["put"],
+        "flows": ["ingress"],
+        "permission": "deny",
+        "key_exprs": ["strata/*/wheels/command"],
+    }
+    allow_all = _write(
+        tmp_path,
+        "allow.json5",
+        {
+            "access_control": {
+                "enabled": True,
+                "default_permission": "allow",
+                "rules": [rule],
+                "subjects": [{"id": "everyone"}],
+                "policies": [{"rules": ["r"], "subjects": ["everyone"]}],
+            }
+        },
+    )
     assert may_put(allow_all, "strata-controller") == ["**"]
     assert report(shipped("controller"), allow_all)[-1].endswith(
-        "on any key except strata/*/wheels/command")
+        "on any key except strata/*/wheels/command"
+    )
     # An explicit deny beats an allow (Zenoh's priority), an egress rule is not a put-in.
-    both = _write(tmp_path, "both.json5", {"access_control": {
-        "enabled": True, "default_permission": "deny",
-        "rules": [rule, {**rule, "id": "a", "permission": "allow",
-                         "key_exprs": ["strata/*/wheels/command", "strata/*/clock"]},
-                  {**rule, "id": "e", "permission": "allow", "flows": ["egress"],
-                   "key_exprs": ["strata/**"]}],
-        "subjects": [{"id": "c", "usernames": ["strata-controller"]}],
-        "policies": [{"rules": ["r", "a", "e"], "subjects": ["c"]}]}})
+    both = _write(
+        tmp_path,
+        "both.json5",
+        {
+            "access_control": {
+                "enabled": True,
+                "default_permission": "deny",
+                "rules": [
+                    rule,
+                    {
+                        **rule,
+                        "id": "a",
+                        "permission": "allow",
+                        "key_exprs": ["strata/*/wheels/command", "strata/*/clock"],
+                    },
+                    {
+                        **rule,
+                        "id": "e",
+                        "permission": "allow",
+                        "flows": ["egress"],
+                        "key_exprs": ["strata/**"],
+                    },
+                ],
+                "subjects": [{"id": "c", "usernames": ["strata-controller"]}],
+                "policies": [{"rules": ["r", "a", "e"], "subjects": ["c"]}],
+            }
+        },
+    )
     assert may_put(both, "strata-controller") == ["strata/*/clock"]
     assert may_put(both, "strata-vision") == []
     off = _write(tmp_path, "off.json5", {"access_control": {"enabled": False}})
@@ -101,8 +148,9 @@ def test_bad_input_gives_config_errors(tmp_path: Path) -> None:
     bad.write_text("{mode: peer,,}")
     with pytest.raises(ConfigError, match="could not be loaded"):
         describe(str(bad))
-    schema = _write(tmp_path, "schema.json5", {"access_control": {"enabled": True,
-                                                                  "rules": [{"id": "x"}]}})
+    schema = _write(
+        tmp_path, "schema.json5", {"access_control": {"enabled": True, "rules": [{"id": "x"}]}}
+    )
     with pytest.raises(ConfigError, match="key_exprs"):  # Zenoh's own schema check
         may_put(schema, "x")
     dict_file = tmp_path / "users.txt"
@@ -112,15 +160,33 @@ def test_bad_input_gives_config_errors(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="not a PEM certificate"):
         cert_common_name(dict_file)
     # A config whose dictionary is broken still describes, with the problem said.
-    cfg = _write(tmp_path, "peer.json5", {"transport": {"auth": {"usrpwd": {
-        "user": "u", "password": "p", "dictionary_file": str(dict_file)}}}})
+    cfg = _write(
+        tmp_path,
+        "peer.json5",
+        {
+            "transport": {
+                "auth": {
+                    "usrpwd": {"user": "u", "password": "p", "dictionary_file": str(dict_file)}
+                }
+            }
+        },
+    )
     ident = describe(cfg)
     assert ident.user == "u" and not ident.placeholder_password
     assert any("users.txt:1" in p for p in ident.problems)
     # Zenoh opens a relative dictionary from the working directory, not the file's.
-    rel = _write(tmp_path, "rel.json5", {"transport": {"auth": {"usrpwd": {
-        "user": "u", "password": "p", "dictionary_file": "users-nowhere.txt"}}},
-        "connect": {"endpoints": ["tcp/192.168.1.20:7447"]}})
+    rel = _write(
+        tmp_path,
+        "rel.json5",
+        {
+            "transport": {
+                "auth": {
+                    "usrpwd": {"user": "u", "password": "p", "dictionary_file": "users-nowhere.txt"}
+                }
+            },
+            "connect": {"endpoints": ["tcp/192.168.1.20:7447"]},
+        },
+    )
     problems = "\n".join(describe(rel).problems)
     assert "users-nowhere.txt not found (relative paths" in problems
     assert "usrpwd over plain tcp" in problems
@@ -139,8 +205,12 @@ def test_shipped_credentials_fit_together() -> None:
     """Who connects to whom (docs/security.md): each acceptor's dictionary holds the
     same password its connecting peers present, and the controller's password sits in
     the hal's dictionary only."""
-    connects_to = {"controller": ["hal"], "vision": ["hal", "controller"],
-                   "recorder": ["hal", "controller", "vision"], "operator": ["hal"]}
+    connects_to = {
+        "controller": ["hal"],
+        "vision": ["hal", "controller"],
+        "recorder": ["hal", "controller", "vision"],
+        "operator": ["hal"],
+    }
     for peer, targets in connects_to.items():
         cred = _usrpwd(peer)
         for target in targets:

@@ -28,7 +28,9 @@ def test_camera_contract() -> None:
     w = SimWorld(load_world_config(None), 3)
     cams = make_sim_cameras(w)
     assert set(cams) == {"wide", "omni"}
-    assert isinstance(cams["wide"].model, PinholeModel) and isinstance(cams["omni"].model, OmniMirrorModel)
+    assert isinstance(cams["wide"].model, PinholeModel) and isinstance(
+        cams["omni"].model, OmniMirrorModel
+    )
     try:
         for name, cam in cams.items():
             assert isinstance(cam, SimCamera)
@@ -68,8 +70,14 @@ def test_omni_outside_mirror_circle_is_black(world: SimWorld) -> None:
     assert (img[(r < m.radius_px - 2) & (r > m.radius_px - 10)].sum(axis=-1) > 0).mean() > 0.99
 
 
-POSES = [(0.0, 0.0, 0.0), (2.5, 0.0, 0.0), (3.0, 1.0, 0.3), (2.8, -0.8, -0.5), (-2.0, 1.5, 2.0),
-         (1.0, -2.0, -1.0)]
+POSES = [
+    (0.0, 0.0, 0.0),
+    (2.5, 0.0, 0.0),
+    (3.0, 1.0, 0.3),
+    (2.8, -0.8, -0.5),
+    (-2.0, 1.5, 2.0),
+    (1.0, -2.0, -1.0),
+]
 
 
 @pytest.mark.parametrize("pose", POSES)
@@ -87,10 +95,12 @@ def test_only_goal_in_goal_colours_only_ball_in_ball_colours(world: SimWorld, po
     # omni: the remap is nearest-neighbour, so the same holds pixel for pixel.
     omni, seg = world.render("omni"), world.segmentation("omni")
     goal_truth, ball_truth = seg == world.goal_id, seg == world.ball_id
-    np.testing.assert_array_equal(_hsv_mask(omni, VISION["goal_hsv_lo"], VISION["goal_hsv_hi"]),
-                                  goal_truth)
-    np.testing.assert_array_equal(_hsv_mask(omni, VISION["ball_hsv_lo"], VISION["ball_hsv_hi"]),
-                                  ball_truth)
+    np.testing.assert_array_equal(
+        _hsv_mask(omni, VISION["goal_hsv_lo"], VISION["goal_hsv_hi"]), goal_truth
+    )
+    np.testing.assert_array_equal(
+        _hsv_mask(omni, VISION["ball_hsv_lo"], VISION["ball_hsv_hi"]), ball_truth
+    )
     assert goal_truth.any() and ball_truth.any()
 
 
@@ -99,8 +109,9 @@ def _polygon_centroid_area(poly: np.ndarray) -> tuple[float, float, float]:
     return m["m10"] / m["m00"], m["m01"] / m["m00"], m["m00"]
 
 
-@pytest.mark.parametrize("pose", [(2.5, 0.0, 0.0), (3.0, 1.0, -0.6), (2.8, -0.8, 0.45),
-                                  (2.0, 0.3, 0.15)])
+@pytest.mark.parametrize(
+    "pose", [(2.5, 0.0, 0.0), (3.0, 1.0, -0.6), (2.8, -0.8, 0.45), (2.0, 0.3, 0.15)]
+)
 def test_wide_goal_truth_matches_projected_corners(world: SimWorld, pose) -> None:
     """Centroid and area of the goal's visible part = those of its face's corners
     projected through the pinhole model and clipped to the image."""

@@ -24,20 +24,23 @@ def test_user_file_merges_over_defaults(tmp_path) -> None:
     assert cfg["robot"]["track_m"] == load_world_config(None)["robot"]["track_m"]
 
 
-@pytest.mark.parametrize(("text", "words"), [
-    ("[field]\nlength_m = -9\n", "field.length_m"),
-    ("[field]\nlengthm = 9\n", "lengthm"),
-    ("[goal]\nrgb = [1, 2, 0]\n", "goal.rgb"),
-    ("[goal]\nrgb = [1, 0]\n", "goal.rgb"),
-    ("[cameras.omni]\nxi = 1.5\n", "cameras.omni.xi"),
-    ("[cameras.omni]\nsize = 64\n", "radius_px"),
-    ("[cameras.wide]\nwidth = 64.5\n", "cameras.wide.width"),
-    ("[start]\nmode = \"somewhere\"\n", "start.mode"),
-    ("[physics]\nmax_substep_s = \"fast\"\n", "physics.max_substep_s"),
-    ("[goal]\nwidth_m = 7\n", "goal.width_m"),
-    ("robot = 3\n", "robot"),
-    ("[field\n", "not valid TOML"),
-])
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("[field]\nlength_m = -9\n", "field.length_m"),
+        ("[field]\nlengthm = 9\n", "lengthm"),
+        ("[goal]\nrgb = [1, 2, 0]\n", "goal.rgb"),
+        ("[goal]\nrgb = [1, 0]\n", "goal.rgb"),
+        ("[cameras.omni]\nxi = 1.5\n", "cameras.omni.xi"),
+        ("[cameras.omni]\nsize = 64\n", "radius_px"),
+        ("[cameras.wide]\nwidth = 64.5\n", "cameras.wide.width"),
+        ('[start]\nmode = "somewhere"\n', "start.mode"),
+        ('[physics]\nmax_substep_s = "fast"\n', "physics.max_substep_s"),
+        ("[goal]\nwidth_m = 7\n", "goal.width_m"),
+        ("robot = 3\n", "robot"),
+        ("[field\n", "not valid TOML"),
+    ],
+)
 def test_bad_values_name_the_key(tmp_path, text: str, words: str) -> None:
     f = tmp_path / "w.toml"
     f.write_text(text)

@@ -23,8 +23,9 @@ def _fixed_start_world(tmp_path, x: float = -2.0, yaw_deg: float = 0.0) -> str:
 
 
 def _hardware(tmp_path, **drive) -> SimHardware:
-    cfg = load_config(overrides={"sim": {"world": _fixed_start_world(tmp_path)},
-                                 "hal": {"drive": drive}})
+    cfg = load_config(
+        overrides={"sim": {"world": _fixed_start_world(tmp_path)}, "hal": {"drive": drive}}
+    )
     return SimHardware(cfg, seed=1)
 
 

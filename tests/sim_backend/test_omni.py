@@ -26,9 +26,18 @@ def _centroid_bearing(world: SimWorld, blob: dict) -> float:
     return float(m.bearing_of_pixel(blob["u"] * m.width, blob["v"] * m.height))
 
 
-@pytest.mark.parametrize("pose", [(0.0, 0.0, 0.0), (-2.0, 0.0, 2.5), (1.0, 0.0, -1.2),
-                                  (-3.0, -2.0, 0.5), (-3.5, 2.5, 3.0), (-1.0, 1.5, -2.0),
-                                  (0.0, -2.0, 1.0)])
+@pytest.mark.parametrize(
+    "pose",
+    [
+        (0.0, 0.0, 0.0),
+        (-2.0, 0.0, 2.5),
+        (1.0, 0.0, -1.2),
+        (-3.0, -2.0, 0.5),
+        (-3.5, 2.5, 3.0),
+        (-1.0, 1.5, -2.0),
+        (0.0, -2.0, 1.0),
+    ],
+)
 def test_goal_centroid_bearing_equals_true_bearing(world: SimWorld, pose) -> None:
     """Within 0.5 deg on the field's axis (a symmetric view) and 1.5 deg elsewhere at
     4 m or more from the goal: the 2 m goal seen obliquely has its near half larger
@@ -52,19 +61,27 @@ def _model_goal_mask(world: SimWorld) -> np.ndarray:
     r = np.hypot(jj - m.cx, ii - m.cy)
     rho = m.distance_of_radius(r)  # the floor point this pixel sees
     b = m.bearing_of_pixel(jj, ii)
-    ray = np.stack([rho * np.cos(b), rho * np.sin(b), np.full(r.shape, -m.mirror_height_m)],
-                   axis=-1) @ axes
+    ray = (
+        np.stack([rho * np.cos(b), rho * np.sin(b), np.full(r.shape, -m.mirror_height_m)], axis=-1)
+        @ axes
+    )
     with np.errstate(invalid="ignore", divide="ignore"):
         t = (c[0, 0] - eye[0]) / ray[..., 0]
         hit = eye + t[..., None] * ray
-        mask = ((t > 0) & (np.abs(hit[..., 1]) <= c[0, 1]) & (hit[..., 2] >= 0)
-                & (hit[..., 2] <= c[2, 2]))
+        mask = (
+            (t > 0)
+            & (np.abs(hit[..., 1]) <= c[0, 1])
+            & (hit[..., 2] >= 0)
+            & (hit[..., 2] <= c[2, 2])
+        )
     r_min = m.radius_of_distance(world.cfg["cameras"]["omni"]["min_distance_m"])
     return mask & np.isfinite(rho) & (r <= m.radius_px) & (r >= r_min)
 
 
-@pytest.mark.parametrize("pose", [(0.0, 0.0, 0.0), (2.0, 1.0, 2.0), (3.0, -1.5, -0.7),
-                                  (-3.0, -2.0, 0.5), (3.5, 2.0, 1.0)])
+@pytest.mark.parametrize(
+    "pose",
+    [(0.0, 0.0, 0.0), (2.0, 1.0, 2.0), (3.0, -1.5, -0.7), (-3.0, -2.0, 0.5), (3.5, 2.0, 1.0)],
+)
 def test_goal_truth_matches_mirror_model(world: SimWorld, pose) -> None:
     """Centroid within 1 px of the model's own drawing of the goal, area within 0.6 px
     per boundary pixel (near the horizon the views sample ~1 px of output per 2-3 px
@@ -93,9 +110,13 @@ def test_goal_foot_radius_grows_with_distance_as_the_model_says(world: SimWorld)
         gx = world.ground_truth()["goal"]["x"]
         world.place_robot(gx - d, 0.0, 0.7)  # any heading: the mirror sees all round
         img = world.render("omni")
-        ii, jj = np.nonzero(cv2.inRange(cv2.cvtColor(img, cv2.COLOR_RGB2HSV),
-                                        np.array(VISION["goal_hsv_lo"], np.uint8),
-                                        np.array(VISION["goal_hsv_hi"], np.uint8)))
+        ii, jj = np.nonzero(
+            cv2.inRange(
+                cv2.cvtColor(img, cv2.COLOR_RGB2HSV),
+                np.array(VISION["goal_hsv_lo"], np.uint8),
+                np.array(VISION["goal_hsv_hi"], np.uint8),
+            )
+        )
         r = np.hypot(jj + 0.5 - m.cx, ii + 0.5 - m.cy)
         radii.append(float(r.min()))
         expected.append(float(m.radius_of_distance(d)))
@@ -110,9 +131,13 @@ def test_ball_seen_at_its_true_bearing(world: SimWorld, bearing_deg: float) -> N
     b = math.radians(bearing_deg) + 0.4
     world.place_ball(-1.0 + 1.5 * math.cos(b), 1.5 * math.sin(b))
     img = world.render("omni")
-    ii, jj = np.nonzero(cv2.inRange(cv2.cvtColor(img, cv2.COLOR_RGB2HSV),
-                                    np.array(VISION["ball_hsv_lo"], np.uint8),
-                                    np.array(VISION["ball_hsv_hi"], np.uint8)))
+    ii, jj = np.nonzero(
+        cv2.inRange(
+            cv2.cvtColor(img, cv2.COLOR_RGB2HSV),
+            np.array(VISION["ball_hsv_lo"], np.uint8),
+            np.array(VISION["ball_hsv_hi"], np.uint8),
+        )
+    )
     assert ii.size > 5
     m = world.camera_models()["omni"]
     seen = float(m.bearing_of_pixel(jj.mean() + 0.5, ii.mean() + 0.5))

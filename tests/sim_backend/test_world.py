@@ -34,7 +34,9 @@ COMMANDS = [(0.6, 0.6), (0.6, -0.2), (-0.4, 0.5), (0.3, 0.3)]
 def test_same_seed_same_commands_same_poses_bit_for_bit() -> None:
     a, b = _run(7, COMMANDS), _run(7, COMMANDS)
     assert a == b  # float equality: bit for bit
-    moved = math.hypot(a[-1]["robot"]["x"] - a[0]["robot"]["x"], a[-1]["robot"]["y"] - a[0]["robot"]["y"])
+    moved = math.hypot(
+        a[-1]["robot"]["x"] - a[0]["robot"]["x"], a[-1]["robot"]["y"] - a[0]["robot"]["y"]
+    )
     assert moved > 0.3
 
 
@@ -131,8 +133,9 @@ def test_place_robot_and_ball(world: SimWorld) -> None:
     assert g2["robot"] == pytest.approx(g["robot"], abs=1e-3)
 
 
-@pytest.mark.parametrize("pose", [(4.4, 0.0, 0.0), (0.0, -3.0, 0.0), (float("nan"), 0.0, 0.0),
-                                  (0.0, 0.0, float("inf"))])
+@pytest.mark.parametrize(
+    "pose", [(4.4, 0.0, 0.0), (0.0, -3.0, 0.0), (float("nan"), 0.0, 0.0), (0.0, 0.0, float("inf"))]
+)
 def test_place_outside_the_field_is_refused(world: SimWorld, pose) -> None:
     with pytest.raises(ConfigError, match="outside the field|finite"):
         world.place_robot(*pose)
