@@ -17,11 +17,12 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from hal.errors import ConfigError, DriveFaultError, InvalidCommandError, NotConnectedError
+from hal.coerce import Section, coerce, setting
+from hal.errors import DriveFaultError, InvalidCommandError, NotConnectedError
 
 log = logging.getLogger(__name__)
 
@@ -43,51 +44,27 @@ class TimeoutAction(enum.StrEnum):
 
 
 @dataclass(frozen=True)
-class DriveConfig:
-    """Settings every drive backend shares.
+class DriveConfig(Section):
+    """Settings every drive backend share (the ``[hal.drive]`` table).
 
     torque_limit_nm: |torque| is clamped to this, N m at the wheel.
-    command_timeout_s: a command older than this stops the wheels.
+    command_timeout_s: a command older than this stops the wheels, s.
     timeout_action: "idle" or "hold", see :class:`TimeoutAction`.
-    watchdog_period_s: how often the watchdog thread looks; 0 disables the thread
+    watchdog_period_s: how often the watchdog thread looks, s; 0 disables the thread
         (then the owner must call :meth:`WheelDrive.poll`).
     """
 
-    torque_limit_nm: float = 0.6
-    command_timeout_s: float = 0.2
-    timeout_action: TimeoutAction = TimeoutAction.IDLE
-    watchdog_period_s: float = 0.01
+    WHERE = "hal.drive"
 
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.torque_limit_nm) and self.torque_limit_nm > 0):
-            raise ConfigError(
-                f"torque_limit_nm must be a positive number, got {self.torque_limit_nm!r}"
-            )
-        if not (math.isfinite(self.command_timeout_s) and self.command_timeout_s > 0):
-            raise ConfigError(f"command_timeout_s must be positive, got {self.command_timeout_s!r}")
-        if self.watchdog_period_s < 0:
-            raise ConfigError(f"watchdog_period_s must be >= 0, got {self.watchdog_period_s!r}")
-        try:
-            object.__setattr__(self, "timeout_action", TimeoutAction(self.timeout_action))
-        except ValueError:
-            raise ConfigError(
-                f"timeout_action must be 'idle' or 'hold', got {self.timeout_action!r}"
-            ) from None
+    torque_limit_nm: float = setting(0.6, gt=0)
+    command_timeout_s: float = setting(0.2, gt=0)
+    timeout_action: TimeoutAction = TimeoutAction.IDLE
+    watchdog_period_s: float = setting(0.01, ge=0)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> DriveConfig:
-        known = {f for f in cls.__dataclass_fields__}
-        unknown = set(d) - known
-        if unknown:
-            raise ConfigError(
-                f"unknown drive settings {sorted(unknown)}; expected some of {sorted(known)}"
-            )
-        try:
-            return cls(**{k: (float(v) if k != "timeout_action" else v) for k, v in d.items()})
-        except (TypeError, ValueError) as exc:
-            if isinstance(exc, ConfigError):
-                raise
-            raise ConfigError(f"bad drive settings {d!r}: {exc}") from exc
+    def from_dict(cls, d: Mapping[str, Any] | None, where: str | None = None) -> DriveConfig:
+        """From a (partial) ``[hal.drive]`` table; unknown keys, types and ranges checked."""
+        return coerce(cls, {} if d is None else d, cls.WHERE if where is None else where)
 
 
 @dataclass(frozen=True)

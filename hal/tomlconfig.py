@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import copy
 import tomllib
-from collections.abc import Collection
+from collections.abc import Collection, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -30,8 +30,8 @@ def read_toml(path: str | Path, what: str = "config file") -> dict[str, Any]:
 
 
 def merge(
-    base: dict[str, Any],
-    over: dict[str, Any],
+    base: Mapping[str, Any],
+    over: Mapping[str, Any],
     *,
     what: str = "config",
     open_tables: Collection[str] = (),
@@ -39,15 +39,16 @@ def merge(
 ) -> dict[str, Any]:
     """``over`` merged into a copy of ``base`` key by key. A key ``base`` does not
     have is an error naming it, except inside the dotted ``open_tables`` or any table
-    within one (their keys a backend validates itself)."""
+    within one (their keys a backend validates itself). Kept for callers of the dict
+    config; :func:`hal.coerce.deep_merge` plus the coercer is the checked merge."""
     out = copy.deepcopy(base)
     is_open = any(where == t or where.startswith(t + ".") for t in open_tables)
     for key, value in over.items():
         path = f"{where}.{key}" if where else key
         if key not in base and not is_open:
             raise ConfigError(f"unknown {what} key {path!r}; known here: {', '.join(sorted(base))}")
-        if isinstance(base.get(key), dict):
-            if not isinstance(value, dict):
+        if isinstance(base.get(key), Mapping):
+            if not isinstance(value, Mapping):
                 raise ConfigError(f"{what} key {path!r} must be a table, got {value!r}")
             out[key] = merge(base[key], value, what=what, open_tables=open_tables, where=path)
         else:

@@ -1,132 +1,196 @@
-"""Load and validate the simulated world's configuration (``sim_backend/world.toml``).
+"""The simulated world's configuration (``sim_backend/world.toml``) as dataclasses, and
+the run config's ``[sim]`` table.
 
 A user's world file is merged over the defaults key by key; every value is checked
-once here, so the world itself can trust its numbers.
+once here by the one coercer (:mod:`hal.coerce`), so the world itself can trust its
+numbers. ``world.toml`` is the only place the world's values are written: these fields
+have no defaults. Lengths m, masses kg, angles degrees, colours RGB in [0, 1].
 """
 
 from __future__ import annotations
 
-import copy
-import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from hal.coerce import Section, deep_merge, setting
 from hal.errors import ConfigError
-from hal.tomlconfig import merge, read_toml
+from hal.tomlconfig import read_toml
 
 DEFAULT_WORLD_PATH = Path(__file__).with_name("world.toml")
 
-# key -> kind; kinds: "pos" (> 0), "nonneg" (>= 0), "num" (any finite), "int+" (int > 0),
-# "rgb" (3 numbers in [0, 1]), "vec3" / "vec2" (finite numbers), "unit" ([0, 1]),
-# "xi" ((0, 1)), or a tuple of allowed strings.
-_SCHEMA: dict[str, dict[str, Any]] = {
-    "field": {
-        "length_m": "pos",
-        "width_m": "pos",
-        "wall_height_m": "pos",
-        "wall_thickness_m": "pos",
-        "floor_rgb": "rgb",
-        "wall_rgb": "rgb",
-        "friction": "nonneg",
-        "restitution": "unit",
-    },
-    "goal": {"width_m": "pos", "height_m": "pos", "depth_m": "pos", "rgb": "rgb"},
-    "ball": {
-        "radius_m": "pos",
-        "mass_kg": "pos",
-        "rgb": "rgb",
-        "lateral_friction": "nonneg",
-        "rolling_friction": "nonneg",
-        "restitution": "unit",
-    },
-    "robot": {
-        "mass_kg": "pos",
-        "body_length_m": "pos",
-        "body_width_m": "pos",
-        "body_height_m": "pos",
-        "ground_clearance_m": "nonneg",
-        "rgb": "rgb",
-        "wheel_radius_m": "pos",
-        "wheel_width_m": "pos",
-        "wheel_mass_kg": "pos",
-        "track_m": "pos",
-        "wheel_friction": "nonneg",
-        "caster_radius_m": "pos",
-        "caster_offset_m": "pos",
-        "caster_mass_kg": "pos",
-        "motor_max_torque_nm": "pos",
-        "motor_free_speed_rad_s": "pos",
-        "wheel_viscous_nm_s": "nonneg",
-    },
-    "physics": {"max_substep_s": "pos", "solver_iterations": "int+", "gravity_m_s2": "nonneg"},
-    "start": {"mode": ("random", "fixed"), "robot": "vec3", "ball": "vec2", "margin_m": "nonneg"},
-    "render": {
-        "light_direction": "vec3",
-        "ambient": "unit",
-        "diffuse": "unit",
-        "specular": "unit",
-        "near_m": "pos",
-        "far_m": "pos",
-    },
-    "cameras.wide": {
-        "width": "int+",
-        "height": "int+",
-        "hfov_deg": "pos",
-        "vfov_deg": "pos",
-        "tilt_deg": "num",
-        "forward_m": "num",
-        "height_m": "pos",
-    },
-    "cameras.omni": {
-        "size": "int+",
-        "radius_px": "pos",
-        "mirror_height_m": "pos",
-        "xi": "xi",
-        "min_distance_m": "pos",
-        "views": "int+",
-        "view_width": "int+",
-        "view_height": "int+",
-    },
-}
+RGB = tuple[float, float, float]
+Vec3 = tuple[float, float, float]
+Vec2 = tuple[float, float]
 
 
-def _is_num(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+def _rgb() -> Any:
+    return setting(ge=0.0, le=1.0)
 
 
-def _check(path: str, kind: Any, v: Any) -> Any:
-    def bad(expected: str) -> ConfigError:
-        return ConfigError(f"world key {path!r} must be {expected}, got {v!r}")
+@dataclass
+class SimConfig(Section):
+    """The run config's ``[sim]`` table. world: a world TOML merged over
+    ``sim_backend/world.toml``; empty: that file alone."""
 
-    if isinstance(kind, tuple):
-        if v not in kind:
-            raise bad("one of " + ", ".join(repr(k) for k in kind))
-        return v
-    if kind in ("rgb", "vec3", "vec2"):
-        n = 2 if kind == "vec2" else 3
-        if not (isinstance(v, list) and len(v) == n and all(_is_num(x) for x in v)):
-            raise bad(f"a list of {n} numbers")
-        if kind == "rgb" and not all(0.0 <= x <= 1.0 for x in v):
-            raise bad("an RGB list with each value in [0, 1]")
-        return [float(x) for x in v]
-    if kind == "int+":
-        if not (isinstance(v, int) and not isinstance(v, bool) and v > 0):
-            raise bad("a positive integer")
-        return v
-    if not _is_num(v):
-        raise bad("a finite number")
-    v = float(v)
-    checks = {
-        "pos": (v > 0, "a positive number"),
-        "nonneg": (v >= 0, "a number >= 0"),
-        "unit": (0 <= v <= 1, "a number in [0, 1]"),
-        "xi": (0 < v < 1, "a number in (0, 1)"),
-        "num": (True, ""),
-    }
-    ok, expected = checks[kind]
-    if not ok:
-        raise bad(expected)
-    return v
+    WHERE = "sim"
+
+    world: str = ""
+
+
+@dataclass
+class FieldConfig(Section):
+    length_m: float = setting(gt=0)  # along x, between the walls' inner faces
+    width_m: float = setting(gt=0)  # along y
+    wall_height_m: float = setting(gt=0)
+    wall_thickness_m: float = setting(gt=0)
+    floor_rgb: RGB = _rgb()
+    wall_rgb: RGB = _rgb()
+    friction: float = setting(ge=0)
+    restitution: float = setting(ge=0, le=1)
+
+
+@dataclass
+class GoalConfig(Section):
+    width_m: float = setting(gt=0)
+    height_m: float = setting(gt=0)
+    depth_m: float = setting(gt=0)
+    rgb: RGB = _rgb()
+
+
+@dataclass
+class BallConfig(Section):
+    radius_m: float = setting(gt=0)
+    mass_kg: float = setting(gt=0)
+    rgb: RGB = _rgb()
+    lateral_friction: float = setting(ge=0)
+    rolling_friction: float = setting(ge=0)
+    restitution: float = setting(ge=0, le=1)
+
+
+@dataclass
+class RobotBodyConfig(Section):
+    """The simulated robot (the learner never sees these numbers). Motor torque
+    saturates at motor_max_torque_nm and falls linearly to zero at
+    motor_free_speed_rad_s; wheel_viscous_nm_s: N m per rad/s."""
+
+    mass_kg: float = setting(gt=0)
+    body_length_m: float = setting(gt=0)
+    body_width_m: float = setting(gt=0)
+    body_height_m: float = setting(gt=0)
+    ground_clearance_m: float = setting(ge=0)
+    rgb: RGB = _rgb()
+    wheel_radius_m: float = setting(gt=0)
+    wheel_width_m: float = setting(gt=0)
+    wheel_mass_kg: float = setting(gt=0)
+    track_m: float = setting(gt=0)
+    wheel_friction: float = setting(ge=0)
+    caster_radius_m: float = setting(gt=0)
+    caster_offset_m: float = setting(gt=0)
+    caster_mass_kg: float = setting(gt=0)
+    motor_max_torque_nm: float = setting(gt=0)
+    motor_free_speed_rad_s: float = setting(gt=0)
+    wheel_viscous_nm_s: float = setting(ge=0)
+
+    def check(self, where: str) -> None:
+        if self.track_m <= self.wheel_width_m or self.track_m / 2 + self.wheel_width_m / 2 > 1.0:
+            raise ConfigError(
+                f"{where}.track_m ({self.track_m}) must exceed the wheel width and stay under 2 m"
+            )
+        if self.caster_radius_m > self.wheel_radius_m + self.ground_clearance_m:
+            raise ConfigError(
+                f"{where}.caster_radius_m must be at most wheel_radius_m + ground_clearance_m"
+            )
+
+
+@dataclass
+class PhysicsConfig(Section):
+    max_substep_s: float = setting(gt=0)  # physics steps of at most this per control period
+    solver_iterations: int = setting(gt=0)
+    gravity_m_s2: float = setting(ge=0)
+
+
+@dataclass
+class StartConfig(Section):
+    """ "random": poses drawn from the seed at connect(); "fixed": robot (x, y, yaw deg)
+    and ball (x, y) as given."""
+
+    mode: str = setting(choices=("random", "fixed"))
+    robot: Vec3 = setting()
+    ball: Vec2 = setting()
+    margin_m: float = setting(ge=0)
+
+
+@dataclass
+class RenderConfig(Section):
+    light_direction: Vec3 = setting()
+    ambient: float = setting(ge=0, le=1)
+    diffuse: float = setting(ge=0, le=1)
+    specular: float = setting(ge=0, le=1)
+    near_m: float = setting(gt=0)
+    far_m: float = setting(gt=0)
+
+    def check(self, where: str) -> None:
+        if not self.near_m < self.far_m:
+            raise ConfigError(f"{where}.near_m must be less than {where}.far_m")
+
+
+@dataclass
+class WideCameraConfig(Section):
+    width: int = setting(gt=0)
+    height: int = setting(gt=0)
+    hfov_deg: float = setting(gt=0)
+    vfov_deg: float = setting(gt=0)
+    tilt_deg: float = setting()
+    forward_m: float = setting()  # lens ahead of the axle
+    height_m: float = setting(gt=0)  # lens above the floor
+
+
+@dataclass
+class OmniCameraConfig(Section):
+    """Hyperbolic mirror (ALGORITHM.md 7), rendered from ``views`` pinhole views."""
+
+    size: int = setting(gt=0)
+    radius_px: float = setting(gt=0)
+    mirror_height_m: float = setting(gt=0)
+    xi: float = setting(gt=0, lt=1)
+    min_distance_m: float = setting(gt=0)
+    views: int = setting(ge=3)
+    view_width: int = setting(gt=0)
+    view_height: int = setting(gt=0)
+
+    def check(self, where: str) -> None:
+        if self.radius_px > self.size / 2:
+            raise ConfigError(
+                f"{where}.radius_px ({self.radius_px}) must fit in size/2 ({self.size / 2})"
+            )
+
+
+@dataclass
+class CamerasConfig(Section):
+    wide: WideCameraConfig = setting()
+    omni: OmniCameraConfig = setting()
+
+
+@dataclass
+class WorldConfig(Section):
+    """The whole world file."""
+
+    field: FieldConfig = setting()
+    goal: GoalConfig = setting()
+    ball: BallConfig = setting()
+    robot: RobotBodyConfig = setting()
+    physics: PhysicsConfig = setting()
+    start: StartConfig = setting()
+    render: RenderConfig = setting()
+    cameras: CamerasConfig = setting()
+
+    def check(self, where: str) -> None:
+        if self.goal.width_m >= self.field.width_m:
+            raise ConfigError(
+                f"goal.width_m ({self.goal.width_m}) must be less than field.width_m "
+                f"({self.field.width_m})"
+            )
 
 
 def validate_world_config(cfg: dict[str, Any]) -> dict[str, Any]:
@@ -134,45 +198,18 @@ def validate_world_config(cfg: dict[str, Any]) -> dict[str, Any]:
 
     Raises :class:`ConfigError` naming the key, what was expected and what came.
     """
-    out = copy.deepcopy(cfg)
-    for section, keys in _SCHEMA.items():
-        node: Any = out
-        for part in section.split("."):
-            if not isinstance(node, dict) or part not in node:
-                raise ConfigError(f"world config has no [{section}] table")
-            node = node[part]
-        for key, kind in keys.items():
-            if key not in node:
-                raise ConfigError(f"world config [{section}] lacks {key!r}")
-            node[key] = _check(f"{section}.{key}", kind, node[key])
-    f, g, r, o = out["field"], out["goal"], out["robot"], out["cameras"]["omni"]
-    if g["width_m"] >= f["width_m"]:
-        raise ConfigError(
-            f"goal.width_m ({g['width_m']}) must be less than field.width_m ({f['width_m']})"
-        )
-    if r["track_m"] <= r["wheel_width_m"] or r["track_m"] / 2 + r["wheel_width_m"] / 2 > 1.0:
-        raise ConfigError(
-            f"robot.track_m ({r['track_m']}) must exceed the wheel width and stay under 2 m"
-        )
-    if r["caster_radius_m"] > r["wheel_radius_m"] + r["ground_clearance_m"]:
-        raise ConfigError(
-            "robot.caster_radius_m must be at most wheel_radius_m + ground_clearance_m"
-        )
-    if o["radius_px"] > o["size"] / 2:
-        raise ConfigError(
-            f"cameras.omni.radius_px ({o['radius_px']}) must fit in size/2 ({o['size'] / 2})"
-        )
-    if o["views"] < 3:
-        raise ConfigError(f"cameras.omni.views must be at least 3, got {o['views']}")
-    if not out["render"]["near_m"] < out["render"]["far_m"]:
-        raise ConfigError("render.near_m must be less than render.far_m")
-    return out
+    return WorldConfig.from_dict(cfg).to_dict()
+
+
+def load_world(path: str | Path | None = None) -> WorldConfig:
+    """The world: ``sim_backend/world.toml``, with ``path`` (if given and not empty)
+    merged over it key by key, checked."""
+    cfg = read_toml(DEFAULT_WORLD_PATH, "world file")
+    if path:
+        cfg = deep_merge(cfg, read_toml(path, "world file"))
+    return WorldConfig.from_dict(cfg)
 
 
 def load_world_config(path: str | Path | None = None) -> dict[str, Any]:
-    """The world dict: ``sim_backend/world.toml``, with ``path`` (if given and not
-    empty) merged over it key by key, then validated."""
-    cfg = read_toml(DEFAULT_WORLD_PATH, "world file")
-    if path:
-        cfg = merge(cfg, read_toml(path, "world file"), what="world")
-    return validate_world_config(cfg)
+    """:func:`load_world` as the plain dict :class:`~sim_backend.world.SimWorld` reads."""
+    return load_world(path).to_dict()

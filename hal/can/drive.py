@@ -32,109 +32,20 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import can
 
 from hal.can import protocol as p
+from hal.can.config import CanDriveConfig  # the [can] table; re-exported here
 from hal.drive import DriveConfig, WheelDrive, WheelSample
-from hal.errors import ConfigError, DriveError, DriveTimeoutError
+from hal.errors import DriveError, DriveTimeoutError
 
 log = logging.getLogger(__name__)
 
 WHEELS = ("left", "right")
 TWO_PI = 2.0 * math.pi
-
-
-@dataclass(frozen=True)
-class CanDriveConfig:
-    """CAN-side settings (the ``[can]`` table).
-
-    interface, channel: python-can bus (``socketcan``/``can0`` on the robot, ``virtual``
-        in tests). bitrate: bit/s (socketcan takes it from ``ip link``; kept for the
-        interfaces that set it themselves).
-    node_ids: ODrive node ids of the (left, right) axes.
-    direction: +1/-1 per wheel, from "robot forward" to the motor's positive direction.
-    gear_ratio: motor turns per wheel turn. wheel_radius_m: for the linear speeds.
-    heartbeat_period_s: the ODrives' heartbeat period (heartbeat_msg_rate_ms / 1000).
-    heartbeat_missing_periods: heartbeats missed before the drive faults.
-    encoder_timeout_s: encoder estimates older than this fault the drive (the wheel
-        state would be frozen; the ODrives send them every encoder_msg_rate_ms).
-    setpoint_period_s: resend period of the torque setpoint while engaged.
-    startup_timeout_s: how long connect() waits for heartbeats and closed loop.
-    tx_retry_s: how long a send into a full queue is retried before it is dropped.
-    reopen_backoff_s, reopen_backoff_max_s: first and longest pause between bus reopens.
-    """
-
-    interface: str = "socketcan"
-    channel: str = "can0"
-    bitrate: int = 500000
-    node_ids: tuple[int, int] = (0, 1)
-    direction: tuple[int, int] = (1, -1)
-    gear_ratio: float = 1.0
-    wheel_radius_m: float = 0.05
-    heartbeat_period_s: float = 0.1
-    heartbeat_missing_periods: float = 3.0
-    encoder_timeout_s: float = 0.5
-    setpoint_period_s: float = 0.01
-    startup_timeout_s: float = 3.0
-    tx_retry_s: float = 0.01
-    reopen_backoff_s: float = 0.05
-    reopen_backoff_max_s: float = 2.0
-
-    def __post_init__(self) -> None:
-        def pair(name: str) -> tuple[int, int]:
-            v = getattr(self, name)
-            try:
-                a, b = (int(x) for x in v)
-            except (TypeError, ValueError):
-                raise ConfigError(
-                    f"can.{name} must be two integers [left, right], got {v!r}"
-                ) from None
-            object.__setattr__(self, name, (a, b))
-            return a, b
-
-        ids = pair("node_ids")
-        if ids[0] == ids[1] or not all(0 <= n <= p.MAX_NODE_ID for n in ids):
-            raise ConfigError(f"can.node_ids must be two different ids in 0..63, got {list(ids)}")
-        if not all(d in (1, -1) for d in pair("direction")):
-            raise ConfigError(
-                f"can.direction must be +1 or -1 per wheel, got {list(self.direction)}"
-            )
-        for name in (
-            "gear_ratio",
-            "wheel_radius_m",
-            "heartbeat_period_s",
-            "heartbeat_missing_periods",
-            "encoder_timeout_s",
-            "setpoint_period_s",
-            "startup_timeout_s",
-            "reopen_backoff_s",
-            "reopen_backoff_max_s",
-        ):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"can.{name} must be a positive number, got {v!r}")
-        if not (isinstance(self.tx_retry_s, int | float) and self.tx_retry_s >= 0):
-            raise ConfigError(f"can.tx_retry_s must be >= 0, got {self.tx_retry_s!r}")
-        if not (
-            isinstance(self.interface, str) and self.interface and isinstance(self.channel, str)
-        ):
-            raise ConfigError(
-                f"can.interface and can.channel must be names, got "
-                f"{self.interface!r}, {self.channel!r}"
-            )
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> CanDriveConfig:
-        """Take this class's keys from ``d`` (the ``[can]`` table); other keys are the
-        caller's to check."""
-        known = {f.name for f in fields(cls)}
-        try:
-            return cls(**{k: v for k, v in d.items() if k in known})
-        except TypeError as exc:
-            raise ConfigError(f"bad [can] settings: {exc}") from exc
 
 
 @dataclass

@@ -26,7 +26,8 @@ from collections.abc import Callable
 from types import FrameType
 from typing import Any
 
-from hal.can.drive import CanDriveConfig, CanWheelDrive
+from hal.can.config import CanConfig, CanDriveConfig
+from hal.can.drive import CanWheelDrive
 from hal.can.emulator import EmulatedODrive, ExternalPlant, MotorPlant
 from hal.can.protocol import AxisState
 from hal.drive import DriveConfig
@@ -40,7 +41,7 @@ TWO_PI = 2.0 * math.pi
 SYNC_TIMEOUT_S = 0.05
 
 #: keys of [can] this backend reads besides :class:`CanDriveConfig`'s
-EXTRA_KEYS = {"emulate", "emulate_plant", "camera_backend", "cameras", "emulator_watchdog_s"}
+EXTRA_KEYS = set(CanConfig.__dataclass_fields__) - set(CanDriveConfig.__dataclass_fields__)
 
 
 class CanHardware(Hardware):
@@ -50,13 +51,7 @@ class CanHardware(Hardware):
         hal_cfg = config.get("hal", {})
         super().__init__(float(hal_cfg.get("period_s", 1 / 30)))
         can_cfg = dict(config.get("can", {}))
-        known = EXTRA_KEYS | set(CanDriveConfig.__dataclass_fields__)
-        unknown = set(can_cfg) - known
-        if unknown:
-            raise ConfigError(
-                f"unknown [can] settings {sorted(unknown)}; expected some of {sorted(known)}"
-            )
-        self.can_config = cc = CanDriveConfig.from_dict(can_cfg)
+        self.can_config = cc = CanConfig.from_dict(can_cfg)  # keys, types, ranges: one line
         self.seed = int(seed)
         self.emulate = bool(can_cfg.get("emulate", False))
         self.emulator: EmulatedODrive | None = None

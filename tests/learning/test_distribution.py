@@ -81,6 +81,7 @@ def test_self_distribution_spreads_goals_evenly_and_settles(shape: tuple[int, in
     cfg = LearningConfig.from_dict(
         {
             "bottom_layer": {
+                **LayerConfig().to_dict(),  # a generic layer, as the grid world measured
                 "gamma": GAMMA,
                 "theta_add": 0.5,
                 "theta_del": 0.9,

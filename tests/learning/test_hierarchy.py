@@ -5,13 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controller.learning import Hierarchy, LearningConfig, LearningError, TaskStrategy
+from controller.learning import Hierarchy, LayerConfig, LearningConfig, LearningError, TaskStrategy
 from controller.learning.gridworld import GridWorld
 
 LENGTH = 48  # cells; a bottom module's horizon is 10 cells (gamma 0.8, value floor 0.1)
+# The grid world's settings: a generic layer's (LayerConfig's class defaults, per-second
+# discount; the library's bottom defaults are the simulator's measured ones) and the
+# strategy's progress test.
 CFG = {
     "seed": 3,
     "bottom_layer": {
+        **LayerConfig().to_dict(),
         "gamma": 0.8,
         "value_floor": 0.1,
         "theta_add": 0.5,
@@ -20,6 +24,7 @@ CFG = {
         "v_form": "node_max",
     },
     "upper_layer": {
+        **LayerConfig().to_dict(),
         "gamma": 0.7,
         "discount_per": "step",
         "value_floor": 0.0,
@@ -29,7 +34,7 @@ CFG = {
         "v_form": "node_max",
     },
     "upper": {"top_k": 1, "stall_s": 6.0, "step_max_s": 60.0, "explore_min_g": 0.3},
-    "strategy": {"theta_q": 0.5},
+    "strategy": {"theta_q": 0.5, "require_progress": True},
 }
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import pytest
 
 from hal.errors import ConfigError
+from sim_backend.config import WorldConfig, load_world, validate_world_config
 from sim_backend.world import load_world_config
 
 
@@ -39,13 +40,34 @@ def test_user_file_merges_over_defaults(tmp_path) -> None:
         ("[goal]\nwidth_m = 7\n", "goal.width_m"),
         ("robot = 3\n", "robot"),
         ("[field\n", "not valid TOML"),
+        ("[ball]\nmass_kg = true\n", "ball.mass_kg must be a number > 0, got True"),
+        ("[render]\nnear_m = 20\n", "render.near_m must be less than render.far_m"),
+        ("[cameras.omni]\nviews = 2\n", "cameras.omni.views must be an integer >= 3, got 2"),
+        ("[cameras]\nwide = []\n", "cameras.wide must be a table, got []"),
     ],
 )
 def test_bad_values_name_the_key(tmp_path, text: str, words: str) -> None:
     f = tmp_path / "w.toml"
     f.write_text(text)
-    with pytest.raises(ConfigError, match=words.replace(".", r"\.").replace("[", r"\[")):
+    with pytest.raises(ConfigError, match=words.replace(".", r"\.").replace("[", r"\[")) as exc:
         load_world_config(f)
+    assert "\n" not in str(exc.value)  # one line
+
+
+def test_the_world_is_a_typed_tree_and_its_dict_round_trips(tmp_path) -> None:
+    f = tmp_path / "w.toml"
+    f.write_text('[start]\nmode = "fixed"\nrobot = [-3, 0, 90]\n')
+    w = load_world(f)
+    assert isinstance(w, WorldConfig) and w.start.mode == "fixed"
+    assert w.start.robot == (-3.0, 0.0, 90.0) and isinstance(w.start.robot[0], float)
+    assert w.cameras.omni.xi == 0.8 and w.physics.solver_iterations == 50
+    d = load_world_config(f)  # the dict SimWorld reads: lists and floats, as the file
+    assert d["start"]["robot"] == [-3.0, 0.0, 90.0] and d == w.to_dict()
+    assert WorldConfig.from_dict(d) == w and validate_world_config(d) == d
+    # world.toml is the only place its values are written: a table lacking a key is refused
+    del d["ball"]["mass_kg"]
+    with pytest.raises(ConfigError, match="ball.mass_kg is missing"):
+        validate_world_config(d)
 
 
 def test_missing_file(tmp_path) -> None:

@@ -118,7 +118,7 @@ def test_same_seed_same_run_through_the_bundle(tmp_path) -> None:
 
 
 def test_bad_config_is_a_config_error(tmp_path) -> None:
-    cfg = load_config()
+    cfg = load_config().to_dict()  # a plain dict: the typed config refuses -1 itself
     cfg["hal"]["period_s"] = -1
     with pytest.raises(ConfigError, match="period_s"):
         SimHardware(cfg, 0)

@@ -1,0 +1,38 @@
+"""The ``[hal]`` table: which hardware backend, the control period, the drive.
+
+Checked by the one coercer (:mod:`hal.coerce`), as every table of the run config is.
+The ``[can]`` table is :class:`hal.can.config.CanConfig`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from hal.coerce import Section, setting
+from hal.drive import DriveConfig
+
+
+def _backend(name: str) -> str | None:
+    """None if ``name`` is a registered hardware backend, else what is wanted."""
+    from hal.registry import HARDWARE_BACKENDS  # lazy: the registry imports the bases
+
+    if name in HARDWARE_BACKENDS:
+        return None
+    return "one of " + ", ".join(repr(n) for n in sorted(HARDWARE_BACKENDS))
+
+
+@dataclass
+class HalConfig(Section):
+    """backend: a hardware backend of :mod:`hal.registry` ("sim": PyBullet, "can":
+    ODrive CANSimple motor drivers). period_s: the control period, s.
+    lockstep_timeout_s: sim: a tick with no command after this long (wall, s) runs the
+    command-timeout action and advances. ready_timeout_s: sim: how long the hal peer
+    waits for its subscribers before the first tick, s."""
+
+    WHERE = "hal"
+
+    backend: str = setting("sim", check=_backend)
+    period_s: float = setting(0.0333333333333, gt=0)
+    lockstep_timeout_s: float = setting(0.15, gt=0)
+    ready_timeout_s: float = setting(30.0, gt=0)
+    drive: DriveConfig = setting(default_factory=DriveConfig)
