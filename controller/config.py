@@ -114,7 +114,8 @@ class ExplorerConfig(Section):
 @dataclass
 class StrataConfig(Section):
     """The whole run config. ``learning.seed`` is the run's ``seed`` unless the
-    ``[learning]`` table sets one."""
+    ``[learning]`` table sets one. ``json.dumps(cfg)`` and ``cfg.to_dict()`` give the
+    same content."""
 
     seed: int = setting(0, ge=0)
     robot: RobotConfig = setting(default_factory=RobotConfig)
@@ -137,6 +138,13 @@ class StrataConfig(Section):
             elif isinstance(lt, Mapping) and "seed" not in lt:
                 d["learning"] = {**lt, "seed": seed}
         return super().from_dict(d, "" if where is None else where)
+
+    def __setitem__(self, key: str, value: Any) -> None:
+        """As :meth:`Section.__setitem__`; a ``learning`` table without a seed takes
+        the run's, as in a file."""
+        if key == "learning" and isinstance(value, Mapping) and "seed" not in value:
+            value = {**value, "seed": self.seed}
+        super().__setitem__(key, value)
 
     def merged(self, over: Mapping[str, Any]) -> StrataConfig:
         """A new config: ``over`` (a nested dict, e.g. from :func:`parse_overrides`)

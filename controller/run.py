@@ -25,7 +25,6 @@ from typing import Any
 
 from controller import bus as busmod
 from controller.progress import Progress
-from hal.coerce import to_plain
 
 log = logging.getLogger(__name__)
 
@@ -146,7 +145,7 @@ def run_stack(
         )
     log_dir.mkdir(parents=True, exist_ok=True)
     run_config = log_dir / "run-config.json"
-    run_config.write_text(json.dumps(to_plain(cfg), indent=2))  # a StrataConfig or its dict
+    run_config.write_text(json.dumps(cfg, indent=2))
     bf = bus_file(robot)
     try:
         bf.parent.mkdir(parents=True, exist_ok=True)

@@ -292,11 +292,27 @@ def to_plain(x: Any) -> Any:
     return x
 
 
-class Section(Mapping[str, Any]):
+def _leaf(v: Any) -> Any:
+    """How a field's value reads by key: as the dict config held it (a tuple as a list;
+    a table is its section or dict itself, so writes into it stay visible)."""
+    return to_plain(v) if isinstance(v, tuple) else v
+
+
+def _rebuild(cls: type[Any], d: dict[str, Any]) -> Any:
+    return coerce(cls, d, cls.WHERE)
+
+
+class Section(dict):  # type: ignore[type-arg]
     """Base of every settings dataclass: checked when built, ``to_dict`` /
-    ``from_dict``, and read (and, unless frozen, written) by key as well as by
-    attribute, so code written against the plain dict config keeps working while it is
-    converted to attributes. ``section["key"] = v`` is checked like the file's value."""
+    ``from_dict``.
+
+    Transitional, for code written against the plain dict config while it is converted
+    to attributes: a section is also a ``dict`` of its fields, holding what the dict
+    config held (lists, not tuples; tables as sections), so ``cfg["hal"]["period_s"]``,
+    ``.get``, ``json.dumps(cfg)`` and ``dict(cfg)`` keep working. Writing by key
+    (``cfg["hal"]["period_s"] = v``, ``update``) is checked like a file's value; a frozen
+    section refuses it; keys cannot be removed. Attributes are the typed values.
+    """
 
     #: the dotted path of this table in the run config, for messages when built directly
     WHERE: typing.ClassVar[str] = ""
@@ -312,6 +328,7 @@ class Section(Mapping[str, Any]):
                 v = getattr(self, f.name)
                 v = coerce_value(hints[f.name], _spec(f), v, _join(where, f.name))
                 object.__setattr__(self, f.name, v)
+                dict.__setitem__(self, f.name, _leaf(v))
             self.check(where)
 
     def check(self, where: str) -> None:
@@ -326,20 +343,10 @@ class Section(Mapping[str, Any]):
         """Plain nested dicts, lists and strings (TOML/JSON content)."""
         return to_plain(self)
 
-    # -- read by key (transitional: for code still written against the dict config) ---
-    def __getitem__(self, key: str) -> Any:
-        """By key a value reads as the dict config held it: a tuple as a list (an enum
-        is a StrEnum, equal to its string; a table is its section)."""
-        if key not in self.__dataclass_fields__:  # type: ignore[attr-defined]
-            raise KeyError(key)
-        v = getattr(self, key)
-        return to_plain(v) if isinstance(v, tuple) else v
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self.__dataclass_fields__)  # type: ignore[attr-defined]
-
-    def __len__(self) -> int:
-        return len(self.__dataclass_fields__)  # type: ignore[attr-defined]
+    def __setattr__(self, name: str, value: Any) -> None:
+        object.__setattr__(self, name, value)
+        if name in self.__dataclass_fields__:  # type: ignore[attr-defined]
+            dict.__setitem__(self, name, _leaf(value))
 
     def __setitem__(self, key: str, value: Any) -> None:
         """Set one key as a file would: unknown key, type and range checked."""
@@ -352,13 +359,32 @@ class Section(Mapping[str, Any]):
             setattr(self, key, v)  # a frozen section raises FrozenInstanceError here
             self.check(self.WHERE)
 
-    def update(self, other: Mapping[str, Any] = (), **kw: Any) -> None:  # type: ignore[assignment]
+    def update(self, other: Any = (), /, **kw: Any) -> None:
         """Set several keys at once as a file would (checked together, so a change of
         two related keys does not fail half way)."""
         with _as(type(self)):
             new = coerce(type(self), {**self.to_dict(), **dict(other), **kw}, self.WHERE)
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
             setattr(self, f.name, getattr(new, f.name))
+
+    def setdefault(self, key: str, default: Any = None) -> Any:
+        if key not in self:
+            self[key] = default  # unknown: the error naming it
+        return self[key]
+
+    def _fixed(self, *_: Any, **__: Any) -> Any:
+        raise ConfigError(f"the keys of [{self.WHERE or type(self).__name__}] are fixed")
+
+    __delitem__ = pop = popitem = clear = __ior__ = _fixed  # type: ignore[assignment]
+
+    def __copy__(self) -> Any:
+        return _rebuild(type(self), self.to_dict())
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> Any:
+        return _rebuild(type(self), self.to_dict())
+
+    def __reduce__(self) -> Any:  # pickled (to a worker process) as its plain dict
+        return (_rebuild, (type(self), self.to_dict()))
 
 
 def deep_merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, Any]:

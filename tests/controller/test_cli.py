@@ -62,7 +62,7 @@ def test_bad_config_is_a_clear_error(tmp_path: Path) -> None:
         cwd=PACKAGE_ROOT,
     )
     assert out.returncode == 2
-    assert "unknown config key 'hal.no_such_key'" in out.stderr and "Traceback" not in out.stderr
+    assert "unknown setting hal.no_such_key" in out.stderr and "Traceback" not in out.stderr
 
 
 def test_doctor_and_rearm_on_a_live_run(tmp_path: Path) -> None:
