@@ -23,9 +23,9 @@ from typing import Any
 from controller.learning.config import LearningConfig
 from hal.can.config import CanConfig
 from hal.coerce import Section, deep_merge, setting, to_plain
-from hal.coerce import parse_overrides as _parse_overrides
 from hal.config import HalConfig
 from hal.errors import ConfigError
+from hal.overrides import parse_overrides as _parse_overrides
 from hal.tomlconfig import read_toml
 from sim_backend.config import SimConfig
 

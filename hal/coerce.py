@@ -30,14 +30,14 @@ import contextvars
 import dataclasses
 import enum
 import math
-import tomllib
 import types
 import typing
 from collections.abc import Callable, Iterable, Iterator, Mapping
-from typing import Any
+from typing import Any, Self, TypeVar
 
 from hal.errors import ConfigError
 
+T = TypeVar("T")
 _KEY = "strata"
 #: the dotted path of the table being built, for __post_init__'s messages
 _WHERE: contextvars.ContextVar[str | None] = contextvars.ContextVar("strata_where", default=None)
@@ -140,7 +140,8 @@ def _kind(tp: Any, spec: Spec) -> str:
     if tp is int:
         return f"an integer {rng}".rstrip()
     if tp is float:
-        return f"a number {rng}".rstrip()
+        # "in [0, 1]" alone: a range of numbers (the message older checks gave)
+        return rng if rng.startswith("in ") else f"a number {rng}".rstrip()
     if tp is str:
         return "a string"
     if isinstance(tp, type) and issubclass(tp, enum.Enum):
@@ -226,7 +227,7 @@ def _join(where: str, key: str) -> str:
     return f"{where}.{key}" if where else key
 
 
-def coerce(cls: type[Any], data: Any, where: str = "") -> Any:
+def coerce(cls: type[T], data: Any, where: str = "") -> T:
     """Build the dataclass ``cls`` from the table ``data`` (missing keys: defaults),
     checking every key; ``where`` is the table's dotted path in messages."""
     if isinstance(data, cls):
@@ -234,7 +235,7 @@ def coerce(cls: type[Any], data: Any, where: str = "") -> Any:
     with _as(cls):
         if not isinstance(data, Mapping):
             raise _bad(where or cls.__name__, "a table", data)
-        fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+        fields = {f.name: f for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
         hints = _hints(cls)
         kwargs: dict[str, Any] = {}
         for key, v in data.items():
@@ -335,13 +336,14 @@ class Section(dict):  # type: ignore[type-arg]
         """Checks across fields; raise :class:`ConfigError` naming the keys."""
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any] | None, where: str | None = None) -> Any:
+    def from_dict(cls, d: Mapping[str, Any] | None, where: str | None = None) -> Self:
         """Built from a (possibly partial) nested dict; missing keys keep their defaults."""
         return coerce(cls, {} if d is None else d, cls.WHERE if where is None else where)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain nested dicts, lists and strings (TOML/JSON content)."""
-        return to_plain(self)
+        out: dict[str, Any] = to_plain(self)
+        return out
 
     def __setattr__(self, name: str, value: Any) -> None:
         object.__setattr__(self, name, value)
@@ -375,7 +377,7 @@ class Section(dict):  # type: ignore[type-arg]
     def _fixed(self, *_: Any, **__: Any) -> Any:
         raise ConfigError(f"the keys of [{self.WHERE or type(self).__name__}] are fixed")
 
-    __delitem__ = pop = popitem = clear = __ior__ = _fixed  # type: ignore[assignment]
+    __delitem__ = pop = popitem = clear = __ior__ = _fixed
 
     def __copy__(self) -> Any:
         return _rebuild(type(self), self.to_dict())
@@ -391,77 +393,10 @@ def deep_merge(base: Mapping[str, Any], over: Mapping[str, Any]) -> dict[str, An
     """``over`` merged into a plain copy of ``base`` table by table (a table in ``over``
     updates the table in ``base`` key by key; anything else replaces). Unknown keys are
     kept: the coercer rejects them, naming them."""
-    out = to_plain(base)
+    out: dict[str, Any] = to_plain(base)
     for key, v in over.items():
         if isinstance(v, Mapping) and isinstance(out.get(key), dict):
             out[key] = deep_merge(out[key], v)
         else:
             out[key] = to_plain(v)
-    return out
-
-
-def field_type(cls: type[Any], dotted: str, where: str = "") -> tuple[Any, Spec]:
-    """The type hint and range of ``a.b.c`` below the settings class ``cls`` (whose
-    table is at ``where``)."""
-    node: Any = cls
-    parts = dotted.split(".")
-    spec = Spec()
-    for i, part in enumerate(parts):
-        path = _join(where, ".".join(parts[: i + 1]))
-        if typing.get_origin(node) is dict:  # an open table: any key, of its value type
-            node, spec = typing.get_args(node)[1], Spec()
-            continue
-        if not _is_section(node):
-            parent = _join(where, ".".join(parts[:i]))
-            raise ConfigError(f"unknown setting {path}: {parent} is not a table")
-        fields = {f.name: f for f in dataclasses.fields(node)}
-        if part not in fields:
-            raise ConfigError(f"unknown setting {path}; known here: {', '.join(fields)}")
-        node, spec = _hints(node)[part], _spec(fields[part])
-    return node, spec
-
-
-def parse_value(tp: Any, text: str, path: str, spec: Spec | None = None) -> Any:
-    """The string ``text`` read as the type ``tp`` wants (true/false, an integer, a
-    number, a TOML list or table, else the string itself); the coercer checks it."""
-    origin = typing.get_origin(tp)
-    if origin in (typing.Union, types.UnionType):
-        tp = next(a for a in typing.get_args(tp) if a is not type(None))
-        origin = typing.get_origin(tp)
-    if tp is str or (isinstance(tp, type) and issubclass(tp, enum.Enum)):
-        try:  # a quoted TOML string is its content; anything else the text as given
-            v = tomllib.loads(f"v = {text}")["v"]
-        except tomllib.TOMLDecodeError:
-            return text
-        return v if isinstance(v, str) else text
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        if tp in (bool, int, float) or origin in (tuple, dict) or _is_section(tp):
-            raise _bad(path, _kind(tp, spec or Spec()), text) from None
-        return text
-
-
-def parse_overrides(items: Iterable[str], cls: type[Any], where: str = "") -> dict[str, Any]:
-    """``["a.b=1", "c=true"]`` -> ``{"a": {"b": 1}, "c": True}``, each value read as its
-    field in ``cls`` wants and checked; an unknown key, a missing ``=``, a key given
-    twice or a bad value is a :class:`ConfigError` naming it."""
-    out: dict[str, Any] = {}
-    seen: set[str] = set()
-    for item in items:
-        key, sep, text = (x.strip() for x in item.partition("="))
-        if not sep or not key:
-            raise ConfigError(f"expected KEY=VALUE (e.g. hal.period_s=0.05), got {item!r}")
-        if key in seen:
-            raise ConfigError(f"{_join(where, key)} is given twice")
-        seen.add(key)
-        tp, spec = field_type(cls, key, where)
-        path = _join(where, key)
-        value = parse_value(tp, text, path, spec)
-        coerce_value(tp, spec, value, path)  # one line naming the key, now
-        node = out
-        *parents, leaf = key.split(".")
-        for k in parents:
-            node = node.setdefault(k, {})
-        node[leaf] = value
     return out

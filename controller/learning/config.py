@@ -166,7 +166,7 @@ class LearningConfig(Section):
     upper: UpperConfig = setting(default_factory=UpperConfig)
     strategy: StrategyConfig = setting(default_factory=StrategyConfig)
 
-    def validate(self) -> LearningConfig:  # type: ignore[override]
+    def validate(self) -> LearningConfig:
         """Check again (after attributes were set by hand); returns ``self``."""
         LearningConfig.from_dict(self.to_dict())
         return self

@@ -58,7 +58,7 @@ def _load(tmp_path: Path, text: str) -> StrataConfig:
         ("[vision]\ngoal_hsv_lo = [200, 0, 0]\n", "vision.goal_hsv_lo must be three integers, H in 0..179"),
         ("[vision]\nomni_circle = [64, 64]\n", "vision.omni_circle must be a list of 0 or 3 items, each a number >= 0, got [64, 64]"),
         ("[explorer]\nhold_max_s = 0.1\n", "explorer.hold_max_s must be >= explorer.hold_min_s (0.3), got 0.1"),
-        ("[learning.bottom_layer]\ngamma = 1.0\n", "learning.bottom_layer.gamma must be a number in (0, 1), got 1.0"),
+        ("[learning.bottom_layer]\ngamma = 1.0\n", "learning.bottom_layer.gamma must be in (0, 1), got 1.0"),
         ('[hal]\nbackend = "warp"\n', "hal.backend must be one of 'can', 'sim', got 'warp'"),
         # a wrong nested table type
         ("hal = 3\n", "hal must be a table, got 3"),

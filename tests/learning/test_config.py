@@ -54,13 +54,13 @@ def test_from_dict_merges_and_round_trips() -> None:
 @pytest.mark.parametrize(
     ("d", "msg"),
     [
-        ({"bottom_layer": {"gamma": 1.5}}, "learning.bottom_layer.gamma must be a number in (0, 1), got 1.5"),
+        ({"bottom_layer": {"gamma": 1.5}}, "learning.bottom_layer.gamma must be in (0, 1), got 1.5"),
         ({"bottom_layer": {"learner": "magic"}}, "learning.bottom_layer.learner must be one of 'fitted', 'online', got 'magic'"),
         ({"bottom_layer": {"thetaadd": 0.5}}, "unknown setting learning.bottom_layer.thetaadd; known here: gamma,"),
         ({"upper": {"top_k": 0}}, "learning.upper.top_k must be an integer >= 1, got 0"),
         ({"seed": -1}, "learning.seed must be an integer >= 0, got -1"),
         ({"seed": True}, "learning.seed must be an integer >= 0, got True"),
-        ({"strategy": {"theta_q": "high"}}, "learning.strategy.theta_q must be a number in [0, 1], got 'high'"),
+        ({"strategy": {"theta_q": "high"}}, "learning.strategy.theta_q must be in [0, 1], got 'high'"),
         ({"strategy": {"require_progress": 1}}, "learning.strategy.require_progress must be true or false, got 1"),
         ({"bottom": 3}, "learning.bottom must be a table, got 3"),
         ({"bottom": {"cameras": ["wide", "wide"]}}, "learning.bottom.cameras must be distinct camera names"),
@@ -76,7 +76,7 @@ def test_bad_settings_are_one_line_naming_the_key(d: dict, msg: str) -> None:
 
 
 def test_built_directly_the_same_checks_run() -> None:
-    with pytest.raises(LearningConfigError, match="gamma must be a number in"):
+    with pytest.raises(LearningConfigError, match="gamma must be in"):
         LayerConfig(gamma=0.0)
     assert LayerConfig(fitted_max_iter=5).fitted_max_iter == 5
     assert isinstance(LayerConfig(alpha=1).alpha, float)  # an int is taken for a float
