@@ -185,13 +185,15 @@ def merge_config(cfg: StrataConfig, over: Mapping[str, Any]) -> StrataConfig:
     return cfg.merged(over)
 
 
-def parse_overrides(items: Iterable[str], root: type[Any] = StrataConfig) -> dict[str, Any]:
+def parse_overrides(
+    items: Iterable[str], root: type[Any] = StrataConfig, where: str | None = None
+) -> dict[str, Any]:
     """``["hal.period_s=0.05", "learning.strategy.require_progress=true"]`` -> a nested
     dict for :func:`load_config`'s ``overrides`` or :func:`merge_config`, each value
     typed by its field below ``root`` (e.g. ``LearningConfig`` for keys relative to the
-    ``[learning]`` table) and checked: one line naming a bad key or value."""
-    where = getattr(root, "WHERE", "")
-    return _parse_overrides(items, root, where)
+    ``[learning]`` table, ``LayerConfig`` with ``where="learning.bottom_layer"`` for a
+    layer's) and checked: one line naming a bad key or value."""
+    return _parse_overrides(items, root, getattr(root, "WHERE", "") if where is None else where)
 
 
 def set_path(cfg: StrataConfig | dict[str, Any], dotted: str, value: Any) -> None:

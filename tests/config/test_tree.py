@@ -159,6 +159,15 @@ def test_parse_overrides_types_each_value_by_its_field() -> None:
     with pytest.raises(ConfigError, match="unknown setting learning.bottom_layer.gama"):
         parse_overrides(["bottom_layer.gama=0.9"], LearningConfig)
     assert parse_overrides(["robot.id='r1'"]) == {"robot": {"id": "r1"}}  # TOML quotes
+    # refit's variants: a layer's keys, named as the [learning.bottom_layer] table's
+    from controller.learning import LayerConfig
+
+    assert parse_overrides(["gamma=0.9", "discount_per=step"], LayerConfig) == {
+        "gamma": 0.9,
+        "discount_per": "step",
+    }
+    with pytest.raises(ConfigError, match=r"^learning\.bottom_layer\.gamma must be in \(0, 1\)"):
+        parse_overrides(["gamma=2"], LayerConfig, "learning.bottom_layer")
 
 
 @pytest.mark.parametrize(
