@@ -54,7 +54,18 @@ _FIELDS: dict[str, list[tuple[str, str]]] = {
         ("right", "double"),
         ("source", "string"),
     ],
-    "Wheel": [("angle_rad", "double"), ("velocity_rad_s", "double"), ("torque_nm", "double")],
+    # The motor driver's telemetry (CAN backend; absent = not measured): bus V and A,
+    # motor / FET deg C, torque estimate N m at the wheel.
+    "Wheel": [
+        ("angle_rad", "double"),
+        ("velocity_rad_s", "double"),
+        ("torque_nm", "double"),
+        ("bus_voltage_v", "double"),
+        ("bus_current_a", "double"),
+        ("motor_temp_c", "double"),
+        ("fet_temp_c", "double"),
+        ("torque_estimate_nm", "double"),
+    ],
     # Drive state after a tick's command was applied.
     "WheelState": [
         ("tick", "uint64"),

@@ -92,11 +92,19 @@ class DriveConfig:
 
 @dataclass(frozen=True)
 class WheelSample:
-    """One wheel: angle rad, angular velocity rad/s, applied torque N m."""
+    """One wheel: angle rad, angular velocity rad/s, applied torque N m; and what a
+    motor driver reports besides (None where the backend does not measure it): its bus
+    voltage V and current A, motor and FET temperatures deg C, torque estimate N m at
+    the wheel."""
 
     angle_rad: float = 0.0
     velocity_rad_s: float = 0.0
     torque_nm: float = 0.0
+    bus_voltage_v: float | None = None
+    bus_current_a: float | None = None
+    motor_temp_c: float | None = None
+    fet_temp_c: float | None = None
+    torque_estimate_nm: float | None = None
 
 
 @dataclass(frozen=True)

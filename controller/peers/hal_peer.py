@@ -271,6 +271,15 @@ def _state_message(tick: int, st: Any, limit: float, age_s: float | None) -> Any
     )
     for w, s in ((m.left, st.left), (m.right, st.right)):
         w.angle_rad, w.velocity_rad_s, w.torque_nm = s.angle_rad, s.velocity_rad_s, s.torque_nm
+        for f in (
+            "bus_voltage_v",
+            "bus_current_a",
+            "motor_temp_c",
+            "fet_temp_c",
+            "torque_estimate_nm",
+        ):
+            if getattr(s, f, None) is not None:  # unset (absent) where not measured
+                setattr(w, f, getattr(s, f))
     return m
 
 

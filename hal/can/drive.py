@@ -12,6 +12,24 @@ Threads, and why:
 * **supervisor** - notices a bus error or a dead rx thread, reports it as the bus state,
   and reopens the bus with exponential backoff.
 
+Start-up, in order: heartbeats from both axes; Get_Version (refused unless firmware
+0.6.x); encoder estimates; the ODrive's own watchdog through SDO (when
+``can.flat_endpoints`` names the firmware's ``flat_endpoints.json``); Set_Limits (when
+configured); Clear_Errors, torque mode, zero torque, closed loop. A failure names the
+axis's procedure result and disarm reason (Get_Error).
+
+Stop latency: the command timeout is the base class's, but its watchdog looks every
+``watchdog_period_s`` and only after the timeout has passed, so the tx loop zeroes the
+setpoint by itself ``stop_margin_s`` before a command's age reaches
+``command_timeout_s``: the zero frame is on the bus within the timeout
+(``bench/can_latency.py`` measures it).
+
+Telemetry: every ``telemetry_period_s`` the tx loop asks (RTR) for Get_Temperature,
+Get_Bus_Voltage_Current and Get_Torques; the answers go into each wheel's state.
+
+This module is longer than the house's ~400 lines: one class whose threads share the
+per-axis state, and splitting it would spread that state's locking over files.
+
 A drive is alive by the age of its last heartbeat: CAN has no connections, a successful
 send proves nothing. Missing heartbeats (> ``heartbeat_missing_periods`` periods), an
 axis error or a bus error fault the drive (both wheels stopped, torque refused until
@@ -27,6 +45,7 @@ from __future__ import annotations
 
 import collections
 import errno
+import json
 import logging
 import math
 import threading
@@ -65,6 +84,16 @@ class CanDriveConfig:
     startup_timeout_s: how long connect() waits for heartbeats and closed loop.
     tx_retry_s: how long a send into a full queue is retried before it is dropped.
     reopen_backoff_s, reopen_backoff_max_s: first and longest pause between bus reopens.
+    stop_margin_s: the tx loop zeroes a setpoint this long before the command's age
+        reaches the drive's command_timeout_s (covers thread wake-up and bus time).
+    telemetry_period_s: period of the temperature / bus / torque requests; 0: none.
+    velocity_limit_rev_s, current_limit_a: sent with Set_Limits at start-up when both
+        are > 0 (motor rev/s, A); 0 keeps the ODrive's own limits.
+    flat_endpoints: path of the ``flat_endpoints.json`` of the ODrives' firmware (from
+        ODrive's release page): with it, start-up sets the ODrive's own watchdog through
+        SDO (``axis0.config.watchdog_timeout`` = odrive_watchdog_s, then
+        ``axis0.config.enable_watchdog``); "" leaves it as configured on the ODrive.
+    odrive_watchdog_s: the ODrive's watchdog timeout, s (0: disable it).
     """
 
     interface: str = "socketcan"
@@ -82,6 +111,12 @@ class CanDriveConfig:
     tx_retry_s: float = 0.01
     reopen_backoff_s: float = 0.05
     reopen_backoff_max_s: float = 2.0
+    stop_margin_s: float = 0.02
+    telemetry_period_s: float = 0.5
+    velocity_limit_rev_s: float = 0.0
+    current_limit_a: float = 0.0
+    flat_endpoints: str = ""
+    odrive_watchdog_s: float = 0.3
 
     def __post_init__(self) -> None:
         def pair(name: str) -> tuple[int, int]:
@@ -116,8 +151,19 @@ class CanDriveConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
                 raise ConfigError(f"can.{name} must be a positive number, got {v!r}")
-        if not (isinstance(self.tx_retry_s, int | float) and self.tx_retry_s >= 0):
-            raise ConfigError(f"can.tx_retry_s must be >= 0, got {self.tx_retry_s!r}")
+        for name in (
+            "tx_retry_s",
+            "stop_margin_s",
+            "telemetry_period_s",
+            "velocity_limit_rev_s",
+            "current_limit_a",
+            "odrive_watchdog_s",
+        ):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
+                raise ConfigError(f"can.{name} must be a number >= 0, got {v!r}")
+        if not isinstance(self.flat_endpoints, str):
+            raise ConfigError(f"can.flat_endpoints must be a path, got {self.flat_endpoints!r}")
         if not (
             isinstance(self.interface, str) and self.interface and isinstance(self.channel, str)
         ):
@@ -145,9 +191,44 @@ class _Node:
     hb_time: float | None = None
     axis_error: int = 0
     axis_state: int = p.AxisState.UNDEFINED
+    procedure_result: int = p.ProcedureResult.SUCCESS
+    trajectory_done: bool = False
     enc_time: float | None = None
     pos_rev: float = 0.0
     vel_rev_s: float = 0.0
+    version: p.Version | None = None
+    serial_number: int | None = None
+    # Get_Error: time of the answer, and the time of the heartbeat error it answers
+    err_time: float | None = None
+    err_asked: float | None = None
+    active_errors: int = 0
+    disarm_reason: int = 0
+    # low-rate telemetry (None until the first answer), motor side
+    fet_temp_c: float | None = None
+    motor_temp_c: float | None = None
+    bus_voltage_v: float | None = None
+    bus_current_a: float | None = None
+    torque_target_nm: float | None = None
+    torque_estimate_nm: float | None = None
+    iq_setpoint_a: float | None = None
+    iq_measured_a: float | None = None
+    electrical_power_w: float | None = None
+    mechanical_power_w: float | None = None
+
+
+#: where each :data:`protocol.FLOAT_PAIRS` answer goes in :class:`_Node` (encoder aside)
+_PAIR_FIELDS = {
+    p.GET_IQ: ("iq_setpoint_a", "iq_measured_a"),
+    p.GET_TEMPERATURE: ("fet_temp_c", "motor_temp_c"),
+    p.GET_BUS_VOLTAGE_CURRENT: ("bus_voltage_v", "bus_current_a"),
+    p.GET_TORQUES: ("torque_target_nm", "torque_estimate_nm"),
+    p.GET_POWERS: ("electrical_power_w", "mechanical_power_w"),
+}
+#: what the tx loop asks for every telemetry_period_s
+TELEMETRY = (p.GET_TEMPERATURE, p.GET_BUS_VOLTAGE_CURRENT, p.GET_TORQUES)
+#: how long a fault waits for the Get_Error answer that names its disarm reason (the
+#: axis with the error has disarmed itself; the other one is stopped at most this late)
+ERROR_READ_S = 0.1
 
 
 class CanWheelDrive(WheelDrive):
@@ -181,6 +262,7 @@ class CanWheelDrive(WheelDrive):
                 "rx_foreign": 0,
                 "bus_errors": 0,
                 "bus_reopens": 0,
+                "setpoint_expired": 0,
             }
         )
         # Setpoint (motor N m) and the ordered queue the tx loop drains; None in the
@@ -190,6 +272,12 @@ class CanWheelDrive(WheelDrive):
         self._txq: collections.deque[can.Message | None] = collections.deque()
         self._setpoint = (0.0, 0.0)
         self._last_setpoint_tx = 0.0
+        # monotonic time at which the tx loop zeroes a non-zero setpoint by itself
+        self._stop_at: float | None = None
+        self._engaging = False  # start-up is waiting for closed loop
+        # SDO answers: (node, endpoint id) -> value bytes, and who waits for them
+        self._sdo_cond = threading.Condition()
+        self._sdo_answers: dict[tuple[int, int], bytes] = {}
         self._bus_status = "closed"
         self._bus_fault = ""  # latched bus error reason, cleared by rearm
         self._bus_broken = threading.Event()
@@ -221,6 +309,7 @@ class CanWheelDrive(WheelDrive):
                     )
                 ),
             )
+            self._check_versions()
             self._wait(
                 lambda: all(n.enc_time is not None for n in self._nodes),
                 cc.encoder_timeout_s,
@@ -232,18 +321,62 @@ class CanWheelDrive(WheelDrive):
                     + " (set axis.config.can.encoder_msg_rate_ms on the ODrive, e.g. 10)"
                 ),
             )
+            self._set_odrive_watchdog()
+            if cc.velocity_limit_rev_s > 0 and cc.current_limit_a > 0:
+                self.set_limits(cc.velocity_limit_rev_s, cc.current_limit_a)
             self._send_all(p.encode_clear_errors)
+            # resend the (zero) setpoint while waiting: it feeds the ODrives' watchdogs
+            # until a heartbeat (maybe a long period away) confirms closed loop
+            self._engaging = True
             self._configure_and_engage()
-            self._wait(
-                lambda: all(self._fresh_closed_loop()),
-                cc.startup_timeout_s,
-                lambda: "axes did not enter closed loop: " + self._axis_summary(),
-            )
+            t_engage = time.monotonic()
+            ok = self._wait(lambda: all(self._fresh_closed_loop()), cc.startup_timeout_s, None)
+            self._engaging = False
+            if not ok:
+                self._read_errors(t_engage)
+                raise DriveTimeoutError(
+                    "; ".join(
+                        f"{self._name(i)} refused closed loop: {self._detail(i)}"
+                        for i, ok in enumerate(self._fresh_closed_loop())
+                        if not ok
+                    )
+                )
         except BaseException:
+            self._engaging = False
             self._shutdown_threads()
             raise
         self._engaged = True  # start-up enters closed loop; the base class tracks it from here
-        log.info("CAN drive ready on %s/%s, nodes %s", cc.interface, cc.channel, list(cc.node_ids))
+        log.info(
+            "CAN drive ready on %s/%s, nodes %s, %s",
+            cc.interface,
+            cc.channel,
+            list(cc.node_ids),
+            ", ".join(str(n.version) for n in self._nodes),
+        )
+
+    def _check_versions(self) -> None:
+        """Ask every axis for Get_Version; refuse (one line) anything but 0.6.x."""
+        cc = self.can_config
+        end = time.monotonic() + cc.startup_timeout_s
+        while time.monotonic() < end and any(n.version is None for n in self._nodes):
+            self._send_all(lambda n: p.encode_request(n, p.GET_VERSION))
+            self._wait(
+                lambda: all(n.version is not None for n in self._nodes),
+                min(0.1, max(0.0, end - time.monotonic())),
+                None,
+            )
+        problems = []
+        for i, n in enumerate(self._nodes):
+            if n.version is None:
+                problems.append(
+                    f"{self._name(i)}: no Get_Version answer in {cc.startup_timeout_s:.1f} s "
+                    "(firmware before 0.6 has none); Strata speaks ODrive CANSimple of "
+                    "firmware 0.6.x only"
+                )
+            elif (why := p.check_firmware(n.version)) is not None:
+                problems.append(f"{self._name(i)}: {why}")
+        if problems:
+            raise p.FirmwareError("; ".join(problems))
 
     def _close(self) -> None:
         # The base class queued zero torque then idle; let the tx loop send them first.
@@ -253,9 +386,12 @@ class CanWheelDrive(WheelDrive):
 
     def _apply(self, left_nm: float, right_nm: float) -> None:
         k = self._motor_per_wheel
+        timeout = self.config.command_timeout_s - self.can_config.stop_margin_s
         with self._tx_lock:
             # "+ 0.0" turns -0.0 into 0.0, so a zero command is the same bytes on both wheels.
             self._setpoint = (left_nm * k[0] + 0.0, right_nm * k[1] + 0.0)
+            nonzero = self._setpoint != (0.0, 0.0)
+            self._stop_at = time.monotonic() + max(timeout, 0.0) if nonzero else None
             if not self._txq or self._txq[-1] is not None:
                 self._txq.append(None)
         self._tx_wake.set()
@@ -275,14 +411,26 @@ class CanWheelDrive(WheelDrive):
         for i, n in enumerate(self._nodes):
             if n.hb_time is None or now - n.hb_time > limit:
                 age = "ever" if n.hb_time is None else f"{now - n.hb_time:.2f} s"
-                return f"no heartbeat from {self._name(i)} for {age} (limit {limit:.2f} s)"
+                return (
+                    f"no heartbeat from {self._name(i)} for {age} (limit {limit:.2f} s; "
+                    f"last heard: {self._detail(i)})"
+                )
         for i, n in enumerate(self._nodes):
             if n.enc_time is None or now - n.enc_time > cc.encoder_timeout_s:
                 age = "ever" if n.enc_time is None else f"{now - n.enc_time:.2f} s"
-                return f"no encoder estimates from {self._name(i)} for {age}"
+                return f"no encoder estimates from {self._name(i)} for {age} ({self._detail(i)})"
         for i, n in enumerate(self._nodes):
             if n.axis_error:
-                return f"{self._name(i)} axis error {p.describe_error(n.axis_error)}"
+                # The ODrive has disarmed itself already; wait a moment for the Get_Error
+                # answer (asked for by the rx loop) so the fault names the disarm reason.
+                asked = n.err_asked
+                answered = n.err_time is not None and asked is not None and n.err_time >= asked
+                if not answered and asked is not None and now - asked < ERROR_READ_S:
+                    continue
+                return (
+                    f"{self._name(i)} axis error {p.describe_error(n.axis_error)}: "
+                    + self._detail(i, with_error=False)
+                )
         return None
 
     def _clear_errors(self) -> None:
@@ -294,6 +442,7 @@ class CanWheelDrive(WheelDrive):
         t0 = time.monotonic()
         for n in self._nodes:
             n.axis_error = 0 if n.hb_time is not None else n.axis_error
+            n.err_asked = None
         self._wait(
             lambda: all(n.hb_time is not None and n.hb_time > t0 for n in self._nodes),
             cc.heartbeat_period_s * 2.5,
@@ -302,9 +451,25 @@ class CanWheelDrive(WheelDrive):
 
     def _read_state(self) -> tuple[WheelSample, WheelSample]:
         out = []
+        cc = self.can_config
         for i, n in enumerate(self._nodes):
-            k = self.can_config.direction[i] * TWO_PI / self.can_config.gear_ratio
-            out.append(WheelSample(n.pos_rev * k + 0.0, n.vel_rev_s * k + 0.0, self._applied[i]))
+            k = cc.direction[i] * TWO_PI / cc.gear_ratio
+            est = n.torque_estimate_nm
+            out.append(
+                WheelSample(
+                    n.pos_rev * k + 0.0,
+                    n.vel_rev_s * k + 0.0,
+                    self._applied[i],
+                    bus_voltage_v=n.bus_voltage_v,
+                    bus_current_a=n.bus_current_a,
+                    motor_temp_c=n.motor_temp_c,
+                    fet_temp_c=n.fet_temp_c,
+                    # wheel torque = motor torque * direction * gear ratio
+                    torque_estimate_nm=None
+                    if est is None
+                    else est * cc.direction[i] * cc.gear_ratio,
+                )
+            )
         return out[0], out[1]
 
     def _bus_state(self) -> str:
@@ -318,18 +483,85 @@ class CanWheelDrive(WheelDrive):
         self.fault("emergency stop requested")
 
     def axis_report(self) -> list[dict[str, Any]]:
-        """Per wheel: node id, heartbeat age s, axis state name, decoded error."""
+        """Per wheel: node id, heartbeat age s, firmware, axis state, decoded error, the
+        heartbeat's procedure result and trajectory-done flag, the last Get_Error's
+        active errors and disarm reason, and the telemetry (motor side, None until read)."""
         now = time.monotonic()
         return [
             {
                 "wheel": self._name(i),
                 "node_id": n.node_id,
                 "heartbeat_age_s": None if n.hb_time is None else now - n.hb_time,
+                "firmware": None if n.version is None else str(n.version),
+                "serial_number": n.serial_number,
                 "axis_state": p.describe_state(n.axis_state),
                 "axis_error": p.describe_error(n.axis_error),
+                "procedure_result": p.describe_result(n.procedure_result),
+                "trajectory_done": n.trajectory_done,
+                "active_errors": None if n.err_time is None else p.describe_error(n.active_errors),
+                "disarm_reason": None if n.err_time is None else p.describe_error(n.disarm_reason),
+                **{f: getattr(n, f) for pair in _PAIR_FIELDS.values() for f in pair},
             }
             for i, n in enumerate(self._nodes)
         ]
+
+    def set_limits(self, velocity_limit_rev_s: float, current_limit_a: float) -> None:
+        """Set_Limits to both axes: velocity limit (motor rev/s) and current limit (A)."""
+        self._send_all(lambda n: p.encode_set_limits(n, velocity_limit_rev_s, current_limit_a))
+
+    def sdo_write(self, wheel: int, endpoint_id: int, kind: str, value: float | int | bool) -> None:
+        """Write ``value`` of type ``kind`` (flat_endpoints.json's type) to an endpoint of
+        wheel ``wheel`` (0 left, 1 right). The ODrive does not confirm; read it back."""
+        node = self._nodes[wheel].node_id
+        self._send_frame(p.encode_sdo_write(node, endpoint_id, kind, value))
+
+    def sdo_read(self, wheel: int, endpoint_id: int, kind: str, timeout_s: float = 0.2) -> Any:
+        """Read an endpoint of wheel ``wheel``; raises :class:`DriveTimeoutError` when
+        the ODrive does not answer within ``timeout_s``."""
+        node = self._nodes[wheel].node_id
+        key = (node, endpoint_id)
+        with self._sdo_cond:
+            self._sdo_answers.pop(key, None)
+        self._send_frame(p.encode_sdo_read(node, endpoint_id))
+        with self._sdo_cond:
+            if not self._sdo_cond.wait_for(lambda: key in self._sdo_answers, timeout_s):
+                raise DriveTimeoutError(
+                    f"{self._name(wheel)}: no answer to SDO read of endpoint {endpoint_id}"
+                )
+            raw = self._sdo_answers.pop(key)
+        return p.sdo_value(kind, raw)
+
+    def calibrate(self, timeout_s: float = 30.0) -> list[str]:
+        """Run FULL_CALIBRATION_SEQUENCE on both axes (drive must be disengaged: call
+        :meth:`stop` first) and wait until both are back in IDLE. Returns per wheel the
+        procedure result (with the disarm reason when it failed)."""
+        if self._engaged:
+            raise DriveError("calibrate() needs idle axes; call stop() first")
+        t0 = time.monotonic()
+        self._send_all(lambda n: p.encode_set_axis_state(n, p.AxisState.FULL_CALIBRATION_SEQUENCE))
+        hb = self.can_config.heartbeat_period_s
+        # first a heartbeat that shows the sequence running (or already refused), then idle
+        self._wait(
+            lambda: all(n.hb_time and n.hb_time > t0 + hb for n in self._nodes), 3 * hb + 0.5, None
+        )
+        self._wait(
+            lambda: all(
+                n.axis_state == p.AxisState.IDLE and n.procedure_result != p.ProcedureResult.BUSY
+                for n in self._nodes
+            ),
+            timeout_s,
+            lambda: "calibration did not finish: " + self._axis_summary(),
+        )
+        self._read_errors(t0)
+        out = []
+        for i, n in enumerate(self._nodes):
+            if n.procedure_result == p.ProcedureResult.SUCCESS:
+                out.append("SUCCESS")
+            else:
+                out.append(
+                    f"{p.describe_result(n.procedure_result)}, disarm reason {self._disarm(i)}"
+                )
+        return out
 
     @property
     def motor_setpoint_nm(self) -> tuple[float, float]:
@@ -352,9 +584,65 @@ class CanWheelDrive(WheelDrive):
         return f"{WHEELS[i]} wheel (node {self._nodes[i].node_id})"
 
     def _axis_summary(self) -> str:
-        return "; ".join(
-            f"{r['wheel']}: {r['axis_state']}, {r['axis_error']}" for r in self.axis_report()
+        return "; ".join(f"{self._name(i)}: {self._detail(i)}" for i in range(len(self._nodes)))
+
+    def _disarm(self, i: int) -> str:
+        n = self._nodes[i]
+        return "not read" if n.err_time is None else p.describe_error(n.disarm_reason)
+
+    def _detail(self, i: int, with_error: bool = True) -> str:
+        """State, procedure result, disarm reason (and axis error) of axis ``i``."""
+        n = self._nodes[i]
+        out = (
+            f"state {p.describe_state(n.axis_state)}, procedure result "
+            f"{p.describe_result(n.procedure_result)}, disarm reason {self._disarm(i)}"
         )
+        if n.axis_error and with_error:
+            out += f", axis error {p.describe_error(n.axis_error)}"
+        return out
+
+    def _read_errors(self, since: float, timeout_s: float = 0.3) -> None:
+        """Ask every axis for Get_Error and wait (up to ``timeout_s``) for answers
+        newer than ``since``."""
+        self._send_all(lambda n: p.encode_request(n, p.GET_ERROR))
+        self._wait(
+            lambda: all(n.err_time is not None and n.err_time > since for n in self._nodes),
+            timeout_s,
+            None,
+        )
+
+    def _set_odrive_watchdog(self) -> None:
+        """The ODrive's own watchdog through SDO, so a hung robot computer stops the
+        wheels even when this process cannot. Needs the firmware's flat_endpoints.json:
+        endpoint ids differ between firmware versions and boards."""
+        cc = self.can_config
+        if not cc.flat_endpoints:
+            log.warning(
+                "CAN drive: the ODrives' own watchdog is not set (can.flat_endpoints not "
+                "given); only this process stops the wheels on a command timeout"
+            )
+            return
+        ids = load_endpoints(cc.flat_endpoints, [n.version for n in self._nodes])
+        timeout_id, timeout_kind = ids["axis0.config.watchdog_timeout"]
+        enable_id, enable_kind = ids["axis0.config.enable_watchdog"]
+        enable = cc.odrive_watchdog_s > 0
+        for i in range(len(self._nodes)):
+            if enable:
+                self.sdo_write(i, timeout_id, timeout_kind, cc.odrive_watchdog_s)
+            self.sdo_write(i, enable_id, enable_kind, enable)
+            got_on = self.sdo_read(i, enable_id, enable_kind)
+            got_t = self.sdo_read(i, timeout_id, timeout_kind)
+            if bool(got_on) != enable or (enable and abs(got_t - cc.odrive_watchdog_s) > 1e-6):
+                raise DriveError(
+                    f"{self._name(i)}: the ODrive's watchdog reads back enabled={got_on}, "
+                    f"timeout {got_t} s after writing {enable}, {cc.odrive_watchdog_s} s"
+                )
+        log.info("CAN drive: ODrive watchdogs %s", f"{cc.odrive_watchdog_s} s" if enable else "off")
+
+    def _send_frame(self, msg: can.Message) -> None:
+        with self._tx_lock:
+            self._txq.append(msg)
+        self._tx_wake.set()
 
     def _fresh_closed_loop(self) -> list[bool]:
         return [n.axis_state == p.AxisState.CLOSED_LOOP_CONTROL for n in self._nodes]
@@ -474,11 +762,33 @@ class CanWheelDrive(WheelDrive):
         try:
             if cmd == p.HEARTBEAT:
                 hb = p.decode_heartbeat(msg.data)
+                if hb.axis_error and hb.axis_error != n.axis_error:
+                    # a new error: ask why the axis disarmed (named in the fault)
+                    n.err_asked = time.monotonic()
+                    self._send_frame(p.encode_request(n.node_id, p.GET_ERROR))
                 n.axis_error, n.axis_state = hb.axis_error, hb.axis_state
+                n.procedure_result, n.trajectory_done = hb.procedure_result, hb.trajectory_done
                 n.hb_time = time.monotonic()
             elif cmd == p.GET_ENCODER_ESTIMATES:
                 n.pos_rev, n.vel_rev_s = p.decode_encoder_estimates(msg.data)
                 n.enc_time = time.monotonic()
+            elif cmd in _PAIR_FIELDS:
+                a, b = p.decode_float_pair(cmd, msg.data)
+                fa, fb = _PAIR_FIELDS[cmd]
+                setattr(n, fa, a)
+                setattr(n, fb, b)
+            elif cmd == p.GET_ERROR:
+                n.active_errors, n.disarm_reason = p.decode_error(msg.data)
+                n.err_time = time.monotonic()
+            elif cmd == p.GET_VERSION:
+                n.version = p.decode_version(msg.data)
+            elif cmd == p.ADDRESS:
+                _, n.serial_number = p.decode_address(msg.data)
+            elif cmd == p.TXSDO:
+                endpoint, raw = p.decode_txsdo(msg.data)
+                with self._sdo_cond:
+                    self._sdo_answers[(n.node_id, endpoint)] = raw
+                    self._sdo_cond.notify_all()
             else:
                 self._stats["rx_foreign"] += 1
                 return
@@ -527,11 +837,24 @@ class CanWheelDrive(WheelDrive):
 
     # transmit side ----------------------------------------------------------------------
     def _tx_loop(self) -> None:
-        period = self.can_config.setpoint_period_s
+        cc = self.can_config
+        period = cc.setpoint_period_s
+        next_telemetry = time.monotonic() + cc.telemetry_period_s
         while True:
-            self._tx_wake.wait(period)
+            with self._tx_lock:
+                stop_at = self._stop_at
+            wait = period if stop_at is None else min(period, stop_at - time.monotonic())
+            self._tx_wake.wait(max(wait, 0.0))
             self._tx_wake.clear()
             sent_setpoint = False
+            with self._tx_lock:
+                if self._stop_at is not None and time.monotonic() >= self._stop_at:
+                    # the command is about to time out: zero torque now, so it is on the
+                    # bus within command_timeout_s; the base watchdog idles the axes after
+                    self._setpoint, self._stop_at = (0.0, 0.0), None
+                    self._stats["setpoint_expired"] += 1
+                    if not self._txq or self._txq[-1] is not None:
+                        self._txq.append(None)
             while True:
                 with self._tx_lock:
                     if not self._txq:
@@ -548,13 +871,17 @@ class CanWheelDrive(WheelDrive):
             now = time.monotonic()
             if (
                 not sent_setpoint
-                and self._engaged
-                and self._connected
+                and ((self._engaged and self._connected) or self._engaging)
                 and now - self._last_setpoint_tx >= period * 0.9
             ):
                 with self._tx_lock:
                     sp = self._setpoint
                 self._send_setpoint(sp)
+            if cc.telemetry_period_s > 0 and now >= next_telemetry and self._connected:
+                next_telemetry = now + cc.telemetry_period_s
+                for n in self._nodes:
+                    for cmd in TELEMETRY:
+                        self._transmit(p.encode_request(n.node_id, cmd))
 
     def _send_setpoint(self, sp: tuple[float, float]) -> None:
         self._last_setpoint_tx = time.monotonic()
@@ -587,3 +914,30 @@ class CanWheelDrive(WheelDrive):
                 return False
             self._stats["tx_frames"] += 1
             return True
+
+
+def load_endpoints(path: str, versions: list[p.Version | None]) -> dict[str, tuple[int, str]]:
+    """Endpoint name -> (id, type) from ODrive's ``flat_endpoints.json`` at ``path``.
+
+    The ids are specific to one firmware version (and board): the file's
+    ``fw_version`` must be the firmware the axes reported, or writing an id could
+    change some other setting.
+    """
+    try:
+        with open(path, encoding="utf-8") as f:
+            doc = json.load(f)
+        fw = str(doc.get("fw_version", ""))
+        endpoints = doc["endpoints"]
+        out = {str(k): (int(v["id"]), str(v["type"])) for k, v in endpoints.items()}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
+        raise ConfigError(f"can.flat_endpoints {path}: not a flat_endpoints.json ({exc})") from exc
+    found = {".".join(map(str, v.fw)) for v in versions if v is not None}
+    if found != {fw}:
+        raise ConfigError(
+            f"can.flat_endpoints {path} is for firmware {fw or '(none given)'}, the ODrives "
+            f"run {', '.join(sorted(found))}: endpoint ids differ between versions"
+        )
+    for name in ("axis0.config.watchdog_timeout", "axis0.config.enable_watchdog"):
+        if name not in out:
+            raise ConfigError(f"can.flat_endpoints {path} has no endpoint {name}")
+    return out

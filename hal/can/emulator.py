@@ -1,10 +1,17 @@
 """An emulated two-axis ODrive on a python-can bus (normally the ``virtual`` interface).
 
 It answers the CANSimple subset :mod:`hal.can.protocol` speaks, as firmware 0.6 does:
-heartbeats and encoder estimates at their rates, Set_Axis_State / Set_Controller_Mode /
-Set_Input_Torque / Clear_Errors / Estop, an axis watchdog (closed loop without a message
-for ``watchdog_timeout_s`` latches WATCHDOG_TIMER_EXPIRED and idles), and error
-injection for tests: an axis error, silence, garbage frames.
+heartbeats (with procedure result) and encoder estimates at their rates; Get_Version,
+Get_Error, Get_Temperature, Get_Bus_Voltage_Current, Get_Torques, Get_Iq, Get_Powers
+and Get_Encoder_Estimates on request (RTR); Set_Axis_State / Set_Controller_Mode /
+Set_Input_Torque / Set_Limits / Clear_Errors / Estop; SDO (RxSdo / TxSdo) for the
+endpoints in :data:`EMULATED_ENDPOINTS` (the axis watchdog's); an axis watchdog
+(closed loop without a message for ``watchdog_timeout_s`` latches
+WATCHDOG_TIMER_EXPIRED and idles); a calibration sequence; and injection for tests: an
+axis error, a refused closed loop, a failing calibration, silence, garbage frames.
+
+``firmware`` sets the version it reports; one before 0.6 does not answer Get_Version
+(0.5.x has no such message), as a real 0.5.6 ODrive would not.
 
 What the motors do is a :class:`Plant`: :class:`MotorPlant` integrates simple motor
 dynamics in wall time; :class:`ExternalPlant` only holds values that someone else (the
@@ -19,6 +26,7 @@ import random
 import threading
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import can
 
@@ -103,11 +111,33 @@ class ExternalPlant(Plant):
             self._est[axis] = (pos_rev, vel_rev_s)
 
 
+#: the emulator's endpoint ids (its own, not any real firmware's: on a real ODrive they
+#: come from the flat_endpoints.json of its firmware) -> (id, type)
+EMULATED_ENDPOINTS: dict[str, tuple[int, str]] = {
+    "axis0.config.watchdog_timeout": (1001, "float"),
+    "axis0.config.enable_watchdog": (1002, "bool"),
+}
+
+
 @dataclass
 class _Axis:
     node_id: int
     state: int = p.AxisState.IDLE
     error: int = 0
+    disarm_reason: int = 0
+    procedure_result: int = p.ProcedureResult.SUCCESS
+    refuse_result: int = 0  # != 0: closed loop is refused with this procedure result
+    calibration_result: int = p.ProcedureResult.SUCCESS
+    calibration_end: float = 0.0
+    velocity_limit: float = 2.0  # rev/s, the firmware default
+    current_limit: float = 10.0  # A, the firmware default
+    watchdog_on: bool = False
+    watchdog_s: float = 0.0
+    fet_temp_c: float = 31.5
+    motor_temp_c: float = 28.0
+    bus_voltage_v: float = 24.0
+    bus_current_a: float = 0.1
+    applied_torque: float = 0.0
     control_mode: int = p.ControlMode.POSITION_CONTROL  # the firmware default
     input_mode: int = p.InputMode.PASSTHROUGH
     input_torque: float = 0.0
@@ -136,6 +166,9 @@ class EmulatedODrive:
         tick_s: float = 0.002,
         seed: int = 0,
         log_size: int = 20000,
+        firmware: tuple[int, int, int] = (0, 6, 10),
+        hardware: tuple[int, int, int] = (4, 4, 58),
+        calibration_s: float = 0.3,
     ) -> None:
         if len(set(node_ids)) != len(node_ids):
             raise ConfigError(f"node ids must differ, got {node_ids}")
@@ -148,6 +181,10 @@ class EmulatedODrive:
         self.heartbeat_period_s = heartbeat_period_s
         self.encoder_period_s = encoder_period_s
         self.watchdog_timeout_s = watchdog_timeout_s
+        for a in self.axes:
+            a.watchdog_on, a.watchdog_s = watchdog_timeout_s > 0, watchdog_timeout_s
+        self.version = p.Version(2, hardware, firmware, False)
+        self.calibration_s = calibration_s
         self.tick_s = tick_s
         self._rng = random.Random(seed)
         self._lock = threading.Lock()
@@ -198,7 +235,40 @@ class EmulatedODrive:
         with self._lock:
             a = self.axes[self._by_node[node_id]]
             a.error |= int(bits)
-            self._disarm(a)
+            self._disarm(a, int(bits))
+
+    def refuse_closed_loop(
+        self, node_id: int, result: int = p.ProcedureResult.NOT_CALIBRATED, disarm: int = 0
+    ) -> None:
+        """Make ``node_id`` refuse closed loop with procedure result ``result`` (and
+        disarm reason ``disarm``), as an uncalibrated axis does; 0 lifts it."""
+        with self._lock:
+            a = self.axes[self._by_node[node_id]]
+            a.refuse_result, a.disarm_reason = int(result), int(disarm)
+
+    def fail_calibration(self, node_id: int, result: int) -> None:
+        """The next calibration sequence of ``node_id`` ends with procedure result
+        ``result`` (e.g. PHASE_RESISTANCE_OUT_OF_RANGE) and CALIBRATION_ERROR."""
+        with self._lock:
+            self.axes[self._by_node[node_id]].calibration_result = int(result)
+
+    def set_telemetry(self, node_id: int, **values: float) -> None:
+        """Set what ``node_id`` reports: fet_temp_c, motor_temp_c, bus_voltage_v,
+        bus_current_a."""
+        with self._lock:
+            a = self.axes[self._by_node[node_id]]
+            for k, v in values.items():
+                if k not in ("fet_temp_c", "motor_temp_c", "bus_voltage_v", "bus_current_a"):
+                    raise ConfigError(f"no telemetry value {k!r}")
+                setattr(a, k, float(v))
+
+    def flat_endpoints(self) -> dict[str, Any]:
+        """A ``flat_endpoints.json`` document for this emulator's firmware and ids."""
+        return {
+            "fw_version": ".".join(map(str, self.version.fw)),
+            "hw_version": ".".join(map(str, self.version.hw)),
+            "endpoints": {k: {"id": i, "type": t} for k, (i, t) in EMULATED_ENDPOINTS.items()},
+        }
 
     def set_silent(self, node_id: int, silent: bool = True) -> None:
         """Stop (or resume) every frame ``node_id`` sends, as if its cable were cut."""
@@ -269,10 +339,52 @@ class EmulatedODrive:
             return [e for e in self.log if name is None or e[2] == name]
 
     # -- internals -----------------------------------------------------------------------
-    def _disarm(self, a: _Axis) -> None:
+    def _disarm(self, a: _Axis, reason: int = 0) -> None:
+        if a.state == p.AxisState.CLOSED_LOOP_CONTROL and reason:
+            a.disarm_reason = reason
         a.state = p.AxisState.IDLE
-        a.input_torque = 0.0
+        a.input_torque = a.applied_torque = 0.0
         self.plant.set_torque(self._by_node[a.node_id], 0.0)
+
+    def _answer(self, i: int, a: _Axis, cmd: int) -> can.Message | None:
+        """The answer to a remote frame asking for ``cmd``, or None (not answered)."""
+        node = a.node_id
+        if cmd == p.GET_ENCODER_ESTIMATES:
+            return p.encode_encoder_estimates(node, *self.plant.estimate(i))
+        if cmd == p.GET_VERSION:
+            return p.encode_version(node, self.version) if self.version.fw >= (0, 6, 0) else None
+        if cmd == p.GET_ERROR:
+            return p.encode_error(node, a.error, a.disarm_reason)
+        if cmd == p.ADDRESS:
+            return p.encode_address(node, 0x3066_4B50_0000 + node)
+        if cmd == p.GET_TEMPERATURE:
+            return p.encode_float_pair(node, cmd, a.fet_temp_c, a.motor_temp_c)
+        if cmd == p.GET_BUS_VOLTAGE_CURRENT:
+            return p.encode_float_pair(node, cmd, a.bus_voltage_v, a.bus_current_a)
+        if cmd == p.GET_TORQUES:
+            return p.encode_float_pair(node, cmd, a.input_torque, a.applied_torque)
+        if cmd == p.GET_IQ:  # a torque constant of 0.1 N m / A
+            return p.encode_float_pair(node, cmd, a.input_torque * 10, a.applied_torque * 10)
+        if cmd == p.GET_POWERS:
+            w = self.plant.estimate(i)[1] * 2 * 3.141592653589793
+            mech = a.applied_torque * w
+            return p.encode_float_pair(node, cmd, a.bus_voltage_v * a.bus_current_a, mech)
+        return None
+
+    def _sdo(self, a: _Axis, data: bytes) -> can.Message | None:
+        op, endpoint, raw = p.decode_rxsdo(data)
+        names = {i: (n, t) for n, (i, t) in EMULATED_ENDPOINTS.items()}
+        if endpoint not in names:
+            return None  # a real ODrive ignores ids it does not have
+        name, kind = names[endpoint]
+        attr = "watchdog_s" if name.endswith("watchdog_timeout") else "watchdog_on"
+        if op == p.SDO_WRITE:
+            value = p.sdo_value(kind, raw)
+            setattr(a, attr, float(value) if kind == "float" else bool(value))
+            self._note(a, f"SDO {name}", float(value))
+            return None
+        value = getattr(a, attr)
+        return p.encode_txsdo(a.node_id, endpoint, p.sdo_bytes(kind, value))
 
     def _note(self, a: _Axis, name: str, value: float) -> None:
         self.log.append((time.monotonic(), a.node_id, name, value))
@@ -290,19 +402,34 @@ class EmulatedODrive:
             with self._lock:
                 a.last_rx = time.monotonic()  # any frame to the axis feeds its watchdog (0.6)
                 if msg.is_remote_frame:
-                    if cmd == p.GET_ENCODER_ESTIMATES and not a.silent:
-                        pos, vel = self.plant.estimate(i)
-                        self._send(p.encode_encoder_estimates(node, pos, vel))
+                    answer = None if a.silent else self._answer(i, a, cmd)
+                    if answer is not None:
+                        self._send(answer)
                     return
                 if cmd == p.SET_AXIS_STATE:
                     want = p.decode_set_axis_state(data)
                     self._note(a, "Set_Axis_State", want)
                     if want == p.AxisState.CLOSED_LOOP_CONTROL:
-                        # The firmware refuses closed loop while an error is latched.
-                        if a.error == 0:
-                            a.state = want
+                        # The firmware refuses closed loop while an error is latched
+                        # (or the axis is not calibrated), and says so in the heartbeat.
+                        if a.refuse_result:
+                            a.procedure_result = a.refuse_result
+                        elif a.error:
+                            a.procedure_result = p.ProcedureResult.DISARMED
+                        else:
+                            a.state, a.procedure_result = want, p.ProcedureResult.SUCCESS
+                    elif want == p.AxisState.FULL_CALIBRATION_SEQUENCE and not a.error:
+                        a.state, a.procedure_result = want, p.ProcedureResult.BUSY
+                        a.calibration_end = time.monotonic() + self.calibration_s
                     elif want == p.AxisState.IDLE:
                         self._disarm(a)
+                elif cmd == p.SET_LIMITS:
+                    a.velocity_limit, a.current_limit = p.decode_set_limits(data)
+                    self._note(a, "Set_Limits", a.velocity_limit)
+                elif cmd == p.RXSDO:
+                    answer = self._sdo(a, data)
+                    if answer is not None:
+                        self._send(answer)
                 elif cmd == p.SET_CONTROLLER_MODE:
                     a.control_mode, a.input_mode = p.decode_set_controller_mode(data)
                     self._note(a, "Set_Controller_Mode", a.control_mode)
@@ -315,7 +442,7 @@ class EmulatedODrive:
                 elif cmd == p.ESTOP:
                     self._note(a, "Estop", 0)
                     a.error |= p.ODriveError.ESTOP_REQUESTED
-                    self._disarm(a)
+                    self._disarm(a, p.ODriveError.ESTOP_REQUESTED)
                 else:
                     return
                 self.rx_count += 1
@@ -329,7 +456,8 @@ class EmulatedODrive:
             a.state == p.AxisState.CLOSED_LOOP_CONTROL
             and a.control_mode == p.ControlMode.TORQUE_CONTROL
         )
-        self.plant.set_torque(i, a.input_torque if live else 0.0)
+        a.applied_torque = a.input_torque if live else 0.0
+        self.plant.set_torque(i, a.applied_torque)
 
     def _send(self, msg: can.Message) -> None:
         bus = self._bus
@@ -361,14 +489,24 @@ class EmulatedODrive:
             self.plant.step(now - last)
             last = now
             with self._lock:
-                if self.watchdog_timeout_s > 0:
-                    for a in self.axes:
-                        if (
-                            a.state == p.AxisState.CLOSED_LOOP_CONTROL
-                            and now - a.last_rx > self.watchdog_timeout_s
-                        ):
-                            a.error |= p.ODriveError.WATCHDOG_TIMER_EXPIRED
-                            self._disarm(a)
+                for a in self.axes:
+                    if (
+                        a.watchdog_on
+                        and a.watchdog_s > 0
+                        and a.state == p.AxisState.CLOSED_LOOP_CONTROL
+                        and now - a.last_rx > a.watchdog_s
+                    ):
+                        a.error |= p.ODriveError.WATCHDOG_TIMER_EXPIRED
+                        self._disarm(a, p.ODriveError.WATCHDOG_TIMER_EXPIRED)
+                    if (
+                        a.state == p.AxisState.FULL_CALIBRATION_SEQUENCE
+                        and now >= a.calibration_end
+                    ):
+                        a.state, a.procedure_result = p.AxisState.IDLE, a.calibration_result
+                        if a.calibration_result != p.ProcedureResult.SUCCESS:
+                            a.error |= p.ODriveError.CALIBRATION_ERROR
+                            a.disarm_reason = p.ODriveError.CALIBRATION_ERROR
+                        a.calibration_result = p.ProcedureResult.SUCCESS
                 frames = []
                 if now >= next_enc:
                     next_enc = max(next_enc + self.encoder_period_s, now)
@@ -382,7 +520,8 @@ class EmulatedODrive:
                         if not a.silent:
                             frames.append(
                                 p.encode_heartbeat(
-                                    a.node_id, p.Heartbeat(a.error, a.state, 0, True)
+                                    a.node_id,
+                                    p.Heartbeat(a.error, a.state, a.procedure_result, True),
                                 )
                             )
             for f in frames:

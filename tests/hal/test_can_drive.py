@@ -21,9 +21,17 @@ from hal.errors import (
 )
 from tests.hal.conftest import make_drive, wait_for
 
+#: command ids the ODrive sends (answers to requests included)
+ODRIVE_SENDS = {p.GET_VERSION, p.GET_ERROR, p.TXSDO, *p.FLOAT_PAIRS}
+
 
 def _frames(sniffer, cmd=None):
-    return [(m.arbitration_id, bytes(m.data)) for _, m in sniffer.sent_by_host(cmd)]
+    """Host -> ODrive data frames (no requests, no answers) as (id, payload)."""
+    return [
+        (m.arbitration_id, bytes(m.data))
+        for _, m in sniffer.sent_by_host(cmd)
+        if not m.is_remote_frame and (m.arbitration_id & 0x1F) not in ODRIVE_SENDS
+    ]
 
 
 def test_startup_sends_clear_mode_zero_closed_loop_in_that_order(channel, emulator, sniffer):
@@ -38,10 +46,10 @@ def test_startup_sends_clear_mode_zero_closed_loop_in_that_order(channel, emulat
         (0x038, bytes.fromhex("00")),
         (0x00B, bytes.fromhex("01000000 01000000")),
         (0x02B, bytes.fromhex("01000000 01000000")),
-        (0x00E, bytes.fromhex("00000000")),
-        (0x02E, bytes.fromhex("00000000")),
-        (0x007, bytes.fromhex("08000000")),
-        (0x027, bytes.fromhex("08000000")),
+        (0x00E, bytes(8)),
+        (0x02E, bytes(8)),
+        (0x007, bytes.fromhex("08000000 00000000")),
+        (0x027, bytes.fromhex("08000000 00000000")),
     ]
 
 
@@ -50,13 +58,13 @@ def test_shutdown_sends_zero_torque_then_idle(channel, emulator, sniffer):
     drive.connect()
     drive.apply(0.3, 0.3)
     time.sleep(0.05)
-    n = len(sniffer.sent_by_host())
+    n = len(_frames(sniffer))
     drive.close()
     assert wait_for(lambda: len(_frames(sniffer)) >= n + 4)
     tail = _frames(sniffer)[n:]
-    zero_at = tail.index((0x00E, bytes(4)))
-    idle_at = tail.index((0x007, bytes.fromhex("01000000")))
-    assert zero_at < idle_at and (0x027, bytes.fromhex("01000000")) in tail[idle_at:]
+    zero_at = tail.index((0x00E, bytes(8)))
+    idle_at = tail.index((0x007, bytes.fromhex("01000000 00000000")))
+    assert zero_at < idle_at and (0x027, bytes.fromhex("01000000 00000000")) in tail[idle_at:]
     assert emulator.axis(0).state == p.AxisState.IDLE and emulator.axis(1).state == p.AxisState.IDLE
     assert drive.health is DriveHealth.STOPPED
 
@@ -73,7 +81,7 @@ def test_torques_reach_the_drive_with_direction_and_gear(channel, emulator, snif
         applied = drive.apply(1.0, 0.5)  # left clamped to 0.6
         assert applied == (0.6, 0.5)
         # motor torque = direction * wheel / gear: 0.3 and -0.25
-        assert wait_for(lambda: (0x02E, bytes.fromhex("000080BE")) in _frames(sniffer))
+        assert wait_for(lambda: (0x02E, bytes.fromhex("000080BE 00000000")) in _frames(sniffer))
         assert wait_for(lambda: math.isclose(emulator.axis(0).input_torque, 0.3, rel_tol=1e-6))
         assert emulator.axis(1).input_torque == -0.25
         assert drive.stats["clamped"] == 1
@@ -116,9 +124,9 @@ def test_command_timeout_zeroes_torque_within_200_ms(channel, emulator, sniffer)
             return [t for t, m in sniffer.sent_by_host(cmd) if t > last and bytes(m.data) == data]
 
         # the frames are on their way when the drive says so; give them time to arrive
-        assert wait_for(lambda: after(p.SET_AXIS_STATE, bytes.fromhex("01000000")), 0.5)
-        zeros = after(p.SET_INPUT_TORQUE, bytes(4))
-        idles = after(p.SET_AXIS_STATE, bytes.fromhex("01000000"))
+        assert wait_for(lambda: after(p.SET_AXIS_STATE, bytes.fromhex("01000000 00000000")), 0.5)
+        zeros = after(p.SET_INPUT_TORQUE, bytes(8))
+        idles = after(p.SET_AXIS_STATE, bytes.fromhex("01000000 00000000"))
         assert zeros and idles
         assert zeros[0] - last < 0.200, f"zero torque came {1e3 * (zeros[0] - last):.0f} ms late"
         assert zeros[0] <= idles[0]
@@ -163,9 +171,11 @@ def test_axis_error_stops_both_wheels_with_decoded_reason(channel, emulator, cap
         drive.apply(0.3, 0.3)
         emulator.inject_error(0, p.ODriveError.DRV_FAULT | p.ODriveError.MOTOR_OVER_TEMP)
         assert wait_for(lambda: drive.health is DriveHealth.FAULT, 0.5)
-        assert (
-            drive.fault_reason
-            == "left wheel (node 0) axis error DRV_FAULT|MOTOR_OVER_TEMP (0x00002020)"
+        # named with the heartbeat's procedure result and Get_Error's disarm reason
+        assert drive.fault_reason == (
+            "left wheel (node 0) axis error DRV_FAULT|MOTOR_OVER_TEMP (0x00002020): "
+            "state IDLE, procedure result SUCCESS, disarm reason "
+            "DRV_FAULT|MOTOR_OVER_TEMP (0x00002020)"
         )
         assert "DRV_FAULT|MOTOR_OVER_TEMP" in caplog.text
         assert wait_for(lambda: emulator.axis(1).state == p.AxisState.IDLE)  # the healthy one too
@@ -206,7 +216,11 @@ def test_nan_is_rejected_and_nothing_is_sent(channel, emulator, sniffer):
             drive.apply(0.0, math.inf)
         time.sleep(0.05)
         torques = {bytes(m.data) for _, m in sniffer.sent_by_host(p.SET_INPUT_TORQUE)}
-        assert torques <= {bytes(4), bytes.fromhex("CDCC4C3E"), bytes.fromhex("CDCC4CBE")}
+        assert torques <= {
+            bytes(8),
+            bytes.fromhex("CDCC4C3E 00000000"),
+            bytes.fromhex("CDCC4CBE 00000000"),
+        }
         assert drive.applied == (0.2, 0.2)
 
 
