@@ -3,13 +3,20 @@
 
     python deploy/can_smoke_test.py [--config /etc/strata/robot.toml] [--torque 0.05]
                                    [--seconds 1.0] [--interface socketcan --channel can0]
+                                   [--calibrate]
     python deploy/can_smoke_test.py --emulate      # the same against an emulated ODrive
+    python deploy/can_smoke_test.py --emulate --calibrate \
+        --emulate-calibration-failure PHASE_RESISTANCE_OUT_OF_RANGE
 
 Lift the robot so that its wheels are off the ground. For each wheel it prints the
-heartbeat, the axis state and error, then applies ``--torque`` N m forward to that wheel
-alone for ``--seconds`` and reports how far and how fast it turned (from the encoder
-estimates). It checks the wheel turned *forward* (so ``can.direction`` is right) and the
-other one stayed still, then zero torque, idle. Exit code 0 when everything passed.
+firmware (start-up refuses anything but 0.6.x), the heartbeat, the axis state, error and
+procedure result, the bus voltage and current and the FET and motor temperatures. With
+``--calibrate`` it first runs the ODrives' full calibration sequence (the motors beep
+and turn) and prints each axis's procedure result (and disarm reason when it failed).
+Then it applies ``--torque`` N m forward to each wheel alone for ``--seconds`` and
+reports how far and how fast it turned (from the encoder estimates). It checks the
+wheel turned *forward* (so ``can.direction`` is right) and the other one stayed still,
+then zero torque, idle. Exit code 0 when everything passed.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from controller.config import load_config  # noqa: E402
+from hal.can import protocol as p  # noqa: E402
 from hal.can.drive import WHEELS, CanDriveConfig, CanWheelDrive  # noqa: E402
 from hal.can.emulator import EmulatedODrive  # noqa: E402
 from hal.drive import DriveConfig  # noqa: E402
@@ -60,6 +68,30 @@ def spin(drive: CanWheelDrive, wheel: int, torque: float, seconds: float) -> tup
     return ok, msg
 
 
+def _num(v: float | None, fmt: str, unit: str) -> str:
+    return "not read" if v is None else f"{v:{fmt}} {unit}"
+
+
+def report(drive: CanWheelDrive) -> None:
+    """Firmware, heartbeat, state, error, procedure result, bus and temperatures."""
+    # the telemetry comes at can.telemetry_period_s; wait for one round
+    end = time.monotonic() + 2 * drive.can_config.telemetry_period_s + 0.5
+    while time.monotonic() < end and any(
+        r["bus_voltage_v"] is None or r["fet_temp_c"] is None for r in drive.axis_report()
+    ):
+        time.sleep(0.02)
+    for r in drive.axis_report():
+        print(
+            f"  {r['wheel']}: {r['firmware']}, heartbeat {1e3 * r['heartbeat_age_s']:.0f} ms "
+            f"ago, {r['axis_state']}, {r['axis_error']}, procedure result "
+            f"{r['procedure_result']}\n"
+            f"      bus {_num(r['bus_voltage_v'], '.2f', 'V')}, "
+            f"{_num(r['bus_current_a'], '.2f', 'A')}; FET "
+            f"{_num(r['fet_temp_c'], '.1f', 'deg C')}, motor "
+            f"{_num(r['motor_temp_c'], '.1f', 'deg C')}"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="Spin each wheel gently over CAN.")
     ap.add_argument("--config", help="a Strata TOML file (its [can] and [hal.drive] tables)")
@@ -68,6 +100,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--torque", type=float, default=0.05, help="wheel torque, N m (default 0.05)")
     ap.add_argument("--seconds", type=float, default=1.0, help="per wheel (default 1)")
     ap.add_argument("--emulate", action="store_true", help="run an emulated ODrive (virtual bus)")
+    ap.add_argument("--calibrate", action="store_true", help="run the full calibration first")
+    ap.add_argument(
+        "--emulate-calibration-failure",
+        metavar="RESULT",
+        choices=[r.name for r in p.ProcedureResult if r.name != "SUCCESS"],
+        help="with --emulate: the left axis's calibration ends with this procedure result",
+    )
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
@@ -86,14 +125,23 @@ def main(argv: list[str] | None = None) -> int:
         emu = EmulatedODrive(cc.channel, cc.node_ids, heartbeat_period_s=cc.heartbeat_period_s)
         if args.emulate:
             emu.start()
+            if args.emulate_calibration_failure:
+                emu.fail_calibration(
+                    cc.node_ids[0], p.ProcedureResult[args.emulate_calibration_failure]
+                )
         try:
             with CanWheelDrive(cc, dc) as drive:
                 print(f"CAN {cc.interface}/{cc.channel}: both ODrives answer")
-                for r in drive.axis_report():
-                    print(
-                        f"  {r['wheel']}: heartbeat {1e3 * r['heartbeat_age_s']:.0f} ms ago, "
-                        f"{r['axis_state']}, {r['axis_error']}"
-                    )
+                report(drive)
+                calibrated = True
+                if args.calibrate:
+                    drive.stop()
+                    print("calibrating (full calibration sequence) ...")
+                    for w, res in zip(WHEELS, drive.calibrate(), strict=True):
+                        print(f"  {w:>5}: procedure result {res}")
+                        calibrated &= res == "SUCCESS"
+                    if not calibrated:
+                        drive.rearm()  # clear CALIBRATION_ERROR; the spin shows what is left
                 results = [spin(drive, w, args.torque, args.seconds) for w in (0, 1)]
                 for _, msg in results:
                     print(msg)
@@ -103,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
                     f"bus {st.bus}, garbage frames {st.stats['rx_garbage']}, "
                     f"dropped {st.stats['tx_dropped']}"
                 )
-                ok = all(r[0] for r in results) and st.health.value == "ready"
+                ok = calibrated and all(r[0] for r in results) and st.health.value == "ready"
         finally:
             if args.emulate:
                 emu.stop()

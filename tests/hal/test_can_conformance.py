@@ -147,22 +147,22 @@ def test_flat_endpoints_of_another_firmware_are_refused(channel, tmp_path):
 
 def test_zero_torque_within_200_ms_with_the_shipped_defaults(channel):
     """The shipped command_timeout_s 0.2: the zero frame is on the bus within 200 ms
-    of the last command (measured at the receiver, like the ODrive would)."""
+    of the last command (from the frame's bus timestamp)."""
     dc = DriveConfig()
     assert dc.command_timeout_s == 0.2
     sniff = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     late = []
     with EmulatedODrive(channel, (0, 1)), CanWheelDrive(_cc(channel), dc) as drive, sniff:
         for _ in range(5):
-            drive.apply(0.3, 0.3)
-            t_cmd = time.monotonic()
             while sniff.recv(0) is not None:
                 pass
+            t_cmd = time.time()  # the virtual bus stamps each frame with time.time()
+            drive.apply(0.3, 0.3)
             t_zero = None
-            while time.monotonic() - t_cmd < 0.5:
+            while time.time() - t_cmd < 0.5:
                 m = sniff.recv(0.05)
                 if m is not None and m.arbitration_id == 0x00E and bytes(m.data) == bytes(8):
-                    t_zero = time.monotonic()
+                    t_zero = m.timestamp  # when it was sent, not when we got round to it
                     break
             assert t_zero is not None
             late.append(t_zero - t_cmd)

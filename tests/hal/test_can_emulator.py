@@ -105,3 +105,44 @@ def test_motor_plant_reaches_its_terminal_speed():
     assert plant.estimate(0)[1] == pytest.approx(10 / (2 * 3.141592653589793), rel=1e-3)
     with pytest.raises(ConfigError):
         MotorPlant(1, inertia_kgm2=0)
+
+
+def _ask(bus: can.BusABC, node: int, cmd: int) -> can.Message | None:
+    bus.send(p.encode_request(node, cmd))
+    return _recv(bus, p.arbitration_id(node, cmd))
+
+
+def test_requests_are_answered_as_0_6_does(channel):
+    with EmulatedODrive(channel, (0, 1)) as emu, _host(channel) as bus:
+        v = _ask(bus, 1, p.GET_VERSION)
+        assert v is not None and p.decode_version(v.data).fw == (0, 6, 10)
+        emu.set_telemetry(1, fet_temp_c=40.0, bus_voltage_v=23.0)
+        t = _ask(bus, 1, p.GET_TEMPERATURE)
+        assert t is not None and p.decode_float_pair(p.GET_TEMPERATURE, t.data) == (40.0, 28.0)
+        b = _ask(bus, 1, p.GET_BUS_VOLTAGE_CURRENT)
+        assert b is not None and p.decode_float_pair(p.GET_BUS_VOLTAGE_CURRENT, b.data)[0] == 23.0
+        emu.inject_error(1, p.ODriveError.DRV_FAULT)
+        e = _ask(bus, 1, p.GET_ERROR)
+        assert e is not None and p.decode_error(e.data) == (0x20, 0)  # was idle: no disarm
+        bus.send(p.encode_set_limits(0, 12.0, 6.0))
+        assert wait_for(lambda: emu.axis(0).current_limit == 6.0)
+
+
+def test_a_0_5_6_emulator_does_not_answer_get_version(channel):
+    with EmulatedODrive(channel, (0, 1), firmware=(0, 5, 6)), _host(channel) as bus:
+        assert _recv(bus, 0x001) is not None  # alive: heartbeats
+        assert _ask(bus, 0, p.GET_VERSION) is None
+
+
+def test_sdo_reads_and_writes_the_watchdog(channel):
+    with EmulatedODrive(channel, (0, 1), watchdog_timeout_s=0) as emu, _host(channel) as bus:
+        ids = {k: v["id"] for k, v in emu.flat_endpoints()["endpoints"].items()}
+        bus.send(p.encode_sdo_write(0, ids["axis0.config.watchdog_timeout"], "float", 0.25))
+        bus.send(p.encode_sdo_write(0, ids["axis0.config.enable_watchdog"], "bool", True))
+        assert wait_for(lambda: emu.axis(0).watchdog_on and emu.axis(0).watchdog_s == 0.25)
+        bus.send(p.encode_sdo_read(0, ids["axis0.config.watchdog_timeout"]))
+        m = _recv(bus, p.arbitration_id(0, p.TXSDO))
+        assert m is not None
+        ep, raw = p.decode_txsdo(m.data)
+        assert ep == ids["axis0.config.watchdog_timeout"] and p.sdo_value("float", raw) == 0.25
+        assert not emu.axis(1).watchdog_on  # the other axis untouched

@@ -29,5 +29,12 @@ def test_can_virtual_run_logs_commands_and_both_wheels(tmp_path: Path) -> None:
         assert max(abs(getattr(s, side).torque_nm) for s in states) > 0.05, side
         angle = [getattr(s, side).angle_rad for s in states]
         assert max(angle) - min(angle) > 0.1, side
+    # the ODrives' telemetry (asked for every 0.5 s) is in the logged wheel state
+    last = states[-1]
+    assert (last.left.bus_voltage_v, last.right.fet_temp_c, last.right.motor_temp_c) == (
+        24.0,
+        31.5,
+        28.0,
+    )
     poses = [(m.robot.x, m.robot.y) for _, m in log["sim/pose"]]
     assert sum(math.dist(a, b) for a, b in zip(poses, poses[1:], strict=False)) > 0.1
