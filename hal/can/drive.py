@@ -162,6 +162,11 @@ class CanDriveConfig:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0):
                 raise ConfigError(f"can.{name} must be a number >= 0, got {v!r}")
+        if 0 < self.odrive_watchdog_s < 0.1:
+            raise ConfigError(
+                f"can.odrive_watchdog_s must be 0 (off) or >= 0.1 s (the drive feeds it "
+                f"every 50 ms while idle), got {self.odrive_watchdog_s!r}"
+            )
         if not isinstance(self.flat_endpoints, str):
             raise ConfigError(f"can.flat_endpoints must be a path, got {self.flat_endpoints!r}")
         if not (
@@ -224,6 +229,10 @@ _PAIR_FIELDS = {
     p.GET_TORQUES: ("torque_target_nm", "torque_estimate_nm"),
     p.GET_POWERS: ("electrical_power_w", "mechanical_power_w"),
 }
+#: while idle the zero setpoint is resent this often (s): it feeds the ODrives' own
+#: watchdogs (every frame to an axis does), which firmware may trip in idle too; a
+#: watchdog timeout should be well above it (can.odrive_watchdog_s >= 0.1)
+IDLE_FEED_S = 0.05
 #: what the tx loop asks for every telemetry_period_s
 TELEMETRY = (p.GET_TEMPERATURE, p.GET_BUS_VOLTAGE_CURRENT, p.GET_TORQUES)
 #: how long a fault waits for the Get_Error answer that names its disarm reason (the
@@ -275,6 +284,9 @@ class CanWheelDrive(WheelDrive):
         # monotonic time at which the tx loop zeroes a non-zero setpoint by itself
         self._stop_at: float | None = None
         self._engaging = False  # start-up is waiting for closed loop
+        # while idle, the (zero) setpoint still goes out this often: it feeds an ODrive
+        # watchdog, which the firmware may latch in idle as well (0.5.x did)
+        self._idle_feed_s: float | None = None
         # SDO answers: (node, endpoint id) -> value bytes, and who waits for them
         self._sdo_cond = threading.Condition()
         self._sdo_answers: dict[tuple[int, int], bytes] = {}
@@ -289,6 +301,8 @@ class CanWheelDrive(WheelDrive):
     def _connect(self) -> None:
         cc = self.can_config
         self._stop.clear()
+        # an ODrive watchdog enabled with odrivetool is fed too (see IDLE_FEED_S)
+        self._idle_feed_s = IDLE_FEED_S
         try:
             self._open_bus()
         except Exception as exc:  # python-can raises CanError, OSError or ValueError here
@@ -380,6 +394,7 @@ class CanWheelDrive(WheelDrive):
 
     def _close(self) -> None:
         # The base class queued zero torque then idle; let the tx loop send them first.
+        self._idle_feed_s = None
         self._wait_tx_drained(0.5)
         self._shutdown_threads()
         self._bus_status = "closed"
@@ -637,6 +652,8 @@ class CanWheelDrive(WheelDrive):
                     f"{self._name(i)}: the ODrive's watchdog reads back enabled={got_on}, "
                     f"timeout {got_t} s after writing {enable}, {cc.odrive_watchdog_s} s"
                 )
+        if enable:
+            self._idle_feed_s = min(IDLE_FEED_S, cc.odrive_watchdog_s / 4)
         log.info("CAN drive: ODrive watchdogs %s", f"{cc.odrive_watchdog_s} s" if enable else "off")
 
     def _send_frame(self, msg: can.Message) -> None:
@@ -876,6 +893,15 @@ class CanWheelDrive(WheelDrive):
             ):
                 with self._tx_lock:
                     sp = self._setpoint
+                self._send_setpoint(sp)
+            elif (
+                not sent_setpoint
+                and self._idle_feed_s is not None
+                and self._connected
+                and now - self._last_setpoint_tx >= self._idle_feed_s
+            ):
+                with self._tx_lock:
+                    sp = self._setpoint  # zero while idle
                 self._send_setpoint(sp)
             if cc.telemetry_period_s > 0 and now >= next_telemetry and self._connected:
                 next_telemetry = now + cc.telemetry_period_s

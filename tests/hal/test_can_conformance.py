@@ -127,6 +127,14 @@ def test_the_odrive_watchdog_is_set_through_sdo_and_stops_a_hung_host(channel, t
             assert a.watchdog_on and a.watchdog_s == pytest.approx(0.2)
             drive.apply(0.3, 0.3)
             assert wait_for(lambda: emu.axis(0).input_torque == pytest.approx(0.3))
+            drive.stop()  # idle: the drive goes on feeding the ODrive's watchdog
+            t_idle = time.monotonic()
+            time.sleep(0.5)
+            feeds = [e for e in emu.commands("Set_Input_Torque") if e[0] > t_idle + 0.05]
+            assert len(feeds) >= 2 * 5 and all(e[3] == 0.0 for e in feeds)  # 2 axes, 50 ms
+            assert emu.axis(0).error == 0
+            drive.apply(0.3, 0.3)
+            assert wait_for(lambda: emu.axis(0).input_torque == pytest.approx(0.3))
             buses[-1].hang.set()  # the host freezes; its own timeout (5 s) is far away
             assert wait_for(lambda: emu.axis(0).state == p.AxisState.IDLE, 1.0)
             assert emu.axis(0).error & p.ODriveError.WATCHDOG_TIMER_EXPIRED
