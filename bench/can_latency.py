@@ -105,10 +105,12 @@ def stop_latency(trials: int, channel: str, flood: bool) -> list[float]:
     sniff = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     flooder = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
 
-    def flood_bus() -> None:  # foreign traffic (node 0x3E), ~5000 frames/s
+    def flood_bus() -> None:
+        # foreign traffic (node 0x3E), ~2000 frames/s: about half of what a 500 kbit/s
+        # bus carries at most (8-byte frames), all of it read by the drive's rx thread
         msg = can.Message(arbitration_id=0x3E << 5 | 0x09, data=bytes(8), is_extended_id=False)
         while not stop.is_set():
-            for _ in range(10):
+            for _ in range(4):
                 flooder.send(msg)
             time.sleep(0.002)
 
@@ -118,11 +120,13 @@ def stop_latency(trials: int, channel: str, flood: bool) -> list[float]:
         if flood:
             th.start()
         for _ in range(trials):
+            if d.health.value == "fault":  # an overloaded machine starves the emulator
+                print(f"  (drive fault, re-armed; that trial not counted: {d.fault_reason})")
+                d.rearm()
+                time.sleep(0.1)  # let the re-arm's zero frames pass before the next trial
             while sniff.recv(0) is not None:  # what came before this trial
                 pass
-            if d.health.value == "fault":  # an overloaded machine starves the emulator
-                print(f"  (drive fault, re-armed: {d.fault_reason})")
-                d.rearm()
+            faults = d.stats["faults"]
             t_cmd = time.time()  # the bus stamps frames with time.time() as they are sent
             d.apply(0.3, 0.3)
             t_zero = None
@@ -136,7 +140,8 @@ def stop_latency(trials: int, channel: str, flood: bool) -> list[float]:
                 ):
                     t_zero = m.timestamp
                     break
-            out.append(math.inf if t_zero is None else t_zero - t_cmd)
+            if d.stats["faults"] == faults:  # a fault's own stop is not the timeout's
+                out.append(math.inf if t_zero is None else t_zero - t_cmd)
             time.sleep(0.05)  # the timeout idles the axes; the next apply re-engages
     stop.set()
     if flood:
