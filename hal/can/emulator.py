@@ -13,6 +13,11 @@ axis error, a refused closed loop, a failing calibration, silence, garbage frame
 ``firmware`` sets the version it reports; one before 0.6 does not answer Get_Version
 (0.5.x has no such message), as a real 0.5.6 ODrive would not.
 
+Its watchdog latches only in closed loop (whether 0.6 firmware also checks it in idle is
+not known here; the drive feeds it in idle anyway). Longer than the house's ~400 lines:
+the plants and the ODrive it emulates are one model; split, each half would be read
+with the other open.
+
 What the motors do is a :class:`Plant`: :class:`MotorPlant` integrates simple motor
 dynamics in wall time; :class:`ExternalPlant` only holds values that someone else (the
 simulator coupling in :mod:`hal.can.hardware`) reads and writes.

@@ -16,6 +16,9 @@ Clear_Errors had no payload. So :func:`check_firmware` refuses anything but 0.6.
 
 "Get_*" messages are sent by the ODrive at their ``*_msg_rate_ms`` or in answer to a
 remote (RTR) frame with their id (:func:`encode_request`).
+
+Longer than the house's ~400 lines: one encoder / decoder per message of the DBC that
+either side uses, kept together so they can be read against the DBC in one place.
 """
 
 from __future__ import annotations
