@@ -15,6 +15,8 @@ import numpy as np
 
 from controller.task import Features, Target, reached, target_pose
 from controller.vision.segment import Segmenter
+from hal.errors import ConfigError
+from hal.hardware import SimControls
 from hal.registry import open_hardware
 
 #: a policy maps the current features (and the tick) to normalised torques
@@ -52,7 +54,10 @@ class SimSession:
     def __init__(self, cfg: dict[str, Any], seed: int | None = None) -> None:
         self.cfg = cfg
         self.hw = open_hardware("sim", cfg, cfg["seed"] if seed is None else seed)
-        self.world = self.hw.world  # type: ignore[attr-defined]
+        if not isinstance(self.hw, SimControls):
+            raise ConfigError("hardware backend 'sim' has no simulator controls")
+        self.controls: SimControls = self.hw
+        self.world = self.hw.world  # type: ignore[attr-defined]  # its config, camera models
         self.seg = Segmenter.from_config(cfg["vision"])
         self.limit = self.hw.drive.config.torque_limit_nm  # type: ignore[union-attr]
         self.period_s = self.hw.period_s
@@ -87,15 +92,15 @@ class SimSession:
     def place(self, x: float, y: float, yaw: float) -> None:
         """Start over from the world's initial state with the robot at (x, y, yaw)."""
         self.hw.drive.stop()  # type: ignore[union-attr]
-        self.world.restore_start()
-        self.world.place_robot(x, y, yaw)
+        self.controls.restore_start()
+        self.controls.place_robot(x, y, yaw)
 
     def pose(self) -> tuple[float, float, float]:
-        r = self.world.ground_truth()["robot"]
+        r = self.controls.ground_truth()["robot"]
         return r["x"], r["y"], r["yaw"]
 
     def goal_xy(self) -> tuple[float, float]:
-        g = self.world.ground_truth()["goal"]
+        g = self.controls.ground_truth()["goal"]
         return g["x"], g["y"]
 
     # -- targets and episodes --------------------------------------------------------

@@ -3,13 +3,16 @@
 The simulator and a real robot both present this. ``advance()`` moves time on by one
 control period: the simulator steps its physics (lockstep: time moves only when the
 peer says so), a real robot sleeps until the next period starts.
+
+A simulator also offers :class:`SimControls` (put the robot and the ball somewhere,
+start over, read the true poses); callers ask ``isinstance(hw, SimControls)``.
 """
 
 from __future__ import annotations
 
 import abc
 import time
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 from hal.camera import Camera
 from hal.drive import WheelDrive
@@ -75,3 +78,28 @@ class Hardware(abc.ABC):
         """Poses of robot, ball and goal (simulator only; None on a real robot).
         For analysis and tests, never for the controller."""
         return None
+
+
+@runtime_checkable
+class SimControls(Protocol):
+    """What only a simulator can do: place the robot and the ball, go back to the
+    world's initial state, and tell the true poses. Positions in metres in the world
+    frame (x towards the goal, y to the left, origin at the field's centre), yaw in
+    radians counter-clockwise from world x.
+
+    A structural check: ``isinstance(hw, SimControls)`` holds for any object with these
+    methods (``sim_backend.hardware.SimHardware`` is one; a real robot is not).
+    """
+
+    def place_robot(self, x: float, y: float, yaw: float) -> None:
+        """Put the robot at rest at (x, y), heading ``yaw``."""
+
+    def place_ball(self, x: float, y: float) -> None:
+        """Put the ball at rest at (x, y)."""
+
+    def restore_start(self) -> None:
+        """Put robot, ball and wheels back as they were right after ``connect()``,
+        torques off; time keeps running."""
+
+    def ground_truth(self, vision: bool = False) -> dict[str, Any]:
+        """Poses of robot, ball and goal; with ``vision`` also what each camera sees."""

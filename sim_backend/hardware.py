@@ -1,4 +1,5 @@
-"""The simulated robot as a :class:`hal.hardware.Hardware` bundle (lockstep)."""
+"""The simulated robot as a :class:`hal.hardware.Hardware` bundle (lockstep) with the
+simulator's controls (:class:`hal.hardware.SimControls`)."""
 
 from __future__ import annotations
 
@@ -76,6 +77,10 @@ class SimHardware(Hardware):
     def place_ball(self, x: float, y: float) -> None:
         """Put the ball at rest at world (x, y) metres."""
         self.world.place_ball(x, y)
+
+    def restore_start(self) -> None:
+        """Back to the world's state at connect (see :meth:`SimWorld.restore_start`)."""
+        self.world.restore_start()
 
     def ground_truth(self, vision: bool = False) -> dict[str, Any]:
         """Robot, ball and goal poses (see :meth:`SimWorld.ground_truth`)."""

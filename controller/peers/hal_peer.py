@@ -21,6 +21,7 @@ from typing import Any
 from controller import messages
 from controller.bus import BusOptions, Node
 from hal.errors import DriveError
+from hal.hardware import SimControls
 from hal.registry import open_hardware
 
 log = logging.getLogger(__name__)
@@ -141,7 +142,7 @@ def run(
             except (ValueError, KeyError, TypeError) as exc:
                 query.reply(query.key_expr, json.dumps({"error": f"bad place request: {exc}"}))
                 return
-            if not hasattr(hw, "place_robot"):
+            if not isinstance(hw, SimControls):
                 query.reply(query.key_expr, json.dumps({"error": "this hardware cannot be placed"}))
                 return
             with place_lock:
@@ -153,10 +154,11 @@ def run(
                 place_requests.clear()
             for query, pose in todo:
                 try:
+                    assert isinstance(hw, SimControls)  # on_place queues no other
                     drive.stop()
-                    hw.place_robot(pose["x"], pose["y"], pose["yaw"])  # type: ignore[attr-defined]
+                    hw.place_robot(pose["x"], pose["y"], pose["yaw"])
                     if "ball" in pose:
-                        hw.place_ball(*pose["ball"])  # type: ignore[attr-defined]
+                        hw.place_ball(*pose["ball"])
                     answer = {"ok": True, "tick": hw.tick}
                 except Exception as exc:  # e.g. a pose outside the field: say so, run on
                     answer = {"error": str(exc)}

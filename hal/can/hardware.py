@@ -12,6 +12,11 @@ whole CAN path against the simulator.
   the emulator, whose frames and the drive's setpoint loop run on their own threads in
   wall time; cameras are the simulator's. ``emulate_plant = "motor"`` uses plain motor
   dynamics instead (no PyBullet), for tests and the bench.
+
+Neither the world nor the cameras are imported here: ``emulate_plant`` and
+``camera_backend`` are names looked up in :mod:`hal.registry` (the simulator's plant
+is ``sim_backend.can_plant``), so hal stays the leaf that backends build on. What this
+module needs of a world is :class:`CoupledWorld`.
 """
 
 from __future__ import annotations
@@ -24,14 +29,16 @@ import threading
 import time
 from collections.abc import Callable
 from types import FrameType
-from typing import Any
+from typing import Any, Protocol
 
+from hal.camera import Camera
 from hal.can.drive import CanDriveConfig, CanWheelDrive
 from hal.can.emulator import EmulatedODrive, ExternalPlant, MotorPlant
 from hal.can.protocol import AxisState
-from hal.drive import DriveConfig
-from hal.errors import ConfigError
+from hal.drive import DriveConfig, WheelSample
+from hal.errors import BackendNotFoundError, ConfigError
 from hal.hardware import Hardware
+from hal.registry import PlantFactory, camera_class, can_plant
 
 log = logging.getLogger(__name__)
 
@@ -41,6 +48,29 @@ SYNC_TIMEOUT_S = 0.05
 
 #: keys of [can] this backend reads besides :class:`CanDriveConfig`'s
 EXTRA_KEYS = {"emulate", "emulate_plant", "camera_backend", "cameras", "emulator_watchdog_s"}
+
+
+class CoupledWorld(Protocol):
+    """A simulated robot whose wheels the emulated ODrive's motors drive, stepped in
+    lockstep by :meth:`CanHardware.advance` (``sim_backend.world.SimWorld`` is one).
+    Torques in N m and wheel states at the wheel, positive forward; time in seconds."""
+
+    @property
+    def wheels_engaged(self) -> bool: ...
+
+    def connect(self) -> None: ...
+
+    def close(self) -> None: ...
+
+    def set_wheels_engaged(self, on: bool) -> None: ...
+
+    def set_wheel_torques(self, left_nm: float, right_nm: float) -> None: ...
+
+    def step(self, period_s: float) -> None: ...
+
+    def wheel_states(self) -> tuple[WheelSample, WheelSample]: ...
+
+    def ground_truth(self, vision: bool = False) -> dict[str, Any]: ...
 
 
 class CanHardware(Hardware):
@@ -60,9 +90,8 @@ class CanHardware(Hardware):
         self.seed = int(seed)
         self.emulate = bool(can_cfg.get("emulate", False))
         self.emulator: EmulatedODrive | None = None
-        self.world: Any = None
+        self.world: CoupledWorld | None = None
         self._plant: ExternalPlant | None = None
-        self._sim_hw: Any = None
         if self.emulate:
             if cc.interface != "virtual":
                 raise ConfigError(
@@ -70,11 +99,10 @@ class CanHardware(Hardware):
                     "an emulated ODrive on a real bus would fight the real ones"
                 )
             plant_kind = can_cfg.get("emulate_plant", "sim")
-            if plant_kind not in ("sim", "motor"):
-                raise ConfigError(f"can.emulate_plant must be 'sim' or 'motor', got {plant_kind!r}")
-            if plant_kind == "sim":
+            if plant_kind != "motor":
+                make_world = _plant_factory(plant_kind)
                 self._plant = ExternalPlant(2)
-                self._make_world(config)
+                self.world, self.cameras = make_world(config, self.seed)
                 self.lockstep = True
             plant = self._plant or MotorPlant(2)
             self.emulator = EmulatedODrive(
@@ -137,63 +165,51 @@ class CanHardware(Hardware):
             return
         cc = self.can_config
         assert self.emulator is not None and isinstance(self.drive, CanWheelDrive)
+        assert self.world is not None
+        emulator, drive, world = self.emulator, self.drive, self.world
         # Lockstep through the CAN path: the step uses the setpoint that is on its way,
         # and the next tick reads the encoders of this step, not whatever frame the
         # threads happened to deliver in time. So a run repeats with the same seed.
         want = [_f32(t) for t in self.drive.motor_setpoint_nm]
-        if not _wait_until(lambda: self.emulator.input_torques() == want, SYNC_TIMEOUT_S):
+        if not _wait_until(lambda: emulator.input_torques() == want, SYNC_TIMEOUT_S):
             self.sync_misses += 1
         motor = self._plant.torques()
         # motor torque = direction * wheel torque / gear ratio, so wheel = motor * d * G
         wheel = [motor[i] * cc.direction[i] * cc.gear_ratio for i in range(2)]
         # An idle ODrive axis makes no torque and lets the wheel turn freely: the sim's
         # disengaged motors. An idle axis's torque is already 0 in the plant.
-        engaged = any(
-            self.emulator.axis(n).state == AxisState.CLOSED_LOOP_CONTROL for n in cc.node_ids
-        )
-        if engaged != self.world.wheels_engaged:
-            self.world.set_wheels_engaged(engaged)
-        self.world.set_wheel_torques(wheel[0], wheel[1])
-        self.world.step(self.period_s)
+        engaged = any(emulator.axis(n).state == AxisState.CLOSED_LOOP_CONTROL for n in cc.node_ids)
+        if engaged != world.wheels_engaged:
+            world.set_wheels_engaged(engaged)
+        world.set_wheel_torques(wheel[0], wheel[1])
+        world.step(self.period_s)
         est = []
-        for i, ws in enumerate(self.world.wheel_states()):
+        for i, ws in enumerate(world.wheel_states()):
             k = cc.direction[i] * cc.gear_ratio / TWO_PI
             self._plant.set_estimate(i, ws.angle_rad * k, ws.velocity_rad_s * k)
             est.append((_f32(ws.angle_rad * k), _f32(ws.velocity_rad_s * k)))
-        self.emulator.publish_encoders()
-        if not _wait_until(lambda: self.drive.encoder_estimates() == est, SYNC_TIMEOUT_S):
+        emulator.publish_encoders()
+        if not _wait_until(lambda: drive.encoder_estimates() == est, SYNC_TIMEOUT_S):
             self.sync_misses += 1
         self.tick += 1
 
     def ground_truth(self, vision: bool = False) -> dict[str, Any] | None:
-        """Poses from the simulated world (see ``SimWorld.ground_truth``); None on a
-        real robot or with the plain motor plant."""
+        """Poses from the coupled world (see :meth:`CoupledWorld.ground_truth`); None on
+        a real robot or with the plain motor plant."""
         if self.world is None:
             return None
         return self.world.ground_truth(vision=vision)
 
     # -- internals ----------------------------------------------------------------------
-    def _make_world(self, config: dict[str, Any]) -> None:
-        try:
-            from sim_backend.hardware import make_sim_cameras
-            from sim_backend.world import SimWorld, load_world_config
-        except ImportError as exc:
-            raise ConfigError(
-                "can.emulate_plant = 'sim' needs the simulator (sim_backend): "
-                f"{exc}; use emulate_plant = 'motor' without it"
-            ) from exc
-        path = config.get("sim", {}).get("world") or None  # None: sim_backend/world.toml
-        self.world = SimWorld(load_world_config(path), self.seed)
-        self.cameras = make_sim_cameras(self.world)
-
-    def _make_cameras(self, can_cfg: dict[str, Any]) -> dict[str, Any]:
+    def _make_cameras(self, can_cfg: dict[str, Any]) -> dict[str, Camera]:
         cams = can_cfg.get("cameras", {}) or {}
         if not isinstance(cams, dict):
             raise ConfigError(f"can.cameras must be a table of camera tables, got {cams!r}")
         backend = can_cfg.get("camera_backend", "opencv")
-        if backend != "opencv":
-            raise ConfigError(f"can.camera_backend must be 'opencv', got {backend!r}")
-        from hal.opencv_camera import OpenCVCamera
+        try:
+            camera_cls = camera_class(str(backend))
+        except BackendNotFoundError as exc:
+            raise ConfigError(f"can.camera_backend: {exc}") from None
 
         out = {}
         for name, d in cams.items():
@@ -201,7 +217,7 @@ class CanHardware(Hardware):
                 raise ConfigError(f"can.cameras.{name} must be a table, got {d!r}")
             if str(d.get("source", "")).strip() == "":
                 continue  # an empty source leaves that camera out
-            out[name] = OpenCVCamera.from_config(name, d)
+            out[name] = camera_cls.from_config(name, d)
         return out
 
     def _close_emulation(self) -> None:
@@ -212,6 +228,22 @@ class CanHardware(Hardware):
                 self.world.close()
             except Exception:
                 log.exception("closing the simulated world failed")
+
+
+def _plant_factory(name: object) -> PlantFactory:
+    """The registered CAN plant ``name`` (hal.registry), as a config error if unknown
+    or if its backend cannot be imported (the simulator's needs PyBullet)."""
+    try:
+        return can_plant(str(name))
+    except BackendNotFoundError as exc:
+        raise ConfigError(
+            f"can.emulate_plant must be 'motor' or a registered plant, got {name!r} ({exc})"
+        ) from None
+    except ImportError as exc:
+        raise ConfigError(
+            f"can.emulate_plant = {name!r} needs its backend: {exc}; "
+            "use emulate_plant = 'motor' without it"
+        ) from exc
 
 
 def _f32(x: float) -> float:
