@@ -34,6 +34,7 @@ class SimCamera(Camera):
         """Nothing to release: the world belongs to the hardware bundle."""
 
 
-def make_sim_cameras(world: SimWorld) -> dict[str, SimCamera]:
-    """Both sim cameras of ``world`` (for backends that bring their own drive)."""
+def make_sim_cameras(world: SimWorld) -> dict[str, Camera]:
+    """Both sim cameras of ``world`` (:class:`SimCamera`), as a hardware bundle's
+    ``cameras`` (for backends that bring their own drive)."""
     return {name: SimCamera(name, world) for name in CAMERAS}

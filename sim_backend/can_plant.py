@@ -10,13 +10,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from sim_backend.camera import SimCamera, make_sim_cameras
+from hal.camera import Camera
+from sim_backend.camera import make_sim_cameras
 from sim_backend.world import SimWorld, load_world_config
 
 __all__ = ["sim_plant"]
 
 
-def sim_plant(config: dict[str, Any], seed: int) -> tuple[SimWorld, dict[str, SimCamera]]:
+def sim_plant(config: dict[str, Any], seed: int) -> tuple[SimWorld, dict[str, Camera]]:
     """The world of ``sim.world`` (merged over ``sim_backend/world.toml``) seeded with
     ``seed``, not yet connected, and its two cameras."""
     path = config.get("sim", {}).get("world") or None  # None: sim_backend/world.toml

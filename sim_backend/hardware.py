@@ -11,7 +11,7 @@ from typing import Any
 from hal.drive import DriveConfig
 from hal.errors import ConfigError
 from hal.hardware import Hardware
-from sim_backend.camera import SimCamera, make_sim_cameras
+from sim_backend.camera import make_sim_cameras
 from sim_backend.drive import SimDrive
 from sim_backend.world import SimWorld, load_world_config
 
@@ -51,7 +51,7 @@ class SimHardware(Hardware):
         super().__init__(period_s)
         drive_cfg = dataclasses.replace(DriveConfig.from_dict(drive_dict), watchdog_period_s=0.0)
         self.world = SimWorld(load_world_config(world_path or None), seed)
-        self.cameras: dict[str, SimCamera] = make_sim_cameras(self.world)
+        self.cameras = make_sim_cameras(self.world)
         self.drive: SimDrive = SimDrive(self.world, drive_cfg, clock=lambda: self.world.sim_time_s)
 
     def connect(self) -> None:

@@ -15,8 +15,9 @@ import logging
 import math
 import operator
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar, cast
 
 import cv2
 import numpy as np
@@ -54,7 +55,10 @@ class _Bullet:
         return attr
 
 
-def _locked(method: Any) -> Any:
+_F = TypeVar("_F", bound=Callable[..., Any])
+
+
+def _locked(method: _F) -> _F:
     """Serialise a SimWorld method: PyBullet clients are not thread-safe, and a hal
     peer reads the wheels from one thread while another steps the world."""
 
@@ -63,7 +67,7 @@ def _locked(method: Any) -> Any:
         with self._lock:
             return method(self, *args, **kwargs)
 
-    return wrapper
+    return cast(_F, wrapper)
 
 
 def _rgba(rgb: list[float]) -> list[float]:
@@ -309,7 +313,8 @@ class SimWorld:
         bc = self._client()
         col = bc.createCollisionShape(p.GEOM_BOX, halfExtents=half)
         vis = bc.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=_rgba(rgb))
-        return bc.createMultiBody(0, col, vis, pos)
+        body: int = bc.createMultiBody(0, col, vis, pos)
+        return body
 
     def _build_field(self) -> None:
         f, g = self.cfg["field"], self.cfg["goal"]
@@ -598,7 +603,7 @@ class SimWorld:
         """Visible part of the goal and of the ball in ``camera``: body id -> blob."""
         seg = self.segmentation(camera)
         h, w = seg.shape
-        out = {}
+        out: dict[int, dict[str, Any]] = {}
         for body in (self.goal_id, self.ball_id):
             ii, jj = np.nonzero(seg == body)
             if ii.size == 0:
@@ -667,7 +672,8 @@ class SimWorld:
         o, rd = self._omni, self.cfg["render"]
         eye, robot_axes = self.camera_pose("omni")
         proj = _projection_matrix(o.view_w, o.view_h, o.fx, o.fy, rd["near_m"], rd["far_m"])
-        rgbs, segs = [], []
+        rgbs: list[np.ndarray] = []
+        segs: list[Any] = []  # arrays, or None each when not segmentation
         for k in range(o.n):
             axes = o.axes[k] @ robot_axes  # view axes from the robot frame to the world
             rgb, seg = self._get_image(

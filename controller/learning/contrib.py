@@ -58,7 +58,8 @@ def member(a: np.ndarray, b: Iterable[int] | np.ndarray) -> np.ndarray:
     b = np.asarray(b if isinstance(b, np.ndarray) else list(b), dtype=np.int64)
     if b.size == 0:
         return np.zeros(np.shape(a), dtype=bool)
-    return (np.asarray(a)[:, None] == b[None, :]).any(axis=1)
+    hit: np.ndarray = (np.asarray(a)[:, None] == b[None, :]).any(axis=1)
+    return hit
 
 
 def grid_weights_1d(x: float, n: int) -> tuple[int, float]:

@@ -79,7 +79,7 @@ def distribute(
     if query >= 0:
         others[query] = False
     v = G[others][:, nb].max(axis=0) if others.any() else np.zeros(nb.size)
-    common = dict(
+    common: dict[str, Any] = dict(
         layer=layer.level,
         state_idx=[int(i) for i in s.idx],
         state_w=[float(x) for x in s.w],

@@ -74,7 +74,8 @@ class FlatQ:
 
     def action(self, s: State) -> np.ndarray:
         """Greedy a* (dense over the representative actions)."""
-        return self.layer.greedy(s)[0]
+        a: np.ndarray = self.layer.greedy(s)[0]
+        return a
 
     def torques(self, s: State) -> tuple[float, float]:
         return torques_from_weights(self.action(s))

@@ -15,7 +15,9 @@ node's 4 neighbours (so that S_neighbor holds several states, as on the cameras'
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -91,7 +93,9 @@ class GridWorld:
         return State(idx, w / w.sum(), (near,))
 
     # ---- a Gymnasium-shaped interface ------------------------------------------------
-    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[State, dict]:
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[State, dict[str, Any]]:
         """Start at ``options["node"]`` or ``options["pos"]``, else on a random node."""
         if seed is not None:
             self.rng = np.random.default_rng(seed)
@@ -106,7 +110,7 @@ class GridWorld:
             )
         return self.state_of(self.pos), {"pos": self.pos.copy()}
 
-    def step(self, action: int | np.ndarray) -> tuple[State, float, bool, bool, dict]:
+    def step(self, action: int | np.ndarray) -> tuple[State, float, bool, bool, dict[str, Any]]:
         """Move by action j (or the largest entry of a dense action contribution vector)."""
         j = int(np.argmax(action)) if np.ndim(action) else int(action)
         move = REP_TORQUES[j]
@@ -120,11 +124,16 @@ class GridWorld:
     # ---- experience --------------------------------------------------------------------
     def random_frames(
         self, n_frames: int, seed: int, hold: tuple[int, int] = (1, 1), start: int | None = None
-    ) -> tuple[list[State], list, list, list]:
+    ) -> tuple[
+        list[State], list[tuple[np.ndarray, np.ndarray]], list[tuple[float, ...]], list[float]
+    ]:
         """Random motion: an action drawn uniformly, held for hold[0]..hold[1] frames."""
         rng = np.random.default_rng(seed)
         s, _ = self.reset(seed=seed, options=None if start is None else {"node": start})
-        states, actions, keys, dts = [], [], [], []
+        states: list[State] = []
+        actions: list[tuple[np.ndarray, np.ndarray]] = []
+        keys: list[tuple[float, ...]] = []
+        dts: list[float] = []
         left, j = 0, 0
         for _ in range(n_frames):
             if left == 0:
@@ -155,7 +164,11 @@ class GridWorld:
         return cut(st, ac, ke, dt, mode=mode, max_step_s=max_step_s)
 
     def rollout(
-        self, policy, start: int | tuple[float, float], goal_node: int, max_steps: int
+        self,
+        policy: Callable[[State], int | np.ndarray],
+        start: int | tuple[float, float],
+        goal_node: int,
+        max_steps: int,
     ) -> tuple[bool, int]:
         """Run ``policy(state) -> action`` from ``start``; (reached goal_node's cell, steps)."""
         opts = {"node": start} if isinstance(start, (int, np.integer)) else {"pos": start}

@@ -14,7 +14,7 @@ layer invalidates the layers above it: :meth:`Hierarchy.build_layer` drops them.
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -95,7 +95,7 @@ class Hierarchy:
         """Layer ``level``'s state from layer ``level-1``'s state."""
         lower = self.layers[level - 1]
         g = lower.activations(below)
-        at = np.flatnonzero(member(lower.goals, below.at)) if below.at else []
+        at: Iterable[int] = np.flatnonzero(member(lower.goals, below.at)) if below.at else []
         return pattern_state(g, at, self.cfg.upper.top_k, self.cfg.upper.activation_floor)
 
     def act(
@@ -141,6 +141,7 @@ class Hierarchy:
             if exclude_at_goal
             else np.ones(lower.n_modules, dtype=bool)
         )
+        ok: np.ndarray
         for ok in ((g >= max(self.cfg.upper.explore_min_g, 1e-12)) & free, (g > 0) & free):
             if ok.any():
                 return ok
@@ -421,11 +422,11 @@ class Explorer:
                 return ExplorerStep(
                     None, None, np.zeros(self.h.n_bottom_actions), (0.0, 0.0), ended, reason, made
                 )
-            g = lower.activations(below)
+            g_all = lower.activations(below)
             cand = np.flatnonzero(self.h.applicable(self.level, below, exclude_at_goal=True))
             self._active = int(self.rng.choice(cand))
             self._s0, self._elapsed = here, 0.0
-            self._best, self._since_best = float(g[self._active]), 0.0
+            self._best, self._since_best = float(g_all[self._active]), 0.0
         a, _ = self.h.act(self.level - 1, self._active, bottom)
         self.n_steps += 1
         return ExplorerStep(

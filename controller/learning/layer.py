@@ -48,11 +48,14 @@ def max_q_rows(Q: np.ndarray, idx: np.ndarray, w: np.ndarray, v_form: str = "eq3
     gives sum_i w_i max_j Q_ij instead (equal for a one-hot state; a contraction, so
     the fitted iteration always settles).
     """
+    v: np.ndarray
     if v_form == "node_max":
-        return (w * Q.max(axis=1)[idx]).sum(axis=1)
+        v = (w * Q.max(axis=1)[idx]).sum(axis=1)
+        return v
     pi = Q.argmax(axis=1)[idx]  # (N, K): greedy representative action at each node
     qrow = np.einsum("nk,nka->na", w, Q[idx])  # (N, A): eq. (1) for every action
-    return (w * np.take_along_axis(qrow, pi, axis=1)).sum(axis=1)
+    v = (w * np.take_along_axis(qrow, pi, axis=1)).sum(axis=1)
+    return v
 
 
 class Layer:
@@ -133,7 +136,8 @@ class Layer:
     def q_value(self, s: State, a_idx: np.ndarray, a_w: np.ndarray) -> np.ndarray:
         """Eq. (1) for every module: (M,)."""
         sub = self.Q[:, s.idx[:, None], np.asarray(a_idx)[None, :]]
-        return np.einsum("mij,i,j->m", sub, s.w, np.asarray(a_w, dtype=float))
+        q: np.ndarray = np.einsum("mij,i,j->m", sub, s.w, np.asarray(a_w, dtype=float))
+        return q
 
     def greedy(self, s: State, allowed: np.ndarray | None = None) -> np.ndarray:
         """Eq. (2) for every module: a* as dense (M, A) contribution vectors.
@@ -159,18 +163,19 @@ class Layer:
         Qg = self.Q[:, s.idx, :]  # (M, K, A)
         qrow = np.einsum("k,mka->ma", s.w, Qg)
         pi = Qg.argmax(axis=2)
-        return (s.w[None, :] * np.take_along_axis(qrow, pi, axis=1)).sum(axis=1)
+        v: np.ndarray = (s.w[None, :] * np.take_along_axis(qrow, pi, axis=1)).sum(axis=1)
+        return v
 
     def activations(self, s: State) -> np.ndarray:
         """Goal state activation g = clip(max Q, 0, 1), and 1 at the module's goal: (M,)."""
-        g = np.clip(self.max_q(s), 0.0, 1.0)
+        g: np.ndarray = np.clip(self.max_q(s), 0.0, 1.0)
         if s.at:
             g[member(self.goals, s.at)] = 1.0
         return g
 
     def rep_activations(self) -> np.ndarray:
         """g of every module at every representative state (one-hot states): (M, S)."""
-        G = np.clip(self.Q.max(axis=2), 0.0, 1.0)
+        G: np.ndarray = np.clip(self.Q.max(axis=2), 0.0, 1.0)
         G[np.arange(self.n_modules), self.goals] = 1.0
         return G
 

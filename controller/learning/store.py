@@ -68,10 +68,11 @@ def save(h: Hierarchy, path: str | Path) -> Path:
         prefix=f".{p.name}.{_owner()}.", suffix=".tmp", dir=p.parent if str(p.parent) else "."
     )
     try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
+        with os.fdopen(fd, "wb") as fh:
+            # numpy's stub cannot tell these keys from savez's allow_pickle keyword
+            np.savez(fh, **arrays)  # type: ignore[arg-type]
+            fh.flush()
+            os.fsync(fh.fileno())
         os.replace(tmp, p)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -60,7 +60,7 @@ class Transitions:
 
         def pad(rows: list[np.ndarray], fill: float, dtype: type) -> np.ndarray:
             width = max(1, max(len(r) for r in rows))
-            out = np.full((len(rows), width), fill, dtype=dtype)
+            out: np.ndarray = np.full((len(rows), width), fill, dtype=dtype)
             for n, r in enumerate(rows):
                 out[n, : len(r)] = r
             return out
@@ -111,7 +111,8 @@ class Transitions:
 
     def reached(self, goals: np.ndarray) -> np.ndarray:
         """(N, M) bool: transition n ends at module m's goal (reward 1, terminal)."""
-        return (self.s2_at[:, :, None] == np.asarray(goals)[None, None, :]).any(axis=1)
+        hit: np.ndarray = (self.s2_at[:, :, None] == np.asarray(goals)[None, None, :]).any(axis=1)
+        return hit
 
     def state(self, n: int, which: str = "s2") -> State:
         """Transition n's start (``"s"``) or end (``"s2"``) state as a :class:`State`."""

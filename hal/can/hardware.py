@@ -248,7 +248,8 @@ def _plant_factory(name: object) -> PlantFactory:
 
 def _f32(x: float) -> float:
     """``x`` as it comes out of a CAN frame (IEEE-754 single precision)."""
-    return struct.unpack("<f", struct.pack("<f", x))[0]
+    value: float = struct.unpack("<f", struct.pack("<f", x))[0]
+    return value
 
 
 def _wait_until(cond: Callable[[], bool], timeout_s: float) -> bool:
