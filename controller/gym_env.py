@@ -110,4 +110,12 @@ class StrataNavEnv(gym.Env):
             self.sim = None  # type: ignore[assignment]
 
 
-gym.register(id="Strata/Nav-v0", entry_point="controller.gym_env:StrataNavEnv")
+def register() -> None:
+    """Register ``Strata/Nav-v0`` with Gymnasium, once: the ``gymnasium.envs`` entry
+    point in pyproject.toml. Gymnasium 1.x calls no entry points, so importing this
+    module (or ``gymnasium.make("<this module>:Strata/Nav-v0")``) still registers."""
+    if "Strata/Nav-v0" not in gym.registry:
+        gym.register(id="Strata/Nav-v0", entry_point=f"{__name__}:StrataNavEnv")
+
+
+register()
