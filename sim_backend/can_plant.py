@@ -8,7 +8,7 @@ hal itself never imports the simulator.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hal.camera import Camera
 from sim_backend.camera import make_sim_cameras
@@ -23,3 +23,9 @@ def sim_plant(config: dict[str, Any], seed: int) -> tuple[SimWorld, dict[str, Ca
     path = config.get("sim", {}).get("world") or None  # None: sim_backend/world.toml
     world = SimWorld(load_world_config(path), seed)
     return world, make_sim_cameras(world)
+
+
+if TYPE_CHECKING:  # for mypy: SimWorld is a hal.can.hardware.CoupledWorld
+    from hal.registry import PlantFactory
+
+    _as_registered: PlantFactory = sim_plant

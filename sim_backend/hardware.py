@@ -6,11 +6,11 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hal.drive import DriveConfig
 from hal.errors import ConfigError
-from hal.hardware import Hardware
+from hal.hardware import Hardware, SimControls
 from sim_backend.camera import make_sim_cameras
 from sim_backend.drive import SimDrive
 from sim_backend.world import SimWorld, load_world_config
@@ -85,3 +85,9 @@ class SimHardware(Hardware):
     def ground_truth(self, vision: bool = False) -> dict[str, Any]:
         """Robot, ball and goal poses (see :meth:`SimWorld.ground_truth`)."""
         return self.world.ground_truth(vision=vision)
+
+
+if TYPE_CHECKING:  # for mypy: SimHardware has every simulator control
+
+    def _has_controls(hw: SimHardware) -> SimControls:
+        return hw
