@@ -303,20 +303,20 @@ class Node:
                 if _has_unknown_fields(msg):
                     raise MessageError("wrong_schema", f"{actual}: fields its type does not have")
             except MessageError as exc:
-                self._drop(topic, exc.reason, exc.detail)
+                self.drop(topic, exc.reason, exc.detail)
                 return
             except Exception as exc:  # nothing from the wire may crash a peer
-                self._drop(topic, "undecodable", repr(exc))
+                self.drop(topic, "undecodable", repr(exc))
                 return
             with self._lock:
                 self.received[topic] += 1
             try:
                 handler(msg, seq, stamp)
             except MessageError as exc:
-                self._drop(topic, exc.reason, exc.detail)
+                self.drop(topic, exc.reason, exc.detail)
             except Exception:
                 log.exception("%s: handler for %s failed; message dropped", self.name, topic)
-                self._drop(topic, "handler_error", "")
+                self.drop(topic, "handler_error", "")
 
         sub = self.session.declare_subscriber(messages.key(robot, topic), _on_sample)
         self._entities.append(sub)
@@ -329,7 +329,7 @@ class Node:
                 callback(sample)
             except Exception:
                 log.exception("%s: raw handler failed", self.name)
-                self._drop(str(sample.key_expr), "handler_error", "")
+                self.drop(str(sample.key_expr), "handler_error", "")
 
         sub = self.session.declare_subscriber(key_expr, _on_sample)
         self._entities.append(sub)
@@ -343,12 +343,16 @@ class Node:
                 callback(query)
             except Exception:
                 log.exception("%s: query handler for %s failed", self.name, topic)
-                self._drop(topic, "handler_error", "")
+                self.drop(topic, "handler_error", "")
 
         q = self.session.declare_queryable(self.key(topic), _on_query)
         self._entities.append(q)
 
-    def _drop(self, topic: str, reason: str, detail: str) -> None:
+    def drop(self, topic: str, reason: str, detail: str = "") -> None:
+        """Count a message on ``topic`` dropped for ``reason`` (a short tag: it keys the
+        exit report); ``detail`` goes to the log only. Peers call this for what they
+        refuse themselves (a stale command, an unpaired frame), as the subscriber does
+        for what it cannot decode."""
         with self._lock:
             self.drops[(topic, reason)] += 1
             n = self.drops[(topic, reason)]

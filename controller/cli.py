@@ -73,7 +73,10 @@ def cmd_node(args: argparse.Namespace) -> int:
     if args.name == "learner":
         from controller.peers import learner_peer
 
-        return learner_peer.run(cfg, bus, args)
+        opts = learner_peer.LearnerOptions(
+            **{f: getattr(args, f) for f in learner_peer.LearnerOptions.__dataclass_fields__}
+        )
+        return learner_peer.run(cfg, bus, opts)
     if args.name == "recorder":
         from controller.peers import recorder_peer
 
@@ -194,12 +197,15 @@ def build_parser() -> argparse.ArgumentParser:
         "--wait-for", help="hal: comma-separated peers to wait for before the first tick"
     )
     n.add_argument("--out", help="recorder: the MCAP file to write")
-    try:  # the learner peer's own flags (--mode, --hierarchy, ...)
-        from controller.peers import learner_peer
-    except ImportError:
-        learner_peer = None  # type: ignore[assignment]
-    if learner_peer is not None:
-        learner_peer.add_arguments(n)
+    # the learner's flags, one per LearnerOptions field, until controller/commands/ has them
+    from dataclasses import fields
+
+    from controller.peers.learner_peer import LearnerOptions
+
+    for f in fields(LearnerOptions):
+        typ = {"int": int, "float": float}.get(str(f.type).split(" |")[0], str)
+        kw = {"action": "store_true"} if f.type == "bool" else {"type": typ, "default": f.default}
+        n.add_argument("--" + f.name.replace("_", "-"), **kw)  # type: ignore[arg-type]
     n.set_defaults(func=cmd_node)
 
     d = sub.add_parser("doctor", help="which peers are alive, what they publish and how fast")

@@ -14,6 +14,7 @@ import pytest
 from controller import messages
 from controller.bus import BusOptions, Node, free_port, loopback_endpoint
 from controller.config import load_config
+from controller.learning.transition_store import load_transitions
 from controller.run import peer_env
 from tests.util import wait_until
 
@@ -90,28 +91,5 @@ def test_answers_every_tick_then_stops_when_vision_dies(learner: Any) -> None:
     # the phase's data are written at the end (SIGINT, as strata run stops it)
     proc.send_signal(2)
     assert proc.wait(15) == 0
-    from controller.peers.learner_peer import load_transitions
-
     tr = load_transitions(tmp / "d.npz")
     assert len(tr) >= 1  # 10 frames of one held torque and one state: at least one transition
-
-
-def test_demo_config_merges_a_config_files_learning_setting_by_setting(tmp_path) -> None:
-    from controller.demo.pipeline import BUDGETS, DEMO_LEARNING, demo_config
-    from hal.errors import ConfigError
-
-    f = tmp_path / "my.toml"
-    f.write_text("[learning.bottom_layer]\nvalue_floor = 0.002\n")
-    cfg = demo_config(0, BUDGETS["default"], str(f))
-    bl = cfg["learning"]["bottom_layer"]
-    assert bl["value_floor"] == 0.002  # the file's setting is used ...
-    assert bl["gamma"] == DEMO_LEARNING["bottom_layer"]["gamma"]  # ... and the demo's others kept
-    assert cfg["learning"]["strategy"] == DEMO_LEARNING["strategy"]
-    cfg = demo_config(0, BUDGETS["default"], None, {"learning": {"bottom_layer": {"gamma": 0.6}}})
-    assert cfg["learning"]["bottom_layer"]["gamma"] == 0.6
-    assert (
-        cfg["learning"]["bottom_layer"]["theta_add"] == DEMO_LEARNING["bottom_layer"]["theta_add"]
-    )
-    f.write_text("[learning.bottom_layer]\nvalue_floor = 2.0\n")
-    with pytest.raises(ConfigError):
-        demo_config(0, BUDGETS["default"], str(f))

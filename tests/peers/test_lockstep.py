@@ -1,12 +1,13 @@
-"""The wall-clock hal's command gate (a real robot applies commands on arrival).
-
-Unit level: the CAN backend that runs the hal on the wall clock is not on this
-branch, so the gate is exercised directly with the ticks a frozen-then-resumed,
-replaying or duplicating controller would send."""
+"""The hal's command gates, in process: the lockstep slot of a simulated hal and the
+wall-clock gate of a real one (which applies commands on arrival), driven with the
+ticks a frozen-then-resumed, replaying or duplicating controller would send."""
 
 from __future__ import annotations
 
-from controller.peers.hal_peer import WallClockGate
+import threading
+import time
+
+from controller.peers.lockstep import LockstepGate, WallClockGate
 
 
 def test_in_order_commands_pass_a_backlog_after_a_freeze_does_not() -> None:
@@ -27,3 +28,29 @@ def test_duplicates_replays_and_future_ticks_are_dropped() -> None:
     assert gate.admit(102, 101) == "future"
     assert gate.admit(101, 101) is None  # the future ones did not move the gate
     assert gate.admit(5, 101) == "stale"
+
+
+def test_lockstep_takes_the_first_command_of_the_open_tick_only() -> None:
+    gate = LockstepGate()
+    gate.begin(7)
+    assert gate.offer(6, "old") == ("stale", "tick 6 < 7")
+    assert gate.offer(8, "early") == ("future", "tick 8 > 7")
+    assert gate.offer(7, "first") is None
+    assert gate.offer(7, "second") == ("duplicate", "tick 7")
+    assert gate.wait(1.0, threading.Event()) == "first"  # already there: no wait
+    gate.begin(8)  # the next tick starts empty: a command for 7 is now stale
+    assert gate.offer(7, "late") == ("stale", "tick 7 < 8")
+    assert gate.command is None
+
+
+def test_lockstep_wait_returns_when_the_command_comes_or_after_the_timeout() -> None:
+    gate, stop = LockstepGate(), threading.Event()
+    gate.begin(3)
+    t0 = time.monotonic()
+    assert gate.wait(0.2, stop) is None  # nobody answered tick 3
+    assert 0.15 <= time.monotonic() - t0 < 2.0
+    gate.begin(4)
+    threading.Timer(0.05, gate.offer, args=(4, "cmd4")).start()
+    t0 = time.monotonic()
+    assert gate.wait(5.0, stop) == "cmd4"  # woken by the command, long before 5 s
+    assert time.monotonic() - t0 < 2.0

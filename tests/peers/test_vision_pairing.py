@@ -121,7 +121,7 @@ def test_hostile_sequence_numbers_do_not_lose_real_ticks(tmp_path: Path, figure)
 def test_explorer_policy_is_not_pinned_by_a_far_future_tick(hostile_tick: int) -> None:
     """A vision/goal with a far-future tick used to set the explorer's hold to end
     then, so every real tick after it got the same torques for ever."""
-    from controller.peers.explorer_peer import RandomHold
+    from controller.learning.agents import RandomHold
 
     period = 1 / 30
     p = RandomHold(seed=3, period_s=period, hold_min_s=0.3, hold_max_s=3.0)

@@ -1,0 +1,166 @@
+"""The hal peer's parts: the drive under its lock (commands, ``strata rearm``), what
+one tick publishes, and the simulator's ``sim/place`` requests, done at a tick
+boundary."""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from typing import Any
+
+from controller import messages
+from controller.bus import Node
+from hal.errors import DriveError
+
+log = logging.getLogger(__name__)
+
+
+class GuardedDrive:
+    """The wheel drive, used from the loop and the bus threads under one lock."""
+
+    def __init__(self, node: Node, drive: Any) -> None:
+        self.node = node
+        self.drive = drive
+        self.limit = float(drive.config.torque_limit_nm)
+        self._lock = threading.Lock()
+
+    def apply(self, cmd: Any) -> None:
+        """Apply a ``wheels/command`` (normalised torques, times the limit in N m); a
+        refusal (a drive fault) is counted as a drop and shows on wheels/state."""
+        with self._lock:
+            try:
+                self.drive.apply(cmd.left * self.limit, cmd.right * self.limit)
+            except DriveError as exc:
+                self.node.drop("wheels/command", "drive_refused", str(exc))
+
+    def on_rearm(self, query: Any) -> None:
+        """``strata rearm``: clear the drive's faults without restarting anything."""
+        drive = self.drive
+        with self._lock:
+            try:
+                drive.rearm()
+                error = ""
+            except Exception as exc:  # reported to the caller, the peer runs on
+                error = str(exc)
+        reply = {"health": drive.health.value, "fault": drive.fault_reason, "error": error}
+        log.warning("hal: rearm requested: %s", reply)
+        query.reply(query.key_expr, json.dumps(reply))
+
+
+class TickPublisher:
+    """Publishes tick k: each camera's frame, wheel state, the ground truth (simulator
+    only) and the clock, every one with sequence number k."""
+
+    def __init__(self, node: Node, hw: Any, torque_limit_nm: float) -> None:
+        self.hw = hw
+        self.limit = torque_limit_nm
+        self.period_ns = round(hw.period_s * 1e9)
+        self.images = {name: node.publisher(f"camera/{name}/image") for name in hw.cameras}
+        self.state = node.publisher("wheels/state")
+        self.pose = node.publisher("sim/pose")
+        self.clock = node.publisher("clock")
+
+    def publish(self, k: int) -> None:
+        hw, drive = self.hw, self.hw.drive
+        for name, cam in hw.cameras.items():
+            frame = cam.read()
+            self.images[name].put(
+                messages.image_message(frame.image, frame.stamp_ns, name),
+                seq=k,
+                stamp_ns=frame.stamp_ns,
+            )
+        now = time.time_ns()
+        st = drive.state()
+        msg = state_message(k, st, self.limit, drive.command_age_s)
+        self.state.put(msg, seq=k, stamp_ns=st.stamp_ns)
+        gt = hw.ground_truth()
+        if gt is not None:
+            self.pose.put(pose_message(k, hw.sim_time_ns, gt), seq=k, stamp_ns=now)
+        clock = messages.Clock(
+            tick=k,
+            sim_time_ns=hw.sim_time_ns,
+            period_ns=self.period_ns,
+            stamp_ns=now,
+            lockstep=hw.lockstep,
+        )
+        self.clock.put(clock, seq=k, stamp_ns=now)
+
+
+class PlaceQueue:
+    """``sim/place`` requests ({"x", "y", "yaw"} (m, rad), optional "ball": [x, y]),
+    queued from the bus thread and done, then answered, at the next tick boundary."""
+
+    def __init__(self, hw: Any) -> None:
+        self.hw = hw
+        self._todo: list[tuple[Any, dict[str, Any]]] = []
+        self._lock = threading.Lock()
+
+    def __bool__(self) -> bool:
+        return bool(self._todo)
+
+    def on_query(self, query: Any) -> None:
+        try:
+            req = json.loads(query.payload.to_bytes()) if query.payload is not None else {}
+            pose = {k: float(req[k]) for k in ("x", "y", "yaw")}
+            if "ball" in req:
+                pose["ball"] = [float(v) for v in req["ball"]]
+        except (ValueError, KeyError, TypeError) as exc:
+            query.reply(query.key_expr, json.dumps({"error": f"bad place request: {exc}"}))
+            return
+        if not hasattr(self.hw, "place_robot"):
+            query.reply(query.key_expr, json.dumps({"error": "this hardware cannot be placed"}))
+            return
+        with self._lock:
+            self._todo.append((query, pose))
+
+    def run(self) -> None:
+        """Do the queued requests (between ticks: the drive stopped first) and answer."""
+        with self._lock:
+            todo, self._todo = self._todo, []
+        hw = self.hw
+        for query, pose in todo:
+            try:
+                hw.drive.stop()
+                hw.place_robot(pose["x"], pose["y"], pose["yaw"])
+                if "ball" in pose:
+                    hw.place_ball(*pose["ball"])
+                answer = {"ok": True, "tick": hw.tick}
+            except Exception as exc:  # e.g. a pose outside the field: say so, run on
+                answer = {"error": str(exc)}
+            query.reply(query.key_expr, json.dumps(answer))
+
+
+def state_message(tick: int, st: Any, limit: float, age_s: float | None) -> Any:
+    """``wheels/state`` of ``tick`` from a :class:`hal.drive` state snapshot."""
+    m = messages.WheelStateMsg(
+        tick=tick,
+        stamp_ns=st.stamp_ns,
+        health=st.health.value,
+        fault=st.fault,
+        engaged=st.engaged,
+        bus=st.bus,
+        torque_limit_nm=limit,
+        command_age_ms=-1.0 if age_s is None else age_s * 1e3,
+        commands=st.stats.get("commands", 0),
+        timeouts=st.stats.get("timeouts", 0),
+        rejected=st.stats.get("rejected_nonfinite", 0) + st.stats.get("rejected_fault", 0),
+    )
+    for w, s in ((m.left, st.left), (m.right, st.right)):
+        w.angle_rad, w.velocity_rad_s, w.torque_nm = s.angle_rad, s.velocity_rad_s, s.torque_nm
+    return m
+
+
+def pose_message(tick: int, sim_time_ns: int, gt: dict[str, Any]) -> Any:
+    """``sim/pose`` of ``tick`` from the simulator's ground truth."""
+    m = messages.SimPose(tick=tick, sim_time_ns=sim_time_ns)
+    for name in ("robot", "ball", "goal"):
+        p = gt.get(name) or {}
+        dst = getattr(m, name)
+        dst.x, dst.y, dst.yaw = (
+            float(p.get("x", 0.0)),
+            float(p.get("y", 0.0)),
+            float(p.get("yaw", 0.0)),
+        )
+    return m
