@@ -1,6 +1,6 @@
 """The hal peer's parts: the drive under its lock (commands, ``strata rearm``), what
-one tick publishes, and the simulator's ``sim/place`` requests, done at a tick
-boundary."""
+one tick publishes, the simulator's ``sim/place`` requests (done at a tick boundary)
+and the tick loop itself."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from typing import Any
 
 from controller import messages
 from controller.bus import Node
+from controller.peers.lockstep import LockstepGate
 from hal.errors import DriveError
 
 log = logging.getLogger(__name__)
@@ -130,6 +131,38 @@ class PlaceQueue:
             except Exception as exc:  # e.g. a pose outside the field: say so, run on
                 answer = {"error": str(exc)}
             query.reply(query.key_expr, json.dumps(answer))
+
+
+def run_ticks(
+    hw: Any,
+    drive: GuardedDrive,
+    slot: LockstepGate,
+    out: TickPublisher,
+    places: PlaceQueue,
+    ticks: int | None,
+    timeout_s: float,
+    stop: threading.Event,
+) -> tuple[int, int]:
+    """Tick until ``stop`` (or ``ticks`` ticks): place requests, publish the tick, in
+    lockstep wait up to ``timeout_s`` (wall) for its command and apply it (none: the
+    drive's timeout action runs), advance. Returns (commands applied in lockstep,
+    ticks without a command)."""
+    applied = waits_timed_out = 0
+    while not stop.is_set() and (ticks is None or hw.tick < ticks):
+        if places:
+            places.run()
+        slot.begin(hw.tick)
+        out.publish(hw.tick)
+        if hw.lockstep:
+            cmd = slot.wait(timeout_s, stop)
+            if cmd is not None:
+                drive.apply(cmd)
+                applied += 1
+            else:
+                waits_timed_out += 1
+                hw.drive.expire_command()  # no command this tick: the timeout action runs
+        hw.advance()
+    return applied, waits_timed_out
 
 
 def state_message(tick: int, st: Any, limit: float, age_s: float | None) -> Any:

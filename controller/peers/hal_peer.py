@@ -18,7 +18,7 @@ import time
 from typing import Any
 
 from controller.bus import BusOptions, Node
-from controller.peers.hal_io import GuardedDrive, PlaceQueue, TickPublisher
+from controller.peers.hal_io import GuardedDrive, PlaceQueue, TickPublisher, run_ticks
 from controller.peers.lockstep import LockstepGate, WallClockGate
 from hal.registry import open_hardware
 
@@ -69,23 +69,10 @@ def run(
         n = ticks if ticks is not None else "unlimited"
         mode = "lockstep" if hw.lockstep else "wall clock"
         log.info("hal: running %s ticks of %.1f ms (%s)", n, hw.period_s * 1e3, mode)
-        timeout = float(hal_cfg["lockstep_timeout_s"])
-        waits_timed_out = applied = 0
         t0 = time.monotonic()
-        while not node.stop.is_set() and (ticks is None or hw.tick < ticks):
-            if places:
-                places.run()
-            slot.begin(hw.tick)
-            out.publish(hw.tick)
-            if hw.lockstep:
-                cmd = slot.wait(timeout, node.stop)
-                if cmd is not None:
-                    drive.apply(cmd)
-                    applied += 1
-                else:
-                    waits_timed_out += 1
-                    hw.drive.expire_command()  # no command this tick: the timeout action runs
-            hw.advance()
+        applied, waits_timed_out = run_ticks(
+            hw, drive, slot, out, places, ticks, float(hal_cfg["lockstep_timeout_s"]), node.stop
+        )
         elapsed = time.monotonic() - t0
         hw.drive.stop()
         node.report.update(

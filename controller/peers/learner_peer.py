@@ -1,18 +1,13 @@
 """The learner peer (``strata node learner``): the layered learner on the bus.
 
-It answers every ``vision/goal`` tick with a ``wheels/command`` for that tick
-(lockstep), and publishes, every step, each built layer's goal activations and which
-module is active (``learner/activations``) and every change of the hierarchy
-(``learner/events``), so that all of it lands in the MCAP log. The mode's agent
-(:mod:`controller.learning.agents`, chosen by
-:func:`~controller.peers.learner_parts.make_agent`) decides each step.
-
-``build_level``: before the first tick (the hal waits for this peer's liveliness
-token, declared only after it) layer L is built from ``build_data``, its events are
-published and the hierarchy is saved, so the heavy fitting runs between lockstep
-phases, never inside one. No vision for ``vision_timeout`` s (wall): zero torques,
-``source`` "learner:no-vision"; an unknown state (no camera sees the goal) is not
-that: it is a state the agent handles.
+It answers every ``vision/goal`` tick with that tick's ``wheels/command`` (lockstep),
+decided by the mode's agent (:mod:`controller.learning.agents`), and publishes each
+built layer's activations (``learner/activations``) and every change of the hierarchy
+(``learner/events``) for the MCAP log. A ``build_level`` is built before the first
+tick (the hal waits for this peer's liveliness token, declared after it), so the
+heavy fitting never runs inside a lockstep phase. No vision for ``vision_timeout`` s
+(wall): zero torques, source "learner:no-vision" (an unknown state, no camera seeing
+the goal, is not that: the agent handles it).
 """
 
 from __future__ import annotations
