@@ -16,12 +16,18 @@ import os
 import re
 import socket
 import tempfile
-import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from controller.learning._loadcheck import (
+    check_integer,
+    check_real,
+    check_transitions,
+    header_int,
+    read_arrays,
+)
 from controller.learning.config import LearningConfig
 from controller.learning.errors import HierarchyFileError, LearningConfigError
 from controller.learning.hierarchy import Hierarchy
@@ -63,16 +69,27 @@ def save(h: Hierarchy, path: str | Path) -> Path:
         if k < len(h.data):
             for f in Transitions.FIELDS:
                 arrays[f"L{k}_tr_{f}"] = getattr(h.data[k], f)
+    if p.is_dir():
+        raise HierarchyFileError(f"cannot write hierarchy {p}: is a directory")
+    if p.exists() and not p.is_file():
+        # the rename below would replace it: /dev/null or /dev/full, for root
+        raise HierarchyFileError(f"cannot write hierarchy {p}: not a regular file")
     # host and pid in the name: a later save removes what a killed one left (_remove_stale)
-    fd, tmp = tempfile.mkstemp(
-        prefix=f".{p.name}.{_owner()}.", suffix=".tmp", dir=p.parent if str(p.parent) else "."
-    )
+    try:
+        fd, tmp = tempfile.mkstemp(
+            prefix=f".{p.name}.{_owner()}.", suffix=".tmp", dir=p.parent if str(p.parent) else "."
+        )
+    except OSError as exc:  # a missing or read-only folder: one line, not a traceback
+        raise HierarchyFileError(f"cannot write hierarchy {p}: {exc.strerror or exc}") from None
     try:
         with os.fdopen(fd, "wb") as f:
             np.savez(f, **arrays)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, p)
+    except OSError as exc:  # a full disk, a folder replacing the target meanwhile
+        Path(tmp).unlink(missing_ok=True)
+        raise HierarchyFileError(f"cannot write hierarchy {p}: {exc.strerror or exc}") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
@@ -108,22 +125,25 @@ def _remove_stale(p: Path) -> None:
 
 
 def load(path: str | Path) -> Hierarchy:
-    """Read a hierarchy written by :func:`save`, validating it."""
+    """Read a hierarchy written by :func:`save`, validating it.
+
+    A hostile or damaged file gets a :class:`HierarchyFileError` naming what is wrong,
+    never another exception: each array's npy header is checked (dtype, shape, and that
+    its declared size is the member's real size) before anything is allocated, the JSON
+    header's fields have their types checked, and Q, weights and durations must be
+    finite (:mod:`controller.learning._loadcheck`).
+    """
     p = Path(path)
     if not p.is_file():
         raise HierarchyFileError(f"hierarchy file not found: {p}")
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError, KeyError) as exc:
-        raise HierarchyFileError(
-            f"{p} is not a readable hierarchy file (truncated or foreign?): {exc}"
-        ) from None
+    arrays = read_arrays(p)
     if "header" not in arrays:
         raise HierarchyFileError(f"{p} has no header: not a {FORMAT} file")
+    if arrays["header"].dtype.kind != "U" or arrays["header"].shape != ():
+        raise HierarchyFileError(f"{p}: the header is not a string: not a {FORMAT} file")
     try:
         header = json.loads(str(arrays["header"]))
-    except json.JSONDecodeError as exc:
+    except (json.JSONDecodeError, RecursionError) as exc:
         raise HierarchyFileError(f"{p}: header is not JSON: {exc}") from None
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise HierarchyFileError(
@@ -133,19 +153,33 @@ def load(path: str | Path) -> Hierarchy:
         raise HierarchyFileError(
             f"{p}: format version {header.get('version')!r}, this code reads {VERSION}"
         )
+    if not isinstance(header.get("config"), dict):
+        raise HierarchyFileError(f"{p}: header field 'config' must be a table")
     try:
         cfg = LearningConfig.from_dict(header["config"])
     except LearningConfigError as exc:
         raise HierarchyFileError(f"{p}: stored config is invalid: {exc}") from None
-    h = Hierarchy(cfg, header["n_bottom_states"], header["n_bottom_actions"])
-    for k, meta in enumerate(header["layers"]):
+    n_bottom_states = header_int(p, header, "n_bottom_states", 1)
+    n_bottom_actions = header_int(p, header, "n_bottom_actions", 1)
+    layers = header.get("layers")
+    if not isinstance(layers, list) or not all(isinstance(m, dict) for m in layers):
+        raise HierarchyFileError(f"{p}: header field 'layers' must be a list of tables")
+    h = Hierarchy(cfg, n_bottom_states, n_bottom_actions)
+    for k, meta in enumerate(layers):
+        n_states = header_int(p, meta, "n_states", 1, f"layers[{k}].")
+        n_actions = header_int(p, meta, "n_actions", 1, f"layers[{k}].")
+        M = header_int(p, meta, "n_modules", 0, f"layers[{k}].")
+        next_id = header_int(p, meta, "next_id", 0, f"layers[{k}].")
+        L = Layer(n_states, n_actions, cfg.layer(k), k)
+        if L.cfg.max_modules < M:
+            raise HierarchyFileError(
+                f"{p}: layer {k} holds {M} modules, more than its max_modules={L.cfg.max_modules}"
+            )
         try:
-            L = Layer(meta["n_states"], meta["n_actions"], cfg.layer(k), k)
             Q, goals = arrays[f"L{k}_Q"], arrays[f"L{k}_goals"]
             ids, nu = arrays[f"L{k}_ids"], arrays[f"L{k}_n_updates"]
         except KeyError as exc:
             raise HierarchyFileError(f"{p}: layer {k} is incomplete (missing {exc})") from None
-        M = meta["n_modules"]
         if (
             Q.shape != (M, L.n_states, L.n_actions)
             or goals.shape != (M,)
@@ -156,8 +190,13 @@ def load(path: str | Path) -> Hierarchy:
                 f"{p}: layer {k} arrays do not match its header "
                 f"(Q {Q.shape}, expected {(M, L.n_states, L.n_actions)})"
             )
+        check_real(p, f"L{k}_Q", Q)
+        for name, a in ((f"L{k}_goals", goals), (f"L{k}_ids", ids), (f"L{k}_n_updates", nu)):
+            check_integer(p, name, a)
         if M and (goals.min() < 0 or goals.max() >= L.n_states):
             raise HierarchyFileError(f"{p}: layer {k} has a goal outside its {L.n_states} states")
+        if M and nu.min() < 0:
+            raise HierarchyFileError(f"{p}: L{k}_n_updates has a negative count")
         if k > 0 and L.n_states != h.layers[k - 1].n_modules:
             raise HierarchyFileError(
                 f"{p}: layer {k} has {L.n_states} states but layer {k - 1} "
@@ -169,13 +208,16 @@ def load(path: str | Path) -> Hierarchy:
             ids.astype(np.int64),
             nu.astype(np.int64),
         )
-        L.next_id = int(meta["next_id"])
+        L.next_id = next_id
         h.layers.append(L)
         if f"L{k}_tr_dt" in arrays:
             try:
-                h.data.append(Transitions(*(arrays[f"L{k}_tr_{f}"] for f in Transitions.FIELDS)))
+                fields = [arrays[f"L{k}_tr_{f}"] for f in Transitions.FIELDS]
             except KeyError as exc:
                 raise HierarchyFileError(
                     f"{p}: layer {k} transitions incomplete (missing {exc})"
                 ) from None
+            tr = dict(zip(Transitions.FIELDS, fields, strict=True))
+            check_transitions(p, k, tr, L.n_states, L.n_actions)
+            h.data.append(Transitions(*fields))
     return h

@@ -27,7 +27,7 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 FOOTER_AND_MAGIC_SIZE = 1 + 8 + 8 + 8 + 4 + MAGIC_SIZE
 
 # What a damaged record can raise from inside the mcap library and its decompressors.
-_DECODE_ERRORS: tuple[type[BaseException], ...] = (
+DECODE_ERRORS: tuple[type[BaseException], ...] = (
     McapError,
     ValueError,
     struct.error,
@@ -42,7 +42,7 @@ _DECODE_ERRORS: tuple[type[BaseException], ...] = (
 try:
     import zstandard
 
-    _DECODE_ERRORS += (zstandard.ZstdError,)
+    DECODE_ERRORS += (zstandard.ZstdError,)
 except ImportError:  # pragma: no cover - zstandard is a dependency
     pass
 
@@ -115,7 +115,7 @@ def scan(f: IO[bytes], size: int, name: str, *, validate_crcs: bool = True) -> I
                 f"(writer killed or still running, or an incomplete copy)",
                 at,
             ) from e
-        except _DECODE_ERRORS as e:
+        except DECODE_ERRORS as e:
             if _record_overruns(f, last_end, size):
                 raise LogTruncatedError(
                     f"{name}: truncated (or corrupt) MCAP file: the record at byte {last_end} "
@@ -130,7 +130,7 @@ def scan(f: IO[bytes], size: int, name: str, *, validate_crcs: bool = True) -> I
         if isinstance(record, Chunk):
             try:
                 inner = breakup_chunk(record, validate_crc=validate_crcs)
-            except _DECODE_ERRORS as e:
+            except DECODE_ERRORS as e:
                 yield ScanItem(record, start, end, None, _short(e))
                 continue
             yield ScanItem(record, start, end, inner)
@@ -142,7 +142,7 @@ def scan(f: IO[bytes], size: int, name: str, *, validate_crcs: bool = True) -> I
                 next(records)
             except StopIteration:
                 return
-            except _DECODE_ERRORS + (EndOfFile,) as e:
+            except DECODE_ERRORS + (EndOfFile,) as e:
                 raise LogFormatError(
                     f"{name}: bad closing magic after the footer: {_short(e)}"
                 ) from None
@@ -184,7 +184,7 @@ def read_summary_records(f: IO[bytes], size: int, footer: Footer, name: str) -> 
             out.append(record)
     except EndOfFile:
         pass  # the body ends where the footer began
-    except _DECODE_ERRORS as e:
+    except DECODE_ERRORS as e:
         raise LogFormatError(f"{name}: corrupt summary section: {_short(e)}") from None
     return out
 

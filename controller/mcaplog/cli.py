@@ -108,6 +108,7 @@ def register(subparsers: Any) -> None:
         metavar="S",
         help="keep the session open S s after the last put so slow subscribers drain (default 1)",
     )
+    p.add_argument("--max-gap", type=float, default=5.0, metavar="S", help="cut longer gaps between messages to S s (default 5)")  # fmt: skip
     p.add_argument("-q", "--quiet", action="store_true", help="no progress display")
     p.set_defaults(func=run_replay)
 
@@ -176,6 +177,7 @@ def run_replay(args: argparse.Namespace) -> int:
             topics=args.topics,
             wait_s=args.wait,
             linger_s=args.linger,
+            max_gap_s=args.max_gap,
             progress=not args.quiet,
             stop=stop,
         )

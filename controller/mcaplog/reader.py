@@ -11,26 +11,44 @@
   stores.
 
 An unfinished log (writer killed) raises LogTruncatedError: run ``strata log recover``.
+A damaged one (a chunk failing its CRC or not decompressing, a garbage schema or
+message) raises LogFormatError: the readers refuse it rather than skip data silently;
+``strata log recover`` copies what is intact and says what it dropped.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import IO, Any
 
-from mcap.exceptions import McapError
+from google.protobuf.message import Error as ProtobufError
 from mcap.reader import McapReader, make_reader
+from mcap.stream_reader import CRCValidationError
 from mcap_protobuf.decoder import DecoderFactory
 
-from controller.mcaplog._scan import open_log, read_footer
+from controller.mcaplog._scan import DECODE_ERRORS, open_log, read_footer
 from controller.mcaplog.errors import LogFormatError, LogTruncatedError
 from controller.mcaplog.writer import RUN_METADATA_NAME
 
-_READ_ERRORS = (McapError, ValueError, struct.error, KeyError, EOFError, RuntimeError)
+# What a damaged file can raise from the mcap library, its decompressors (ZstdError,
+# lz4's RuntimeError) and the protobuf decoder (a garbage schema or message: DecodeError).
+_READ_ERRORS = DECODE_ERRORS + (ProtobufError, TypeError)
+_RECOVER_HINT = (
+    "run `strata log recover` to copy what is intact (damaged chunks are dropped and counted)"
+)
+
+
+def _read_error(path: str | os.PathLike[str], what: str, e: BaseException) -> LogFormatError:
+    """One line for a damaged file; a chunk failing its CRC points to ``log recover``."""
+    text = (str(e).strip() or type(e).__name__).splitlines()[0][:200]
+    if isinstance(e, CRCValidationError):
+        return LogFormatError(
+            f"{path}: {what}: a chunk fails its CRC check ({text}); {_RECOVER_HINT}"
+        )
+    return LogFormatError(f"{path}: {what}: {type(e).__name__}: {text}")
 
 
 @dataclass(frozen=True)
@@ -70,7 +88,9 @@ def _open_finished(path: str | os.PathLike[str]) -> tuple[IO[bytes], McapReader]
             0,
         )
     f.seek(0)
-    return f, make_reader(f, decoder_factories=[DecoderFactory()])
+    # CRCs checked: a chunk whose bytes changed on disk is refused, not read as garbage
+    # (docs/logs.md: the readers refuse, `strata log recover` drops and counts)
+    return f, make_reader(f, validate_crcs=True, decoder_factories=[DecoderFactory()])
 
 
 def _topics(topics: Iterable[str] | str | None) -> list[str] | None:
@@ -106,7 +126,7 @@ def iter_raw(
                     data=msg.data,
                 )
         except _READ_ERRORS as e:
-            raise LogFormatError(f"{path}: cannot read messages: {e}") from None
+            raise _read_error(path, "cannot read messages", e) from None
 
 
 def iter_decoded(
@@ -133,7 +153,7 @@ def iter_decoded(
                     message=decoded,
                 )
         except _READ_ERRORS as e:
-            raise LogFormatError(f"{path}: cannot decode messages: {e}") from None
+            raise _read_error(path, "cannot decode messages", e) from None
 
 
 def channel_counts(path: str | os.PathLike[str]) -> dict[str, int]:
@@ -151,11 +171,12 @@ def channel_counts(path: str | os.PathLike[str]) -> dict[str, int]:
                     counts[ch.topic] = counts.get(ch.topic, 0) + n
                 return counts
             f.seek(0)
-            for _schema, channel, _msg in make_reader(f).iter_messages(log_time_order=False):
+            reader = make_reader(f, validate_crcs=True)
+            for _schema, channel, _msg in reader.iter_messages(log_time_order=False):
                 counts[channel.topic] = counts.get(channel.topic, 0) + 1
             return counts
         except _READ_ERRORS as e:
-            raise LogFormatError(f"{path}: cannot read the channels: {e}") from None
+            raise _read_error(path, "cannot read the channels", e) from None
 
 
 def read_metadata(path: str | os.PathLike[str]) -> dict[str, dict[str, str]]:
@@ -165,7 +186,7 @@ def read_metadata(path: str | os.PathLike[str]) -> dict[str, dict[str, str]]:
         try:
             return {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         except _READ_ERRORS as e:
-            raise LogFormatError(f"{path}: cannot read metadata: {e}") from None
+            raise _read_error(path, "cannot read metadata", e) from None
 
 
 def run_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -183,6 +204,11 @@ def run_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
         run["config"] = json.loads(run.get("config") or "{}")
     except json.JSONDecodeError as e:
         raise LogFormatError(f"{path}: the run config is not valid JSON: {e}") from None
+    if not isinstance(run["config"], dict):
+        raise LogFormatError(f"{path}: the run config is not a JSON object")
     seed = run.get("seed", "")
-    run["seed"] = int(seed) if seed not in ("", None) else None
+    try:
+        run["seed"] = int(seed) if seed not in ("", None) else None
+    except ValueError:
+        raise LogFormatError(f"{path}: the run seed {seed!r} is not an integer") from None
     return run

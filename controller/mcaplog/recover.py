@@ -6,14 +6,22 @@ and writes every message of every complete chunk (and every unchunked message) t
 new, finished file, keeping the header profile, schemas, channels, metadata and
 attachments. Chunks that fail their CRC or do not decompress are skipped and counted.
 A metadata record ``strata.recovery`` in the output says what was salvaged and lost.
+
+The output is written under a temporary name in its folder and renamed over ``OUT``
+once finished and flushed, so a killed or failed recover leaves no partial file there
+(only, if killed, a ``.OUT.*.recover.tmp`` beside it). An output that is the source
+itself (same device and inode: the same path, a hard link, a bind mount) is refused.
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import stat
+import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import IO
 
 from mcap.records import (
     Attachment,
@@ -32,15 +40,21 @@ from mcap.writer import Writer as McapWriter
 
 from controller.mcaplog._scan import open_log, scan
 from controller.mcaplog.errors import (
-    LogError,
     LogFileError,
     LogFormatError,
     LogTruncatedError,
 )
+from controller.mcaplog.writer import LogUsageError
 
 logger = logging.getLogger(__name__)
 
 RECOVERY_METADATA_NAME = "strata.recovery"
+
+_COMPRESSIONS = {
+    "zstd": CompressionType.ZSTD,
+    "lz4": CompressionType.LZ4,
+    "none": CompressionType.NONE,
+}
 
 
 @dataclass
@@ -105,41 +119,70 @@ def recover(
     """Salvage ``source`` into the finished MCAP file ``output``.
 
     Raises:
-        LogFileError: source missing / a directory, output not writable or the same file.
+        LogFileError: source missing / a directory, output not writable or the same file
+            (device and inode) as the source.
+        LogUsageError: an unknown ``compression``.
         LogFormatError: source is not an MCAP file, or holds not even a header.
     """
     src, out = Path(source), Path(output)
+    if compression not in _COMPRESSIONS:
+        raise LogUsageError(f"compression must be one of zstd, lz4, none; got {compression!r}")
     f, size = open_log(src)
     with f:
-        if out.exists() and out.resolve() == src.resolve():
-            raise LogFileError(f"{out}: the output must not be the file being recovered")
         if out.is_dir():
             raise LogFileError(f"{out}: is a directory; give an output file name")
+        if _same_file(f, out):
+            # device and inode, not paths: a hard link or a bind mount of the source has
+            # another path but is the same file, and writing it would destroy the source
+            raise LogFileError(
+                f"{out}: is the file being recovered ({src}, a link to it or the same "
+                "path); give another output file"
+            )
+        # A temporary name beside the output, renamed over it once finished: a recover
+        # that is killed or fails leaves no partial file under the final name.
         try:
-            out_file = open(out, "wb")  # noqa: SIM115 - closed below
+            fd, tmp_name = tempfile.mkstemp(
+                prefix=f".{out.name}.", suffix=".recover.tmp", dir=out.parent
+            )
         except OSError as e:
             raise LogFileError(f"{out}: cannot create: {e.strerror or e}") from None
+        tmp = Path(tmp_name)
         report = RecoveryReport(source=str(src), output=str(out), source_finished=False)
-        comp = {
-            "zstd": CompressionType.ZSTD,
-            "lz4": CompressionType.LZ4,
-            "none": CompressionType.NONE,
-        }[compression]
-        writer = McapWriter(out_file, chunk_size=chunk_size, compression=comp)
         try:
-            _copy(f, size, src, writer, report)
-            writer.add_metadata(
-                RECOVERY_METADATA_NAME, {k: str(v) for k, v in asdict(report).items()}
-            )
-            writer.finish()
-        except LogError:
-            out_file.close()
-            out.unlink(missing_ok=True)
+            # the source's permissions, not mkstemp's 0600 nor wider than the source's
+            os.fchmod(fd, stat.S_IMODE(os.fstat(f.fileno()).st_mode))
+            with os.fdopen(fd, "wb") as out_file:
+                writer = McapWriter(
+                    out_file, chunk_size=chunk_size, compression=_COMPRESSIONS[compression]
+                )
+                _copy(f, size, src, writer, report)
+                writer.add_metadata(
+                    RECOVERY_METADATA_NAME, {k: str(v) for k, v in asdict(report).items()}
+                )
+                writer.finish()
+                out_file.flush()
+                os.fsync(out_file.fileno())
+            os.replace(tmp, out)
+        except OSError as e:
+            tmp.unlink(missing_ok=True)
+            raise LogFileError(f"{out}: cannot write: {e.strerror or e}") from None
+        except BaseException:
+            tmp.unlink(missing_ok=True)
             raise
-        finally:
-            out_file.close()
     logger.info("%s", report.summary())
     return report
+
+
+def _same_file(src: IO[bytes], out: Path) -> bool:
+    """Whether ``out`` exists and is the very file open as ``src`` (same device and inode)."""
+    try:
+        o = os.stat(out)
+    except FileNotFoundError:
+        return False
+    except OSError as e:
+        raise LogFileError(f"{out}: cannot check the output: {e.strerror or e}") from None
+    s = os.fstat(src.fileno())
+    return (o.st_dev, o.st_ino) == (s.st_dev, s.st_ino)
 
 
 def _copy(f: object, size: int, src: Path, writer: McapWriter, report: RecoveryReport) -> None:

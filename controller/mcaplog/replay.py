@@ -22,6 +22,10 @@ to back; the vision peer's pairing window (30 ticks) then drops frames. A timed
 replay (``rate``, 8x was fine on this machine) keeps them together, as does a peer
 subscribing once with a wildcard.
 
+A gap between two messages longer than ``max_gap_s`` (default 5 s of wall time) is cut
+to it, counted and logged: a log whose stamps jump (a paused run, a damaged file) does
+not leave the replay waiting for years.
+
 Only ``publish_time`` and ``sequence`` travel with a replayed message; the receiving
 peers stamp their own outputs as usual.
 """
@@ -48,6 +52,9 @@ from controller.progress import Progress
 
 log = logging.getLogger(__name__)
 
+#: the longest wait between two messages of a timed replay, s (``max_gap_s``)
+DEFAULT_MAX_GAP_S = 5.0
+
 
 @dataclass
 class ReplayReport:
@@ -68,6 +75,10 @@ class ReplayReport:
     unmatched: list[str] = field(default_factory=list)
     #: True if ``stop`` ended the replay before the log's end
     stopped: bool = False
+    #: timed replay: gaps between consecutive messages cut to ``max_gap_s``
+    gaps_capped: int = 0
+    #: log time those cuts skipped, s
+    gap_skipped_s: float = 0.0
 
     @property
     def messages(self) -> int:
@@ -85,6 +96,11 @@ class ReplayReport:
         lines += [f"  {k}: {n}" for k, n in sorted(self.sent.items())]
         if self.rate is not None:
             lines.append(f"  latest put behind schedule: {self.max_late_s * 1e3:.1f} ms")
+        if self.gaps_capped:
+            lines.append(
+                f"  {self.gaps_capped} gap(s) longer than the maximum wait cut short "
+                f"({self.gap_skipped_s:.3g} s of log time not waited for)"
+            )
         if self.unmatched:
             lines.append("  no subscriber when the replay started: " + ", ".join(self.unmatched))
         return "\n".join(lines)
@@ -136,6 +152,7 @@ def replay(
     linger_s: float = 1.0,
     progress: bool = False,
     stop: threading.Event | None = None,
+    max_gap_s: float | None = DEFAULT_MAX_GAP_S,
 ) -> ReplayReport:
     """Republish the messages of a finished log onto Zenoh; returns when all are out.
 
@@ -153,6 +170,11 @@ def replay(
             (seen on loopback with a slow subscriber), so give a slow one time to drain.
         progress: a progress bar / line on stderr.
         stop: set it to end the replay early (the report says ``stopped``).
+        max_gap_s: the longest wall-clock wait between two messages of a timed replay,
+            s (None: no limit). A longer gap in the log (a paused run, or a damaged or
+            hostile log whose stamps jump by years: 2**62 ns is 146 years) is cut to
+            this, counted in the report and logged; the messages after it keep their
+            spacing. Ignored if ``fast``.
 
     Raises:
         ReplayError: unknown topic, bad rate. LogTruncatedError, LogFormatError,
@@ -161,6 +183,10 @@ def replay(
     p = Path(path)
     if not fast and not (isinstance(rate, int | float) and math.isfinite(rate) and rate > 0):
         raise ReplayError(f"replay rate must be a finite number > 0, got {rate!r}")
+    if max_gap_s is not None and not (
+        isinstance(max_gap_s, int | float) and math.isfinite(max_gap_s) and max_gap_s >= 0
+    ):
+        raise ReplayError(f"max_gap_s must be a finite number >= 0 s or None, got {max_gap_s!r}")
     counts = channel_counts(p)
     keys = select_topics(counts, topics)
     total = sum(counts[k] for k in keys)
@@ -188,6 +214,7 @@ def replay(
         sent = Counter[str]()
         first_log = last_log = None
         t0 = time.monotonic()
+        skipped_ns = 0  # log time cut out of over-long gaps
         n = 0
         for m in iter_raw(p, keys):
             if stop.is_set():
@@ -195,9 +222,23 @@ def replay(
                 break
             if first_log is None:
                 first_log, t0 = m.log_time_ns, time.monotonic()
+            if not fast and last_log is not None and max_gap_s is not None:
+                gap_ns = m.log_time_ns - last_log
+                if gap_ns / 1e9 / rate > max_gap_s:
+                    cut = gap_ns - round(max_gap_s * rate * 1e9)
+                    skipped_ns += cut
+                    report.gaps_capped += 1
+                    log.warning(
+                        "replay: a %.3g s gap in the log before %s at log time %d ns; "
+                        "waiting %.3g s instead (max_gap_s)",
+                        gap_ns / 1e9,
+                        m.topic,
+                        m.log_time_ns,
+                        max_gap_s,
+                    )
             last_log = m.log_time_ns
             if not fast:
-                due = t0 + (m.log_time_ns - first_log) / 1e9 / rate
+                due = t0 + (m.log_time_ns - first_log - skipped_ns) / 1e9 / rate
                 ahead = due - time.monotonic()
                 if ahead > 0:
                     # wake for stop, too: a long gap in a slow replay must stay interruptible
@@ -220,6 +261,7 @@ def replay(
         report.sent.update(sent)
         if first_log is not None and last_log is not None:
             report.log_span_s = (last_log - first_log) / 1e9
+        report.gap_skipped_s = skipped_ns / 1e9
         if linger_s > 0:
             time.sleep(linger_s)
     finally:
@@ -228,4 +270,4 @@ def replay(
     return report
 
 
-__all__ = ["ReplayReport", "replay", "select_topics"]
+__all__ = ["DEFAULT_MAX_GAP_S", "ReplayReport", "replay", "select_topics"]
