@@ -3,9 +3,9 @@
 A hierarchy file is a zip of ``.npy`` members. ``np.load`` allocates what a member's
 npy header declares before reading a byte of it, so a 2 kB file declaring 2**40
 elements asks for 8 TiB. :func:`read_arrays` therefore parses each header first and
-accepts a member only if its dtype is a plain number (or, for ``header``, a string)
-and its declared size is exactly the bytes the member holds; only then does numpy read
-it (``allow_pickle=False``). The other helpers check the JSON header's fields and the
+accepts a member only if its dtype is a plain number (or, for ``header``, a string;
+never an object, so nothing is unpickled) and its declared size is exactly the bytes
+the member holds; only then are those bytes read into the array. The other helpers check the JSON header's fields and the
 arrays' dtypes and values, each failure a :class:`HierarchyFileError` naming the field.
 """
 
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import struct
+import tokenize
 import zipfile
 import zlib
 from pathlib import Path
@@ -45,6 +46,7 @@ _ZIP_ERRORS: tuple[type[BaseException], ...] = (
     RuntimeError,  # an encrypted member
     OverflowError,
     SyntaxError,  # a header that is not a Python literal
+    tokenize.TokenError,  # ... or not even Python tokens
     TypeError,
     MemoryError,
     RecursionError,
@@ -100,23 +102,27 @@ def _read_member(p: Path, zf: zipfile.ZipFile, info: zipfile.ZipInfo, size: int)
             f"{p}: member {name} claims {info.file_size} bytes, more than the file can hold"
         )
     with zf.open(info) as fp:
-        shape, _fortran, dtype = _npy_header(fp, name)
+        shape, fortran, dtype = _npy_header(fp, name)
         header_bytes = fp.tell()
-    if dtype.hasobject or dtype.fields is not None or dtype.subdtype is not None:
-        raise HierarchyFileError(f"{p}: {name} has dtype {dtype}, not a plain array")
-    if dtype.kind not in (NUMERIC_KINDS | {"U"} if name == "header" else NUMERIC_KINDS):
-        raise HierarchyFileError(f"{p}: {name} has dtype {dtype}, expected numbers")
-    if any(not isinstance(n, int) or n < 0 for n in shape):
-        raise HierarchyFileError(f"{p}: {name} has a bad shape {shape}")
-    # Python ints: a product of huge dimensions cannot overflow here.
-    declared = math.prod(shape) * dtype.itemsize
-    if declared != info.file_size - header_bytes:
-        raise HierarchyFileError(
-            f"{p}: {name} declares shape {shape} of {dtype} ({declared} bytes) but holds "
-            f"{info.file_size - header_bytes} bytes"
-        )
-    with zf.open(info) as fp:
-        return np.lib.format.read_array(fp, allow_pickle=False)
+        if dtype.hasobject or dtype.fields is not None or dtype.subdtype is not None:
+            raise HierarchyFileError(f"{p}: {name} has dtype {dtype}, not a plain array")
+        if dtype.kind not in (NUMERIC_KINDS | {"U"} if name == "header" else NUMERIC_KINDS):
+            raise HierarchyFileError(f"{p}: {name} has dtype {dtype}, expected numbers")
+        if any(not isinstance(n, int) or n < 0 for n in shape):
+            raise HierarchyFileError(f"{p}: {name} has a bad shape {shape}")
+        # Python ints: a product of huge dimensions cannot overflow here.
+        declared = math.prod(shape) * dtype.itemsize
+        if declared != info.file_size - header_bytes:
+            raise HierarchyFileError(
+                f"{p}: {name} declares shape {shape} of {dtype} ({declared} bytes) but holds "
+                f"{info.file_size - header_bytes} bytes"
+            )
+        # Only now, the size known to be real: read it (what np.load would build, from
+        # the bytes the member holds; bytearray keeps the array writable).
+        data = bytearray(fp.read(declared))
+    if len(data) != declared:
+        raise HierarchyFileError(f"{p}: {name} is truncated")
+    return np.frombuffer(data, dtype=dtype).reshape(shape, order="F" if fortran else "C")
 
 
 def header_int(p: Path, d: dict[str, Any], key: str, lo: int, where: str = "") -> int:

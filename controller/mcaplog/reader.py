@@ -18,6 +18,7 @@ message) raises LogFormatError: the readers refuse it rather than skip data sile
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 from collections.abc import Iterable, Iterator
@@ -30,20 +31,24 @@ from mcap.stream_reader import CRCValidationError
 from mcap_protobuf.decoder import DecoderFactory
 
 from controller.mcaplog._scan import DECODE_ERRORS, open_log, read_footer
-from controller.mcaplog.errors import LogFormatError, LogTruncatedError
+from controller.mcaplog.errors import LogError, LogFileError, LogFormatError, LogTruncatedError
 from controller.mcaplog.writer import RUN_METADATA_NAME
 
 # What a damaged file can raise from the mcap library, its decompressors (ZstdError,
 # lz4's RuntimeError) and the protobuf decoder (a garbage schema or message: DecodeError).
-_READ_ERRORS = DECODE_ERRORS + (ProtobufError, TypeError)
+_READ_ERRORS = DECODE_ERRORS + (ProtobufError, TypeError, OSError)
 _RECOVER_HINT = (
     "run `strata log recover` to copy what is intact (damaged chunks are dropped and counted)"
 )
 
 
-def _read_error(path: str | os.PathLike[str], what: str, e: BaseException) -> LogFormatError:
+def _read_error(path: str | os.PathLike[str], what: str, e: BaseException) -> LogError:
     """One line for a damaged file; a chunk failing its CRC points to ``log recover``."""
     text = (str(e).strip() or type(e).__name__).splitlines()[0][:200]
+    if isinstance(e, OSError):
+        if e.errno == errno.EINVAL:  # a seek to a negative offset from a corrupt index
+            return LogFormatError(f"{path}: {what}: the summary points outside the file")
+        return LogFileError(f"{path}: {what}: {e.strerror or text}")
     if isinstance(e, CRCValidationError):
         return LogFormatError(
             f"{path}: {what}: a chunk fails its CRC check ({text}); {_RECOVER_HINT}"
