@@ -13,5 +13,9 @@ class HierarchyFileError(ConfigError):
     """A saved hierarchy file is missing, truncated, foreign or inconsistent."""
 
 
+class HierarchyWriteError(HierarchyFileError, OSError):
+    """A hierarchy file could not be written (missing folder, a directory, a full disk)."""
+
+
 class LearningError(StrataError, ValueError):
     """Learning was asked something it cannot do (bad shapes, empty layer, ...)."""

@@ -29,7 +29,11 @@ from controller.learning._loadcheck import (
     read_arrays,
 )
 from controller.learning.config import LearningConfig
-from controller.learning.errors import HierarchyFileError, LearningConfigError
+from controller.learning.errors import (
+    HierarchyFileError,
+    HierarchyWriteError,
+    LearningConfigError,
+)
 from controller.learning.hierarchy import Hierarchy
 from controller.learning.layer import Layer
 from controller.learning.transitions import Transitions
@@ -70,17 +74,17 @@ def save(h: Hierarchy, path: str | Path) -> Path:
             for f in Transitions.FIELDS:
                 arrays[f"L{k}_tr_{f}"] = getattr(h.data[k], f)
     if p.is_dir():
-        raise HierarchyFileError(f"cannot write hierarchy {p}: is a directory")
+        raise HierarchyWriteError(f"cannot write hierarchy {p}: is a directory")
     if p.exists() and not p.is_file():
         # the rename below would replace it: /dev/null or /dev/full, for root
-        raise HierarchyFileError(f"cannot write hierarchy {p}: not a regular file")
+        raise HierarchyWriteError(f"cannot write hierarchy {p}: not a regular file")
     # host and pid in the name: a later save removes what a killed one left (_remove_stale)
     try:
         fd, tmp = tempfile.mkstemp(
             prefix=f".{p.name}.{_owner()}.", suffix=".tmp", dir=p.parent if str(p.parent) else "."
         )
     except OSError as exc:  # a missing or read-only folder: one line, not a traceback
-        raise HierarchyFileError(f"cannot write hierarchy {p}: {exc.strerror or exc}") from None
+        raise HierarchyWriteError(f"cannot write hierarchy {p}: {exc.strerror or exc}") from None
     try:
         with os.fdopen(fd, "wb") as f:
             np.savez(f, **arrays)
@@ -89,7 +93,7 @@ def save(h: Hierarchy, path: str | Path) -> Path:
         os.replace(tmp, p)
     except OSError as exc:  # a full disk, a folder replacing the target meanwhile
         Path(tmp).unlink(missing_ok=True)
-        raise HierarchyFileError(f"cannot write hierarchy {p}: {exc.strerror or exc}") from None
+        raise HierarchyWriteError(f"cannot write hierarchy {p}: {exc.strerror or exc}") from None
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
