@@ -116,15 +116,16 @@ def test_a_killed_recover_leaves_nothing_under_the_final_name(tmp_path: Path) ->
     )
     try:
         deadline = time.monotonic() + 60
-        while not list(tmp_path.glob(".out.mcap.*.recover.tmp")):
+        # killed once the temporary holds a few MB of the ~40: mid-copy
+        while sum(t.stat().st_size for t in tmp_path.glob(".out.mcap.*.recover.tmp")) < 4e6:
             assert child.poll() is None and time.monotonic() < deadline, "recover ended first"
-            time.sleep(0.005)
-        time.sleep(0.2)
+            time.sleep(0.002)
         child.send_signal(signal.SIGKILL)
         child.wait(10)
     finally:
         if child.poll() is None:
             child.kill()
+    assert child.returncode == -signal.SIGKILL
     assert not out.exists()
     # a recover that finishes leaves the file, and no temporary
     for tmp in tmp_path.glob(".out.mcap.*.recover.tmp"):
