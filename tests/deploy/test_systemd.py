@@ -17,8 +17,21 @@ UNITS = sorted((ROOT / "deploy" / "systemd").glob("*.service"))
 #: the highest exposure rating a unit may have (systemd: 0 most confined, 10 none)
 MAX_EXPOSURE = 4.0
 
+
+def _systemd_version() -> int:
+    if shutil.which("systemd-analyze") is None:
+        return 0
+    out = subprocess.run(
+        ["systemd-analyze", "--version"], capture_output=True, text=True, timeout=30
+    ).stdout
+    m = re.search(r"systemd (\d+)", out)
+    return int(m[1]) if m else 0
+
+
+#: ``security --offline`` and ``--threshold`` came with systemd 250
 pytestmark = pytest.mark.skipif(
-    shutil.which("systemd-analyze") is None, reason="systemd-analyze is not installed"
+    _systemd_version() < 250,
+    reason="systemd-analyze is not installed, or older than 250 (no --offline)",
 )
 
 
