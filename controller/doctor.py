@@ -3,12 +3,12 @@ and how fast. The first thing to run when something is quiet."""
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import threading
 import time
 from collections import defaultdict
+from dataclasses import dataclass
 from typing import Any
 
 from controller import messages
@@ -29,8 +29,22 @@ TOPIC_OWNER = {
 }
 
 
-def _endpoints(cfg: dict[str, Any], args: argparse.Namespace) -> BusOptions | None:
-    bus = bus_from_args(None, args.connect, args.zenoh_config)
+@dataclass(frozen=True)
+class DoctorOptions:
+    """Where to look and for how long (``strata doctor``'s flags)."""
+
+    connect: str | None = None  # comma-separated Zenoh endpoints; None: strata run's bus file
+    zenoh_config: str | None = None  # a Zenoh json5 config file instead
+    acl: str | None = None  # with zenoh_config: the ACL config to check this identity against
+    seconds: float = 2.0  # how long to listen to the traffic, s
+
+
+def endpoints(
+    cfg: dict[str, Any], connect: str | None = None, zenoh_config: str | None = None
+) -> BusOptions | None:
+    """The bus of a running strata: ``connect`` / ``zenoh_config`` if given, else the
+    endpoints ``strata run`` left in its bus file; None if there is neither."""
+    bus = bus_from_args(None, connect, zenoh_config)
     if bus.connect or bus.config_file:
         return bus
     bf = bus_file(cfg["robot"]["id"])
@@ -41,15 +55,16 @@ def _endpoints(cfg: dict[str, Any], args: argparse.Namespace) -> BusOptions | No
     return BusOptions([], list(info.get("endpoints", [])))
 
 
-def doctor(cfg: dict[str, Any], args: argparse.Namespace, out: Any = None) -> int:
+def doctor(cfg: dict[str, Any], opts: DoctorOptions, out: Any = None) -> int:
+    """Print the report to ``out`` (default stdout); 0 if the bus was reached, else 1."""
     out = out or sys.stdout
     robot = cfg["robot"]["id"]
-    if args.zenoh_config:
+    if opts.zenoh_config:
         from controller.security import report
 
-        for line in report(args.zenoh_config, getattr(args, "acl", None)):
+        for line in report(opts.zenoh_config, opts.acl):
             print(line, file=out)
-    bus = _endpoints(cfg, args)
+    bus = endpoints(cfg, opts.connect, opts.zenoh_config)
     if bus is None:
         print(
             f"no running strata found for robot {robot!r} (no {bus_file(robot)});\n"
@@ -99,8 +114,8 @@ def doctor(cfg: dict[str, Any], args: argparse.Namespace, out: Any = None) -> in
             print(f"  {k.split('/')[1]:>6}  {k.split('/')[-1]}", file=out)
         if not alive:
             print("  none", file=out)
-        time.sleep(max(0.1, float(args.seconds)))
-        dur = float(args.seconds)
+        time.sleep(max(0.1, float(opts.seconds)))
+        dur = float(opts.seconds)
         with lock:
             rows = sorted(counts.items())
         print(f"publishing (over {dur:.1f} s):", file=out)

@@ -4,7 +4,7 @@ Phases, each a lockstep run of hal + vision + learner peer + recorder as separat
 processes on loopback (:func:`controller.run.run_stack`), each with its own MCAP log:
 
 1. ``targets``: the target states are recorded by placing the simulated robot at each
-   named target pose and reading the vision (:class:`~controller.simsession.SimSession`).
+   named target pose and reading the vision (:class:`~controller.sim.SimSession`).
 2. ``explore0``: random torques; the learner peer stores the bottom transitions.
 3. ``buildL``: the learner peer builds layer L by self-distribution from the stored
    transitions before the first tick (the heavy fitting runs between lockstep phases),
@@ -36,7 +36,7 @@ import numpy as np
 from controller.config import load_config
 from controller.learning import LearningConfig, load
 from controller.run import run_stack
-from controller.simsession import SimSession
+from controller.sim import SimSession
 from controller.task import TARGET_POSES, far_start, save_targets
 from hal.errors import ConfigError, StrataError
 from hal.tomlconfig import merge
@@ -206,9 +206,9 @@ def run_demo(
     report: bool = True,
 ) -> DemoResult:
     """Run the whole experiment into ``out``; returns what happened (and the report's path)."""
-    b = BUDGETS[budget] if isinstance(budget, str) else budget
     if isinstance(budget, str) and budget not in BUDGETS:
         raise ConfigError(f"unknown budget {budget!r}; known: {', '.join(BUDGETS)}")
+    b = BUDGETS[budget] if isinstance(budget, str) else budget
     outd = Path(out)
     outd.mkdir(parents=True, exist_ok=True)
     cfg = demo_config(seed, b, config_file, overrides)

@@ -1,3 +1,4 @@
-"""Evaluation of the layered controller on the paper's task (issue 4): in-process
-episodes on the simulator (:mod:`controller.simsession`), the baselines, and a way to
-learn a hierarchy without the distributed stack (:mod:`controller.evaluation.train`)."""
+"""Evaluation of the layered controller on the paper's task (issue 4): the evaluation
+(:mod:`.evaluate`, ``strata evaluate``), its episodes and baselines (:mod:`.runner`, on
+:mod:`controller.sim`) and its table and figures (:mod:`.report`). Hierarchies to
+evaluate come from ``strata demo`` or :mod:`controller.training.simulator`."""

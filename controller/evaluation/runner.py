@@ -1,6 +1,6 @@
 """Episodes of the task with the layered strategy and its baselines, in-process.
 
-Every episode runs on :class:`controller.simsession.SimSession`: the simulator and
+Every episode runs on :class:`controller.sim.SimSession` (:func:`controller.sim.run_episode`): the simulator and
 the vision in one process, no bus, but the same hardware backend, the same
 segmentation and the same command scaling as the peers. ``SimSession.place``
 restores the world's start state before every episode, so an episode depends only
@@ -36,7 +36,7 @@ from controller.learning.config import LayerConfig
 from controller.learning.contrib import State
 from controller.learning.errors import LearningError
 from controller.learning.transitions import Transitions
-from controller.simsession import SimSession
+from controller.sim import SimSession, run_episode
 from controller.task import DEFAULT_TOL, Features, Target, far_start
 from hal.errors import ConfigError
 
@@ -198,8 +198,14 @@ class EpisodeRunner:
         """One episode of ``job`` (with ``policy`` instead of the job's strategy's, if given)."""
         pol = policy or self.policy(job.target, job.strategy)
         try:
-            res = self.sim.episode(
-                pol, self.target(job.target), job.start, max_s=self.max_s, tol=self.tol
+            res = run_episode(
+                self.sim,
+                pol,
+                max_ticks=round(self.max_s / self.sim.period_s),
+                target=self.target(job.target),
+                tol=self.tol,
+                start=job.start,
+                track_path=True,
             )
         except LearningError as exc:
             raise ConfigError(f"episode {job}: the learner failed: {exc}") from None

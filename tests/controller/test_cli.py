@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import io
 import subprocess
 import sys
@@ -11,7 +10,7 @@ import time
 from pathlib import Path
 
 from controller.config import load_config
-from controller.doctor import doctor
+from controller.doctor import DoctorOptions, doctor
 from controller.run import PACKAGE_ROOT, bus_file, peer_env, run_stack
 
 
@@ -80,8 +79,7 @@ def test_doctor_and_rearm_on_a_live_run(tmp_path: Path) -> None:
         time.sleep(0.1)
     time.sleep(3.0)  # peers up and ticking
     out = io.StringIO()
-    args = argparse.Namespace(connect=None, zenoh_config=None, seconds=1.0, acl=None)
-    assert doctor(cfg, args, out=out) == 0
+    assert doctor(cfg, DoctorOptions(seconds=1.0), out=out) == 0
     text = out.getvalue()
     rearm = subprocess.run(
         [sys.executable, "-m", "controller", "rearm", "--robot", "doc"],
@@ -104,6 +102,5 @@ def test_doctor_without_a_run_says_what_to_do() -> None:
     cfg = load_config()
     cfg["robot"]["id"] = "nobody-here"
     out = io.StringIO()
-    args = argparse.Namespace(connect=None, zenoh_config=None, seconds=0.1, acl=None)
-    assert doctor(cfg, args, out=out) == 1
+    assert doctor(cfg, DoctorOptions(seconds=0.1), out=out) == 1
     assert "--connect" in out.getvalue()

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from controller.training.from_log import frames_from_log, train_bottom, transitions_from_frames
 
 from controller.config import learning_config, load_config
 from controller.learning.store import load
 from controller.run import PACKAGE_ROOT, peer_env, run_stack
-from controller.train import frames_from_log, train_bottom, transitions_from_frames
 from tests.controller.test_pipeline import read_log
 
 SECONDS = 40.0
@@ -112,7 +112,7 @@ def test_offline_transitions_equal_the_learner_peers_online_ones(tmp_path: Path)
     for f in type(online).FIELDS:
         np.testing.assert_array_equal(getattr(online, f), getattr(offline, f), err_msg=f)
     out = tmp_path / "offline.npz"
-    from controller.train import train_from_log
+    from controller.training.from_log import train_from_log
 
     train_from_log(rec, out)
     h_online, _ = train_bottom(online, lcfg)

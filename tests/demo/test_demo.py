@@ -136,7 +136,7 @@ def test_report_has_every_figure(demo: dict[str, Any]) -> None:
 
 
 def test_cli_rejects_an_unknown_budget(capsys: pytest.CaptureFixture[str]) -> None:
-    from controller.cli import build_parser
+    from controller.commands import build_parser
 
     with pytest.raises(SystemExit) as exc:
         build_parser().parse_args(["demo", "--budget", "huge"])

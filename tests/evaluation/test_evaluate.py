@@ -8,12 +8,12 @@ import re
 
 import numpy as np
 import pytest
+from controller.evaluation.evaluate import evaluate, write_outputs
+from controller.training.simulator import learning_config, train_sim
 
-from controller.cli import main
+from controller.commands import main
 from controller.config import ConfigError, load_config
-from controller.evaluate import evaluate, write_outputs
 from controller.evaluation.runner import EpisodeRunner, Job, flat_for
-from controller.evaluation.train import learning_config, train_sim
 from controller.learning import Layer, load, save
 
 pytestmark = pytest.mark.timeout(120)
@@ -238,8 +238,8 @@ def test_a_target_outside_the_field_is_a_clear_error(tiny):
 
 
 def test_refit_runs_each_variant_on_the_stored_experience(tiny, evaluated, capsys):
-    from controller.evaluation.refit import main as refit_main
-    from controller.evaluation.refit import parse_variant, refit
+    from bench.refit import main as refit_main
+    from bench.refit import parse_variant, refit
 
     cfg, path, _ = tiny
     serial = evaluated[0]
@@ -346,7 +346,8 @@ def test_refit_runs_each_variant_on_the_stored_experience(tiny, evaluated, capsy
 
 
 def test_value_shape_counts_the_omni_nodes_transitions_start_from():
-    from controller.evaluation.refit import value_shape
+    from bench.refit import value_shape
+
     from controller.learning import FlatQ
     from controller.learning.contrib import State
     from controller.learning.transitions import Transitions

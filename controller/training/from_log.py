@@ -1,5 +1,5 @@
-"""``strata train --log FILE -o HIERARCHY``: the bottom layer, learned offline from a
-recorded exploration.
+"""The bottom layer, learned offline from a recorded exploration (``strata train --log
+FILE -o HIERARCHY``).
 
 The log holds, for every tick, what the vision saw (``vision/goal``) and the torques
 the explorer sent for that tick (``wheels/command``). Paired by tick they are exactly
@@ -12,9 +12,7 @@ give the same hierarchy as learning online.
 
 from __future__ import annotations
 
-import argparse
 import logging
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -114,32 +112,3 @@ def train_from_log(
         "passes": rep.passes,
         "events": rep.kinds(),
     }
-
-
-def cmd_train(args: argparse.Namespace) -> int:
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, stream=sys.stderr)
-    print(f"strata train: reading {args.log}", file=sys.stderr)
-    res = train_from_log(args.log, args.out, seed=args.seed, max_passes=args.max_passes)
-    print(
-        f"{res['frames']} frames of {res['ticks']} ticks -> {res['transitions']} SMDP transitions; "
-        f"bottom layer: {res['modules']} modules ({'settled' if res['settled'] else 'not settled'} "
-        f"after {res['passes']} passes; {res['events']}); seed {res['seed']}",
-        file=sys.stderr,
-    )
-    print(f"hierarchy: {res['out']}")
-    return 0
-
-
-def register(sub: Any) -> None:
-    t = sub.add_parser(
-        "train", help="learn the bottom layer offline from a recorded exploration log"
-    )
-    t.add_argument(
-        "--log", required=True, metavar="FILE.mcap", help="an exploration log (strata run / demo)"
-    )
-    t.add_argument(
-        "-o", "--out", required=True, metavar="HIERARCHY", help="the hierarchy file to write"
-    )
-    t.add_argument("--seed", type=int, help="learning seed (default: the run's)")
-    t.add_argument("--max-passes", type=int, default=5, help="self-distribution passes (default 5)")
-    t.set_defaults(func=cmd_train)

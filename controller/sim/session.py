@@ -1,24 +1,21 @@
 """The simulator and the vision in one process, no bus: for what needs many
-episodes fast (``strata evaluate``, the Gymnasium environment) and for recording
-target states. The same hardware backend, the same segmentation and the same
+episodes fast (``strata evaluate``, ``strata train-sim``, the Gymnasium environment)
+and for recording target states; episodes run on it with
+:func:`controller.sim.episodes.run_episode`. The same hardware backend, the same segmentation and the same
 command scaling as the peers, so what is measured here is what the stack does.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from controller.task import Features, Target, reached, target_pose
+from controller.task import Features, Target, target_pose
 from controller.vision.segment import Segmenter
 from hal.registry import open_hardware
-
-#: a policy maps the current features (and the tick) to normalised torques
-Policy = Callable[[Features, int], tuple[float, float]]
 
 
 @dataclass
@@ -26,24 +23,6 @@ class Observation:
     features: Features
     images: dict[str, np.ndarray]
     blobs: dict[str, Any]
-
-
-@dataclass
-class EpisodeResult:
-    success: bool
-    time_s: float
-    ticks: int
-    start: tuple[float, float, float]
-    path: list[tuple[float, float]] = field(default_factory=list)
-    info: list[Any] = field(default_factory=list)  # what the policy reported per tick
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "success": self.success,
-            "time_s": self.time_s,
-            "ticks": self.ticks,
-            "start": list(self.start),
-        }
 
 
 class SimSession:
@@ -98,45 +77,10 @@ class SimSession:
         g = self.world.ground_truth()["goal"]
         return g["x"], g["y"]
 
-    # -- targets and episodes --------------------------------------------------------
+    # -- targets -----------------------------------------------------------------------
     def record_target(self, name: str, pose: tuple[float, float, float] | None = None) -> Target:
         """Place the robot at ``pose`` (or the named target pose) and read the vision."""
         pose = pose or target_pose(name, self.goal_xy())
         self.place(*pose)
         feats = self.observe().features
         return Target(name, feats, tuple(float(v) for v in pose))  # type: ignore[arg-type]
-
-    def episode(
-        self,
-        policy: Policy,
-        target: Target,
-        start: tuple[float, float, float],
-        *,
-        max_s: float = 60.0,
-        tol: float | None = None,
-        keep: Callable[[], Any] | None = None,
-    ) -> EpisodeResult:
-        """Run ``policy`` from ``start`` until the target state is reached or ``max_s``
-        of robot time pass. ``keep()`` is called each tick and its value kept."""
-        from controller.task import DEFAULT_TOL
-
-        tol = DEFAULT_TOL if tol is None else tol
-        self.place(*start)
-        res = EpisodeResult(False, 0.0, 0, start)
-        max_ticks = round(max_s / self.period_s)
-        for k in range(max_ticks + 1):
-            obs = self.observe()
-            x, y, _ = self.pose()
-            res.path.append((x, y))
-            if reached(obs.features, target.features, tol):
-                res.success, res.ticks, res.time_s = True, k, k * self.period_s
-                return res
-            if k == max_ticks:
-                break
-            left, right = policy(obs.features, k)
-            if keep is not None:
-                res.info.append(keep())
-            self.act(left, right)
-            self.advance()
-        res.ticks, res.time_s = max_ticks, max_ticks * self.period_s
-        return res

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -32,7 +33,8 @@ from controller.learning import (
 from controller.learning.errors import LearningError
 from controller.peers.explorer_peer import RandomHold
 from controller.progress import Progress
-from controller.simsession import SimSession
+from controller.sim import SimSession, run_episode
+from controller.task import Features
 from hal.errors import ConfigError
 
 log = logging.getLogger(__name__)
@@ -82,15 +84,26 @@ def random_frames(
     ex = cfg["explorer"]
     walk = RandomHold(seed, sim.period_s, ex["hold_min_s"], ex["hold_max_s"])
     frames: list[FeatureFrame] = []
-    for k in range(n):
-        feats = sim.observe().features
+
+    def policy(feats: Features, k: int) -> tuple[float, float]:
         left, right = walk.act(k)
         frames.append(FeatureFrame(feats.views(), (left, right), sim.period_s))
-        sim.act(left, right)
-        sim.advance()
-        if bar is not None and (k % 300 == 0 or k == n - 1):
-            bar.update(k + 1)
+        return left, right
+
+    run_episode(sim, policy, max_ticks=n, on_tick=_every(bar, n))
     return frames
+
+
+def _every(bar: Progress | None, n: int, ticks: int = 300) -> Callable[[int], None] | None:
+    """A progress callback for ``run_episode``: the bar every ``ticks`` ticks and at the end."""
+    if bar is None:
+        return None
+
+    def on_tick(k: int) -> None:
+        if k % ticks == 0 or k == n - 1:
+            bar.update(k + 1)
+
+    return on_tick
 
 
 def train_sim(
@@ -159,13 +172,14 @@ def train_sim(
             explorer = h.explorer(level, seed=seed + 1000 * level)
             m = round(upper_minutes * 60.0 / dt)
             bar = Progress(m, "ticks", label=f"layer {level} exploration ", enabled=progress)
-            for k in range(m):
-                feats = sim.observe().features
-                step = explorer.step(bottom_state(feats.views(), bc.cameras, bc.grid_n), dt)
-                sim.act(*step.torques)
-                sim.advance()
-                if k % 300 == 0 or k == m - 1:
-                    bar.update(k + 1)
+            run_episode(
+                sim,
+                lambda feats, k, ex=explorer: (
+                    ex.step(bottom_state(feats.views(), bc.cameras, bc.grid_n), dt).torques
+                ),
+                max_ticks=m,
+                on_tick=_every(bar, m),
+            )
             bar.close()
             k_all += m
             utr = explorer.transitions()

@@ -7,20 +7,15 @@ learned from the same transitions, all from the same starts (``--strategies``); 
 the other targets (named, or ``NAME=D:LAT[:DYAW_DEG]`` poses relative to the goal) the
 layered strategy with the same hierarchy and no relearning, or any of the three
 (``--other-strategies``). Episodes run
-in-process on :class:`controller.simsession.SimSession` (no bus; the same backend,
+in-process on :class:`controller.sim.SimSession` (no bus; the same backend,
 vision and command scaling as the peers). Writes ``evaluation.json``,
 ``evaluation.md`` (the table) and ``eval_*.png`` into ``--out``.
 
-Also ``strata train-sim``: learn a hierarchy in-process on the simulator
-(:mod:`controller.evaluation.train`), the same kind of file ``strata demo`` writes.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import logging
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -124,7 +119,7 @@ def evaluate(
     )
     bar.close()
     wall = time.monotonic() - t0
-    from controller.simsession import SimSession
+    from controller.sim import SimSession
 
     with SimSession(cfg) as sim:
         tg = {t: sim.record_target(t).to_dict() for t in targets}
@@ -214,170 +209,3 @@ def write_outputs(doc: dict[str, Any], out: str | Path, figures: bool = True) ->
     if figures:
         paths += write_figures(doc, d)
     return paths
-
-
-# -- command line ------------------------------------------------------------------------
-def _csv(s: str) -> list[str]:
-    return [x.strip() for x in s.split(",") if x.strip()]
-
-
-def cmd_evaluate(args: argparse.Namespace) -> int:
-    from controller.cli import _load_cfg, _setup_logging
-
-    _setup_logging(args.verbose)
-    logging.getLogger("controller.learning.layer").setLevel(logging.ERROR)
-    cfg = _load_cfg(args)
-    if args.starts < 1:
-        raise ConfigError(f"--starts must be >= 1, got {args.starts}")
-    doc = evaluate(
-        cfg,
-        args.hierarchy,
-        starts=args.starts,
-        targets=_csv(args.targets),
-        seed=cfg["seed"],
-        max_s=args.max_s,
-        theta_q=args.theta_q,
-        min_distance_m=args.min_distance,
-        strategies=_csv(args.strategies),
-        other_strategies=_csv(args.other_strategies),
-        workers=args.workers,
-        progress=not args.quiet,
-    )
-    paths = write_outputs(doc, args.out, figures=not args.no_figures)
-    print(table_markdown(doc))
-    t = doc["timing"]
-    print(
-        f"{t['episodes']} episodes, {t['sim_ticks']} ticks in {t['wall_s']:.0f} s wall "
-        f"({t['sim_ticks'] / max(t['wall_s'], 1e-9):.0f} ticks/s, {t['workers']} worker(s)); "
-        f"wrote {', '.join(str(p) for p in paths)}",
-        file=sys.stderr,
-    )
-    return 0
-
-
-def cmd_train_sim(args: argparse.Namespace) -> int:
-    from controller.cli import _load_cfg, _setup_logging
-    from controller.config import learning_config
-    from controller.evaluation.train import train_sim
-    from controller.learning import LearningConfig, save
-
-    _setup_logging(args.verbose)
-    logging.getLogger("controller.learning.layer").setLevel(logging.ERROR)
-    cfg = _load_cfg(args)
-    lc = learning_config(cfg)
-    if args.set:
-        d = lc.to_dict()
-        for item in args.set:
-            key, sep, val = item.partition("=")
-            if not sep:
-                raise ConfigError(
-                    f"--set wants KEY=VALUE (e.g. bottom_layer.gamma=0.6), got {item!r}"
-                )
-            node = d
-            *parents, leaf = key.split(".")
-            for k in parents:
-                if not isinstance(node.get(k), dict):
-                    raise ConfigError(f"--set: unknown learning setting {key!r}")
-                node = node[k]
-            try:
-                node[leaf] = json.loads(val)
-            except ValueError:
-                node[leaf] = val
-        lc = LearningConfig.from_dict(d)
-    h, rep = train_sim(
-        cfg,
-        bottom_minutes=args.minutes,
-        upper_minutes=args.upper_minutes,
-        seed=cfg["seed"],
-        lcfg=lc,
-        max_layers=args.max_layers,
-        max_passes=args.max_passes,
-        progress=not args.quiet,
-    )
-    out = save(h, args.out)
-    Path(str(out) + ".report.json").write_text(json.dumps(rep.to_dict(), indent=1))
-    for lr in rep.layers:
-        print(
-            f"layer {lr.level}: {lr.modules} modules from {lr.transitions} transitions "
-            f"({lr.explore_s / 60:.1f} min of motion; settled {lr.settled} after {lr.passes} passes"
-            + (f"; steps {lr.outcomes}" if lr.outcomes else "")
-            + ")"
-        )
-    print(f"wrote {out} in {rep.wall_s:.0f} s wall")
-    return 0
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``strata evaluate`` and ``strata train-sim`` to the CLI."""
-    from controller.cli import _config_args
-
-    e = sub.add_parser("evaluate", help="success rate and time to target: layered vs baselines")
-    _config_args(e)
-    e.add_argument("--hierarchy", required=True, help="a hierarchy file (strata demo / train-sim)")
-    e.add_argument(
-        "--starts", type=int, default=50, help="random far, facing-away starts (default 50)"
-    )
-    e.add_argument(
-        "--targets",
-        default=",".join(TARGET_POSES),
-        help=f"comma-separated targets: {', '.join(TARGET_POSES)} (default all), or "
-        "NAME=D:LAT[:DYAW_DEG], D m in front of the goal and LAT m to its left "
-        "(e.g. side=1.5:0.6); front gets --strategies, the others --other-strategies",
-    )
-    e.add_argument(
-        "--strategies",
-        default=",".join(STRATEGIES),
-        help="strategies on the main target (default layered,bottom,flat)",
-    )
-    e.add_argument(
-        "--other-strategies",
-        default="layered",
-        help="strategies on the other targets (default layered)",
-    )
-    e.add_argument("--out", default="evaluation", help="output directory (default ./evaluation)")
-    e.add_argument(
-        "--max-s", type=float, default=60.0, help="robot seconds per episode (default 60)"
-    )
-    e.add_argument(
-        "--theta-q", type=float, help="the strategy's theta_Q (default: the hierarchy's)"
-    )
-    e.add_argument(
-        "--min-distance",
-        type=float,
-        default=5.0,
-        help="starts at least this far from the goal, m (default 5)",
-    )
-    e.add_argument(
-        "--workers", type=int, default=1, help="worker processes (each its own simulator)"
-    )
-    e.add_argument("--no-figures", action="store_true", help="JSON and table only")
-    e.add_argument("-q", "--quiet", action="store_true", help="no progress")
-    e.set_defaults(func=cmd_evaluate)
-
-    t = sub.add_parser("train-sim", help="learn a hierarchy in-process on the simulator (no bus)")
-    _config_args(t)
-    t.add_argument(
-        "--minutes",
-        type=float,
-        default=30.0,
-        help="robot minutes of random motion for the bottom layer (default 30)",
-    )
-    t.add_argument(
-        "--upper-minutes",
-        type=float,
-        default=15.0,
-        help="robot minutes of exploration per upper layer (default 15; 0: bottom only)",
-    )
-    t.add_argument("--max-layers", type=int, help="stop after this many layers")
-    t.add_argument(
-        "--max-passes", type=int, default=3, help="self-distribution passes per layer (default 3)"
-    )
-    t.add_argument(
-        "--set",
-        action="append",
-        metavar="KEY=VALUE",
-        help="a learning setting, e.g. bottom_layer.gamma=0.6 (repeatable)",
-    )
-    t.add_argument("-o", "--out", required=True, help="the hierarchy file to write (.npz)")
-    t.add_argument("-q", "--quiet", action="store_true", help="no progress")
-    t.set_defaults(func=cmd_train_sim)

@@ -1,27 +1,15 @@
-"""``strata demo [--out DIR] [--seed N] [--budget small|default|paper]``."""
+"""``strata demo [--out DIR] [--seed N] [--budget small|default|paper]``: the paper's
+experiment from scratch (:mod:`controller.demo`)."""
 
 from __future__ import annotations
 
 import argparse
-import logging
-import sys
 from typing import Any
-
-log = logging.getLogger(__name__)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from controller.demo.pipeline import BUDGETS, run_demo
+    from controller.demo.pipeline import run_demo
 
-    level = logging.INFO if args.verbose else logging.WARNING
-    logging.basicConfig(
-        level=level,
-        stream=sys.stderr,
-        format="%(asctime)s strata %(levelname)s %(name)s: %(message)s",
-    )
-    if args.budget not in BUDGETS:  # argparse checks too; a clear error either way
-        print(f"strata demo: unknown budget {args.budget!r}", file=sys.stderr)
-        return 2
     res = run_demo(
         args.out,
         seed=args.seed,
@@ -33,11 +21,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0 if res.complete else 1
 
 
-def register(subparsers: Any) -> None:
-    """Add ``demo`` to the ``strata`` sub-commands."""
+def register(sub: Any) -> None:
     from controller.demo.pipeline import BUDGETS
 
-    d = subparsers.add_parser(
+    d = sub.add_parser(
         "demo",
         help="the paper's experiment from scratch: explore, build the "
         "hierarchy, run the task, write a report",

@@ -21,8 +21,9 @@ import numpy as np
 from gymnasium import spaces
 
 from controller.config import load_config
-from controller.simsession import SimSession
-from controller.task import DEFAULT_TOL, Target, far_start, reached
+from controller.sim.episodes import Episode
+from controller.sim.session import SimSession
+from controller.task import DEFAULT_TOL, Target, far_start
 
 
 class StrataNavEnv(gym.Env):
@@ -62,38 +63,39 @@ class StrataNavEnv(gym.Env):
                     for name, m in models.items()
                 }
             )
-        self._ticks = 0
+        self._ep: Episode | None = None
         self._last: Any = None
         f = self.sim.world.cfg["field"]
         self._field = (f["length_m"], f["width_m"])
 
     def _observe(self) -> Any:
-        self._last = self.sim.observe()
+        assert self._ep is not None
+        self._last = self._ep.observe()
         if self.obs_kind == "features":
             return self._last.features.as_vector()
         return {k: v.copy() for k, v in self._last.images.items()}
 
     def _info(self) -> dict[str, Any]:
         x, y, yaw = self.sim.pose()
-        return {"pose": (x, y, yaw), "time_s": self._ticks * self.sim.period_s}
+        ticks = self._ep.ticks if self._ep is not None else 0
+        return {"pose": (x, y, yaw), "time_s": ticks * self.sim.period_s}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         pose = (options or {}).get("pose")
         if pose is None:
             pose = far_start(self.np_random, *self._field, goal_xy=self.sim.goal_xy())
-        self.sim.place(*pose)
-        self._ticks = 0
+        self._ep = Episode(self.sim, target=self.target, tol=self.tol, start=pose)
         return self._observe(), self._info()
 
     def step(self, action: Any):
+        if self._ep is None:
+            raise RuntimeError("call reset() before step()")
         a = np.asarray(action, dtype=np.float64).reshape(2)
-        self.sim.act(float(a[0]), float(a[1]))
-        self.sim.advance()
-        self._ticks += 1
+        self._ep.step(float(a[0]), float(a[1]))
         obs = self._observe()
-        done = reached(self._last.features, self.target.features, self.tol)
-        truncated = (not done) and self._ticks * self.sim.period_s >= self.max_s
+        done = self._ep.done
+        truncated = (not done) and self._ep.ticks * self.sim.period_s >= self.max_s
         return obs, 1.0 if done else 0.0, done, truncated, self._info()
 
     def render(self) -> np.ndarray | None:
@@ -110,4 +112,4 @@ class StrataNavEnv(gym.Env):
             self.sim = None  # type: ignore[assignment]
 
 
-gym.register(id="Strata/Nav-v0", entry_point="controller.gym_env:StrataNavEnv")
+gym.register(id="Strata/Nav-v0", entry_point="controller.sim.gym_env:StrataNavEnv")

@@ -13,7 +13,7 @@ values are over the omni nodes the transitions start from (min / median / max of
 max_a Q; the goal and nodes with no value excluded) and the share of those nodes
 whose greedy action turns on the spot.
 
-    python -m controller.evaluation.refit --hierarchy DEMO/hierarchy.npz --starts 12 --seed 1 \\
+    python bench/refit.py --hierarchy DEMO/hierarchy.npz --starts 12 --seed 1 \\
         --max-s 45 --variant "" --variant first=6680 --variant gamma=0.9,discount_per=step
 """
 
@@ -28,6 +28,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from controller.config import ConfigError, load_config
 from controller.evaluation.runner import (
@@ -236,9 +238,7 @@ def _fmt(row: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m controller.evaluation.refit", description=__doc__.split("\n")[0]
-    )
+    ap = argparse.ArgumentParser(prog="python bench/refit.py", description=__doc__.split("\n")[0])
     ap.add_argument(
         "--hierarchy", required=True, help="a saved hierarchy (with its stored transitions)"
     )

@@ -6,7 +6,7 @@ motion learn a flat module toward the target (:class:`FlatQ`, the same learner a
 the bottom layer) and run it from the same seeded starts. No self-distribution, so it
 is cheap: one fit per duration.
 
-    python -m controller.evaluation.reach --minutes 6,24 --starts 10 --min-distance 1.5
+    python bench/reach.py --minutes 6,24 --starts 10 --min-distance 1.5
 """
 
 from __future__ import annotations
@@ -14,7 +14,11 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import sys
+from pathlib import Path
 from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from controller.config import learning_config, load_config
 from controller.evaluation.runner import (
@@ -25,9 +29,9 @@ from controller.evaluation.runner import (
     target_state,
     world_geometry,
 )
-from controller.evaluation.train import random_frames
 from controller.learning import FlatQ, Hierarchy, bottom_transitions
-from controller.simsession import SimSession
+from controller.sim import SimSession, run_episode
+from controller.training.simulator import random_frames
 
 log = logging.getLogger(__name__)
 
@@ -66,7 +70,14 @@ def flat_reach(
             flat.learn(tr)
             recs = []
             for k, p in enumerate(pts):
-                res = sim.episode(_FlatPolicy(h, flat), tgt, p, max_s=max_s)
+                res = run_episode(
+                    sim,
+                    _FlatPolicy(h, flat),
+                    max_ticks=round(max_s / dt),
+                    target=tgt,
+                    start=p,
+                    track_path=True,
+                )
                 recs.append(
                     EpisodeRecord(target, "flat", k, p, 0.0, res.success, res.time_s, res.ticks, 0)
                 )

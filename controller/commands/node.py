@@ -1,0 +1,115 @@
+"""``strata node NAME``: run one peer in this process (``strata run`` spawns these).
+
+The learner peer's flags are defined here; :func:`learner_options` turns them into the
+peer's :class:`~controller.peers.learner_peer.LearnerOptions`, whose fields are the
+flags' ``dest`` names.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from typing import Any
+
+from controller.commands._common import bus_args, config_args, load_cfg
+from hal.errors import StrataError
+
+NODES = ("hal", "vision", "explorer", "learner", "recorder")
+
+
+def learner_options(args: argparse.Namespace) -> Any:
+    """The learner peer's options from the parsed ``strata node learner`` flags."""
+    from controller.peers.learner_peer import LearnerOptions
+
+    return LearnerOptions(
+        **{f.name: getattr(args, f.name) for f in dataclasses.fields(LearnerOptions)}
+    )
+
+
+def cmd_node(args: argparse.Namespace) -> int:
+    from controller.bus import bus_from_args
+
+    cfg = load_cfg(args)
+    bus = bus_from_args(args.listen, args.connect, args.zenoh_config)
+    if args.name == "hal":
+        from controller.peers import hal_peer
+
+        waits = [w for w in (args.wait_for or "").split(",") if w]
+        return hal_peer.run(cfg, bus, ticks=args.ticks, wait_for=waits)
+    if args.name == "vision":
+        from controller.peers import vision_peer
+
+        return vision_peer.run(cfg, bus)
+    if args.name == "explorer":
+        from controller.peers import explorer_peer
+
+        return explorer_peer.run(cfg, bus)
+    if args.name == "learner":
+        from controller.peers import learner_peer
+
+        return learner_peer.run(cfg, bus, learner_options(args))
+    if args.name == "recorder":
+        from controller.peers import recorder_peer
+
+        if not args.out:
+            raise StrataError("the recorder needs --out FILE.mcap")
+        return recorder_peer.run(cfg, bus, out=args.out)
+    raise StrataError(f"unknown node {args.name!r}; known: {', '.join(NODES)}")
+
+
+def learner_arguments(p: argparse.ArgumentParser) -> None:
+    """The learner's flags on the ``strata node`` sub-parser."""
+    from controller.peers.learner_peer import MODES
+
+    g = p.add_argument_group("learner")
+    g.add_argument(
+        "--mode", choices=MODES, default="explore", help="learner: explore, task or build"
+    )
+    g.add_argument(
+        "--level",
+        type=int,
+        default=0,
+        help="learner explore: the layer to gather experience for (0: random torques)",
+    )
+    g.add_argument("--hierarchy", help="learner: the hierarchy file (.npz) to load and save")
+    g.add_argument("--data-out", help="learner explore: write the gathered transitions here (.npz)")
+    g.add_argument(
+        "--build-level", type=int, help="learner: build this layer before the first tick"
+    )
+    g.add_argument("--build-data", help="learner: transitions (.npz) to build --build-level from")
+    g.add_argument(
+        "--max-passes", type=int, default=5, help="learner: self-distribution passes (default 5)"
+    )
+    g.add_argument("--targets", help="learner task: targets JSON (controller.task.save_targets)")
+    g.add_argument(
+        "--target", default="front", help="learner task: the target's name (default front)"
+    )
+    g.add_argument(
+        "--start", help="learner task: start pose x,y,yaw (m, m, rad) placed via sim/place"
+    )
+    g.add_argument(
+        "--wait-recorder",
+        action="store_true",
+        help="learner: wait (up to 10 s) for the recorder before publishing anything",
+    )
+    g.add_argument(
+        "--vision-timeout",
+        type=float,
+        default=1.0,
+        help="learner: no vision for this long (s, wall): command zero torques",
+    )
+
+
+def register(sub: Any) -> None:
+    n = sub.add_parser("node", help="run one peer in this process")
+    n.add_argument("name", choices=NODES)
+    config_args(n)
+    bus_args(n)
+    n.add_argument("--run-config", help="the merged config as JSON (written by strata run)")
+    n.add_argument("--ticks", type=int, help="hal: stop after this many ticks")
+    n.add_argument(
+        "--wait-for", help="hal: comma-separated peers to wait for before the first tick"
+    )
+    n.add_argument("--out", help="recorder: the MCAP file to write")
+    learner_arguments(n)
+    n.set_defaults(func=cmd_node)

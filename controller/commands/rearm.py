@@ -1,0 +1,49 @@
+"""``strata rearm``: ask the hal peer to clear its drive's faults (a user action after
+fixing their cause; nothing restarts)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from controller.commands._common import bus_args, config_args, load_cfg
+from hal.errors import StrataError
+
+
+def cmd_rearm(args: argparse.Namespace) -> int:
+    from controller.bus import Node
+    from controller.doctor import endpoints
+
+    cfg = load_cfg(args)
+    bus = endpoints(cfg, args.connect, args.zenoh_config)
+    if bus is None:
+        raise StrataError(
+            "no running strata found; pass --connect tcp/HOST:PORT or --zenoh-config FILE"
+        )
+    with Node("rearm", cfg["robot"]["id"], bus) as node:
+        for reply in node.session.get(node.key("wheels/rearm"), timeout=args.timeout):
+            ok = getattr(reply, "ok", None)
+            if ok is None:
+                continue
+            answer = json.loads(ok.payload.to_bytes())
+            print(
+                f"drive: {answer['health']}"
+                + (f", fault: {answer['fault']}" if answer["fault"] else "")
+                + (f"; rearm failed: {answer['error']}" if answer["error"] else "")
+            )
+            return 0 if not answer["error"] and answer["health"] == "ready" else 1
+    print(
+        f"no hal peer answered on {node.key('wheels/rearm')} within {args.timeout:g} s",
+        file=sys.stderr,
+    )
+    return 1
+
+
+def register(sub: Any) -> None:
+    ra = sub.add_parser("rearm", help="clear the wheel drive's faults (after fixing their cause)")
+    config_args(ra)
+    bus_args(ra)
+    ra.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the hal peer")
+    ra.set_defaults(func=cmd_rearm)

@@ -1,0 +1,64 @@
+"""``strata run``: start the peers, run for a while, stop them, keep the log."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from controller.commands._common import config_args, load_cfg
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from controller.run import run_stack
+
+    cfg = load_cfg(args)
+    cfg["hal"]["backend"] = args.backend
+    if args.backend == "can":
+        cfg["can"]["interface"] = args.can_interface
+        if args.can_channel:
+            cfg["can"]["channel"] = args.can_channel
+        if args.can_interface == "virtual":
+            cfg["can"]["emulate"] = True
+    record = Path(args.record) if args.record else None
+    print(
+        f"strata run: backend {args.backend}, seed {cfg['seed']}, robot {cfg['robot']['id']}, "
+        f"{args.explore:g} s of robot time"
+        + (f", config {args.config}" if args.config else ", default config"),
+        file=sys.stderr,
+    )
+    res = run_stack(cfg, seconds=args.explore, record=record, progress=not args.quiet)
+    print(
+        f"{res.ticks} ticks in {res.wall_s:.1f} s wall, start-up included "
+        f"({res.steady_ticks_per_s:.0f} ticks/s once running); peer logs in {res.log_dir}",
+        file=sys.stderr,
+    )
+    if record:
+        print(f"log: {record}")
+    if not res.ok:
+        print(f"strata run: a peer failed: {res.exit_codes}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def register(sub: Any) -> None:
+    r = sub.add_parser("run", help="start the peers, run for a while, stop them, keep the log")
+    config_args(r)
+    r.add_argument("--backend", choices=["sim", "can"], default="sim")
+    r.add_argument(
+        "--explore",
+        type=float,
+        default=30.0,
+        metavar="SECONDS",
+        help="robot time to run the random explorer, s (default 30)",
+    )
+    r.add_argument("--record", metavar="FILE.mcap", help="log every message to this MCAP file")
+    r.add_argument(
+        "--can-interface",
+        default="socketcan",
+        help="python-can interface for --backend can (virtual: with an emulated ODrive)",
+    )
+    r.add_argument("--can-channel", help="CAN channel (default from config: can0)")
+    r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_run)

@@ -1,0 +1,123 @@
+"""``strata train``: the bottom layer from a recorded exploration
+(:mod:`controller.training.from_log`); ``strata train-sim``: a whole hierarchy learned
+in-process on the simulator (:mod:`controller.training.simulator`)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+from controller.commands._common import config_args, load_cfg
+from hal.errors import ConfigError
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from controller.training.from_log import train_from_log
+
+    print(f"strata train: reading {args.log}", file=sys.stderr)
+    res = train_from_log(args.log, args.out, seed=args.seed, max_passes=args.max_passes)
+    print(
+        f"{res['frames']} frames of {res['ticks']} ticks -> {res['transitions']} SMDP transitions; "
+        f"bottom layer: {res['modules']} modules ({'settled' if res['settled'] else 'not settled'} "
+        f"after {res['passes']} passes; {res['events']}); seed {res['seed']}",
+        file=sys.stderr,
+    )
+    print(f"hierarchy: {res['out']}")
+    return 0
+
+
+def cmd_train_sim(args: argparse.Namespace) -> int:
+    from controller.config import learning_config
+    from controller.learning import LearningConfig, save
+    from controller.training.simulator import train_sim
+
+    logging.getLogger("controller.learning.layer").setLevel(logging.ERROR)
+    cfg = load_cfg(args)
+    lc = learning_config(cfg)
+    if args.set:
+        d = lc.to_dict()
+        for item in args.set:
+            key, sep, val = item.partition("=")
+            if not sep:
+                raise ConfigError(
+                    f"--set wants KEY=VALUE (e.g. bottom_layer.gamma=0.6), got {item!r}"
+                )
+            node = d
+            *parents, leaf = key.split(".")
+            for k in parents:
+                if not isinstance(node.get(k), dict):
+                    raise ConfigError(f"--set: unknown learning setting {key!r}")
+                node = node[k]
+            try:
+                node[leaf] = json.loads(val)
+            except ValueError:
+                node[leaf] = val
+        lc = LearningConfig.from_dict(d)
+    h, rep = train_sim(
+        cfg,
+        bottom_minutes=args.minutes,
+        upper_minutes=args.upper_minutes,
+        seed=cfg["seed"],
+        lcfg=lc,
+        max_layers=args.max_layers,
+        max_passes=args.max_passes,
+        progress=not args.quiet,
+    )
+    out = save(h, args.out)
+    Path(str(out) + ".report.json").write_text(json.dumps(rep.to_dict(), indent=1))
+    for lr in rep.layers:
+        print(
+            f"layer {lr.level}: {lr.modules} modules from {lr.transitions} transitions "
+            f"({lr.explore_s / 60:.1f} min of motion; settled {lr.settled} after {lr.passes} passes"
+            + (f"; steps {lr.outcomes}" if lr.outcomes else "")
+            + ")"
+        )
+    print(f"wrote {out} in {rep.wall_s:.0f} s wall")
+    return 0
+
+
+def register(sub: Any) -> None:
+    t = sub.add_parser(
+        "train", help="learn the bottom layer offline from a recorded exploration log"
+    )
+    t.add_argument(
+        "--log", required=True, metavar="FILE.mcap", help="an exploration log (strata run / demo)"
+    )
+    t.add_argument(
+        "-o", "--out", required=True, metavar="HIERARCHY", help="the hierarchy file to write"
+    )
+    t.add_argument("--seed", type=int, help="learning seed (default: the run's)")
+    t.add_argument("--max-passes", type=int, default=5, help="self-distribution passes (default 5)")
+    t.set_defaults(func=cmd_train)
+
+    s = sub.add_parser("train-sim", help="learn a hierarchy in-process on the simulator (no bus)")
+    config_args(s)
+    s.add_argument(
+        "--minutes",
+        type=float,
+        default=30.0,
+        help="robot minutes of random motion for the bottom layer (default 30)",
+    )
+    s.add_argument(
+        "--upper-minutes",
+        type=float,
+        default=15.0,
+        help="robot minutes of exploration per upper layer (default 15; 0: bottom only)",
+    )
+    s.add_argument("--max-layers", type=int, help="stop after this many layers")
+    s.add_argument(
+        "--max-passes", type=int, default=3, help="self-distribution passes per layer (default 3)"
+    )
+    s.add_argument(
+        "--set",
+        action="append",
+        metavar="KEY=VALUE",
+        help="a learning setting, e.g. bottom_layer.gamma=0.6 (repeatable)",
+    )
+    s.add_argument("-o", "--out", required=True, help="the hierarchy file to write (.npz)")
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress")
+    s.set_defaults(func=cmd_train_sim)
