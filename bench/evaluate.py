@@ -18,7 +18,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from controller.config import load_config  # noqa: E402
-from controller.evaluation.runner import Job, make_starts, run_jobs, world_geometry  # noqa: E402
+from controller.evaluation.runner import Job, make_starts, run_jobs  # noqa: E402
+from controller.field import load_field  # noqa: E402
 
 
 def main() -> None:
@@ -30,7 +31,8 @@ def main() -> None:
     args = ap.parse_args()
     logging.getLogger("controller.learning.layer").setLevel(logging.ERROR)
     cfg = load_config(None, seed=args.seed)
-    field_lw, goal = world_geometry(cfg)
+    geo = load_field(cfg)
+    field_lw, goal = geo.size, geo.goal_xy
     starts = make_starts(args.starts, args.seed, field_lw, goal)
     jobs = [Job("front", s, k, p) for s in ("layered", "bottom") for k, p in enumerate(starts)]
     results = {}

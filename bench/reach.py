@@ -27,8 +27,8 @@ from controller.evaluation.runner import (
     make_starts,
     summarize,
     target_state,
-    world_geometry,
 )
+from controller.field import load_field
 from controller.learning import FlatQ, Hierarchy, bottom_transitions
 from controller.sim import SimSession, run_episode
 from controller.training.simulator import random_frames
@@ -49,7 +49,8 @@ def flat_reach(
     """Per exploration duration (robot minutes): the flat module's success from the starts."""
     lc = learning_config(cfg, seed)
     h = Hierarchy(lc)  # only for its bottom-state settings
-    field_lw, goal = world_geometry(cfg)
+    geo = load_field(cfg)
+    field_lw, goal = geo.size, geo.goal_xy
     pts = make_starts(starts, seed, field_lw, goal, min_distance_m)
     out: dict[str, Any] = {
         "target": target,

@@ -40,8 +40,8 @@ from controller.evaluation.runner import (
     make_starts,
     summarize,
     target_state,
-    world_geometry,
 )
+from controller.field import load_field
 from controller.learning import FlatQ, Hierarchy, load
 from controller.learning.config import LayerConfig, LearningConfig
 from controller.learning.contrib import REP_TORQUES
@@ -160,7 +160,8 @@ def refit(
         raise ConfigError(f"{hierarchy}: holds no bottom-layer transitions to refit from")
     omni = omni_block(h)
     plans = [(v, *_settings(h.cfg, v, len(h.data[0]))) for v in variants]  # all checked first
-    field_lw, goal = world_geometry(cfg)
+    geo = load_field(cfg)
+    field_lw, goal = geo.size, geo.goal_xy
     pts = make_starts(starts, seed, field_lw, goal, min_distance_m)
     out: dict[str, Any] = {
         "hierarchy": str(hierarchy),

@@ -22,10 +22,10 @@ from typing import Any
 
 import numpy as np
 
+from controller.messages import CAMERAS
 from controller.vision.segment import BlobResult
 from hal.errors import ConfigError
 
-CAMERAS = ("wide", "omni")
 #: half a cell of the 9 x 9 grid over [0, 1]
 DEFAULT_TOL = 1.0 / 16
 

@@ -27,8 +27,8 @@ from controller.evaluation.runner import (
     make_starts,
     run_jobs,
     summarize,
-    world_geometry,
 )
+from controller.field import load_field
 from controller.progress import Progress
 from controller.task import DEFAULT_TOL, TARGET_POSES, target_label, target_offsets, target_pose
 from hal.errors import ConfigError
@@ -91,7 +91,8 @@ def evaluate(
     h = load(hierarchy)  # fail early with a clear message on a bad file
     if theta_q is not None and not 0.0 <= theta_q <= 1.0:
         raise ConfigError(f"theta_Q must be in [0, 1], got {theta_q!r}")
-    field_lw, goal_xy = world_geometry(cfg)
+    geo = load_field(cfg)  # the world config alone: no simulator started for it
+    field_lw, goal_xy = geo.size, geo.goal_xy
     for t in targets:
         x, y, _ = target_pose(t, goal_xy)
         if abs(x) > field_lw[0] / 2 - TARGET_MARGIN_M or abs(y) > field_lw[1] / 2 - TARGET_MARGIN_M:
@@ -123,7 +124,6 @@ def evaluate(
 
     with SimSession(cfg) as sim:
         tg = {t: sim.record_target(t).to_dict() for t in targets}
-        goal_w = float(sim.world.cfg["goal"]["width_m"])
     nodes = {t: target_nodes(h, tg[t]) for t in targets}
     runs = []
     for t, s in plan:
@@ -160,7 +160,11 @@ def evaluate(
             "as the peers, no bus)",
             "period_s": cfg["hal"]["period_s"],
         },
-        "world": {"field_m": list(field_lw), "goal_xy": list(goal_xy), "goal_width_m": goal_w},
+        "world": {
+            "field_m": list(field_lw),
+            "goal_xy": list(goal_xy),
+            "goal_width_m": geo.goal_width_m,
+        },
         "targets": tg,
         "target_nodes": nodes,
         "starts_poses": [list(p) for p in pts],

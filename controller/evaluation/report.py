@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from controller.field import FieldGeometry, draw_field
+
 log = logging.getLogger(__name__)
 
 LABELS = {"layered": "layered", "bottom": "bottom layer only", "flat": "flat Q (this target)"}
@@ -112,20 +114,13 @@ def write_figures(doc: dict[str, Any], out: Path, prefix: str = "eval_") -> list
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
 
-    geo = doc["world"]
-    L, W = geo["field_m"]
-    gx, gy = geo["goal_xy"]
+    w = doc["world"]
+    geo = FieldGeometry(*w["field_m"], w["goal_width_m"], tuple(w["goal_xy"]))
     front = [r for r in runs if r["target"] == doc["settings"]["main_target"]]
     if front:
         fig, axes = plt.subplots(1, len(front), figsize=(4.2 * len(front), 3.4), squeeze=False)
         for ax, run in zip(axes[0], front, strict=True):
-            ax.add_patch(plt.Rectangle((-L / 2, -W / 2), L, W, fill=False, color="k"))
-            ax.plot(
-                [gx, gx],
-                [gy - geo["goal_width_m"] / 2, gy + geo["goal_width_m"] / 2],
-                color="gold",
-                lw=5,
-            )
+            draw_field(ax, geo, goal_lw=5.0, labels=False)
             for k, res in enumerate(run["results"][:6]):
                 xy = res["path"]
                 if not xy:
@@ -143,9 +138,6 @@ def write_figures(doc: dict[str, Any], out: Path, prefix: str = "eval_") -> list
                 )
             tp = doc["targets"][run["target"]]["pose"]
             ax.plot(tp[0], tp[1], "k*", ms=10)
-            ax.set_aspect("equal")
-            ax.set_xlim(-L / 2 - 0.2, L / 2 + 0.2)
-            ax.set_ylim(-W / 2 - 0.2, W / 2 + 0.2)
             ax.set_title(
                 f"{LABELS.get(run['strategy'], run['strategy'])} (dotted: failed)", fontsize=8
             )

@@ -225,13 +225,6 @@ class EpisodeRunner:
         )
 
 
-def world_geometry(cfg: dict[str, Any]) -> tuple[tuple[float, float], tuple[float, float]]:
-    """((field length, width) m, goal (x, y) m) of the configured world, read from the simulator."""
-    with SimSession(cfg) as sim:
-        f = sim.world.cfg["field"]
-        return (float(f["length_m"]), float(f["width_m"])), sim.goal_xy()
-
-
 def make_starts(
     n: int,
     seed: int,

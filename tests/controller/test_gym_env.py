@@ -5,8 +5,9 @@ from __future__ import annotations
 import gymnasium
 import numpy as np
 import pytest
-from controller.sim.gym_env import StrataNavEnv
 from gymnasium.utils.env_checker import check_env
+
+from controller.sim.gym_env import StrataNavEnv
 
 
 @pytest.fixture(scope="module")

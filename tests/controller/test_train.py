@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from controller.training.from_log import frames_from_log, train_bottom, transitions_from_frames
 
 from controller.config import learning_config, load_config
 from controller.learning.store import load
 from controller.run import PACKAGE_ROOT, peer_env, run_stack
+from controller.training.from_log import frames_from_log, train_bottom, transitions_from_frames
 from tests.controller.test_pipeline import read_log
 
 SECONDS = 40.0

@@ -8,13 +8,13 @@ import re
 
 import numpy as np
 import pytest
-from controller.evaluation.evaluate import evaluate, write_outputs
-from controller.training.simulator import learning_config, train_sim
 
 from controller.commands import main
 from controller.config import ConfigError, load_config
+from controller.evaluation.evaluate import evaluate, write_outputs
 from controller.evaluation.runner import EpisodeRunner, Job, flat_for
 from controller.learning import Layer, load, save
+from controller.training.simulator import learning_config, train_sim
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -347,7 +347,6 @@ def test_refit_runs_each_variant_on_the_stored_experience(tiny, evaluated, capsy
 
 def test_value_shape_counts_the_omni_nodes_transitions_start_from():
     from bench.refit import value_shape
-
     from controller.learning import FlatQ
     from controller.learning.contrib import State
     from controller.learning.transitions import Transitions
