@@ -36,6 +36,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     if record:
         print(f"log: {record}")
+    if res.exit_codes.get("run") == 130:  # Ctrl-C: run_stack stopped the peers
+        print("strata run: interrupted", file=sys.stderr)
+        return 130
     if not res.ok:
         print(f"strata run: a peer failed: {res.exit_codes}", file=sys.stderr)
         return 1

@@ -1,0 +1,98 @@
+"""The command tier: argparse in controller/commands only, one exit-code convention,
+the learner's flags turned into the peer's options."""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from controller.commands import build_parser, main
+from controller.run import PACKAGE_ROOT, peer_env
+
+
+def test_argparse_lives_in_the_commands_package_only() -> None:
+    root = PACKAGE_ROOT / "controller"
+    offenders = [
+        str(p.relative_to(PACKAGE_ROOT))
+        for p in root.rglob("*.py")
+        if "commands" not in p.relative_to(root).parts
+        and re.search(r"^\s*(import argparse|from argparse import)", p.read_text(), re.M)
+    ]
+    assert offenders == []
+
+
+def test_usage_and_config_errors_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SystemExit) as exc:  # argparse's own usage error
+        main(["demo", "--budget", "huge"])
+    assert exc.value.code == 2
+    capsys.readouterr()
+    # a StrataError from below the commands: one line, code 2, no traceback
+    assert main(["train", "--log", str(tmp_path / "none.mcap"), "-o", str(tmp_path / "h")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err[-1].startswith("strata: error: ") and "no such file" in err[-1], err
+    assert not any("Traceback" in line for line in err)
+
+
+def test_ctrl_c_exits_130_and_stops_the_peers(tmp_path: Path) -> None:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "controller", "run", "--explore", "600", "-q", "--seed", "2"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=peer_env(),
+        cwd=PACKAGE_ROOT,
+    )
+    time.sleep(8.0)  # peers spawned and ticking
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=90)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+
+
+def _learner_dests() -> set[str]:
+    node = build_parser()._subparsers._group_actions[0].choices["node"]  # type: ignore[union-attr]
+    group = next(g for g in node._action_groups if g.title == "learner")
+    return {a.dest for a in group._group_actions}
+
+
+def test_learner_flags_become_the_learner_options() -> None:
+    from controller.peers import learner_peer
+
+    if not hasattr(learner_peer, "LearnerOptions"):
+        pytest.skip("controller.peers.learner_peer.LearnerOptions comes with the peers branch")
+    from controller.commands.node import learner_options
+
+    fields = {f.name for f in dataclasses.fields(learner_peer.LearnerOptions)}
+    assert _learner_dests() == fields
+    args = build_parser().parse_args(
+        ["node", "learner", "--mode", "task", "--target", "near", "--start", "1,2,0.5"]
+    )
+    opts = learner_options(args)
+    assert (opts.mode, opts.target, opts.start, opts.max_passes) == ("task", "near", "1,2,0.5", 5)
+
+
+def test_learner_flags_are_the_old_ones() -> None:
+    """The flags strata run and the demo pass to the learner (their dest names are the
+    LearnerOptions fields)."""
+    assert _learner_dests() == {
+        "mode",
+        "level",
+        "hierarchy",
+        "data_out",
+        "build_level",
+        "build_data",
+        "max_passes",
+        "targets",
+        "target",
+        "start",
+        "wait_recorder",
+        "vision_timeout",
+    }
