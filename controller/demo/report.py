@@ -17,7 +17,9 @@ to check that. Figures (PNG, matplotlib's Agg backend):
   layer was active, when (fig. 12);
 - ``demo_path.png``: the robot's path on the field during the task.
 
-The figures are drawn by :mod:`controller.demo.figures`.
+The figures are drawn by :mod:`controller.demo.figures`. A little over 400 lines: reading
+the logs, the summary and its markdown stay together, since every number in
+``report.md`` is one of ``report.json``'s.
 """
 
 from __future__ import annotations
