@@ -121,7 +121,7 @@ def test_the_gymnasium_entry_point_registers_the_environment_once() -> None:
     target = ENTRY_POINTS["gymnasium.envs"]["strata"]
     ep = importlib.metadata.EntryPoint(name="strata", value=target, group="gymnasium.envs")
     register = ep.load()  # imports the module, which registers already
-    from controller.gym_env import StrataNavEnv
+    from controller.sim.gym_env import StrataNavEnv
 
     spec = gymnasium.registry.pop("Strata/Nav-v0")  # as if never registered
     try:

@@ -11,12 +11,9 @@ from typing import Any
 
 from controller import messages
 from controller.bus import BusOptions, Node
-
-# RandomHold lived here; evaluation code imports it from here until it moves to the
-# agents module.
 from controller.learning.agents import RandomHold
 
-__all__ = ["RandomHold", "run"]
+__all__ = ["run"]
 
 log = logging.getLogger(__name__)
 

@@ -23,13 +23,12 @@ from controller.bus import BusOptions, Node
 from controller.config import learning_config
 from controller.learning import LearningError
 from controller.learning.agents import TaskAgent
-from controller.learning.transition_store import load_transitions, save_transitions
+from controller.learning.transition_store import save_transitions
 from controller.peers import learner_parts as parts
 from controller.task import Features
 from hal.errors import ConfigError
 
-# load_transitions: tests/controller/test_train.py imports it from here, for now
-__all__ = ["LearnerOptions", "load_transitions", "run"]
+__all__ = ["LearnerOptions", "run"]
 
 log = logging.getLogger(__name__)
 

@@ -13,7 +13,7 @@ values are over the omni nodes the transitions start from (min / median / max of
 max_a Q; the goal and nodes with no value excluded) and the share of those nodes
 whose greedy action turns on the spot.
 
-    python -m controller.evaluation.refit --hierarchy DEMO/hierarchy.npz --starts 12 --seed 1 \\
+    python bench/refit.py --hierarchy DEMO/hierarchy.npz --starts 12 --seed 1 \\
         --max-s 45 --variant "" --variant first=6680 --variant gamma=0.9,discount_per=step
 """
 
@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
 from controller.config import ConfigError, load_config
 from controller.evaluation.runner import (
     EpisodeRunner,
@@ -38,8 +40,8 @@ from controller.evaluation.runner import (
     make_starts,
     summarize,
     target_state,
-    world_geometry,
 )
+from controller.field import load_field
 from controller.learning import FlatQ, Hierarchy, load
 from controller.learning.config import LayerConfig, LearningConfig
 from controller.learning.contrib import REP_TORQUES
@@ -158,7 +160,8 @@ def refit(
         raise ConfigError(f"{hierarchy}: holds no bottom-layer transitions to refit from")
     omni = omni_block(h)
     plans = [(v, *_settings(h.cfg, v, len(h.data[0]))) for v in variants]  # all checked first
-    field_lw, goal = world_geometry(cfg)
+    geo = load_field(cfg)
+    field_lw, goal = geo.size, geo.goal_xy
     pts = make_starts(starts, seed, field_lw, goal, min_distance_m)
     out: dict[str, Any] = {
         "hierarchy": str(hierarchy),
@@ -236,9 +239,7 @@ def _fmt(row: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m controller.evaluation.refit", description=__doc__.split("\n")[0]
-    )
+    ap = argparse.ArgumentParser(prog="python bench/refit.py", description=__doc__.split("\n")[0])
     ap.add_argument(
         "--hierarchy", required=True, help="a saved hierarchy (with its stored transitions)"
     )

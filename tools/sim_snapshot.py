@@ -1,15 +1,21 @@
 """Write a PNG of the field and both camera views side by side.
 
-python -m sim_backend.snapshot docs/img/simulator.png [--world FILE] [--seed N]
+python tools/sim_snapshot.py docs/img/simulator.png [--world FILE] [--seed N]
+
+A docs tool, not product: it draws docs/img/simulator.png.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from sim_backend.world import SimWorld, load_world_config
 
