@@ -59,7 +59,7 @@ def cmd_node(args: argparse.Namespace) -> int:
 
 def learner_arguments(p: argparse.ArgumentParser) -> None:
     """The learner's flags on the ``strata node`` sub-parser."""
-    from controller.peers.learner_peer import MODES
+    from controller.peers.learner_parts import MODES
 
     g = p.add_argument_group("learner")
     g.add_argument(
