@@ -1,16 +1,17 @@
-"""The simulated robot as a :class:`hal.hardware.Hardware` bundle (lockstep)."""
+"""The simulated robot as a :class:`hal.hardware.Hardware` bundle (lockstep) with the
+simulator's controls (:class:`hal.hardware.SimControls`)."""
 
 from __future__ import annotations
 
 import dataclasses
 import logging
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from hal.drive import DriveConfig
 from hal.errors import ConfigError
-from hal.hardware import Hardware
-from sim_backend.camera import SimCamera, make_sim_cameras
+from hal.hardware import Hardware, SimControls
+from sim_backend.camera import make_sim_cameras
 from sim_backend.drive import SimDrive
 from sim_backend.world import SimWorld, load_world_config
 
@@ -50,7 +51,7 @@ class SimHardware(Hardware):
         super().__init__(period_s)
         drive_cfg = dataclasses.replace(DriveConfig.from_dict(drive_dict), watchdog_period_s=0.0)
         self.world = SimWorld(load_world_config(world_path or None), seed)
-        self.cameras: dict[str, SimCamera] = make_sim_cameras(self.world)
+        self.cameras = make_sim_cameras(self.world)
         self.drive: SimDrive = SimDrive(self.world, drive_cfg, clock=lambda: self.world.sim_time_s)
 
     def connect(self) -> None:
@@ -77,6 +78,16 @@ class SimHardware(Hardware):
         """Put the ball at rest at world (x, y) metres."""
         self.world.place_ball(x, y)
 
+    def restore_start(self) -> None:
+        """Back to the world's state at connect (see :meth:`SimWorld.restore_start`)."""
+        self.world.restore_start()
+
     def ground_truth(self, vision: bool = False) -> dict[str, Any]:
         """Robot, ball and goal poses (see :meth:`SimWorld.ground_truth`)."""
         return self.world.ground_truth(vision=vision)
+
+
+if TYPE_CHECKING:  # for mypy: SimHardware has every simulator control
+
+    def _has_controls(hw: SimHardware) -> SimControls:
+        return hw

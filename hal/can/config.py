@@ -25,6 +25,10 @@ def _direction(v: tuple[int, int]) -> str | None:
     return None if all(d in (1, -1) for d in v) else "+1 or -1 per wheel [left, right]"
 
 
+def _watchdog(v: float) -> str | None:
+    return None if v == 0 or v >= 0.1 else "0 (off) or >= 0.1 s"
+
+
 def _name(v: str) -> str | None:
     return None if v else "a non-empty name"
 
@@ -47,6 +51,17 @@ class CanDriveConfig(Section):
     startup_timeout_s: how long connect() waits for heartbeats and closed loop.
     tx_retry_s: how long a send into a full queue is retried before it is dropped.
     reopen_backoff_s, reopen_backoff_max_s: first and longest pause between bus reopens.
+    stop_margin_s: the tx loop zeroes a setpoint this long before the command's age
+        reaches the drive's command_timeout_s (covers thread wake-up and bus time).
+    telemetry_period_s: period of the temperature / bus / torque requests; 0: none.
+    velocity_limit_rev_s, current_limit_a: sent with Set_Limits at start-up when both
+        are > 0 (motor rev/s, A); 0 keeps the ODrive's own limits.
+    flat_endpoints: path of the ``flat_endpoints.json`` of the ODrives' firmware (from
+        ODrive's release page): with it, start-up sets the ODrive's own watchdog through
+        SDO (``axis0.config.watchdog_timeout`` = odrive_watchdog_s, then
+        ``axis0.config.enable_watchdog``); "" leaves it as configured on the ODrive.
+    odrive_watchdog_s: the ODrive's watchdog timeout, s (0: disable it; else >= 0.1,
+        since the drive feeds it every 50 ms while idle).
     """
 
     WHERE = "can"
@@ -66,6 +81,12 @@ class CanDriveConfig(Section):
     tx_retry_s: float = setting(0.01, ge=0)
     reopen_backoff_s: float = setting(0.05, gt=0)
     reopen_backoff_max_s: float = setting(2.0, gt=0)
+    stop_margin_s: float = setting(0.02, ge=0)
+    telemetry_period_s: float = setting(0.5, ge=0)
+    velocity_limit_rev_s: float = setting(0.0, ge=0)
+    current_limit_a: float = setting(0.0, ge=0)
+    flat_endpoints: str = ""
+    odrive_watchdog_s: float = setting(0.3, check=_watchdog)
 
     @classmethod
     def from_dict(cls, d: Any, where: str | None = None) -> Any:
@@ -100,7 +121,7 @@ class CanConfig(CanDriveConfig):
     """
 
     emulate: bool = False
-    emulate_plant: str = setting("sim", choices=("sim", "motor"))
+    emulate_plant: str = setting("sim", check=_name)  # "motor" or a plant in hal.registry
     emulator_watchdog_s: float = setting(0.5, gt=0)
     camera_backend: str = setting("opencv", check=_name)
     cameras: dict[str, dict[str, Any]] = setting(default_factory=_default_cameras)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from controller.gym_env import StrataNavEnv
+from controller.sim.gym_env import StrataNavEnv
 
 
 @pytest.fixture(scope="module")
