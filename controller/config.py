@@ -80,9 +80,9 @@ class BusConfig(Section):
 
 @dataclass
 class VisionConfig(Section):
-    """HSV thresholds in OpenCV's ranges (H 0-179, S and V 0-255), the smallest blob, px,
-    and omni_circle: [cx, cy, r] px keeps only the mirror disc of a real omni image
-    (empty: the whole image)."""
+    """HSV thresholds in OpenCV's ranges (H 0-179, S and V 0-255) and the smallest blob,
+    px. The omni mirror circle is the camera's own (``[can.cameras.omni]``,
+    :func:`controller.vision.circle.mirror_circles`), not a vision setting."""
 
     WHERE = "vision"
 
@@ -91,7 +91,6 @@ class VisionConfig(Section):
     ball_hsv_lo: HSV = setting((5, 150, 120), ge=0, le=255, check=_hsv)
     ball_hsv_hi: HSV = setting((18, 255, 255), ge=0, le=255, check=_hsv)
     min_area_px: int = setting(3, ge=0)
-    omni_circle: tuple[float, ...] = setting((), lengths=(0, 3), ge=0)
 
 
 @dataclass

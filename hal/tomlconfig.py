@@ -41,7 +41,7 @@ def merge(
     have is an error naming it, except inside the dotted ``open_tables`` or any table
     within one (their keys a backend validates itself). Kept for callers of the dict
     config; :func:`hal.coerce.deep_merge` plus the coercer is the checked merge."""
-    out = copy.deepcopy(base)
+    out: dict[str, Any] = dict(copy.deepcopy(base))
     is_open = any(where == t or where.startswith(t + ".") for t in open_tables)
     for key, value in over.items():
         path = f"{where}.{key}" if where else key

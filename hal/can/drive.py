@@ -59,7 +59,7 @@ import can
 from hal.can import protocol as p
 from hal.can.config import CanDriveConfig  # the [can] table; re-exported here
 from hal.drive import DriveConfig, WheelDrive, WheelSample
-from hal.errors import DriveError, DriveTimeoutError
+from hal.errors import ConfigError, DriveError, DriveTimeoutError
 
 log = logging.getLogger(__name__)
 

@@ -56,7 +56,6 @@ def _load(tmp_path: Path, text: str) -> StrataConfig:
         ("[can]\nnode_ids = [3, 3]\n", "can.node_ids must be two different ids in 0..63 [left, right], got [3, 3]"),
         ("[can]\ndirection = [1, 0]\n", "can.direction must be +1 or -1 per wheel [left, right], got [1, 0]"),
         ("[vision]\ngoal_hsv_lo = [200, 0, 0]\n", "vision.goal_hsv_lo must be three integers, H in 0..179"),
-        ("[vision]\nomni_circle = [64, 64]\n", "vision.omni_circle must be a list of 0 or 3 items, each a number >= 0, got [64, 64]"),
         ("[explorer]\nhold_max_s = 0.1\n", "explorer.hold_max_s must be >= explorer.hold_min_s (0.3), got 0.1"),
         ("[learning.bottom_layer]\ngamma = 1.0\n", "learning.bottom_layer.gamma must be in (0, 1), got 1.0"),
         ('[hal]\nbackend = "warp"\n', "hal.backend must be one of 'can', 'sim', got 'warp'"),

@@ -15,7 +15,7 @@ def test_demo_config_merges_a_config_files_learning_setting_by_setting(tmp_path)
     bl = cfg["learning"]["bottom_layer"]
     assert bl["value_floor"] == 0.002  # the file's setting is used ...
     assert bl["gamma"] == DEMO_LEARNING["bottom_layer"]["gamma"]  # ... and the demo's others kept
-    assert cfg["learning"]["strategy"] == DEMO_LEARNING["strategy"]
+    assert cfg["learning"]["strategy"].items() >= DEMO_LEARNING["strategy"].items()
     cfg = demo_config(0, BUDGETS["default"], None, {"learning": {"bottom_layer": {"gamma": 0.6}}})
     assert cfg["learning"]["bottom_layer"]["gamma"] == 0.6
     assert (

@@ -109,7 +109,8 @@ def test_layer_explorer_runs_lower_modules_and_gathers_upper_transitions(built, 
     for k in range(600):
         st = agent.act(k, toy.views())
         toy.move(st)
-        assert st.source == "explore1" and -1 <= st.left <= 1 and -1 <= st.right <= 1
+        eps = 1e-9  # a blend of torque levels may round past +-1; the drive clamps
+        assert st.source == "explore1" and abs(st.left) <= 1 + eps and abs(st.right) <= 1 + eps
         assert len(st.layers) == 1 and len(st.layers[0].goal_activation) == h.layers[0].n_modules
         active.append(st.layers[0].active_module)
     ran = {m for m in active if m >= 0}
