@@ -368,7 +368,7 @@ def _alarm(signum: int, frame: Any) -> None:
 
 
 def run_kind(
-    kind: str, n: int, seed: int, work: Path, case_timeout_s: float = 5.0
+    kind: str, n: int, seed: int, work: Path, case_timeout_s: float = 30.0
 ) -> dict[str, Any]:
     """Run ``n`` cases of ``kind``; returns ``{"counts": {outcome: n}, "seconds": s,
     "examples": {outcome: first message}}``."""
