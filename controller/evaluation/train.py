@@ -80,7 +80,7 @@ def random_frames(
     """``n`` ticks of the explorer peer's random motion (``RandomHold``), in process:
     the bottom layer's per-frame stream, as the learner peer would collect it."""
     ex = cfg["explorer"]
-    walk = RandomHold.from_config(seed, sim.period_s, ex)
+    walk = RandomHold(seed, sim.period_s, ex["hold_min_s"], ex["hold_max_s"])
     frames: list[FeatureFrame] = []
     for k in range(n):
         feats = sim.observe().features

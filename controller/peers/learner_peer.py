@@ -291,7 +291,7 @@ class LearnerPeer:
         seed = self.lcfg.seed
         if self.mode == "explore" and self.level == 0:
             ex = self.cfg["explorer"]
-            self.random = RandomHold.from_config(seed, self.period_s, ex)
+            self.random = RandomHold(seed, self.period_s, ex["hold_min_s"], ex["hold_max_s"])
         elif self.mode == "explore":
             if self.level != len(self.h.layers):
                 raise ConfigError(
