@@ -105,7 +105,7 @@ def test_a_bad_world_file_draws_without_the_field(tmp_path: Any) -> None:
 def test_the_log_plot_takes_the_runs_grid() -> None:
     from controller.mcaplog.plot import bottom_grid, state_to_image
 
-    cfg = load_config()
+    cfg = load_config().to_dict()  # as the log's strata.run record holds it
     assert bottom_grid(cfg) == (9, ("wide", "omni"))
     cfg["learning"] = {"bottom": {"grid_n": 5, "cameras": ["omni"]}}
     assert bottom_grid(cfg) == (5, ("omni",))
