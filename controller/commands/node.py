@@ -80,7 +80,10 @@ def learner_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--max-passes", type=int, default=5, help="learner: self-distribution passes (default 5)"
     )
-    g.add_argument("--targets", help="learner task: targets JSON (controller.task.save_targets)")
+    g.add_argument(
+        "--targets",
+        help="learner task: targets file (default: the robot's, where strata target record saves)",
+    )
     g.add_argument(
         "--target", default="front", help="learner task: the target's name (default front)"
     )
@@ -97,6 +100,13 @@ def learner_arguments(p: argparse.ArgumentParser) -> None:
         type=float,
         default=1.0,
         help="learner: no vision for this long (s, wall): command zero torques",
+    )
+    g.add_argument(
+        "--goal-lost-s",
+        type=float,
+        default=5.0,
+        help="learner task: no camera sees the goal for this long (s, robot time): stop the "
+        "task, zero torques (default 5; 0: never)",
     )
 
 

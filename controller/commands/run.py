@@ -8,6 +8,24 @@ from pathlib import Path
 from typing import Any
 
 from controller.commands._common import config_args, load_cfg
+from hal.errors import StrataError
+
+
+def controller_of(args: argparse.Namespace) -> tuple[str, list[str]]:
+    """The random explorer (the default), or the learner peer and its flags: exploring
+    an upper layer (``--level L``) or running the task (``--task NAME``)."""
+    if args.task is None and args.level == 0:
+        return "explorer", []
+    if not args.hierarchy:
+        raise StrataError("--level L >= 1 and --task need --hierarchy FILE.npz")
+    cargs = ["--hierarchy", args.hierarchy, *(["--wait-recorder"] if args.record else [])]
+    if args.task is not None:
+        cargs += ["--mode", "task", "--target", args.task, "--goal-lost-s", str(args.goal_lost_s)]
+        if args.targets:
+            cargs += ["--targets", args.targets]
+    else:
+        cargs += ["--mode", "explore", "--level", str(args.level)]
+    return "learner", cargs
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -28,7 +46,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         + (f", config {args.config}" if args.config else ", default config"),
         file=sys.stderr,
     )
-    res = run_stack(cfg, seconds=args.explore, record=record, progress=not args.quiet)
+    controller, cargs = controller_of(args)
+    res = run_stack(
+        cfg,
+        seconds=args.explore,
+        record=record,
+        progress=not args.quiet,
+        controller=controller,
+        controller_args=cargs,
+    )
     print(
         f"{res.ticks} ticks in {res.wall_s:.1f} s wall, start-up included "
         f"({res.steady_ticks_per_s:.0f} ticks/s once running); peer logs in {res.log_dir}",
@@ -54,7 +80,25 @@ def register(sub: Any) -> None:
         type=float,
         default=30.0,
         metavar="SECONDS",
-        help="robot time to run the random explorer, s (default 30)",
+        help="robot time to run, s (default 30): the random explorer, or --level / --task",
+    )
+    r.add_argument(
+        "--level",
+        type=int,
+        default=0,
+        help="explore this layer with the learner over --hierarchy's layers below (default 0: "
+        "random torques)",
+    )
+    r.add_argument("--task", metavar="TARGET", help="run the task to this saved target instead")
+    r.add_argument("--hierarchy", metavar="H.npz", help="the hierarchy for --level >= 1 / --task")
+    r.add_argument(
+        "--targets", metavar="FILE", help="--task: the targets file (default: the robot's)"
+    )
+    r.add_argument(
+        "--goal-lost-s",
+        type=float,
+        default=5.0,
+        help="--task: stop when no camera sees the goal this long, s of robot time (default 5)",
     )
     r.add_argument("--record", metavar="FILE.mcap", help="log every message to this MCAP file")
     r.add_argument(

@@ -1,4 +1,4 @@
-"""``strata train``: the bottom layer from a recorded exploration
+"""``strata train``: a hierarchy from recorded explorations, pooled
 (:mod:`controller.training.from_log`); ``strata train-sim``: a whole hierarchy learned
 in-process on the simulator (:mod:`controller.training.simulator`)."""
 
@@ -16,16 +16,27 @@ from hal.errors import ConfigError
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from controller.training.from_log import train_from_log
+    from controller.training.from_log import train_from_logs
 
-    print(f"strata train: reading {args.log}", file=sys.stderr)
-    res = train_from_log(args.log, args.out, seed=args.seed, max_passes=args.max_passes)
+    def say(msg: str) -> None:
+        print(f"strata train: {msg}", file=sys.stderr, flush=True)
+
+    res = train_from_logs(
+        list(args.log), args.out, seed=args.seed, max_passes=args.max_passes, say=say
+    )
     print(
         f"{res['frames']} frames of {res['ticks']} ticks -> {res['transitions']} SMDP transitions; "
         f"bottom layer: {res['modules']} modules ({'settled' if res['settled'] else 'not settled'} "
         f"after {res['passes']} passes; {res['events']}); seed {res['seed']}",
         file=sys.stderr,
     )
+    for row in res["layers"][1:]:
+        print(
+            f"layer {row['level']}: {row['modules']} modules from {row['transitions']} transitions "
+            f"of {row['logs']} logs ({'settled' if row['settled'] else 'not settled'} after "
+            f"{row['passes']} passes; {row['events']})",
+            file=sys.stderr,
+        )
     print(f"hierarchy: {res['out']}")
     return 0
 
@@ -82,10 +93,15 @@ def cmd_train_sim(args: argparse.Namespace) -> int:
 
 def register(sub: Any) -> None:
     t = sub.add_parser(
-        "train", help="learn the bottom layer offline from a recorded exploration log"
+        "train", help="learn a hierarchy offline from recorded exploration logs (pooled)"
     )
     t.add_argument(
-        "--log", required=True, metavar="FILE.mcap", help="an exploration log (strata run / demo)"
+        "--log",
+        required=True,
+        nargs="+",
+        metavar="FILE.mcap",
+        help="exploration logs (strata run / demo), any number: random exploration for layer 0 "
+        "pooled, upper-layer explorations for the layers above",
     )
     t.add_argument(
         "-o", "--out", required=True, metavar="HIERARCHY", help="the hierarchy file to write"

@@ -18,6 +18,9 @@ from hal.hardware import SimControls
 
 log = logging.getLogger(__name__)
 
+#: the drive's fault reason after ``strata stop`` (wheels/state shows it until rearm)
+OPERATOR_STOP = "operator stop (strata stop); strata rearm to drive again"
+
 
 class GuardedDrive:
     """The wheel drive, used from the loop and the bus threads under one lock."""
@@ -48,6 +51,15 @@ class GuardedDrive:
                 error = str(exc)
         reply = {"health": drive.health.value, "fault": drive.fault_reason, "error": error}
         log.warning("hal: rearm requested: %s", reply)
+        query.reply(query.key_expr, json.dumps(reply))
+
+    def on_stop(self, query: Any, tick: int) -> None:
+        """``strata stop``: zero torque now, from the bus thread (not at the next tick),
+        and torque refused until ``strata rearm`` (the drive's fault state)."""
+        with self._lock:
+            self.drive.fault(OPERATOR_STOP)
+        reply = {"health": self.drive.health.value, "fault": self.drive.fault_reason, "tick": tick}
+        log.warning("hal: operator stop at tick %d", tick)
         query.reply(query.key_expr, json.dumps(reply))
 
 

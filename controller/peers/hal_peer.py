@@ -55,6 +55,7 @@ def run(
 
         node.subscribe("wheels/command", on_command)
         node.queryable("wheels/rearm", drive.on_rearm)
+        node.queryable("wheels/stop", lambda q: drive.on_stop(q, hw.tick))
         node.queryable("sim/place", places.on_query)
         node.announce()
         if wait_for:

@@ -30,7 +30,10 @@ from controller.learning.agents import (
     TaskAgent,
     build_layer,
 )
+from controller.learning.agents.base import Step, Views
 from controller.learning.transition_store import load_transitions
+from controller.learning.transitions import Transitions
+from controller.targets import default_targets_path
 from controller.task import DEFAULT_TOL, Features, Target, load_targets, reached
 from hal.errors import ConfigError
 
@@ -63,14 +66,19 @@ def load_hierarchy(path: str | None, lcfg: LearningConfig) -> Hierarchy:
     return Hierarchy(lcfg)
 
 
-def load_target(opts: LearnerOptions) -> Target:
-    if not opts.targets:
-        raise ConfigError("task mode needs --targets FILE")
-    targets = {t.name: t for t in load_targets(opts.targets)}
-    if opts.target not in targets:
+def load_target(opts: LearnerOptions, robot: str) -> Target:
+    """``opts.target`` from ``opts.targets``, or from the robot's default targets file
+    (:func:`controller.targets.default_targets_path`, where ``strata target record``
+    saves)."""
+    path = opts.targets or str(default_targets_path(robot))
+    if not Path(path).is_file():
         raise ConfigError(
-            f"target {opts.target!r} not in {opts.targets}; known: {', '.join(targets)}"
+            f"task mode: no targets file {path} (record one: strata target record NAME, "
+            "or pass --targets FILE)"
         )
+    targets = {t.name: t for t in load_targets(path)}
+    if opts.target not in targets:
+        raise ConfigError(f"target {opts.target!r} not in {path}; known: {', '.join(targets)}")
     return targets[opts.target]
 
 
@@ -90,7 +98,7 @@ def make_agent(
         return LayerExplorer(h, lcfg.bottom, int(opts.level), period_s), None
     if opts.mode != "task":
         return Idle(h, lcfg.bottom, opts.mode), None
-    t = load_target(opts)
+    t = load_target(opts, str(cfg["robot"]["id"]))
     st = bottom_state(t.features.views(), lcfg.bottom.cameras, lcfg.bottom.grid_n)
     if st is None:
         raise ConfigError(f"target {t.name!r}: no camera sees the goal there")
@@ -225,3 +233,44 @@ class VisionWatchdog:
                     self.blind = True
                 tick = self.last_tick + 1
             on_blind(tick)
+
+
+class GoalLostStop:
+    """The task's stop for a goal lost too long: no camera sees the goal for more than
+    ``timeout_s`` of robot time (ticks times ``period_s``) while the task drives, and
+    the task stops for good (zero torques, source "task:goal-lost", a ``goal_lost``
+    event): a robot that has lost what it steers by is not left to wander. 0: never."""
+
+    def __init__(self, agent: TaskAgent, timeout_s: float, period_s: float) -> None:
+        self.agent = agent
+        self.timeout_s = float(timeout_s)
+        self.period_s = float(period_s)
+        self.unseen_since: int | None = None
+        self.stopped_tick: int | None = None
+
+    def act(self, tick: int, views: Views) -> Step:
+        if self.stopped_tick is not None:
+            return Step(0.0, 0.0, "task:goal-lost", self.agent.records(self.agent.bottom(views)))
+        step = self.agent.act(tick, views)
+        if not step.source.startswith("task:L") or any(v is not None for v in views.values()):
+            self.unseen_since = None
+            return step
+        if self.unseen_since is None:
+            self.unseen_since = tick
+        lost_s = (tick - self.unseen_since) * self.period_s
+        if self.timeout_s <= 0 or lost_s <= self.timeout_s:
+            return step
+        self.stopped_tick = tick
+        detail = {"tick": tick, "lost_s": lost_s, "timeout_s": self.timeout_s}
+        log.error(
+            "learner: no camera has seen the goal for %.1f s (> %.1f s): task stopped, zero "
+            "torques (restart the task to go on)",
+            lost_s,
+            self.timeout_s,
+        )
+        event = AgentEvent("goal_lost", tick, detail)
+        return Step(0.0, 0.0, "task:goal-lost", step.layers, [*step.events, event])
+
+    def finish(self) -> tuple[dict[str, Any], Transitions | None]:
+        figures, tr = self.agent.finish()
+        return {**figures, "goal_lost_tick": self.stopped_tick}, tr

@@ -49,6 +49,7 @@ class LearnerOptions:
     start: str | None = None  # task: start pose x,y,yaw (m, m, rad), placed via sim/place
     wait_recorder: bool = False  # wait (up to 10 s) for the recorder before publishing
     vision_timeout: float = 1.0  # no vision for this long (s, wall): zero torques
+    goal_lost_s: float = 5.0  # task: no camera sees the goal this long (s, robot): stop (0: never)
 
 
 def run(cfg: dict[str, Any], bus: BusOptions, opts: LearnerOptions) -> int:
@@ -65,16 +66,25 @@ def run(cfg: dict[str, Any], bus: BusOptions, opts: LearnerOptions) -> int:
                 time.sleep(0.3)
             parts.build_first(h, opts, out)
             agent, start_event = parts.make_agent(cfg, lcfg, h, opts)
+            task = agent if isinstance(agent, TaskAgent) else None
+            if task is not None:
+                agent = parts.GoalLostStop(task, opts.goal_lost_s, float(cfg["hal"]["period_s"]))
         except (LearningError, ConfigError) as exc:
             log.error("learner: %s", exc)
             return 2
         if start_event is not None:
             out.event(start_event)
 
+        start_here = task is not None and not opts.start  # placed by hand: from the first tick
+
         def on_vision(msg: Any, seq: int, stamp_ns: int) -> None:
+            nonlocal start_here
             tick = int(msg.tick)
             with lock:
                 dog.seen(tick)
+                if start_here and task is not None:
+                    task.placed(tick)
+                    start_here = False
                 step = agent.act(tick, Features.from_message(msg).views())
                 for ev in step.events:
                     out.event(ev)
@@ -87,11 +97,9 @@ def run(cfg: dict[str, Any], bus: BusOptions, opts: LearnerOptions) -> int:
         node.subscribe("vision/goal", on_vision)
         node.announce()
         threading.Thread(target=dog.run, args=(blind,), daemon=True).start()
-        if isinstance(agent, TaskAgent) and opts.start:
-            args = (node, out, agent, opts.start, lock)
+        if task is not None and opts.start:
+            args = (node, out, task, opts.start, lock)
             threading.Thread(target=parts.place_start, args=args, daemon=True).start()
-        elif isinstance(agent, TaskAgent):
-            agent.placed(0)
         node.stop.wait()
         with lock:
             figures, tr = agent.finish()

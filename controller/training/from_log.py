@@ -1,5 +1,6 @@
-"""The bottom layer, learned offline from a recorded exploration (``strata train --log
-FILE -o HIERARCHY``).
+"""A hierarchy learned offline from recorded explorations (``strata train --log A.mcap
+[B.mcap ...] -o HIERARCHY``): layer 0 from random exploration, pooled over the logs,
+each upper layer from the logs that explored it (:func:`train_from_logs`).
 
 The log holds, for every tick, what the vision saw (``vision/goal``) and the torques
 the explorer sent for that tick (``wheels/command``). Paired by tick they are exactly
@@ -12,6 +13,7 @@ give the same hierarchy as learning online.
 
 from __future__ import annotations
 
+import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,6 +21,7 @@ from typing import Any
 
 from controller import messages
 from controller.config import learning_config
+from controller.learning.agents.explore import lower_layers, step_from_detail
 from controller.learning.config import LearningConfig
 from controller.learning.hierarchy import BuildReport, Hierarchy
 from controller.learning.store import save
@@ -87,28 +90,165 @@ def train_bottom(
     return h, rep
 
 
+@dataclass
+class UpperLog:
+    """An upper-layer exploration log: the layer it explored, the lower layers it ran
+    over (module ids and goals, from its ``explore_start`` event) and its transitions
+    (one per ``explore_step`` event); ``bad``: events whose detail did not decode."""
+
+    path: str
+    level: int
+    lower: list[dict[str, list[int]]]
+    items: list[tuple[Any, Any, Any, float]]
+    config: dict[str, Any]
+    seed: int | None
+    bad: int = 0
+
+
+def upper_from_log(path: str | Path) -> UpperLog | None:
+    """The upper-layer experience of ``path``, or None if it is no upper exploration."""
+    meta = run_metadata(path)
+    cfg = meta.get("config") or {}
+    if not cfg:
+        raise ConfigError(f"{path}: no strata.run metadata (config): is it a Strata log?")
+    start: dict[str, Any] | None = None
+    items, bad = [], 0
+    topic = messages.key(cfg["robot"]["id"], "learner/events")
+    for m in iter_decoded(path, topics=[topic]):
+        kind = m.message.kind
+        if kind not in ("explore_start", "explore_step"):
+            continue
+        try:
+            detail = json.loads(m.message.detail_json)
+            if kind == "explore_start":
+                if start is None:
+                    start = {"level": int(detail["level"]), "lower": list(detail["lower"])}
+            else:
+                items.append(step_from_detail(detail))
+        except (KeyError, TypeError, ValueError):
+            bad += 1  # a malformed event is counted and left out, never a crash
+    if start is None:
+        return None
+    return UpperLog(str(path), start["level"], start["lower"], items, cfg, meta.get("seed"), bad)
+
+
+def _learning_key(cfg: dict[str, Any]) -> dict[str, Any]:
+    d = learning_config(cfg).to_dict()
+    d.pop("seed", None)
+    return d
+
+
+def train_from_logs(
+    paths: list[str | Path],
+    out: str | Path,
+    *,
+    seed: int | None = None,
+    max_passes: int = 5,
+    say: Any = None,
+) -> dict[str, Any]:
+    """A hierarchy from several exploration logs, e.g. one per battery: layer 0 from
+    every random-exploration log's transitions pooled, each layer L >= 1 from the
+    ``explore_step`` events of the logs that explored layer L. Each log is cut into
+    transitions alone, so no transition spans two logs. An upper log counts only if it
+    ran over the same lower layers as the ones rebuilt here (the same bottom logs and
+    seed), else a one-line error says which log and why. The learning settings and
+    seed are the first log's (``seed`` overrides); every log must have the same
+    settings. ``say(str)`` is told the progress."""
+    say = say or (lambda _msg: None)
+    if not paths:
+        raise ConfigError("strata train: give at least one --log FILE")
+    bottom: list[tuple[str, LogFrames]] = []
+    upper: dict[int, list[UpperLog]] = {}
+    first_cfg: dict[str, Any] | None = None
+    for p in paths:
+        up = upper_from_log(p)
+        cfg = up.config if up is not None else None
+        if up is None:
+            lf = frames_from_log(p)
+            if not lf.frames:
+                raise ConfigError(
+                    f"{p}: no tick has both vision/goal and an exploration command "
+                    f"(sources {', '.join(EXPLORATION_SOURCES)}) and no explore_start "
+                    "event: not an exploration log"
+                )
+            bottom.append((str(p), lf))
+            cfg = lf.config
+            say(f"{p}: random exploration, {lf.paired} frames of {lf.ticks} ticks")
+        else:
+            upper.setdefault(up.level, []).append(up)
+            say(
+                f"{p}: exploration of layer {up.level}, {len(up.items)} transitions"
+                + (f" ({up.bad} malformed events left out)" if up.bad else "")
+            )
+        assert cfg is not None
+        if first_cfg is None:
+            first_cfg = cfg
+        elif _learning_key(cfg) != _learning_key(first_cfg):
+            raise ConfigError(
+                f"{p}: its [learning] settings differ from {paths[0]}'s: experience "
+                "learned under other settings cannot be pooled"
+            )
+    if not bottom:
+        raise ConfigError(
+            "strata train: no random-exploration log among the logs: layer 0 needs one"
+        )
+    assert first_cfg is not None
+    first_seed = bottom[0][1].seed if bottom else None
+    lcfg = learning_config(first_cfg, seed if seed is not None else first_seed)
+    tr = Transitions.empty()
+    for _p, lf in bottom:  # cut per log: no transition spans two logs
+        tr = tr.concat(transitions_from_frames(lf.frames, lcfg))
+    say(f"building layer 0 from {len(tr)} transitions of {len(bottom)} logs")
+    h = Hierarchy(lcfg)
+    reports = [h.build_layer(0, tr, max_passes=max_passes)]
+    layers = [{"level": 0, "logs": len(bottom), "transitions": len(tr)}]
+    for level in sorted(upper):
+        if level != len(h.layers):
+            raise ConfigError(
+                f"{upper[level][0].path} explored layer {level}, but the logs give layers "
+                f"0..{len(h.layers) - 1} only (give the logs of layer {len(h.layers)} too)"
+            )
+        mine = lower_layers(h, level)
+        for up in upper[level]:
+            if up.lower != mine:
+                sizes = [len(x["ids"]) for x in up.lower]
+                raise ConfigError(
+                    f"{up.path} explored layer {level} over lower layers of {sizes} modules "
+                    f"that the logs given do not rebuild (here: {[len(x['ids']) for x in mine]}): "
+                    "give the same lower-layer logs and seed it was explored with"
+                )
+        tr_up = Transitions.from_list([it for up in upper[level] for it in up.items])
+        if len(tr_up) == 0:
+            raise ConfigError(f"no transitions for layer {level} in its logs")
+        say(f"building layer {level} from {len(tr_up)} transitions of {len(upper[level])} logs")
+        reports.append(h.build_layer(level, tr_up, max_passes=max_passes))
+        layers.append({"level": level, "logs": len(upper[level]), "transitions": len(tr_up)})
+    save(h, out)
+    for row, rep in zip(layers, reports, strict=True):
+        row.update(
+            modules=rep.n_modules, settled=rep.settled, passes=rep.passes, events=rep.kinds()
+        )
+    lf0 = bottom[0][1]
+    return {
+        "logs": [str(p) for p in paths],
+        "out": str(out),
+        "ticks": sum(lf.ticks for _p, lf in bottom),
+        "frames": sum(lf.paired for _p, lf in bottom),
+        "transitions": layers[0]["transitions"],
+        "seed": lcfg.seed,
+        "modules": reports[0].n_modules,
+        "settled": reports[0].settled,
+        "passes": reports[0].passes,
+        "events": reports[0].kinds(),
+        "layers": layers,
+        "period_s": lf0.period_s,
+    }
+
+
 def train_from_log(
     path: str | Path, out: str | Path, *, seed: int | None = None, max_passes: int = 5
 ) -> dict[str, Any]:
-    lf = frames_from_log(path)
-    if not lf.frames:
-        raise ConfigError(
-            f"{path}: no tick has both vision/goal and an exploration command "
-            f"(sources {', '.join(EXPLORATION_SOURCES)}): not an exploration log"
-        )
-    lcfg = learning_config(lf.config, seed)
-    tr = transitions_from_frames(lf.frames, lcfg)
-    h, rep = train_bottom(tr, lcfg, max_passes=max_passes)
-    save(h, out)
-    return {
-        "log": str(path),
-        "out": str(out),
-        "ticks": lf.ticks,
-        "frames": lf.paired,
-        "transitions": len(tr),
-        "seed": lcfg.seed,
-        "modules": rep.n_modules,
-        "settled": rep.settled,
-        "passes": rep.passes,
-        "events": rep.kinds(),
-    }
+    """:func:`train_from_logs` of one log."""
+    res = train_from_logs([path], out, seed=seed, max_passes=max_passes)
+    res["log"] = str(path)
+    return res

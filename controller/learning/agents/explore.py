@@ -7,8 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from controller.learning.agents.base import BaseAgent, Step, Views, layer_records
+from controller.learning.agents.base import AgentEvent, BaseAgent, Step, Views, layer_records
 from controller.learning.config import BottomConfig
+from controller.learning.contrib import State
 from controller.learning.errors import LearningError
 from controller.learning.hierarchy import Hierarchy
 from controller.learning.transitions import FeatureFrame, Transitions, bottom_transitions
@@ -69,7 +70,10 @@ class RandomExplorer(BaseAgent):
 class LayerExplorer(BaseAgent):
     """``explore --level L`` (L >= 1): :class:`~controller.learning.Explorer` runs random
     settled modules of layer L-1 (ALGORITHM.md 5); each step's ``period_s`` is the
-    duration of the step just taken."""
+    duration of the step just taken. Its events make the log the experience: an
+    ``explore_start`` on the first tick (the layers below, :func:`lower_layers`) and an
+    ``explore_step`` per upper transition (:func:`step_detail`), which ``strata train
+    --log`` reads back."""
 
     def __init__(self, h: Hierarchy, bottom: BottomConfig, level: int, period_s: float) -> None:
         if level != len(h.layers):
@@ -81,6 +85,7 @@ class LayerExplorer(BaseAgent):
         self.level = level
         self.period_s = period_s
         self.explorer = h.explorer(level)
+        self.started = False
 
     def act(self, tick: int, views: Views) -> Step:
         bottom = self.bottom(views)
@@ -91,7 +96,18 @@ class LayerExplorer(BaseAgent):
             _, chain = self.h.act(self.level - 1, st.lower_index, bottom)
             active = {lv: (m, -1) for lv, m in chain}
         recs = layer_records(self.h, bottom, active)
-        return Step(st.torques[0], st.torques[1], f"explore{self.level}", recs)
+        events = []
+        if not self.started:  # on the first tick, when every peer (the recorder too) is up
+            self.started = True
+            events.append(AgentEvent("explore_start", tick, self.start_detail(), self.level))
+        if st.transition is not None:  # the log keeps it: strata train --log rebuilds the layer
+            events.append(AgentEvent("explore_step", tick, step_detail(st.transition), self.level))
+        return Step(st.torques[0], st.torques[1], f"explore{self.level}", recs, events)
+
+    def start_detail(self) -> dict[str, Any]:
+        """The layer explored and the layers below it (module ids and goals), for the
+        ``explore_start`` event: the experience is valid only over these lower layers."""
+        return {"level": self.level, "lower": lower_layers(self.h, self.level)}
 
     def finish(self) -> tuple[dict[str, Any], Transitions | None]:
         tr = self.explorer.transitions()
@@ -108,3 +124,43 @@ class Idle(BaseAgent):
 
     def act(self, tick: int, views: Views) -> Step:
         return Step(0.0, 0.0, self.source, self.records(self.bottom(views)))
+
+
+def lower_layers(h: Hierarchy, level: int) -> list[dict[str, list[int]]]:
+    """Layers ``0..level-1`` of ``h`` as their module ids and goals."""
+    return [
+        {"ids": [int(x) for x in L.ids], "goals": [int(x) for x in L.goals]}
+        for L in h.layers[:level]
+    ]
+
+
+def _state(s: State) -> dict[str, Any]:
+    return {"idx": [int(x) for x in s.idx], "w": [float(x) for x in s.w], "at": list(s.at)}
+
+
+def step_detail(tr: tuple[State, tuple[np.ndarray, np.ndarray], State, float]) -> dict[str, Any]:
+    """An upper transition (s, (action indices, weights), s', dt in s) as JSON-able lists."""
+    s0, (a_idx, a_w), s1, dt = tr
+    return {
+        "s0": _state(s0),
+        "a_idx": [int(x) for x in a_idx],
+        "a_w": [float(x) for x in a_w],
+        "s1": _state(s1),
+        "dt": float(dt),
+    }
+
+
+def step_from_detail(
+    d: dict[str, Any],
+) -> tuple[State, tuple[np.ndarray, np.ndarray], State, float]:
+    """The inverse of :func:`step_detail` (KeyError, TypeError or ValueError if malformed)."""
+
+    def state(x: dict[str, Any]) -> State:
+        return State(
+            np.asarray(x["idx"], dtype=np.int64),
+            np.asarray(x["w"], dtype=np.float64),
+            tuple(int(i) for i in x["at"]),
+        )
+
+    a = (np.asarray(d["a_idx"], dtype=np.int64), np.asarray(d["a_w"], dtype=np.float64))
+    return state(d["s0"]), a, state(d["s1"]), float(d["dt"])

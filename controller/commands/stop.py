@@ -1,0 +1,54 @@
+"""``strata stop``: the operator's stop. The hal peer stops both wheels the moment the
+query arrives (not at the next tick) and refuses torque until ``strata rearm``: the
+drive goes to its fault state with the reason "operator stop", shown on wheels/state."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+from controller.commands._common import bus_args, config_args, load_cfg
+from hal.errors import StrataError
+
+
+def cmd_stop(args: argparse.Namespace) -> int:
+    from controller.bus import Node
+    from controller.doctor import endpoints
+
+    cfg = load_cfg(args)
+    bus = endpoints(cfg, args.connect, args.zenoh_config)
+    if bus is None:
+        raise StrataError(
+            "no running strata found; pass --connect tcp/HOST:PORT or --zenoh-config FILE"
+        )
+    with Node("stop", cfg["robot"]["id"], bus) as node:
+        deadline = time.monotonic() + args.timeout
+        while time.monotonic() < deadline:  # the link may still be coming up: ask again
+            left = max(0.1, deadline - time.monotonic())
+            for reply in node.session.get(node.key("wheels/stop"), timeout=min(1.0, left)):
+                ok = getattr(reply, "ok", None)
+                if ok is None:
+                    continue
+                ans = json.loads(ok.payload.to_bytes())
+                print(
+                    f"wheels stopped at tick {ans.get('tick')}: drive {ans.get('health')}; "
+                    "strata rearm to drive again"
+                )
+                return 0
+    print(
+        f"no hal peer answered on {node.key('wheels/stop')} within {args.timeout:g} s: "
+        "THE WHEELS MAY STILL MOVE (use the robot's power switch)",
+        file=sys.stderr,
+    )
+    return 1
+
+
+def register(sub: Any) -> None:
+    s = sub.add_parser("stop", help="operator stop: zero torque now, refused until strata rearm")
+    config_args(s)
+    bus_args(s)
+    s.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the hal peer")
+    s.set_defaults(func=cmd_stop)
