@@ -95,4 +95,5 @@ def test_learner_flags_are_the_old_ones() -> None:
         "start",
         "wait_recorder",
         "vision_timeout",
+        "goal_lost_s",  # issue 15: the task's stop when the goal is lost too long
     }
