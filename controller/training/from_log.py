@@ -151,9 +151,9 @@ def train_from_logs(
     ``explore_step`` events of the logs that explored layer L. Each log is cut into
     transitions alone, so no transition spans two logs. An upper log counts only if it
     ran over the same lower layers as the ones rebuilt here (the same bottom logs and
-    seed), else a one-line error says which log and why. The learning settings and
-    seed are the first log's (``seed`` overrides); every log must have the same
-    settings. ``say(str)`` is told the progress."""
+    seed), else a one-line error says which log and why. The learning settings are
+    the first log's and every log must have the same; the seed is the first
+    random-exploration log's (``seed`` overrides). ``say(str)`` is told the progress."""
     say = say or (lambda _msg: None)
     if not paths:
         raise ConfigError("strata train: give at least one --log FILE")
@@ -193,8 +193,7 @@ def train_from_logs(
             "strata train: no random-exploration log among the logs: layer 0 needs one"
         )
     assert first_cfg is not None
-    first_seed = bottom[0][1].seed if bottom else None
-    lcfg = learning_config(first_cfg, seed if seed is not None else first_seed)
+    lcfg = learning_config(first_cfg, seed if seed is not None else bottom[0][1].seed)
     tr = Transitions.empty()
     for _p, lf in bottom:  # cut per log: no transition spans two logs
         tr = tr.concat(transitions_from_frames(lf.frames, lcfg))

@@ -139,6 +139,7 @@ def vision() -> Iterator[FakeVision]:
         t.join(2)
 
 
+@pytest.mark.slow  # eleven CLI runs, each a fresh interpreter and Zenoh session (~2-4 s)
 def test_record_on_the_bus_no_vision_goal_not_seen_not_steady_then_saved(
     vision: FakeVision, tmp_path: Path
 ) -> None:
@@ -167,3 +168,16 @@ def test_record_on_the_bus_no_vision_goal_not_seen_not_steady_then_saved(
     assert _cli("delete", "dock", xdg=tmp_path).returncode == 0
     assert load_targets(path) == []
     _one_line_error(_cli("delete", "dock", xdg=tmp_path), "known: none")
+
+
+def test_run_with_the_learner_needs_a_hierarchy(tmp_path: Path) -> None:
+    for flags in (("--task", "dock"), ("--level", "1")):
+        r = subprocess.run(
+            [sys.executable, "-m", "controller", "run", *flags],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            env=peer_env(),
+            cwd=PACKAGE_ROOT,
+        )
+        _one_line_error(r, "need --hierarchy FILE.npz")
