@@ -102,6 +102,12 @@ def learner_arguments(p: argparse.ArgumentParser) -> None:
         help="learner: no vision for this long (s, wall): command zero torques",
     )
     g.add_argument(
+        "--explore-seed",
+        type=int,
+        help="learner explore --level >= 1: the seed the modules to run are drawn with "
+        "(default: the hierarchy's; give each run of several its own)",
+    )
+    g.add_argument(
         "--goal-lost-s",
         type=float,
         default=5.0,

@@ -25,6 +25,8 @@ def controller_of(args: argparse.Namespace) -> tuple[str, list[str]]:
             cargs += ["--targets", args.targets]
     else:
         cargs += ["--mode", "explore", "--level", str(args.level)]
+        if args.seed is not None:  # each run of several draws its own modules
+            cargs += ["--explore-seed", str(args.seed)]
     return "learner", cargs
 
 

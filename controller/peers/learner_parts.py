@@ -95,7 +95,8 @@ def make_agent(
         hold = RandomHold(lcfg.seed, period_s, ex["hold_min_s"], ex["hold_max_s"])
         return RandomExplorer(h, lcfg.bottom, hold, period_s), None
     if opts.mode == "explore":
-        return LayerExplorer(h, lcfg.bottom, int(opts.level), period_s), None
+        ex = LayerExplorer(h, lcfg.bottom, int(opts.level), period_s, opts.explore_seed)
+        return ex, None
     if opts.mode != "task":
         return Idle(h, lcfg.bottom, opts.mode), None
     t = load_target(opts, str(cfg["robot"]["id"]))

@@ -49,6 +49,7 @@ class LearnerOptions:
     start: str | None = None  # task: start pose x,y,yaw (m, m, rad), placed via sim/place
     wait_recorder: bool = False  # wait (up to 10 s) for the recorder before publishing
     vision_timeout: float = 1.0  # no vision for this long (s, wall): zero torques
+    explore_seed: int | None = None  # explore --level >= 1: draw modules with this seed
     goal_lost_s: float = 5.0  # task: no camera sees the goal this long (s, robot): stop (0: never)
 
 

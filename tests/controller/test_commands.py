@@ -96,4 +96,5 @@ def test_learner_flags_are_the_old_ones() -> None:
         "wait_recorder",
         "vision_timeout",
         "goal_lost_s",  # issue 15: the task's stop when the goal is lost too long
+        "explore_seed",  # issue 15: each upper-exploration run its own draws
     }

@@ -86,3 +86,17 @@ def test_an_upper_exploration_says_what_it_ran_over_and_each_transition(h, lcfg)
     for mine, theirs in zip(steps, agent.explorer.items, strict=True):
         assert step_detail(mine) == step_detail(theirs)
         np.testing.assert_array_equal(mine[0].idx, theirs[0].idx)
+
+
+def test_each_upper_exploration_run_draws_its_own_modules_with_its_seed(h, lcfg) -> None:
+    def ran(seed: int | None) -> list[int]:
+        agent, toy, out = LayerExplorer(h, lcfg.bottom, 1, PERIOD, seed), Toy(), []
+        for k in range(600):
+            st = agent.act(k, toy.views())
+            toy.move(st)
+            out.append(st.layers[0].active_module)
+        return out
+
+    default = ran(None)
+    assert default == ran(h.cfg.seed + 1000)  # no seed: the hierarchy's, as before
+    assert ran(11) != ran(12)

@@ -70,12 +70,20 @@ class RandomExplorer(BaseAgent):
 class LayerExplorer(BaseAgent):
     """``explore --level L`` (L >= 1): :class:`~controller.learning.Explorer` runs random
     settled modules of layer L-1 (ALGORITHM.md 5); each step's ``period_s`` is the
-    duration of the step just taken. Its events make the log the experience: an
+    duration of the step just taken; ``seed`` draws the modules (None: from the
+    hierarchy's seed, so give each run of several its own). Its events make the log the experience: an
     ``explore_start`` on the first tick (the layers below, :func:`lower_layers`) and an
     ``explore_step`` per upper transition (:func:`step_detail`), which ``strata train
     --log`` reads back."""
 
-    def __init__(self, h: Hierarchy, bottom: BottomConfig, level: int, period_s: float) -> None:
+    def __init__(
+        self,
+        h: Hierarchy,
+        bottom: BottomConfig,
+        level: int,
+        period_s: float,
+        seed: int | None = None,
+    ) -> None:
         if level != len(h.layers):
             raise LearningError(
                 f"explore --level {level} needs layers 0..{level - 1} "
@@ -84,7 +92,7 @@ class LayerExplorer(BaseAgent):
         super().__init__(h, bottom)
         self.level = level
         self.period_s = period_s
-        self.explorer = h.explorer(level)
+        self.explorer = h.explorer(level, seed)  # None: the hierarchy's seed, as before
         self.started = False
 
     def act(self, tick: int, views: Views) -> Step:
