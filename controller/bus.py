@@ -30,7 +30,7 @@ import zenoh
 from google.protobuf.message import Message
 from google.protobuf.unknown_fields import UnknownFieldSet
 
-from controller import messages
+from controller import messages, signing
 from controller.messages import MessageError
 from hal.errors import ConfigError
 
@@ -55,6 +55,9 @@ class BusOptions:
     listen: list[str] = field(default_factory=list)
     connect: list[str] = field(default_factory=list)
     config_file: str = ""
+    #: a key file (controller.signing): commands signed / verified; empty: unsigned.
+    #: From STRATA_KEY_FILE by default, so `strata run`'s peers inherit it.
+    key_file: str = field(default_factory=lambda: os.environ.get("STRATA_KEY_FILE", ""))
 
     def to_args(self) -> list[str]:
         args: list[str] = []
@@ -136,9 +139,15 @@ def _has_unknown_fields(msg: Message) -> bool:
 class Publisher:
     """A declared publisher that stamps each put with the envelope."""
 
-    def __init__(self, pub: zenoh.Publisher, topic: str) -> None:
+    def __init__(self, pub: zenoh.Publisher, topic: str, keys: signing.Keys | None = None) -> None:
         self._pub = pub
         self.topic = topic
+        self.key_expr = str(pub.key_expr)
+        self._tag = messages.type_tag(messages.TOPICS[topic]) if topic in messages.TOPICS else b""
+        # Only what the hal verifies is signed (an HMAC per image would cost for nothing).
+        self._keys = (
+            keys if keys is not None and keys.signer and topic in signing.MAY_SEND else None
+        )
         self._seq = 0
         self.count = 0
 
@@ -153,7 +162,12 @@ class Publisher:
             seq = self._seq
         self._seq = seq + 1
         stamp = time.time_ns() if stamp_ns is None else int(stamp_ns)
-        self._pub.put(bytes(payload), attachment=messages.pack_envelope(seq, stamp))
+        data = bytes(payload)
+        if self._keys is not None:
+            att = self._keys.sign(self.key_expr, seq, stamp, self._tag, data)
+        else:
+            att = messages.pack_envelope(seq, stamp, self._tag)
+        self._pub.put(data, attachment=att)
         self.count += 1
         return seq
 
@@ -173,6 +187,7 @@ class Node:
         self.name = name
         self.robot = robot
         self.bus = bus
+        self.keys = signing.load_keys(bus.key_file)
         self.stop = threading.Event()
         self.drops: Counter[tuple[str, str]] = Counter()  # (topic, reason) -> count
         self.received: Counter[str] = Counter()
@@ -275,31 +290,60 @@ class Node:
             self.key(topic), congestion_control=cc, reliability=zenoh.Reliability.RELIABLE
         )
         self._entities.append(pub)
-        return Publisher(pub, topic)
+        return Publisher(pub, topic, self.keys)
 
-    def subscribe(self, topic: str, handler: Handler, *, robot: str | None = None) -> None:
+    def subscribe(
+        self,
+        topic: str,
+        handler: Handler,
+        *,
+        robot: str | None = None,
+        max_age_s: float | None = None,
+    ) -> None:
         """Call ``handler(msg, seq, stamp_ns)`` for every valid payload on ``topic``
         (``*`` allowed: one subscription, one callback thread, so the topics it covers
         arrive in the order they were published).
 
-        A malformed payload (no envelope, undecodable, failing its checks) and any
-        exception in the handler are counted in :attr:`drops` by reason and dropped;
-        the subscriber keeps running.
+        Refused, counted in :attr:`drops` by reason, cheapest check first: a sample on
+        any key but this robot's exact one (``wrong_key``: a put on ``strata/**`` or
+        ``strata/*/wheels/command`` reaches a subscriber too), no or a malformed
+        envelope, another message type's tag (``wrong_type``), a stamp older than
+        ``max_age_s`` (``old_stamp``), a missing or bad signature where this peer
+        verifies the topic (:mod:`controller.signing`), an undecodable payload or one
+        failing its checks; also any exception in the handler. The subscriber keeps
+        running.
         """
         robot = robot or self.robot
         wildcard = "*" in topic
+        exact = messages.key(robot, topic)
+        keys = self.keys
 
         def _on_sample(sample: zenoh.Sample) -> None:
             try:
-                att = sample.attachment
-                seq, stamp = messages.unpack_envelope(None if att is None else att.to_bytes())
+                key_expr = str(sample.key_expr)
                 actual = topic
                 if wildcard:  # one subscription for several topics keeps their order
-                    parsed = messages.split_key(str(sample.key_expr))
-                    if parsed is None:
-                        raise MessageError("unknown_topic", str(sample.key_expr))
+                    parsed = messages.split_key(key_expr)
+                    if parsed is None or parsed[0] != robot:
+                        raise MessageError("wrong_key", key_expr)
                     actual = parsed[1]
-                msg = messages.decode(actual, sample.payload.to_bytes())
+                elif key_expr != exact:
+                    raise MessageError("wrong_key", key_expr)
+                att = sample.attachment
+                env = messages.parse_envelope(None if att is None else att.to_bytes())
+                seq, stamp = env.seq, env.stamp_ns
+                want = messages.type_tag(messages.TOPICS[actual])
+                if env.tag is not None and env.tag != want:
+                    raise MessageError("wrong_type", f"{key_expr}: another message type's tag")
+                if max_age_s is not None:
+                    signing.check_stamp(stamp, time.time_ns(), max_age_s)
+                payload = sample.payload.to_bytes()
+                if keys.verifies(actual):
+                    keys.verify(actual, key_expr, env, payload)
+                elif actual in signing.MAY_SEND and env.tag is None:
+                    # commands always come typed from a Strata publisher
+                    raise MessageError("untyped", f"{key_expr}: no type tag")
+                msg = messages.decode(actual, payload)
                 if _has_unknown_fields(msg):
                     raise MessageError("wrong_schema", f"{actual}: fields its type does not have")
             except MessageError as exc:
@@ -334,12 +378,41 @@ class Node:
         sub = self.session.declare_subscriber(key_expr, _on_sample)
         self._entities.append(sub)
 
-    def queryable(self, topic: str, callback: Callable[[zenoh.Query], None]) -> None:
-        """Answer queries on ``strata/<robot>/<topic>``; a failing callback is logged
-        and counted, the query goes unanswered (the caller times out)."""
+    def queryable(
+        self,
+        topic: str,
+        callback: Callable[[zenoh.Query], None],
+        *,
+        max_age_s: float = 5.0,
+    ) -> None:
+        """Answer queries on ``strata/<robot>/<topic>``. A query on another key (a
+        wildcard) or, where this peer verifies ``topic``, one without a valid signature
+        of an allowed role no older than ``max_age_s``, is counted and answered with
+        an error; a failing callback is logged and counted, the query goes unanswered
+        (the caller times out)."""
+        exact = self.key(topic)
 
         def _on_query(query: zenoh.Query) -> None:
             try:
+                key_expr = str(query.key_expr)
+                try:
+                    if key_expr != exact:
+                        raise MessageError("wrong_key", key_expr)
+                    att = query.attachment
+                    payload = query.payload.to_bytes() if query.payload is not None else b""
+                    signing.verify_query(
+                        self.keys,
+                        topic,
+                        key_expr,
+                        None if att is None else att.to_bytes(),
+                        payload,
+                        time.time_ns(),
+                        max_age_s,
+                    )
+                except MessageError as exc:
+                    self.drop(topic, exc.reason, exc.detail)
+                    query.reply(exact, json.dumps({"error": f"refused: {exc.reason}"}))
+                    return
                 callback(query)
             except Exception:
                 log.exception("%s: query handler for %s failed", self.name, topic)
@@ -347,6 +420,16 @@ class Node:
 
         q = self.session.declare_queryable(self.key(topic), _on_query)
         self._entities.append(q)
+
+    def get(self, topic: str, payload: str | bytes = b"", timeout_s: float = 5.0) -> list[Any]:
+        """Query ``strata/<robot>/<topic>`` (signed with this peer's key, if it has
+        one); the replies that came within ``timeout_s``."""
+        key_expr = self.key(topic)
+        data = payload.encode() if isinstance(payload, str) else bytes(payload)
+        att = None
+        if self.keys.signer:
+            att = self.keys.sign_query(key_expr, data, time.time_ns())
+        return list(self.session.get(key_expr, payload=data, attachment=att, timeout=timeout_s))
 
     def drop(self, topic: str, reason: str, detail: str = "") -> None:
         """Count a message on ``topic`` dropped for ``reason`` (a short tag: it keys the
@@ -396,12 +479,21 @@ class Node:
         return missing
 
 
-def bus_from_args(listen: str | None, connect: str | None, config_file: str | None) -> BusOptions:
-    """BusOptions from the comma-separated CLI flags (env STRATA_CONNECT as fallback)."""
+def bus_from_args(
+    listen: str | None,
+    connect: str | None,
+    config_file: str | None,
+    key_file: str | None = None,
+) -> BusOptions:
+    """BusOptions from the comma-separated CLI flags (env STRATA_CONNECT and
+    STRATA_KEY_FILE as fallbacks)."""
 
     def _split(s: str | None) -> list[str]:
         return [e.strip() for e in (s or "").split(",") if e.strip()]
 
     return BusOptions(
-        _split(listen), _split(connect or os.environ.get("STRATA_CONNECT")), config_file or ""
+        _split(listen),
+        _split(connect or os.environ.get("STRATA_CONNECT")),
+        config_file or "",
+        key_file or os.environ.get("STRATA_KEY_FILE", ""),
     )

@@ -6,8 +6,9 @@ message built here from a short field table (no ``protoc`` step). The schema a
 recorder writes is the serialized ``FileDescriptorSet`` of the payload's type, and
 the recorder writes the payload bytes exactly as they crossed the wire.
 
-Every put also carries a 16-byte *envelope* as its Zenoh attachment: the sequence
-number and the capture (or command) time in ns, so staleness, drops and latency can
+Every put also carries an *envelope* as its Zenoh attachment: the sequence number
+and the capture (or command) time in ns (16 bytes), the payload's type tag (4 bytes)
+and, on a secured robot, a signature of the command (:mod:`controller.signing`), so staleness, drops and latency can
 be measured anywhere downstream, and a recorder can fill MCAP's ``sequence`` and
 ``publish_time`` without decoding the payload. Lockstep publishers use the world's
 tick as the sequence number.
@@ -17,6 +18,7 @@ Key expressions are ``strata/<robot>/<topic>``; :data:`TOPICS` lists the topics.
 
 from __future__ import annotations
 
+import hashlib
 import math
 import struct
 from dataclasses import dataclass
@@ -235,22 +237,71 @@ def schema_of(msg_type: type[Message]) -> Schema:
 # -- envelope (Zenoh attachment) -------------------------------------------------------
 _ENVELOPE = struct.Struct("<QQ")
 ENVELOPE_SIZE = _ENVELOPE.size
+#: the envelope with the payload's type tag (what every Strata publisher sends)
+TYPED_SIZE = ENVELOPE_SIZE + 4
+#: the typed envelope with a signature: role byte and a 16-byte HMAC (controller.signing)
+SIGNED_SIZE = TYPED_SIZE + 1 + 16
 
 
-def pack_envelope(seq: int, stamp_ns: int) -> bytes:
-    """The 16-byte attachment: sequence number and capture/command time (ns), LE."""
-    return _ENVELOPE.pack(seq, stamp_ns)
+def type_tag(msg_type: type[Message]) -> bytes:
+    """4 bytes naming a message type (of its full protobuf name's SHA-256), so bytes of
+    one type put on another type's key are refused instead of parsing as defaults."""
+    tag = _TAGS.get(msg_type)
+    if tag is None:
+        tag = _TAGS[msg_type] = hashlib.sha256(msg_type.DESCRIPTOR.full_name.encode()).digest()[:4]
+    return tag
+
+
+_TAGS: dict[type[Message], bytes] = {}
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """A parsed attachment: ``tag`` is None in a bare 16-byte envelope (a replayed log),
+    ``role`` / ``mac`` are None when unsigned."""
+
+    seq: int
+    stamp_ns: int
+    tag: bytes | None = None
+    role: int | None = None
+    mac: bytes | None = None
+
+    @property
+    def signed_part(self) -> bytes:
+        """The bytes of the envelope a signature covers (all but the MAC)."""
+        return _ENVELOPE.pack(self.seq, self.stamp_ns) + (self.tag or b"") + bytes([self.role or 0])
+
+
+def pack_envelope(seq: int, stamp_ns: int, tag: bytes = b"") -> bytes:
+    """The attachment: sequence number and capture/command time (ns), LE (16 bytes),
+    then the payload's :func:`type_tag` if given (20 bytes)."""
+    return _ENVELOPE.pack(seq, stamp_ns) + tag
+
+
+def parse_envelope(data: bytes | None) -> Envelope:
+    """The whole attachment (16, 20 or 52 bytes); :class:`MessageError` if absent or of
+    another length."""
+    if data is None:
+        raise MessageError("no_envelope", "the put carries no envelope attachment")
+    n = len(data)
+    if n not in (ENVELOPE_SIZE, TYPED_SIZE, SIGNED_SIZE):
+        raise MessageError(
+            "bad_envelope",
+            f"envelope is {n} bytes, expected {ENVELOPE_SIZE}, {TYPED_SIZE} or {SIGNED_SIZE}",
+        )
+    seq, stamp = _ENVELOPE.unpack_from(data)
+    if n == ENVELOPE_SIZE:
+        return Envelope(seq, stamp)
+    tag = bytes(data[ENVELOPE_SIZE:TYPED_SIZE])
+    if n == TYPED_SIZE:
+        return Envelope(seq, stamp, tag)
+    return Envelope(seq, stamp, tag, data[TYPED_SIZE], bytes(data[TYPED_SIZE + 1 :]))
 
 
 def unpack_envelope(data: bytes | None) -> tuple[int, int]:
     """(seq, stamp_ns) of an attachment; :class:`MessageError` if absent or malformed."""
-    if data is None:
-        raise MessageError("no_envelope", "the put carries no envelope attachment")
-    if len(data) != ENVELOPE_SIZE:
-        raise MessageError(
-            "bad_envelope", f"envelope is {len(data)} bytes, expected {ENVELOPE_SIZE}"
-        )
-    return _ENVELOPE.unpack(data)
+    env = parse_envelope(data)
+    return env.seq, env.stamp_ns
 
 
 # -- decoding with checks ---------------------------------------------------------------

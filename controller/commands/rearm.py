@@ -23,17 +23,17 @@ def cmd_rearm(args: argparse.Namespace) -> int:
             "no running strata found; pass --connect tcp/HOST:PORT or --zenoh-config FILE"
         )
     with Node("rearm", cfg["robot"]["id"], bus) as node:
-        for reply in node.session.get(node.key("wheels/rearm"), timeout=args.timeout):
+        for reply in node.get("wheels/rearm", timeout_s=args.timeout):
             ok = getattr(reply, "ok", None)
             if ok is None:
                 continue
             answer = json.loads(ok.payload.to_bytes())
             print(
-                f"drive: {answer['health']}"
-                + (f", fault: {answer['fault']}" if answer["fault"] else "")
-                + (f"; rearm failed: {answer['error']}" if answer["error"] else "")
+                f"drive: {answer.get('health', 'unknown')}"
+                + (f", fault: {answer['fault']}" if answer.get("fault") else "")
+                + (f"; rearm failed: {answer['error']}" if answer.get("error") else "")
             )
-            return 0 if not answer["error"] and answer["health"] == "ready" else 1
+            return 0 if not answer.get("error") and answer.get("health") == "ready" else 1
     print(
         f"no hal peer answered on {node.key('wheels/rearm')} within {args.timeout:g} s",
         file=sys.stderr,

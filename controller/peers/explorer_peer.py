@@ -1,6 +1,6 @@
 """The random explorer: random wheel torques held for random durations (the paper's
-"moved at random", :class:`~controller.learning.agents.RandomHold`). It answers every
-vision message with a command for that tick, so the pipeline paces like the learner.
+"moved at random", :class:`~controller.learning.agents.RandomHold`). It answers the first
+vision message of each tick with a command for that tick (later ones are counted), so the pipeline paces like the learner.
 Seeded: the same seed gives the same torque sequence."""
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from typing import Any
 from controller import messages
 from controller.bus import BusOptions, Node
 from controller.learning.agents import RandomHold
+from controller.peers.lockstep import OncePerTick
 
 __all__ = ["run"]
 
@@ -25,8 +26,12 @@ def run(cfg: dict[str, Any], bus: BusOptions) -> int:
     node.install_signal_handlers()
     with node:
         pub = node.publisher("wheels/command")
+        once = OncePerTick()
 
         def on_vision(msg: Any, seq: int, stamp_ns: int) -> None:
+            if (why := once.admit(int(msg.tick))) is not None:
+                node.drop("vision/goal", why, f"tick {msg.tick}")
+                return
             left, right = policy.act(int(msg.tick))
             now = time.time_ns()
             pub.put(

@@ -108,6 +108,11 @@ class PlaceQueue:
             pose = {k: float(req[k]) for k in ("x", "y", "yaw")}
             if "ball" in req:
                 pose["ball"] = [float(v) for v in req["ball"]]
+            if not isinstance(req, dict):
+                raise TypeError(f"expected a JSON object, got {type(req).__name__}")
+        except RecursionError:  # deeply nested JSON: json's recursion limit
+            query.reply(query.key_expr, json.dumps({"error": "bad place request: too deep"}))
+            return
         except (ValueError, KeyError, TypeError) as exc:
             query.reply(query.key_expr, json.dumps({"error": f"bad place request: {exc}"}))
             return

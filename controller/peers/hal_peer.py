@@ -53,7 +53,16 @@ def run(
             else:
                 node.drop("wheels/command", reason, f"tick {cmd.tick} at tick {hw.tick}")
 
-        node.subscribe("wheels/command", on_command)
+        # A command older than the drive's timeout is one its watchdog already stopped.
+        node.subscribe(
+            "wheels/command", on_command, max_age_s=float(hw.drive.config.command_timeout_s)
+        )
+        if bus.config_file and not node.keys.verifies("wheels/command"):
+            log.warning(
+                "hal: a secured bus (%s) but no key file (STRATA_KEY_FILE): wheel commands "
+                "are not signature-checked, so a peer that relays them moves the wheels",
+                bus.config_file,
+            )
         node.queryable("wheels/rearm", drive.on_rearm)
         node.queryable("sim/place", places.on_query)
         node.announce()

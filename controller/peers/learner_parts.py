@@ -167,7 +167,7 @@ def place_start(node: Node, out: Outbox, agent: TaskAgent, text: str, lock: thre
     payload = json.dumps({"x": pose[0], "y": pose[1], "yaw": pose[2]})
     deadline = time.monotonic() + 30.0
     while not node.stop.is_set() and time.monotonic() < deadline:
-        for reply in node.session.get(node.key("sim/place"), payload=payload, timeout=5.0):
+        for reply in node.get("sim/place", payload, timeout_s=5.0):
             ok = getattr(reply, "ok", None)
             if ok is None:
                 continue

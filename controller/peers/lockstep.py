@@ -79,3 +79,32 @@ class WallClockGate:
                 return "duplicate" if cmd_tick == self.last_applied else "stale"
             self.last_applied = cmd_tick
             return None
+
+
+class OncePerTick:
+    """At most one input acted on per tick, ticks increasing: a flood of inputs for
+    the current tick (or older ones) from one peer is counted, not answered, so it
+    costs a drop counter, not a segmentation or a command each.
+
+    A tick lower than the last one is taken again once ``reset_after_s`` (wall, s of
+    ``clock``) passed without an admitted input: a restarted hal counts from 0.
+    """
+
+    def __init__(self, reset_after_s: float = 2.0, clock: Any = None) -> None:
+        import time
+
+        self.reset_after_s = float(reset_after_s)
+        self.clock = clock or time.monotonic
+        self.last: int | None = None
+        self._when = 0.0
+        self._lock = threading.Lock()
+
+    def admit(self, tick: int) -> str | None:
+        """None to act on ``tick``; else the drop reason (``duplicate``, ``stale``)."""
+        with self._lock:
+            now = self.clock()
+            if self.last is not None and tick <= self.last:
+                if now - self._when < self.reset_after_s:
+                    return "duplicate" if tick == self.last else "stale"
+            self.last, self._when = tick, now
+            return None

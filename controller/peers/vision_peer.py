@@ -11,6 +11,7 @@ from typing import Any
 
 from controller import messages
 from controller.bus import BusOptions, Node
+from controller.peers.lockstep import OncePerTick
 from controller.vision.circle import mirror_circles
 from controller.vision.pairing import FramePairer
 from controller.vision.segment import BlobResult, Segmenter
@@ -31,12 +32,16 @@ def run(cfg: dict[str, Any], bus: BusOptions) -> int:
     pairer = FramePairer(messages.CAMERAS, on_drop=node.drop)
     with node:
         pub = node.publisher("vision/goal")
+        once = OncePerTick()
 
         def on_image(msg: Any, seq: int, stamp_ns: int) -> None:
             if msg.frame_id not in messages.CAMERAS:
                 raise messages.MessageError("unknown_camera", f"frame_id {msg.frame_id!r}")
             frames = pairer.add(msg.frame_id, seq, (msg, stamp_ns))
             if frames is None:
+                return
+            if (why := once.admit(seq)) is not None:  # this tick is done: one answer each
+                node.drop("camera/*/image", why, f"seq {seq}")
                 return
             t = time.perf_counter()
             out = messages.VisionGoal(tick=seq, stamp_ns=min(s for _, s in frames.values()))

@@ -33,17 +33,20 @@ def test_malformed_payloads_are_counted_and_dropped(node_pair: tuple[Node, Node]
     pub = b.publisher("wheels/command")
     assert wait_until(lambda: pub.matched)
     s = b.session
-    s.put(key, b"\xff\xff\xff", attachment=m.pack_envelope(0, 0))  # undecodable
+    tag = m.type_tag(m.WheelCommand)
+    s.put(key, b"\xff\xff\xff", attachment=m.pack_envelope(0, 0, tag))  # undecodable
     s.put(key, m.encode(m.WheelCommand(left=0.5)))  # no envelope
     s.put(key, m.encode(m.WheelCommand(left=0.5)), attachment=b"123")  # bad envelope
-    s.put(key, m.encode(m.WheelCommand(left=float("nan"))), attachment=m.pack_envelope(1, 0))
+    s.put(key, m.encode(m.WheelCommand(left=float("nan"))), attachment=m.pack_envelope(1, 0, tag))
+    s.put(key, m.encode(m.WheelCommand(left=0.5)), attachment=m.pack_envelope(1, 0))  # untyped
     pub.put(m.WheelCommand(tick=9, left=0.25))  # and a good one still gets through
-    assert wait_until(lambda: good == [0.25] and sum(a.drops.values()) == 4)
+    assert wait_until(lambda: good == [0.25] and sum(a.drops.values()) == 5)
     assert a.drops == {
         ("wheels/command", "undecodable"): 1,
         ("wheels/command", "no_envelope"): 1,
         ("wheels/command", "bad_envelope"): 1,
         ("wheels/command", "non_finite"): 1,
+        ("wheels/command", "untyped"): 1,
     }
 
 
