@@ -171,11 +171,12 @@ def run_stack(
     interrupted = False
     watcher = busmod.Node("run", robot, buses["run"])
     bar = Progress(ticks, "ticks", enabled=progress)
-    last = {"tick": -1}
+    last: dict[str, Any] = {"tick": -1, "at": 0.0}
     arrivals: list[tuple[int, float]] = []
+    stall = HalStall()
 
     def on_clock(msg: Any, seq: int, stamp: int) -> None:
-        last["tick"] = int(msg.tick)
+        last["tick"], last["at"] = int(msg.tick), time.monotonic()
         arrivals.append((int(msg.tick), time.monotonic()))
         bar.update(int(msg.tick) + 1)
 
@@ -206,6 +207,7 @@ def run_stack(
                             )
                         stop_peer(peers["hal"])
                         break
+                    stall.check(last["tick"], last["at"], time.monotonic())
                     time.sleep(0.05)
             except KeyboardInterrupt:
                 interrupted = True
@@ -234,6 +236,34 @@ def run_stack(
     if interrupted:
         codes["run"] = 130
     return RunResult(record, last["tick"] + 1, wall, codes, log_dir, _steady_rate(arrivals))
+
+
+class HalStall:
+    """Says so when the hal stops ticking (frozen by SIGSTOP, hung, starved) for
+    ``after_s`` seconds once it has begun, and when it ticks again: the run's only sign
+    of a hal that is alive but not running (the peers' watchdogs see nothing: no
+    tick, no command)."""
+
+    def __init__(self, after_s: float = 2.0) -> None:
+        self.after_s = after_s
+        self.reported = False
+        self.reports = 0
+
+    def check(self, tick: int, last_at: float, now: float) -> bool:
+        """True while stalled; logs once per stall and once on recovery."""
+        stalled = tick >= 0 and now - last_at > self.after_s
+        if stalled and not self.reported:
+            log.error(
+                "hal has not ticked for %.1f s (last tick %d): frozen (SIGSTOP?) or hung",
+                now - last_at,
+                tick,
+            )
+            self.reported = True
+            self.reports += 1
+        elif not stalled and self.reported:
+            log.warning("hal ticking again (tick %d)", tick)
+            self.reported = False
+        return stalled
 
 
 def _steady_rate(arrivals: list[tuple[int, float]], skip_s: float = 1.0) -> float:

@@ -138,6 +138,7 @@ def run_attack(tmp: Path, configs: dict[str, str], scheme: str) -> None:
     assert drops.get("wheels/rearm:unsigned", 0) + drops.get("wheels/rearm:bad_signature", 0) > 0
 
 
+@pytest.mark.slow  # a real hal + 14 sessions in 3 processes: about 35 s on 2 loaded cores
 def test_no_identity_but_the_controller_moves_the_wheels_usrpwd(tmp_path: Path) -> None:
     names = ("hal", "controller", "recorder", "vision", "operator")
     run_attack(tmp_path, {n: shipped(n) for n in names}, "tcp")
