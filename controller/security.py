@@ -335,4 +335,94 @@ def report(config_file: str, acl_file: str | None = None) -> list[str]:
         lines.append(
             f"  per {acl_path}: its peer accepts puts from {who} on: {', '.join(keys) or 'nothing'}"
         )
+    if acl_file:
+        lines += paths(config_file, acl_file)
+    return lines
+
+
+#: what moves the robot, and how it is sent: (key under strata/<robot>/, Zenoh message)
+ACTUATION = (("wheels/command", "put"), ("wheels/rearm", "query"), ("sim/place", "query"))
+
+
+def _allowed(acl: dict[str, Any], ident: Identity, key: str, message: str) -> bool:
+    """Would the peer holding ``acl`` accept ``message`` on concrete ``key`` (ingress)
+    from ``ident``? Deny rules win, then allow rules, then the default."""
+    if not acl.get("enabled"):
+        return True
+    rules = {r["id"]: r for r in acl.get("rules") or []}
+    subjects = {s["id"]: s for s in acl.get("subjects") or []}
+    matched = {
+        sid
+        for sid, s in subjects.items()
+        if _subject_matches(s, ident.user, ident.cert_common_name)
+    }
+    target = zenoh.KeyExpr(key)
+    verdicts = set()
+    for policy in acl.get("policies") or []:
+        if not matched.intersection(policy.get("subjects") or []):
+            continue
+        for rid in policy.get("rules") or []:
+            rule = rules.get(rid) or {}
+            if message not in rule.get("messages", []):
+                continue
+            if "ingress" not in (rule.get("flows") or ["ingress", "egress"]):
+                continue
+            if any(zenoh.KeyExpr(ke).intersects(target) for ke in rule.get("key_exprs") or []):
+                verdicts.add(rule.get("permission"))
+    if "deny" in verdicts:
+        return False
+    if "allow" in verdicts:
+        return True
+    return acl.get("default_permission") == "allow"
+
+
+def _accepts(peer: Identity, ident: Identity) -> bool:
+    """Does ``peer`` take links from ``ident``: its dictionary lists the user, or (mTLS)
+    it listens with a CA that signed ``ident``'s certificate (assumed: same CA)."""
+    if ident.user and ident.user in peer.accepts_users:
+        return True
+    return bool(peer.listen and peer.mtls and ident.cert_common_name)
+
+
+def paths(config_file: str, acl_file: str, robot: str = "r0") -> list[str]:
+    """What ``config_file``'s identity reaches at the hal (``acl_file``) on every
+    actuation key: directly, and relayed by every peer in the hal config's folder that
+    accepts its links (a relay forwards what its own ACL lets in, and the hal then
+    judges the relay's identity). The hal's signature check (:mod:`controller.signing`)
+    applies on every path: a key file with the role's key is needed as well."""
+    from controller.signing import MAY_SEND
+
+    me = describe(config_file)
+    hal_cfg = _load(acl_file)
+    hal_acl = _get(hal_cfg, "access_control") or {}
+    hal = describe(acl_file)
+    relays = []
+    for f in sorted(Path(acl_file).parent.glob("*.json5")):
+        if f.resolve() in (Path(acl_file).resolve(), Path(config_file).resolve()):
+            continue
+        try:
+            peer = describe(str(f))
+        except ConfigError:
+            continue
+        if peer.name in (me.name, hal.name) or not _accepts(peer, me):
+            continue
+        if not _accepts(hal, peer):
+            continue
+        relays.append((peer, _get(_load(str(f)), "access_control") or {}))
+    lines = [f"  paths to the robot for {me.name} (per the configs in {Path(acl_file).parent}):"]
+    for topic, message in ACTUATION:
+        key = f"strata/{robot}/{topic}"
+        routes = []
+        if _allowed(hal_acl, me, key, message):
+            routes.append("directly")
+        for peer, acl in relays:
+            if _allowed(acl, me, key, message) and _allowed(hal_acl, peer, key, message):
+                routes.append(f"relayed by {peer.name}")
+        roles = ", ".join(sorted(MAY_SEND.get(topic, ())))
+        verdict = (
+            f"reaches the hal {' and '.join(routes)}; acted on only if signed with a {roles} key"
+            if routes
+            else "no path (refused by every ACL on the way)"
+        )
+        lines.append(f"    {message} {topic}: {verdict}")
     return lines

@@ -48,7 +48,18 @@ def _result(log: Path) -> dict[str, Any]:
     return json.loads(lines[-1])
 
 
-def run_attack(tmp: Path, configs: dict[str, str], scheme: str) -> None:
+def run_attack(
+    tmp: Path, configs: dict[str, str], scheme: str, *, controller_acl: bool = True
+) -> None:
+    """``controller_acl=False``: the controller's own ACL switched off (a misconfigured
+    or older controller), so relayed puts do reach the hal: then the signature check
+    alone must refuse them."""
+    if not controller_acl:
+        ctl = tmp / "controller-no-acl.json5"
+        ctl.write_text(
+            Path(configs["controller"]).read_text().replace("enabled: true", "enabled: false")
+        )
+        configs = {**configs, "controller": str(ctl)}
     keys = make_keys(tmp)
     hal_end = f"{scheme}/127.0.0.1:{free_port()}"
     ctl_end = f"{scheme}/127.0.0.1:{free_port()}"
@@ -131,17 +142,27 @@ def run_attack(tmp: Path, configs: dict[str, str], scheme: str) -> None:
     for name, answers in a["answers"].items():
         for ans in answers:
             assert "error" in ans and "health" not in ans and not ans.get("ok"), (name, ans)
-    # Relayed puts did reach the hal (so the test could fail) and were refused there.
     assert a["puts"] > 0
+    # The operator's rearm is let through by the ACL, and refused for its bad signature.
+    assert drops.get("wheels/rearm:unsigned", 0) + drops.get("wheels/rearm:no_envelope", 0) > 0
+    assert drops.get("wheels/rearm:bad_signature", 0) > 0
+    if controller_acl:
+        return
+    # Relayed puts did reach the hal (so the test could fail) and were refused there.
     refused = {k.split(":", 1)[1] for k in drops if k.startswith("wheels/command:")}
     assert refused & {"unsigned", "bad_signature", "wrong_key"}, drops
-    assert drops.get("wheels/rearm:unsigned", 0) + drops.get("wheels/rearm:bad_signature", 0) > 0
 
 
 @pytest.mark.slow  # a real hal + 14 sessions in 3 processes: about 35 s on 2 loaded cores
 def test_no_identity_but_the_controller_moves_the_wheels_usrpwd(tmp_path: Path) -> None:
     names = ("hal", "controller", "recorder", "vision", "operator")
     run_attack(tmp_path, {n: shipped(n) for n in names}, "tcp")
+
+
+@pytest.mark.slow  # as above
+def test_signatures_alone_stop_relays_usrpwd(tmp_path: Path) -> None:
+    names = ("hal", "controller", "recorder", "vision", "operator")
+    run_attack(tmp_path, {n: shipped(n) for n in names}, "tcp", controller_acl=False)
 
 
 @pytest.mark.skipif(

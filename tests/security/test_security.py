@@ -33,7 +33,8 @@ def test_describe_names_each_shipped_identity() -> None:
         "recorder": "strata-recorder",
         "operator": "strata-operator",
     }
-    assert [n for n, i in ids.items() if i.acl_enabled] == ["hal"]
+    # Every peer that accepts links enforces an ACL of its own (docs/security.md).
+    assert [n for n, i in ids.items() if i.acl_enabled] == ["hal", "controller"]
     assert ids["hal"].default_permission == "deny"
     assert ids["hal"].accepts_users == (
         "strata-controller",
@@ -63,10 +64,15 @@ def test_may_put_per_the_hal_acl() -> None:
 def test_report_lines_for_doctor() -> None:
     lines = report(shipped("controller"), HAL)
     assert lines[1] == "  identity: user 'strata-controller' (password set)"
-    assert "access control in this config: off" in lines[4]
-    assert lines[-1].endswith("strata-controller on: strata/*/wheels/command, strata/*/learner/**")
+    assert "access control in this config: ENABLED (default allow)" in lines[4]
+    assert any(
+        ln.endswith("strata-controller on: strata/*/wheels/command, strata/*/learner/**")
+        for ln in lines
+    )
     assert any("WARNING: the password is a shipped placeholder" in ln for ln in lines)
-    assert report(shipped("recorder"), HAL)[-1].endswith("strata-recorder on: nothing")
+    assert any(
+        ln.endswith("strata-recorder on: nothing") for ln in report(shipped("recorder"), HAL)
+    )
     # The hal's own file holds an ACL, so it is used without --acl.
     assert "ENABLED (default deny)" in "\n".join(report(HAL))
     assert report(shipped("vision"))[-1] == (
@@ -102,8 +108,9 @@ def test_acl_variants(tmp_path: Path) -> None:
         },
     )
     assert may_put(allow_all, "strata-controller") == ["**"]
-    assert report(shipped("controller"), allow_all)[-1].endswith(
-        "on any key except strata/*/wheels/command"
+    assert any(
+        ln.endswith("on any key except strata/*/wheels/command")
+        for ln in report(shipped("controller"), allow_all)
     )
     # An explicit deny beats an allow (Zenoh's priority), an egress rule is not a put-in.
     both = _write(
@@ -138,7 +145,7 @@ def test_acl_variants(tmp_path: Path) -> None:
     assert may_put(both, "strata-vision") == []
     off = _write(tmp_path, "off.json5", {"access_control": {"enabled": False}})
     assert may_put(off, "anyone") == ["**"]
-    assert "access control is OFF" in report(shipped("vision"), off)[-1]
+    assert any("access control is OFF" in ln for ln in report(shipped("vision"), off))
 
 
 def test_bad_input_gives_config_errors(tmp_path: Path) -> None:
@@ -217,3 +224,27 @@ def test_shipped_credentials_fit_together() -> None:
             assert _dictionary(target).get(cred["user"]) == cred["password"], (peer, target)
     holders = [n for n in ("hal", "controller", "vision") if "strata-controller" in _dictionary(n)]
     assert holders == ["hal"]
+
+
+def test_paths_cover_relays(tmp_path: Path) -> None:
+    """doctor's paths: no identity but the controller reaches the wheels by any path
+    in the shipped configs; with the controller's own ACL switched off the recorder's
+    relayed path shows (and the signature is then what refuses it)."""
+    from controller.security import paths
+
+    def lines(name: str, folder: Path = DEPLOY) -> str:
+        return "\n".join(paths(str(folder / f"{name}.json5"), str(folder / "hal.json5")))
+
+    assert "put wheels/command: reaches the hal directly" in lines("controller")
+    for name in ("vision", "recorder", "operator"):
+        assert "put wheels/command: no path" in lines(name)
+        assert "query sim/place: no path" in lines(name)
+    assert "query wheels/rearm: reaches the hal directly" in lines("operator")
+    assert "query wheels/rearm: no path" in lines("recorder")
+    for f in DEPLOY.iterdir():
+        (tmp_path / f.name).write_bytes(f.read_bytes())
+    ctl = tmp_path / "controller.json5"
+    ctl.write_text(ctl.read_text().replace("enabled: true", "enabled: false"))
+    relayed = lines("recorder", tmp_path)
+    assert "put wheels/command: reaches the hal relayed by strata-controller" in relayed
+    assert "signed with a controller key" in relayed
