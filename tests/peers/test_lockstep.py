@@ -54,3 +54,17 @@ def test_lockstep_wait_returns_when_the_command_comes_or_after_the_timeout() -> 
     t0 = time.monotonic()
     assert gate.wait(5.0, stop) == "cmd4"  # woken by the command, long before 5 s
     assert time.monotonic() - t0 < 2.0
+
+
+def test_once_per_tick_acts_once_and_takes_a_restart() -> None:
+    from controller.peers.lockstep import OncePerTick
+
+    now = [0.0]
+    once = OncePerTick(reset_after_s=2.0, clock=lambda: now[0])
+    assert once.admit(5) is None
+    assert [once.admit(5) for _ in range(1000)] == ["duplicate"] * 1000  # a flood: counted
+    assert once.admit(3) == "stale"
+    assert once.admit(6) is None
+    now[0] = 2.5  # nothing admitted for 2.5 s: a restarted hal counting from 0 is taken
+    assert once.admit(0) is None
+    assert once.admit(1) is None
