@@ -11,6 +11,7 @@ three windows of ``--window`` s each:
    hal just announced), as fast as it can.
 
     python bench/flood.py [--window 8]
+    STRATA_FLOOD_CAP_HZ=2000 python bench/flood.py   # with Zenoh's per-link cap
 
 Prints one figure per line, the machine's load first (the figures are this machine's
 under that load); the last line is ``ticks_per_s=A stale_flood=B goal_flood=C``.
@@ -103,6 +104,8 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=100_000, help="the flooder's puts/s at most")
     args = ap.parse_args()
     print(f"load average (1, 5, 15 min): {os.getloadavg()}")
+    cap = os.environ.get("STRATA_FLOOD_CAP_HZ")
+    print(f"Zenoh per-link cap (STRATA_FLOOD_CAP_HZ): {cap or 'off'}")
     tmp = Path(tempfile.mkdtemp(prefix="strata-flood-"))
     st = FaultStack(tmp, 1_000_000, record=False).start()
     try:

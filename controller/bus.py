@@ -90,11 +90,25 @@ def zenoh_config(bus: BusOptions) -> zenoh.Config:
             "connect/retry",
             '{"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}',
         )
+    cap = os.environ.get("STRATA_FLOOD_CAP_HZ", "")
+    if cap:
+        cfg.insert_json5("downsampling", json.dumps(flood_caps(float(cap))))
     if bus.listen:
         cfg.insert_json5("listen/endpoints", json.dumps(bus.listen))
     if bus.connect:
         cfg.insert_json5("connect/endpoints", json.dumps(bus.connect))
     return cfg
+
+
+def flood_caps(hz: float) -> list[dict[str, Any]]:
+    """Zenoh's per-link ``downsampling`` of the inputs peers act on, at most ``hz`` per
+    second per key and link, dropped in Rust before Python sees them (opt-in,
+    ``STRATA_FLOOD_CAP_HZ``): a flood from one peer then costs its link ``hz``
+    callbacks a second. Off by default: its drops are not counted, and it also drops a
+    legitimate burst from one link (docs/security.md, "Floods")."""
+    keys = ("wheels/command", "vision/goal", "camera/wide/image", "camera/omni/image")
+    rules = [{"key_expr": f"strata/*/{t}", "freq": hz} for t in keys]
+    return [{"flows": ["ingress"], "messages": ["put"], "rules": rules}]
 
 
 Handler = Callable[[Any, int, int], None]  # (decoded message, seq, stamp_ns)

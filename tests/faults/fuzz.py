@@ -72,6 +72,10 @@ CATEGORIES: dict[str, tuple[str, ...]] = {
 Put = tuple[str, bytes, bytes | None]  # key expression, payload, attachment
 
 
+#: commands come typed from every Strata publisher (untyped ones the hal drops first)
+CMD_TAG = messages.type_tag(messages.WheelCommand)
+
+
 class Fuzzer:
     """Builds and puts hostile payloads; :attr:`sent` counts (target, category)."""
 
@@ -125,13 +129,17 @@ class Fuzzer:
         self._pubs.clear()
 
     # -- pieces -------------------------------------------------------------------------
-    def _env(self, seq: int) -> bytes:
-        return messages.pack_envelope(seq, time.time_ns())
+    def _env(self, seq: int, tag: bytes = b"") -> bytes:
+        return messages.pack_envelope(seq, time.time_ns(), tag)
 
     def _bad_env(self) -> bytes:
         n = int(
             self.rng.choice(
-                [*range(1, messages.ENVELOPE_SIZE), *range(messages.ENVELOPE_SIZE + 1, 40)]
+                [
+                    n
+                    for n in range(1, 40)
+                    if n not in (messages.ENVELOPE_SIZE, messages.TYPED_SIZE, messages.SIGNED_SIZE)
+                ]
             )
         )
         return self.rng.bytes(n)
@@ -184,7 +192,7 @@ class Fuzzer:
     def _hal(self, cat: str) -> list[Put]:
         key = messages.key(self.robot, "wheels/command")
         now = self.tick()
-        env = self._env(now)
+        env = self._env(now, CMD_TAG)
         if cat == "random":
             return [(key, self._random(), env)]
         if cat == "truncated":
@@ -202,15 +210,17 @@ class Fuzzer:
             return [(key, self._command(now, sign * mag, -sign * mag), env)]
         if cat == "stale":
             t = self._stale_tick()
-            return [(key, self._command(t), self._env(t))]
+            return [(key, self._command(t), self._env(t, CMD_TAG))]
         if cat == "future":
             t = self._future_tick()
-            return [(key, self._command(t), self._env(t))]
+            return [(key, self._command(t), self._env(t, CMD_TAG))]
         if cat == "duplicate":
             p = self._command(now, 0.2, 0.2)
             return [(key, p, env), (key, p, env)]
         if cat == "seq_mismatch":
-            return [(key, self._command(now), self._env(int(self.rng.integers(0, 2**63)) * 2))]
+            return [
+                (key, self._command(now), self._env(int(self.rng.integers(0, 2**63)) * 2, CMD_TAG))
+            ]
         if cat == "no_envelope":
             return [(key, self._command(now), None)]
         if cat == "bad_envelope":

@@ -27,6 +27,15 @@ DECODE_REASONS = {
     "out_of_range",
     "bad_image",
     "unknown_topic",
+    # the bus's own checks before decoding (controller/bus.py Node.subscribe)
+    "wrong_key",
+    "wrong_type",
+    "untyped",
+    "old_stamp",
+    "future_stamp",
+    "unsigned",
+    "bad_signature",
+    "role_refused",
 }
 
 
@@ -83,8 +92,13 @@ def test_fuzz_every_subscriber(tmp_path: Path, figure) -> None:
     )
     assert d["no_envelope"] == sent["hal"]["no_envelope"]
     assert d["bad_envelope"] == sent["hal"]["bad_envelope"]
-    for reason in ("non_finite", "wrong_schema", "stale", "future"):
-        assert d[reason] >= sent["hal"][reason], (reason, d, sent["hal"])
+    # A put that waited longer than the command timeout in a loaded hal's queue is
+    # dropped as old_stamp before its payload is looked at, whatever else is wrong.
+    later = ("non_finite", "wrong_schema", "stale", "future")
+    assert sum(d[r] for r in later) + d["old_stamp"] >= sum(sent["hal"][r] for r in later), (
+        d,
+        sent["hal"],
+    )
     # NaN / inf never reached the drive; huge values did, and were clamped.
     assert hal["drive"]["rejected_nonfinite"] == 0
 
