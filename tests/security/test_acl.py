@@ -77,6 +77,7 @@ def test_only_the_controller_commands_the_wheels() -> None:
             i_goal.put(m.VisionGoal(tick=7))
             for k in range(N):
                 c_pub.put(m.WheelCommand(tick=k, left=0.1, right=0.1, source="controller"))
+                time.sleep(0.002)  # the shipped hal caps one link at 2000 commands/s
 
             assert wait_until(lambda: hal.goals[7] == 1 and hal.commands["controller"] == N)
             assert hal.commands == {"controller": N}

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import zenoh
 
 from controller.bus import free_port, parse_exit_reports
 from controller.run import peer_env
@@ -59,7 +60,13 @@ def run_attack(
         ctl.write_text(
             Path(configs["controller"]).read_text().replace("enabled: true", "enabled: false")
         )
-        configs = {**configs, "controller": str(ctl)}
+        # and the hal's flood cap, which would otherwise thin the relayed puts out
+        # before they meet the signature check this variant is about
+        hal_cfg = zenoh.Config.from_file(configs["hal"])
+        hal_cfg.insert_json5("downsampling", "[]")
+        hal_file = tmp / "hal-no-cap.json5"
+        hal_file.write_text(str(hal_cfg))
+        configs = {**configs, "controller": str(ctl), "hal": str(hal_file)}
     keys = make_keys(tmp)
     hal_end = f"{scheme}/127.0.0.1:{free_port()}"
     ctl_end = f"{scheme}/127.0.0.1:{free_port()}"
