@@ -341,7 +341,12 @@ def report(config_file: str, acl_file: str | None = None) -> list[str]:
 
 
 #: what moves the robot, and how it is sent: (key under strata/<robot>/, Zenoh message)
-ACTUATION = (("wheels/command", "put"), ("wheels/rearm", "query"), ("sim/place", "query"))
+ACTUATION = (
+    ("wheels/command", "put"),
+    ("wheels/rearm", "query"),
+    ("wheels/stop", "query"),
+    ("sim/place", "query"),
+)
 
 
 def _allowed(acl: dict[str, Any], ident: Identity, key: str, message: str) -> bool:
