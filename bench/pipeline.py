@@ -59,13 +59,18 @@ def stack(ticks: int, record: bool) -> tuple[float, list[float], list[float]]:
     if rec is not None:
         from mcap.reader import make_reader
 
+        from controller.mcaplog.reader import wall_times
+
+        # a simulated run's log is in robot time; the wall times are kept beside it
+        walls = wall_times(rec)
         frame_t: dict[int, int] = {}
         with rec.open("rb") as f:
             for _s, ch, msg in make_reader(f).iter_messages():
+                log_t, pub_t = walls.get((ch.topic, msg.sequence), (msg.log_time, msg.publish_time))
                 if ch.topic.endswith("camera/wide/image"):
-                    frame_t[msg.sequence] = msg.publish_time
+                    frame_t[msg.sequence] = pub_t
                 elif ch.topic.endswith("wheels/command") and msg.sequence in frame_t:
-                    lat.append((msg.log_time - frame_t[msg.sequence]) / 1e6)
+                    lat.append((log_t - frame_t[msg.sequence]) / 1e6)
                 elif ch.topic.endswith("vision/goal"):
                     proc.append(messages.decode("vision/goal", msg.data).process_ms)
     return rate, lat, proc

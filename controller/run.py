@@ -5,7 +5,9 @@ peer's, so they form a full mesh without multicast. The merged config (with its
 seed) is written once and handed to every peer, so all of them run the same one.
 The hardware peer runs a fixed number of ticks and exits; then the others are
 stopped in data-flow order (controller, vision, recorder last, so it hears
-everything) with SIGINT, and killed only if they do not finish in time.
+everything) with SIGINT, and killed only if they do not finish in time. A Ctrl-C
+(SIGINT to this process, or to the whole process group as a terminal sends it) stops
+them the same way, and the result says ``interrupted``.
 """
 
 from __future__ import annotations
@@ -14,13 +16,17 @@ import contextlib
 import json
 import logging
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 from controller import bus as busmod
@@ -56,6 +62,7 @@ class RunResult:
     ticks: int
     wall_s: float
     exit_codes: dict[str, int] = field(default_factory=dict)
+    #: the peers' logs; None when they were in a temporary folder, since removed
     log_dir: Path | None = None
     #: ticks/s between the first second and the end (start-up left out); NaN if too short
     steady_ticks_per_s: float = float("nan")
@@ -63,6 +70,11 @@ class RunResult:
     @property
     def ok(self) -> bool:
         return all(c == 0 for c in self.exit_codes.values())
+
+    @property
+    def interrupted(self) -> bool:
+        """Stopped by Ctrl-C (SIGINT); ``exit_codes["run"]`` is then 130."""
+        return self.exit_codes.get("run") == 130
 
 
 def peer_env() -> dict[str, str]:
@@ -137,6 +149,8 @@ def run_stack(
     ticks = max(1, round(seconds / cfg["hal"]["period_s"]))
     names = ["vision", controller, *(["recorder"] if record else []), *(extra_peers or {})]
     buses = mesh(["hal", *names, "run"])
+    # without a log, the peer logs go to a temporary folder, removed unless a peer failed
+    temporary = log_dir is None and record is None
     if log_dir is None:
         log_dir = (
             (record.parent / f"{record.stem}-logs")
@@ -168,35 +182,44 @@ def run_stack(
         extra["recorder"] = ["--out", str(record)]
     t0 = time.monotonic()
     codes: dict[str, int] = {}
-    interrupted = False
     watcher = busmod.Node("run", robot, buses["run"])
     bar = Progress(ticks, "ticks", enabled=progress)
     last = {"tick": -1}
     arrivals: list[tuple[int, float]] = []
+    early: list[str] = []  # peers that died while the hal still ran
 
     def on_clock(msg: Any, seq: int, stamp: int) -> None:
         last["tick"] = int(msg.tick)
         arrivals.append((int(msg.tick), time.monotonic()))
         bar.update(int(msg.tick) + 1)
 
-    try:
-        with watcher:
-            watcher.subscribe("clock", on_clock)
-            for n in names:
-                peers[n] = spawn_peer(n, run_config, buses[n], log_dir / f"{n}.log", extra.get(n))
-            peers["hal"] = spawn_peer(
-                "hal",
-                run_config,
-                buses["hal"],
-                log_dir / "hal.log",
-                ["--ticks", str(ticks), "--wait-for", ",".join(names)],
-            )
-            try:
-                while peers["hal"].proc.poll() is None:
+    with _ctrl_c() as interrupted:
+        try:
+            with watcher:
+                watcher.subscribe("clock", on_clock)
+                for n in names:
+                    if not interrupted.is_set():
+                        peers[n] = spawn_peer(
+                            n, run_config, buses[n], log_dir / f"{n}.log", extra.get(n)
+                        )
+                if not interrupted.is_set():
+                    peers["hal"] = spawn_peer(
+                        "hal",
+                        run_config,
+                        buses["hal"],
+                        log_dir / "hal.log",
+                        ["--ticks", str(ticks), "--wait-for", ",".join(names)],
+                    )
+                while "hal" in peers and peers["hal"].proc.poll() is None:
+                    if interrupted.wait(0.05):
+                        break
                     dead = [
                         p for p in peers.values() if p.proc.poll() is not None and p.name != "hal"
                     ]
-                    if dead:
+                    # a terminal's Ctrl-C reaches the peers too: one that stopped at it is
+                    # no failure (the flag is set by then, or within a moment)
+                    if dead and not interrupted.wait(0.2):
+                        early = [p.name for p in dead]
                         for p in dead:
                             log.error(
                                 "peer %s exited early (code %s):\n%s",
@@ -204,36 +227,66 @@ def run_stack(
                                 p.proc.returncode,
                                 p.tail(),
                             )
-                        stop_peer(peers["hal"])
                         break
-                    time.sleep(0.05)
-            except KeyboardInterrupt:
-                interrupted = True
-                log.warning("interrupted: stopping the peers")
-                stop_peer(peers["hal"])
-            codes["hal"] = peers["hal"].proc.wait()
-            bar.close()
-            time.sleep(0.5)  # let the last messages reach the recorder
-            for n in [
-                controller,
-                *[x for x in names if x not in (controller, "recorder")],
-                "recorder",
-            ]:
-                if n in peers:
-                    codes[n] = stop_peer(peers[n])
-    finally:
-        for p in peers.values():
-            if p.proc.poll() is None:
-                p.proc.kill()
-                p.proc.wait()
-        with contextlib.suppress(OSError):
-            bf.unlink()
-    if codes.get("hal", 0) != 0:
+                if "hal" in peers:
+                    codes["hal"] = stop_peer(peers["hal"])
+                bar.close()
+                if not interrupted.is_set():
+                    time.sleep(0.5)  # let the last messages reach the recorder
+                for n in [
+                    controller,
+                    *[x for x in names if x not in (controller, "recorder")],
+                    "recorder",
+                ]:
+                    if n in peers:
+                        codes[n] = stop_peer(peers[n])
+        finally:
+            for p in peers.values():
+                if p.proc.poll() is None:
+                    p.proc.kill()
+                    p.proc.wait()
+            with contextlib.suppress(OSError):
+                bf.unlink()
+    stopped = interrupted.is_set()
+    if stopped:
+        # stopping at a Ctrl-C: a clean exit (0), or killed by it before its handler was up
+        codes = {n: (0 if c in INTERRUPTED_CODES else c) for n, c in codes.items()}
+        codes["run"] = 130
+    elif codes.get("hal", 0) != 0 and "hal" not in early:
         log.error("hal exited with %s:\n%s", codes["hal"], peers["hal"].tail())
     wall = time.monotonic() - t0
-    if interrupted:
-        codes["run"] = 130
-    return RunResult(record, last["tick"] + 1, wall, codes, log_dir, _steady_rate(arrivals))
+    res = RunResult(record, last["tick"] + 1, wall, codes, log_dir, _steady_rate(arrivals))
+    if temporary and (res.ok or stopped and all(c == 0 for n, c in codes.items() if n != "run")):
+        shutil.rmtree(log_dir, ignore_errors=True)
+        res.log_dir = None
+    return res
+
+
+#: a peer's exit code when a Ctrl-C stopped it: clean, or by the signal (Python re-raises
+#: SIGINT at exit: -2 from Popen, 130 from a shell) before its handler was installed
+INTERRUPTED_CODES = (0, -signal.SIGINT, 128 + signal.SIGINT)
+
+
+@contextlib.contextmanager
+def _ctrl_c() -> Iterator[threading.Event]:
+    """SIGINT sets the event instead of raising KeyboardInterrupt somewhere in the run
+    (a terminal's Ctrl-C goes to the whole process group: the peers stop by themselves
+    and :func:`run_stack` stops whatever is left, recorder last)."""
+    ev = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield ev
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        if not ev.is_set():
+            log.info("SIGINT: stopping the peers")
+        ev.set()
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield ev
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def _steady_rate(arrivals: list[tuple[int, float]], skip_s: float = 1.0) -> float:

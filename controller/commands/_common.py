@@ -6,9 +6,22 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import sys
 from pathlib import Path
 from typing import Any
+
+#: every command's exit codes: done, failed, a usage or config error, stopped by Ctrl-C
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def error_exit_code(exc: BaseException) -> int:
+    """The exit code of an error: 1 (failed) for a file that is there but damaged or
+    unfinished, 2 (usage) for anything the command line or a config got wrong (a bad
+    option or value, an unknown config key, a file that is not there or not readable)."""
+    from controller.mcaplog.errors import LogFormatError
+
+    return EXIT_FAILED if isinstance(exc, LogFormatError) else EXIT_USAGE
 
 
 def setup_logging(verbose: int, name: str = "strata") -> None:
@@ -22,10 +35,63 @@ def setup_logging(verbose: int, name: str = "strata") -> None:
     )
 
 
+# -- argument types: a bad value is argparse's one-line usage error, exit 2 ------------------
+
+
+def _number(text: str, kind: type, what: str, ok: Any) -> Any:
+    try:
+        v = kind(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}") from None
+    if kind is float and not math.isfinite(v) or not ok(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not {what}")
+    return v
+
+
+def seconds(text: str) -> float:
+    """A duration > 0, seconds."""
+    return _number(text, float, "a duration > 0 (seconds)", lambda v: v > 0)
+
+
+def seconds_or_zero(text: str) -> float:
+    """A duration >= 0, seconds."""
+    return _number(text, float, "a duration >= 0 (seconds)", lambda v: v >= 0)
+
+
+def minutes(text: str) -> float:
+    """A duration > 0, minutes."""
+    return _number(text, float, "a duration > 0 (minutes)", lambda v: v > 0)
+
+
+def minutes_or_zero(text: str) -> float:
+    """A duration >= 0, minutes."""
+    return _number(text, float, "a duration >= 0 (minutes)", lambda v: v >= 0)
+
+
+def positive(text: str) -> float:
+    """A finite number > 0."""
+    return _number(text, float, "a number > 0", lambda v: v > 0)
+
+
+def count(text: str) -> int:
+    """A whole number >= 1."""
+    return _number(text, int, "a whole number >= 1", lambda v: v >= 1)
+
+
+def index(text: str) -> int:
+    """A whole number >= 0 (a layer)."""
+    return _number(text, int, "a whole number >= 0", lambda v: v >= 0)
+
+
+def seed(text: str) -> int:
+    """A random seed: a whole number in [0, 2**32)."""
+    return _number(text, int, "a seed (a whole number in [0, 2**32))", lambda v: 0 <= v < 2**32)
+
+
 def config_args(p: argparse.ArgumentParser) -> None:
     """``--config``, ``--seed``, ``--robot``: read by :func:`load_cfg`."""
     p.add_argument("--config", help="a TOML file merged over the defaults (controller/strata.toml)")
-    p.add_argument("--seed", type=int, help="random seed (default: the config's, 0)")
+    p.add_argument("--seed", type=seed, help="random seed, >= 0 (default: the config's, 0)")
     p.add_argument("--robot", help="robot id in the key expressions (default r0)")
 
 

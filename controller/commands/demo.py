@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from controller.commands._common import seed
+
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from controller.demo.pipeline import run_demo
@@ -31,7 +33,7 @@ def register(sub: Any) -> None:
     )
     d.add_argument("--out", default="strata-demo", help="output directory (default ./strata-demo)")
     d.add_argument(
-        "--seed", type=int, default=0, help="random seed; everything derives from it (default 0)"
+        "--seed", type=seed, default=0, help="random seed; everything derives from it (default 0)"
     )
     d.add_argument(
         "--budget",

@@ -8,7 +8,7 @@ import logging
 import sys
 from typing import Any
 
-from controller.commands._common import config_args, csv, load_cfg
+from controller.commands._common import config_args, count, csv, load_cfg, positive, seconds
 from hal.errors import ConfigError
 
 
@@ -54,7 +54,7 @@ def register(sub: Any) -> None:
     config_args(e)
     e.add_argument("--hierarchy", required=True, help="a hierarchy file (strata demo / train-sim)")
     e.add_argument(
-        "--starts", type=int, default=50, help="random far, facing-away starts (default 50)"
+        "--starts", type=count, default=50, help="random far, facing-away starts (default 50)"
     )
     e.add_argument(
         "--targets",
@@ -75,19 +75,19 @@ def register(sub: Any) -> None:
     )
     e.add_argument("--out", default="evaluation", help="output directory (default ./evaluation)")
     e.add_argument(
-        "--max-s", type=float, default=60.0, help="robot seconds per episode (default 60)"
+        "--max-s", type=seconds, default=60.0, help="robot seconds per episode (default 60)"
     )
     e.add_argument(
         "--theta-q", type=float, help="the strategy's theta_Q (default: the hierarchy's)"
     )
     e.add_argument(
         "--min-distance",
-        type=float,
+        type=positive,
         default=5.0,
         help="starts at least this far from the goal, m (default 5)",
     )
     e.add_argument(
-        "--workers", type=int, default=1, help="worker processes (each its own simulator)"
+        "--workers", type=count, default=1, help="worker processes (each its own simulator)"
     )
     e.add_argument("--no-figures", action="store_true", help="JSON and table only")
     e.add_argument("-q", "--quiet", action="store_true", help="no progress")

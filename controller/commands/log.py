@@ -1,7 +1,8 @@
 """``strata log info | recover | plot | replay``: the MCAP log tools (:mod:`controller.mcaplog`).
 
-Each ``run_*(args) -> int`` returns the exit code: 0 on success, 1 for a bad or
-unfinished file (one ``error:`` line on stderr, never a traceback), 130 for a replay
+Each ``run_*(args) -> int`` returns the exit code: 0 on success, 1 for a damaged or
+unfinished file, 2 for a file that is not there (or a replay that cannot be done as
+asked), each with one ``error:`` line on stderr, never a traceback; 130 for a replay
 stopped by Ctrl-C.
 """
 
@@ -11,6 +12,14 @@ import argparse
 import sys
 from typing import Any
 
+from controller.commands._common import (
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+    error_exit_code,
+    positive,
+    seconds_or_zero,
+)
 from controller.mcaplog.errors import LogError
 from hal.errors import StrataError
 
@@ -72,7 +81,7 @@ def log_commands(subparsers: Any) -> None:
     pace = p.add_mutually_exclusive_group()
     pace.add_argument(
         "--rate",
-        type=float,
+        type=positive,
         default=1.0,
         help="playback speed, > 0 (default 1.0: as recorded; 2: twice as fast)",
     )
@@ -96,21 +105,21 @@ def log_commands(subparsers: Any) -> None:
     )
     p.add_argument(
         "--wait",
-        type=float,
+        type=seconds_or_zero,
         default=10.0,
         metavar="S",
         help="wait up to S s for subscribers before the first put (default 10)",
     )
     p.add_argument(
         "--linger",
-        type=float,
+        type=seconds_or_zero,
         default=1.0,
         metavar="S",
         help="keep the session open S s after the last put so slow subscribers drain (default 1)",
     )
     p.add_argument(
         "--max-gap",
-        type=float,
+        type=seconds_or_zero,
         default=5.0,
         metavar="S",
         help="cut longer gaps between messages to S s (default 5)",
@@ -137,7 +146,7 @@ def run_recover(args: argparse.Namespace) -> int:
         report = recover(args.file, args.output)
     except LogError as e:
         print(f"strata log recover: error: {e}", file=sys.stderr)
-        return 1
+        return error_exit_code(e)
     print(report.summary())
     return 0
 
@@ -149,7 +158,7 @@ def run_plot(args: argparse.Namespace) -> int:
         files = plot_log(args.file, args.output)
     except LogError as e:
         print(f"strata log plot: error: {e}", file=sys.stderr)
-        return 1
+        return error_exit_code(e)
     for f in files:
         print(f)
     return 0
@@ -169,7 +178,7 @@ def run_replay(args: argparse.Namespace) -> int:
             "peer's listen endpoint), --listen ENDPOINT or --zenoh-config FILE",
             file=sys.stderr,
         )
-        return 1
+        return EXIT_USAGE
     stop = threading.Event()
     # Ctrl-C ends the replay between two puts; the session is then closed cleanly.
     signal.signal(signal.SIGINT, lambda *_: stop.set())
@@ -189,9 +198,9 @@ def run_replay(args: argparse.Namespace) -> int:
         )
     except StrataError as e:  # a log error, or a bad --zenoh-config
         print(f"strata log replay: error: {e}", file=sys.stderr)
-        return 1
+        return error_exit_code(e)
     print(report.summary())
-    return 130 if report.stopped else 0
+    return EXIT_INTERRUPTED if report.stopped else EXIT_OK
 
 
 def main(argv: list[str] | None = None) -> int:

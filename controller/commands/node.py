@@ -11,7 +11,7 @@ import argparse
 import dataclasses
 from typing import Any
 
-from controller.commands._common import bus_args, config_args, load_cfg
+from controller.commands._common import bus_args, config_args, count, index, load_cfg, seconds
 from hal.errors import StrataError
 
 NODES = ("hal", "vision", "explorer", "learner", "recorder")
@@ -67,18 +67,18 @@ def learner_arguments(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--level",
-        type=int,
+        type=index,
         default=0,
         help="learner explore: the layer to gather experience for (0: random torques)",
     )
     g.add_argument("--hierarchy", help="learner: the hierarchy file (.npz) to load and save")
     g.add_argument("--data-out", help="learner explore: write the gathered transitions here (.npz)")
     g.add_argument(
-        "--build-level", type=int, help="learner: build this layer before the first tick"
+        "--build-level", type=index, help="learner: build this layer before the first tick"
     )
     g.add_argument("--build-data", help="learner: transitions (.npz) to build --build-level from")
     g.add_argument(
-        "--max-passes", type=int, default=5, help="learner: self-distribution passes (default 5)"
+        "--max-passes", type=count, default=5, help="learner: self-distribution passes (default 5)"
     )
     g.add_argument("--targets", help="learner task: targets JSON (controller.task.save_targets)")
     g.add_argument(
@@ -94,7 +94,7 @@ def learner_arguments(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument(
         "--vision-timeout",
-        type=float,
+        type=seconds,
         default=1.0,
         help="learner: no vision for this long (s, wall): command zero torques",
     )
@@ -106,7 +106,7 @@ def register(sub: Any) -> None:
     config_args(n)
     bus_args(n)
     n.add_argument("--run-config", help="the merged config as JSON (written by strata run)")
-    n.add_argument("--ticks", type=int, help="hal: stop after this many ticks")
+    n.add_argument("--ticks", type=count, help="hal: stop after this many ticks")
     n.add_argument(
         "--wait-for", help="hal: comma-separated peers to wait for before the first tick"
     )

@@ -8,7 +8,7 @@ import json
 import sys
 from typing import Any
 
-from controller.commands._common import bus_args, config_args, load_cfg
+from controller.commands._common import bus_args, config_args, load_cfg, seconds
 from hal.errors import StrataError
 
 
@@ -45,5 +45,5 @@ def register(sub: Any) -> None:
     ra = sub.add_parser("rearm", help="clear the wheel drive's faults (after fixing their cause)")
     config_args(ra)
     bus_args(ra)
-    ra.add_argument("--timeout", type=float, default=5.0, help="seconds to wait for the hal peer")
+    ra.add_argument("--timeout", type=seconds, default=5.0, help="seconds to wait for the hal peer")
     ra.set_defaults(func=cmd_rearm)

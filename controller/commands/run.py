@@ -7,7 +7,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from controller.commands._common import config_args, load_cfg
+from controller.commands._common import (
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    config_args,
+    load_cfg,
+    seconds,
+)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -29,29 +36,38 @@ def cmd_run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     res = run_stack(cfg, seconds=args.explore, record=record, progress=not args.quiet)
+    if res.interrupted:  # Ctrl-C: run_stack stopped every peer, the recorder last
+        done = f"; log {record} finished" if record and record.exists() else ""
+        print(f"strata run: stopped by Ctrl-C at tick {res.ticks}{done}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     print(
         f"{res.ticks} ticks in {res.wall_s:.1f} s wall, start-up included "
-        f"({res.steady_ticks_per_s:.0f} ticks/s once running); peer logs in {res.log_dir}",
+        f"({res.steady_ticks_per_s:.0f} ticks/s once running)"
+        + (f"; peer logs in {res.log_dir}" if res.log_dir else ""),
         file=sys.stderr,
     )
     if record:
         print(f"log: {record}")
-    if res.exit_codes.get("run") == 130:  # Ctrl-C: run_stack stopped the peers
-        print("strata run: interrupted", file=sys.stderr)
-        return 130
     if not res.ok:
-        print(f"strata run: a peer failed: {res.exit_codes}", file=sys.stderr)
-        return 1
-    return 0
+        failed = ", ".join(f"{n} (exit {c})" for n, c in res.exit_codes.items() if c != 0)
+        print(f"strata run: failed: {failed}; peer logs kept in {res.log_dir}", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
 
 
 def register(sub: Any) -> None:
     r = sub.add_parser("run", help="start the peers, run for a while, stop them, keep the log")
     config_args(r)
-    r.add_argument("--backend", choices=["sim", "can"], default="sim")
+    r.add_argument(
+        "--backend",
+        choices=["sim", "can"],
+        default="sim",
+        help="sim: the PyBullet simulator, logged in robot time (default); can: ODrive "
+        "drives over CAN (with --can-interface virtual: an emulated ODrive), wall time",
+    )
     r.add_argument(
         "--explore",
-        type=float,
+        type=seconds,
         default=30.0,
         metavar="SECONDS",
         help="robot time to run the random explorer, s (default 30)",

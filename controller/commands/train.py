@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from controller.commands._common import config_args, load_cfg
+from controller.commands._common import config_args, count, load_cfg, minutes, minutes_or_zero, seed
 from hal.errors import ConfigError
 
 
@@ -90,27 +90,29 @@ def register(sub: Any) -> None:
     t.add_argument(
         "-o", "--out", required=True, metavar="HIERARCHY", help="the hierarchy file to write"
     )
-    t.add_argument("--seed", type=int, help="learning seed (default: the run's)")
-    t.add_argument("--max-passes", type=int, default=5, help="self-distribution passes (default 5)")
+    t.add_argument("--seed", type=seed, help="learning seed (default: the run's)")
+    t.add_argument(
+        "--max-passes", type=count, default=5, help="self-distribution passes (default 5)"
+    )
     t.set_defaults(func=cmd_train)
 
     s = sub.add_parser("train-sim", help="learn a hierarchy in-process on the simulator (no bus)")
     config_args(s)
     s.add_argument(
         "--minutes",
-        type=float,
+        type=minutes,
         default=30.0,
         help="robot minutes of random motion for the bottom layer (default 30)",
     )
     s.add_argument(
         "--upper-minutes",
-        type=float,
+        type=minutes_or_zero,
         default=15.0,
         help="robot minutes of exploration per upper layer (default 15; 0: bottom only)",
     )
-    s.add_argument("--max-layers", type=int, help="stop after this many layers")
+    s.add_argument("--max-layers", type=count, help="stop after this many layers")
     s.add_argument(
-        "--max-passes", type=int, default=3, help="self-distribution passes per layer (default 3)"
+        "--max-passes", type=count, default=3, help="self-distribution passes per layer (default 3)"
     )
     s.add_argument(
         "--set",

@@ -189,6 +189,21 @@ def read_summary_records(f: IO[bytes], size: int, footer: Footer, name: str) -> 
     return out
 
 
+def read_record_at(f: IO[bytes], size: int, offset: int, length: int, name: str) -> McapRecord:
+    """The one record at byte ``offset`` whose whole length (opcode and length field
+    included) is ``length``, e.g. from a metadata index."""
+    if offset < 0 or length < 9 or offset + length > size:
+        raise LogFormatError(f"{name}: a record index points outside the file ({offset}+{length})")
+    f.seek(offset)
+    reader = StreamReader(io.BytesIO(f.read(length)), skip_magic=True, record_size_limit=length)
+    try:
+        return next(iter(reader.records))
+    except (EndOfFile, StopIteration, *DECODE_ERRORS) as e:
+        raise LogFormatError(
+            f"{name}: the record at byte {offset} does not decode: {_short(e)}"
+        ) from None
+
+
 def _record_overruns(f: IO[bytes], start: int, size: int) -> bool:
     """Whether the record at ``start`` claims to end past the end of the file."""
     f.seek(start)

@@ -35,7 +35,13 @@ from mcap.records import (
     Statistics,
 )
 
-from controller.mcaplog._scan import open_log, read_footer, read_summary_records, scan
+from controller.mcaplog._scan import (
+    open_log,
+    read_footer,
+    read_record_at,
+    read_summary_records,
+    scan,
+)
 from controller.mcaplog.errors import LogFormatError, LogTruncatedError
 
 # Log times above this (2000-01-01 in Unix ns) are shown as dates too.
@@ -44,7 +50,8 @@ _UNIX_2000_NS = 946_684_800 * 10**9
 
 @dataclass
 class ChannelInfo:
-    """One channel: ``rate_hz`` is its message count over the log's duration (Hz)."""
+    """One channel: ``rate_hz`` is its message count over the log's duration (Hz, per
+    second of the log's time base: robot seconds in a simulated run's log)."""
 
     id: int
     topic: str
@@ -64,7 +71,13 @@ class AttachmentInfo:
 
 @dataclass
 class LogInfo:
-    """Summary of one MCAP file. Times are the messages' log times, in nanoseconds."""
+    """Summary of one MCAP file. Times are the messages' log times, in nanoseconds.
+
+    ``time_base`` is what they count, from a Strata log's metadata: ``"robot"`` (the
+    simulator's clock), ``"wall"`` (Unix time), or None (not said: any other MCAP
+    file, or a Strata log older than the time base); ``wall_duration_s`` is the wall
+    time a robot-time log's recorder ran for, first to last message (None if unknown).
+    """
 
     path: str
     size_bytes: int
@@ -84,13 +97,19 @@ class LogInfo:
     attachments: list[AttachmentInfo] = field(default_factory=list)
     truncated_at: int | None = None
     notes: list[str] = field(default_factory=list)
+    time_base: str | None = None
+    wall_duration_s: float | None = None
+    #: a robot-time log's control period (ns), None if not said
+    period_ns: int | None = None
 
     @property
     def duration_s(self) -> float:
-        """Log time from the first to the last message, in seconds (0 if < 2 messages)."""
+        """Log time from the first to the last message, in seconds (0 if < 2 messages);
+        a robot-time log's last tick lasts one more period: 90 ticks of 1/30 s are 3 s."""
         if self.start_ns is None or self.end_ns is None:
             return 0.0
-        return (self.end_ns - self.start_ns) / 1e9
+        extra = (self.period_ns or 0) if self.time_base == "robot" else 0
+        return (self.end_ns - self.start_ns + extra) / 1e9
 
     def channel_counts(self) -> dict[int, int]:
         """Messages per channel id."""
@@ -126,11 +145,20 @@ def describe(path: str | os.PathLike[str], *, scan_all: bool = False) -> LogInfo
                 # A damaged summary must not hide intact data: count from the records.
                 info.notes.append(f"summary ignored: {e}")
                 summary = []
-            if _from_summary(info, summary):
+            time_indexes = _from_summary(info, summary)
+            if time_indexes is not None:
                 info.finished = True
                 info.has_summary = True
                 info.source = "summary"
                 _read_header(f, size, name, info)
+                for mi in time_indexes:
+                    try:
+                        rec = read_record_at(f, size, mi.offset, mi.length, name)
+                    except LogFormatError as e:
+                        info.notes.append(f"metadata {mi.name!r} unreadable: {e}")
+                        continue
+                    if isinstance(rec, Metadata):
+                        _take_time(info, rec)
                 _finish(info)
                 return info
         _from_scan(f, size, name, info, footer)
@@ -145,8 +173,9 @@ def _read_header(f: Any, size: int, name: str, info: LogInfo) -> None:
         return
 
 
-def _from_summary(info: LogInfo, records: list[Any]) -> bool:
-    """Fill ``info`` from summary records; False if they are too incomplete to trust."""
+def _from_summary(info: LogInfo, records: list[Any]) -> list[MetadataIndex] | None:
+    """Fill ``info`` from summary records; None if they are too incomplete to trust, else
+    the indexes of the metadata records that say the time base (read by the caller)."""
     stats: Statistics | None = None
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
@@ -168,7 +197,7 @@ def _from_summary(info: LogInfo, records: list[Any]) -> bool:
             attachment_indexes.append(r)
     info.has_statistics = stats is not None
     if stats is None:
-        return False
+        return None
     # Without the channel and schema records, or the indexes that name metadata and
     # attachments, the summary cannot say everything: read the file instead.
     if (
@@ -178,7 +207,7 @@ def _from_summary(info: LogInfo, records: list[Any]) -> bool:
         or len(metadata_indexes) != stats.metadata_count
         or len(attachment_indexes) != stats.attachment_count
     ):
-        return False
+        return None
     info.message_count = stats.message_count
     if stats.message_count:
         info.start_ns, info.end_ns = stats.message_start_time, stats.message_end_time
@@ -203,7 +232,7 @@ def _from_summary(info: LogInfo, records: list[Any]) -> bool:
         AttachmentInfo(a.name, a.media_type, a.data_size)
         for a in sorted(attachment_indexes, key=lambda a: a.offset)
     ]
-    return True
+    return sorted((m for m in metadata_indexes if m.name in _TIME_RECORDS), key=lambda m: m.offset)
 
 
 def _from_scan(f: Any, size: int, name: str, info: LogInfo, footer: Footer | None) -> None:
@@ -242,6 +271,7 @@ def _from_scan(f: Any, size: int, name: str, info: LogInfo, footer: Footer | Non
                     take(inner)
             elif isinstance(r, Metadata):
                 info.metadata.append(r.name)
+                _take_time(info, r)
             elif isinstance(r, Attachment):
                 info.attachments.append(AttachmentInfo(r.name, r.media_type, len(r.data)))
             elif isinstance(r, DataEnd):
@@ -306,6 +336,27 @@ def _fill_channels(
         )
 
 
+#: Strata's metadata records that say what the log's times count
+_TIME_RECORDS = ("strata.run", "strata.time")
+
+
+def _take_time(info: LogInfo, r: Metadata) -> None:
+    if r.name not in _TIME_RECORDS:
+        return
+    base = r.metadata.get("time_base")
+    if base in ("robot", "wall"):
+        info.time_base = base
+    period = r.metadata.get("period_ns", "")
+    if period.isdigit():
+        info.period_ns = int(period)
+    wall = r.metadata.get("wall_duration_s")
+    if wall:
+        try:
+            info.wall_duration_s = float(wall)
+        except ValueError:
+            info.notes.append(f"metadata {r.name!r}: wall_duration_s {wall!r} is not a number")
+
+
 def _finish(info: LogInfo) -> None:
     d = info.duration_s
     for c in info.channels:
@@ -317,6 +368,21 @@ def _fmt_time(ns: int) -> str:
         when = _dt.datetime.fromtimestamp(ns / 1e9, tz=_dt.UTC)
         return f"{ns} ns ({when.isoformat(timespec='milliseconds').replace('+00:00', 'Z')})"
     return f"{ns} ns"
+
+
+def _fmt_durations(info: LogInfo) -> str:
+    if info.time_base == "robot":
+        wall = (
+            f"{info.wall_duration_s:.3f} s wall"
+            if info.wall_duration_s is not None
+            else "wall time unknown (the recorder did not finish the file)"
+        )
+        return (
+            f"robot time (simulated): {info.duration_s:.3f} s robot, {wall}; rates per robot second"
+        )
+    if info.time_base == "wall":
+        return f"wall time: {info.duration_s:.3f} s wall (= robot time on hardware)"
+    return "log time (time base not recorded)"
 
 
 def _fmt_size(n: int) -> str:
@@ -346,6 +412,7 @@ def format_info(info: LogInfo) -> str:
         )
     if info.message_count and info.start_ns is not None and info.end_ns is not None:
         lines.append(f"messages:    {info.message_count} over {info.duration_s:.3f} s")
+        lines.append(f"time:        {_fmt_durations(info)}")
         lines.append(f"start:       {_fmt_time(info.start_ns)}")
         lines.append(f"end:         {_fmt_time(info.end_ns)}")
     else:
@@ -393,7 +460,7 @@ def main_info(
     path: str | Path, *, as_json: bool = False, scan_all: bool = False
 ) -> tuple[int, str, str]:
     """Run ``strata log info``: returns (exit code, stdout text, stderr text)."""
-    from controller.mcaplog.errors import LogError
+    from controller.mcaplog.errors import LogError, LogFileError
 
     try:
         info = describe(path, scan_all=scan_all)
@@ -401,6 +468,6 @@ def main_info(
         partial = getattr(e, "partial", None)
         out = "" if partial is None else (format_json(partial) if as_json else format_info(partial))
         return 1, out, f"error: {e}"
-    except LogError as e:
-        return 1, "", f"error: {e}"
+    except LogError as e:  # 2: the file is not there or not readable; 1: it is damaged
+        return 2 if isinstance(e, LogFileError) else 1, "", f"error: {e}"
     return 0, format_json(info) if as_json else format_info(info), ""

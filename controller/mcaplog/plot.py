@@ -42,7 +42,8 @@ from controller import messages
 from controller.field import FieldGeometry, field_geometry
 from controller.learning.config import BottomConfig
 from controller.mcaplog.errors import LogFileError, LogFormatError
-from controller.mcaplog.reader import iter_raw, run_metadata
+from controller.mcaplog.reader import iter_raw, read_metadata, run_metadata
+from controller.mcaplog.writer import TIME_METADATA_NAME
 
 log = logging.getLogger(__name__)
 
@@ -87,7 +88,12 @@ class LogData:
         seed = "?" if self.seed is None else str(self.seed)
         return (
             f"{what}\n{self.path.name}: seed {seed}, {self.ticks * self.period_s:.1f} s robot "
-            f"time ({self.ticks} ticks), {self.log_span_s:.1f} s wall"
+            f"time ({self.ticks} ticks), "
+            + (
+                f"{self.log_span_s:.1f} s wall"
+                if self.log_span_s == self.log_span_s
+                else "wall time unknown"
+            )
         )
 
 
@@ -126,6 +132,9 @@ def load_log(path: str | os.PathLike[str]) -> LogData:
         last = m.log_time_ns
     if first is not None and last is not None:
         data.log_span_s = (last - first) / 1e9
+    if run.get("time_base") == "robot":  # log times are robot time: the wall span is beside
+        wall = read_metadata(p).get(TIME_METADATA_NAME, {}).get("wall_duration_s", "")
+        data.log_span_s = float(wall) if wall else float("nan")
     return data
 
 

@@ -8,7 +8,8 @@
 - :func:`channel_counts`: the topics of a log and their message counts.
 - :func:`read_metadata` / :func:`run_metadata`: the metadata records, and the run's
   config, seed and software version that :class:`~controller.mcaplog.writer.LogWriter`
-  stores.
+  stores; :func:`time_base`: what the log's times count ("robot" or "wall").
+- :func:`wall_times`: a robot-time log's wall times, per channel and sequence.
 
 An unfinished log (writer killed) raises LogTruncatedError: run ``strata log recover``.
 A damaged one (a chunk failing its CRC or not decompressing, a garbage schema or
@@ -32,7 +33,10 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from controller.mcaplog._scan import DECODE_ERRORS, open_log, read_footer
 from controller.mcaplog.errors import LogError, LogFileError, LogFormatError, LogTruncatedError
-from controller.mcaplog.writer import RUN_METADATA_NAME
+from controller.mcaplog.writer import RUN_METADATA_NAME, TIME_METADATA_NAME
+
+#: the attachment in which a simulated run's recorder keeps the wall times
+WALL_TIMES_NAME = "strata.wall_times"
 
 # What a damaged file can raise from the mcap library, its decompressors (ZstdError,
 # lz4's RuntimeError) and the protobuf decoder (a garbage schema or message: DecodeError).
@@ -217,3 +221,43 @@ def run_metadata(path: str | os.PathLike[str]) -> dict[str, Any]:
     except ValueError:
         raise LogFormatError(f"{path}: the run seed {seed!r} is not an integer") from None
     return run
+
+
+def time_base(path: str | os.PathLike[str]) -> str:
+    """What the log's message times count: ``"robot"`` (a simulated run: the simulated
+    clock's ns from its start) or ``"wall"`` (Unix ns; also every log that does not say,
+    as Strata's logs were before the time base)."""
+    meta = read_metadata(path)
+    for name in (TIME_METADATA_NAME, RUN_METADATA_NAME):
+        base = meta.get(name, {}).get("time_base")
+        if base in ("robot", "wall"):
+            return base
+    return "wall"
+
+
+def wall_times(path: str | os.PathLike[str]) -> dict[tuple[str, int], tuple[int, int]]:
+    """(topic, sequence) -> (wall log time, wall publish time), ns, of a robot-time log
+    (its ``strata.wall_times`` attachment); empty for a wall-time log, or one whose
+    recorder did not finish it (the attachment is written last)."""
+    import io
+
+    import numpy as np
+
+    f, reader = _open_finished(path)
+    with f:
+        try:
+            summary = reader.get_summary()
+            topics = {cid: ch.topic for cid, ch in (summary.channels if summary else {}).items()}
+            for att in reader.iter_attachments():
+                if att.name != WALL_TIMES_NAME:
+                    continue
+                t = np.load(io.BytesIO(att.data), allow_pickle=False)
+                return {
+                    (topics.get(int(c), "?"), int(s)): (int(lt), int(pt))
+                    for c, s, lt, pt in zip(
+                        t["channel"], t["sequence"], t["log_time"], t["publish_time"], strict=True
+                    )
+                }
+        except (*_READ_ERRORS, KeyError) as e:
+            raise _read_error(path, "cannot read the wall times", e) from None
+    return {}

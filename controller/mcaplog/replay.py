@@ -6,8 +6,9 @@ MCAP record: ``sequence`` as the sequence number, ``publish_time`` as the stamp 
 A peer listening to a replay therefore sees what it would have seen in the run
 (lockstep peers such as vision pair frames by sequence = tick).
 
-Timing: messages go out in log-time order, spaced as they were recorded (``log_time``,
-the recorder's receive time) divided by ``rate``; or with ``fast=True`` back to back,
+Timing: messages go out in log-time order, spaced as they were recorded (``log_time``:
+the recorder's receive time in a wall-time log, robot time in a simulated run's log, so
+that one replays at the robot's pace, not at the simulator's) divided by ``rate``; or with ``fast=True`` back to back,
 as fast as the subscribers take them: publishers use congestion control BLOCK and
 reliable delivery, so a slow subscriber slows the replay down instead of losing
 messages. Before the first put the replay waits (up to ``wait_s``) until every
@@ -27,7 +28,9 @@ to it, counted and logged: a log whose stamps jump (a paused run, a damaged file
 not leave the replay waiting for years.
 
 Only ``publish_time`` and ``sequence`` travel with a replayed message; the receiving
-peers stamp their own outputs as usual.
+peers stamp their own outputs as usual. The envelope's stamp is a wall time (Unix ns),
+so a robot-time log's messages are stamped with the replay's own wall clock as they
+go out (their recorded wall times are in the log: ``reader.wall_times``).
 """
 
 from __future__ import annotations
@@ -47,7 +50,7 @@ import zenoh
 from controller import messages
 from controller.bus import BusOptions, zenoh_config
 from controller.mcaplog.errors import ReplayError
-from controller.mcaplog.reader import channel_counts, iter_raw
+from controller.mcaplog.reader import channel_counts, iter_raw, time_base
 from controller.progress import Progress
 
 log = logging.getLogger(__name__)
@@ -65,6 +68,8 @@ class ReplayReport:
     sent: dict[str, int] = field(default_factory=dict)
     #: log time between the first and the last replayed message, s
     log_span_s: float = 0.0
+    #: what the log's times count: "robot" (a simulated run) or "wall"
+    time_base: str = "wall"
     #: wall time from the first put to the last, s
     wall_s: float = 0.0
     #: None for ``fast``
@@ -89,7 +94,7 @@ class ReplayReport:
         rate = self.messages / self.wall_s if self.wall_s > 0 else float("nan")
         lines = [
             f"replayed {self.messages} messages on {len(self.sent)} topics from "
-            f"{self.path.name} ({pace}): {self.log_span_s:.2f} s of log in "
+            f"{self.path.name} ({pace}): {self.log_span_s:.2f} s of {self.time_base} time in "
             f"{self.wall_s:.2f} s wall ({rate:.0f} msg/s)"
             + ("; STOPPED before the end" if self.stopped else "")
         ]
@@ -192,6 +197,8 @@ def replay(
     total = sum(counts[k] for k in keys)
     stop = stop or threading.Event()
     report = ReplayReport(p, {k: 0 for k in keys}, rate=None if fast else float(rate))
+    report.time_base = time_base(p)
+    restamp = report.time_base == "robot"
     session = zenoh.open(zenoh_config(bus))
     try:
         pubs = {
@@ -248,9 +255,8 @@ def replay(
                         break
                 else:
                     report.max_late_s = max(report.max_late_s, -ahead)
-            pubs[m.topic].put(
-                m.data, attachment=messages.pack_envelope(m.sequence, m.publish_time_ns)
-            )
+            stamp = time.time_ns() if restamp else m.publish_time_ns
+            pubs[m.topic].put(m.data, attachment=messages.pack_envelope(m.sequence, stamp))
             sent[m.topic] += 1
             n += 1
             if n % 64 == 0:

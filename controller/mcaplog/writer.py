@@ -13,7 +13,9 @@ writer thread compresses and writes. A full queue drops the message and counts i
 write happens in the caller's thread under a lock.
 
 Times are integer nanoseconds (``log_time_ns``, ``publish_time_ns``), on whatever
-clock the caller uses (the recorder uses Unix time, the simulator its sim clock).
+clock the caller uses; ``time_base`` names it in the run metadata: ``"wall"`` (Unix
+time: a real robot) or ``"robot"`` (the simulator's clock: the recorder of a simulated
+run, which keeps the wall times beside them, see :mod:`controller.peers.recorder_peer`).
 """
 
 from __future__ import annotations
@@ -44,6 +46,12 @@ logger = logging.getLogger(__name__)
 
 #: Name of the metadata record that holds the run's config, seed and software version.
 RUN_METADATA_NAME = "strata.run"
+
+#: The ``time_base`` values: what a log's message times count.
+TIME_BASES = ("wall", "robot")
+
+#: Name of the metadata record a recorder writes at the end: both clocks' spans.
+TIME_METADATA_NAME = "strata.time"
 
 #: Bytes a Message record adds around its payload inside a chunk:
 #: opcode (1) + record length (8) + channel id (2) + sequence (4) + log and publish time (16).
@@ -125,6 +133,8 @@ class LogWriter:
         metadata: further metadata records, ``{name: {key: value}}``.
         profile: the MCAP header profile (empty for Strata's protobuf logs).
         fsync: ``os.fsync`` after every chunk (survives power loss; slower).
+        time_base: what the message times count, ``"wall"`` (Unix ns) or ``"robot"``
+            (the simulator's ns since its start); stored in the run metadata.
 
     Raises:
         LogFileError: the file cannot be created.
@@ -145,7 +155,12 @@ class LogWriter:
         metadata: Mapping[str, Mapping[str, str]] | None = None,
         profile: str = "",
         fsync: bool = False,
+        time_base: str = "wall",
     ) -> None:
+        if time_base not in TIME_BASES:
+            raise LogUsageError(
+                f"time_base must be one of {', '.join(TIME_BASES)}; got {time_base!r}"
+            )
         if not isinstance(chunk_size, int) or chunk_size <= 0:
             raise LogUsageError(f"chunk_size must be a positive int of bytes, got {chunk_size!r}")
         if compression not in _COMPRESSIONS:
@@ -205,6 +220,7 @@ class LogWriter:
                 "seed": "" if seed is None else str(seed),
                 "config": json.dumps(dict(config or {}), sort_keys=True, default=str),
                 "started_unix_ns": str(time.time_ns()),
+                "time_base": time_base,
             }
             self._mcap.add_metadata(RUN_METADATA_NAME, run)
             for name, data in (metadata or {}).items():

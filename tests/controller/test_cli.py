@@ -9,6 +9,8 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
+
 from controller.config import load_config
 from controller.doctor import DoctorOptions, doctor
 from controller.run import PACKAGE_ROOT, bus_file, peer_env, run_stack
@@ -23,7 +25,7 @@ def test_strata_run_records_and_says_where(tmp_path: Path) -> None:
             "controller",
             "run",
             "--explore",
-            "2",
+            "3",
             "--record",
             str(rec),
             "--seed",
@@ -37,7 +39,7 @@ def test_strata_run_records_and_says_where(tmp_path: Path) -> None:
     )
     assert out.returncode == 0, out.stderr
     assert f"log: {rec}" in out.stdout
-    assert "seed 5" in out.stderr and "60/60 ticks" in out.stderr  # progress shown
+    assert "seed 5" in out.stderr and "90/90 ticks" in out.stderr  # progress shown
     info = subprocess.run(
         [sys.executable, "-m", "controller", "log", "info", str(rec)],
         capture_output=True,
@@ -47,6 +49,38 @@ def test_strata_run_records_and_says_where(tmp_path: Path) -> None:
         cwd=PACKAGE_ROOT,
     )
     assert info.returncode == 0 and "strata/r0/wheels/command" in info.stdout
+    assert "robot time (simulated): 3.000 s robot" in info.stdout, info.stdout
+    check_robot_time(rec)
+
+
+def check_robot_time(rec: Path) -> None:
+    """A simulated run's log spans its robot time: 90 ticks are 3 s whatever the wall
+    time was; tick k's messages are at k periods; the wall times are kept beside."""
+    from controller.mcaplog.info import describe
+    from controller.mcaplog.reader import iter_raw, read_metadata, wall_times
+
+    info = describe(rec)
+    assert info.time_base == "robot"
+    assert info.duration_s == pytest.approx(3.0, abs=1e-6)
+    rates = {c.topic.split("/", 2)[2]: c.rate_hz for c in info.channels}
+    assert rates["clock"] == pytest.approx(30.0, abs=0.01)
+    assert rates["camera/wide/image"] == pytest.approx(30.0, abs=0.01)
+    assert info.wall_duration_s is not None and 0 < info.wall_duration_s < 60
+    period_ns = 1e9 / 30
+    walls = wall_times(rec)
+    n = 0
+    for m in iter_raw(rec):
+        topic = m.topic.split("/", 2)[2]
+        if topic in ("camera/wide/image", "wheels/command", "wheels/state", "clock"):
+            assert (
+                m.log_time_ns == m.publish_time_ns == pytest.approx(m.sequence * period_ns, abs=1)
+            )
+            wall_log, wall_pub = walls[(m.topic, m.sequence)]
+            assert wall_log > 1.7e18 and wall_pub > 1.7e18 and wall_log >= wall_pub - 10**8
+            n += 1
+    assert n == 4 * 90
+    meta = read_metadata(rec)
+    assert meta["strata.run"]["time_base"] == "robot" == meta["strata.time"]["time_base"]
 
 
 def test_bad_config_is_a_clear_error(tmp_path: Path) -> None:

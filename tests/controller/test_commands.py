@@ -4,6 +4,7 @@ the learner's flags turned into the peer's options."""
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 import signal
 import subprocess
@@ -41,20 +42,44 @@ def test_usage_and_config_errors_exit_2(tmp_path: Path, capsys: pytest.CaptureFi
 
 
 def test_ctrl_c_exits_130_and_stops_the_peers(tmp_path: Path) -> None:
+    """SIGINT to the whole process group, as a terminal sends it: every peer stops, the
+    log is finished, one line says so, exit 130, nothing of the group is left."""
+    rec = tmp_path / "int.mcap"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "controller", "run", "--explore", "600", "-q", "--seed", "2"],
+        [sys.executable, "-m", "controller", "run", "--explore", "600", "-q", "--seed", "2"]
+        + ["--record", str(rec)],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
         env=peer_env(),
         cwd=PACKAGE_ROOT,
+        start_new_session=True,  # its own process group, like a shell's foreground job
     )
-    time.sleep(8.0)  # peers spawned and ticking
-    assert proc.poll() is None, proc.communicate()
-    proc.send_signal(signal.SIGINT)
+    deadline = time.monotonic() + 60
+    hal_log = tmp_path / "int-logs" / "hal.log"
+    while time.monotonic() < deadline and "ticks of" not in _read(hal_log):
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.2)
+    time.sleep(1.0)  # ticking
+    os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=90)
     assert proc.returncode == 130, err
-    assert "interrupted" in err
+    lines = [ln for ln in err.splitlines() if not ln.startswith("strata run: backend")]
+    assert len(lines) == 1 and lines[0].startswith("strata run: stopped by Ctrl-C"), err
+    assert "finished" in lines[0]
+    with pytest.raises(ProcessLookupError):  # every peer of the group has exited
+        os.killpg(proc.pid, 0)
+    from controller.mcaplog.info import describe
+
+    info = describe(rec)
+    assert info.finished and info.message_count > 0
+
+
+def _read(p: Path) -> str:
+    try:
+        return p.read_text(errors="replace")
+    except OSError:
+        return ""
 
 
 def _learner_dests() -> set[str]:
@@ -96,3 +121,57 @@ def test_learner_flags_are_the_old_ones() -> None:
         "wait_recorder",
         "vision_timeout",
     }
+
+
+def _strata(args: list[str], tmp: Path, timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "controller", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**peer_env(), "TMPDIR": str(tmp)},
+        cwd=PACKAGE_ROOT,
+    )
+
+
+def test_version_help_and_one_line_usage_errors(tmp_path: Path) -> None:
+    from importlib.metadata import version
+
+    out = _strata(["--version"], tmp_path)
+    assert out.returncode == 0 and out.stdout.strip().startswith(f"strata {version('strata')}")
+    top = _strata(["--help"], tmp_path).stdout
+    assert "robot controller for robot learning" in top and "exit codes: 0 done" in top
+    assert "``" not in top
+    run_help = _strata(["run", "--help"], tmp_path).stdout
+    assert "sim: the PyBullet simulator" in " ".join(run_help.split())  # --backend has help
+    for bad in (
+        ["run", "--explore", "-5"],
+        ["run", "--explore", "nan"],
+        ["run", "--seed", "-1"],
+        ["demo", "--seed", "x"],
+        ["evaluate", "--hierarchy", "h.npz", "--starts", "0"],
+        ["train-sim", "--minutes", "0", "-o", "h.npz"],
+        ["log", "replay", "f.mcap", "--rate", "0"],
+        ["node", "hal", "--ticks", "0"],
+    ):
+        r = _strata(bad, tmp_path)
+        assert r.returncode == 2, (bad, r.stderr)
+        assert r.stderr.count("\n") == 1 and ": error: argument" in r.stderr, (bad, r.stderr)
+
+
+def test_run_without_record_removes_its_temporary_folder(tmp_path: Path) -> None:
+    ok = _strata(["run", "--explore", "1", "-q"], tmp_path)
+    assert ok.returncode == 0, ok.stderr
+    assert list(tmp_path.glob("strata-*")) == [] and "peer logs" not in ok.stderr
+
+
+@pytest.mark.slow  # ~20 s under load: the peers are stopped after the hal fails
+def test_run_keeps_the_peer_logs_when_a_peer_failed(tmp_path: Path) -> None:
+    bad = _strata(
+        ["run", "--backend", "can", "--can-channel", "strata-nosuch7", "--explore", "1", "-q"],
+        tmp_path,
+    )
+    assert bad.returncode == 1, bad.stderr
+    kept = list(tmp_path.glob("strata-*"))
+    assert len(kept) == 1 and (kept[0] / "hal.log").exists()
+    assert f"peer logs kept in {kept[0]}" in bad.stderr.splitlines()[-1]

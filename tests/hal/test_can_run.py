@@ -38,3 +38,10 @@ def test_can_virtual_run_logs_commands_and_both_wheels(tmp_path: Path) -> None:
     )
     poses = [(m.robot.x, m.robot.y) for _, m in log["sim/pose"]]
     assert sum(math.dist(a, b) for a, b in zip(poses, poses[1:], strict=False)) > 0.1
+    # hardware (the CAN path) logs in wall time, and says so
+    from controller.mcaplog.info import describe
+    from controller.mcaplog.reader import wall_times
+
+    info = describe(rec)
+    assert info.time_base == "wall" and info.start_ns is not None and info.start_ns > 1.7e18
+    assert wall_times(rec) == {}

@@ -187,7 +187,7 @@ def test_bad_files_give_one_line_errors(tmp_path: Path) -> None:
     }
     for name, words in cases.items():
         r = _run_cli("info", str(tmp_path / name))
-        assert r.returncode == 1, name
+        assert r.returncode == (2 if name in ("missing.mcap", ".") else 1), name
         assert "Traceback" not in r.stderr, name
         assert r.stderr.count("\n") == 1 and r.stderr.startswith("strata log info: error:"), name
         assert words in r.stderr, (name, r.stderr)

@@ -232,5 +232,5 @@ def test_recover_cli(tmp_path: Path) -> None:
         cwd=ROOT,
         timeout=60,
     )
-    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "Traceback" not in r.stderr  # usage: not a file
     assert r.stderr.count("\n") == 1 and "is a directory" in r.stderr

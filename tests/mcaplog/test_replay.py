@@ -246,5 +246,5 @@ def test_cli_replay_says_what_it_did_and_refuses_without_a_bus(
         cwd=PACKAGE_ROOT,
         timeout=60,
     )
-    assert nowhere.returncode == 1
+    assert nowhere.returncode == 2  # usage: nowhere to publish
     assert "--connect" in nowhere.stderr and "Traceback" not in nowhere.stderr
