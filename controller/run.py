@@ -170,6 +170,8 @@ def run_stack(
                     "endpoints": buses["run"].connect + buses["run"].listen,
                     "pid": os.getpid(),
                     "started": time.time(),
+                    # what the recorder and the live view stamp with (strata view reads it)
+                    "time_base": "robot" if cfg["hal"]["backend"] == "sim" else "wall",
                 }
             )
         )

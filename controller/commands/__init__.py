@@ -1,6 +1,6 @@
 """The ``strata`` command line: the only place argparse lives.
 
-One module per command (``run``, ``node``, ``doctor``, ``rearm``, ``demo``, ``train``
+One module per command (``run``, ``view``, ``node``, ``doctor``, ``rearm``, ``demo``, ``train``
 and ``train-sim``, ``evaluate``, ``log``), each with ``register(subparsers)`` adding its
 parser and a ``cmd_*(args) -> int``; below them only plain functions and dataclasses.
 :func:`main` sets up logging once and applies the exit codes: 0 done, 1 failed, 2 a
@@ -26,7 +26,7 @@ from controller.commands._common import (
 from hal.errors import StrataError
 
 #: the command modules, in the order ``strata --help`` lists them
-COMMANDS = ("run", "node", "doctor", "rearm", "demo", "evaluate", "train", "log")
+COMMANDS = ("run", "view", "node", "doctor", "rearm", "demo", "evaluate", "train", "log")
 
 
 DESCRIPTION = """\

@@ -83,6 +83,11 @@ def index(text: str) -> int:
     return _number(text, int, "a whole number >= 0", lambda v: v >= 0)
 
 
+def port(text: str) -> int:
+    """A TCP port: 0 (any free one) to 65535."""
+    return _number(text, int, "a TCP port (0-65535)", lambda v: 0 <= v <= 65535)
+
+
 def seed(text: str) -> int:
     """A random seed: a whole number in [0, 2**32)."""
     return _number(text, int, "a seed (a whole number in [0, 2**32))", lambda v: 0 <= v < 2**32)

@@ -14,7 +14,7 @@ from typing import Any
 from controller.commands._common import bus_args, config_args, count, index, load_cfg, seconds
 from hal.errors import StrataError
 
-NODES = ("hal", "vision", "explorer", "learner", "recorder")
+NODES = ("hal", "vision", "explorer", "learner", "recorder", "view")
 
 
 def learner_options(args: argparse.Namespace) -> Any:
@@ -54,6 +54,10 @@ def cmd_node(args: argparse.Namespace) -> int:
         if not args.out:
             raise StrataError("the recorder needs --out FILE.mcap")
         return recorder_peer.run(cfg, bus, out=args.out)
+    if args.name == "view":
+        from controller.peers import view_peer
+
+        return view_peer.run(cfg, bus, host=args.view_host, port=args.view_port)
     raise StrataError(f"unknown node {args.name!r}; known: {', '.join(NODES)}")
 
 
@@ -111,5 +115,8 @@ def register(sub: Any) -> None:
         "--wait-for", help="hal: comma-separated peers to wait for before the first tick"
     )
     n.add_argument("--out", help="recorder: the MCAP file to write")
+    from controller.commands.view import view_arguments
+
+    view_arguments(n, prefix="view-")
     learner_arguments(n)
     n.set_defaults(func=cmd_node)

@@ -35,7 +35,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         + (f", config {args.config}" if args.config else ", default config"),
         file=sys.stderr,
     )
-    res = run_stack(cfg, seconds=args.explore, record=record, progress=not args.quiet)
+    extra = None
+    if args.view:
+        extra = {"view": ["--view-port", str(args.view_port), "--view-host", args.view_host]}
+        print(
+            f"strata run: live view on ws://{args.view_host}:{args.view_port} "
+            "(Foxglove: Open connection -> Foxglove WebSocket)",
+            file=sys.stderr,
+        )
+    res = run_stack(
+        cfg, seconds=args.explore, record=record, progress=not args.quiet, extra_peers=extra
+    )
     if res.interrupted:  # Ctrl-C: run_stack stopped every peer, the recorder last
         done = f"; log {record} finished" if record and record.exists() else ""
         print(f"strata run: stopped by Ctrl-C at tick {res.ticks}{done}", file=sys.stderr)
@@ -79,5 +89,13 @@ def register(sub: Any) -> None:
         help="python-can interface for --backend can (virtual: with an emulated ODrive)",
     )
     r.add_argument("--can-channel", help="CAN channel (default from config: can0)")
+    r.add_argument(
+        "--view",
+        action="store_true",
+        help="serve the run live to Foxglove (a WebSocket server in the run's mesh)",
+    )
+    from controller.commands.view import view_arguments
+
+    view_arguments(r, prefix="view-")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
