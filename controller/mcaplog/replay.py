@@ -28,9 +28,9 @@ to it, counted and logged: a log whose stamps jump (a paused run, a damaged file
 not leave the replay waiting for years.
 
 Only ``publish_time`` and ``sequence`` travel with a replayed message; the receiving
-peers stamp their own outputs as usual. The envelope's stamp is a wall time (Unix ns),
-so a robot-time log's messages are stamped with the replay's own wall clock as they
-go out (their recorded wall times are in the log: ``reader.wall_times``).
+peers stamp their own outputs as usual. A robot-time log's stamps are robot time, so
+its replay carries them (what a lockstep peer pairs by, the sequence, is the same in
+both); the recorded wall times are in the log (``reader.wall_times``).
 """
 
 from __future__ import annotations
@@ -198,7 +198,6 @@ def replay(
     stop = stop or threading.Event()
     report = ReplayReport(p, {k: 0 for k in keys}, rate=None if fast else float(rate))
     report.time_base = time_base(p)
-    restamp = report.time_base == "robot"
     session = zenoh.open(zenoh_config(bus))
     try:
         pubs = {
@@ -255,8 +254,9 @@ def replay(
                         break
                 else:
                     report.max_late_s = max(report.max_late_s, -ahead)
-            stamp = time.time_ns() if restamp else m.publish_time_ns
-            pubs[m.topic].put(m.data, attachment=messages.pack_envelope(m.sequence, stamp))
+            pubs[m.topic].put(
+                m.data, attachment=messages.pack_envelope(m.sequence, m.publish_time_ns)
+            )
             sent[m.topic] += 1
             n += 1
             if n % 64 == 0:

@@ -111,7 +111,13 @@ def test_doctor_and_rearm_on_a_live_run(tmp_path: Path) -> None:
     deadline = time.monotonic() + 30
     while not bus_file("doc").exists() and time.monotonic() < deadline:
         time.sleep(0.1)
-    time.sleep(3.0)  # peers up and ticking
+    # peers up and ticking (under load their start-up alone can take longer than 3 s)
+    hal_log = tmp_path / "logs" / "hal.log"
+    while time.monotonic() < deadline + 60 and "ticks of" not in (
+        hal_log.read_text(errors="replace") if hal_log.exists() else ""
+    ):
+        time.sleep(0.2)
+    time.sleep(1.0)
     out = io.StringIO()
     assert doctor(cfg, DoctorOptions(seconds=1.0), out=out) == 0
     text = out.getvalue()
