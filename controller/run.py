@@ -241,7 +241,8 @@ def run_stack(
                     "recorder",
                 ]:
                     if n in peers:
-                        codes[n] = stop_peer(peers[n])
+                        # the recorder may have a long log to finish: more time before a kill
+                        codes[n] = stop_peer(peers[n], 30.0 if n == "recorder" else 10.0)
         finally:
             for p in peers.values():
                 if p.proc.poll() is None:

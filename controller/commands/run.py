@@ -47,7 +47,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         cfg, seconds=args.explore, record=record, progress=not args.quiet, extra_peers=extra
     )
     if res.interrupted:  # Ctrl-C: run_stack stopped every peer, the recorder last
-        done = f"; log {record} finished" if record and record.exists() else ""
+        done = ""
+        if record and record.exists():
+            done = (
+                f"; log {record} finished"
+                if _finished(record)
+                else f"; log {record} unfinished: strata log recover {record} -o FIXED.mcap"
+            )
         print(f"strata run: stopped by Ctrl-C at tick {res.ticks}{done}", file=sys.stderr)
         return EXIT_INTERRUPTED
     print(
@@ -63,6 +69,19 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"strata run: failed: {failed}; peer logs kept in {res.log_dir}", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _finished(path: Path) -> bool:
+    """Whether the MCAP file at ``path`` ends with its footer (its writer finished it)."""
+    from controller.mcaplog._scan import open_log, read_footer
+    from controller.mcaplog.errors import LogError
+
+    try:
+        f, size = open_log(path)
+    except LogError:
+        return False
+    with f:
+        return read_footer(f, size) is not None
 
 
 def register(sub: Any) -> None:
