@@ -7,7 +7,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from controller.commands._common import config_args, load_cfg
+from controller.commands._common import (
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    config_args,
+    load_cfg,
+    seconds,
+)
 from hal.errors import StrataError
 
 
@@ -49,6 +56,14 @@ def cmd_run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     controller, cargs = controller_of(args)
+    extra = None
+    if args.view:
+        extra = {"view": ["--view-port", str(args.view_port), "--view-host", args.view_host]}
+        print(
+            f"strata run: live view on ws://{args.view_host}:{args.view_port} "
+            "(Foxglove: Open connection -> Foxglove WebSocket)",
+            file=sys.stderr,
+        )
     res = run_stack(
         cfg,
         seconds=args.explore,
@@ -56,30 +71,59 @@ def cmd_run(args: argparse.Namespace) -> int:
         progress=not args.quiet,
         controller=controller,
         controller_args=cargs,
+        extra_peers=extra,
     )
+    if res.interrupted:  # Ctrl-C: run_stack stopped every peer, the recorder last
+        done = ""
+        if record and record.exists():
+            done = (
+                f"; log {record} finished"
+                if _finished(record)
+                else f"; log {record} unfinished: strata log recover {record} -o FIXED.mcap"
+            )
+        print(f"strata run: stopped by Ctrl-C at tick {res.ticks}{done}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     print(
         f"{res.ticks} ticks in {res.wall_s:.1f} s wall, start-up included "
-        f"({res.steady_ticks_per_s:.0f} ticks/s once running); peer logs in {res.log_dir}",
+        f"({res.steady_ticks_per_s:.0f} ticks/s once running)"
+        + (f"; peer logs in {res.log_dir}" if res.log_dir else ""),
         file=sys.stderr,
     )
     if record:
         print(f"log: {record}")
-    if res.exit_codes.get("run") == 130:  # Ctrl-C: run_stack stopped the peers
-        print("strata run: interrupted", file=sys.stderr)
-        return 130
     if not res.ok:
-        print(f"strata run: a peer failed: {res.exit_codes}", file=sys.stderr)
-        return 1
-    return 0
+        failed = ", ".join(f"{n} (exit {c})" for n, c in res.exit_codes.items() if c != 0)
+        print(f"strata run: failed: {failed}; peer logs kept in {res.log_dir}", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def _finished(path: Path) -> bool:
+    """Whether the MCAP file at ``path`` ends with its footer (its writer finished it)."""
+    from controller.mcaplog._scan import open_log, read_footer
+    from controller.mcaplog.errors import LogError
+
+    try:
+        f, size = open_log(path)
+    except LogError:
+        return False
+    with f:
+        return read_footer(f, size) is not None
 
 
 def register(sub: Any) -> None:
     r = sub.add_parser("run", help="start the peers, run for a while, stop them, keep the log")
     config_args(r)
-    r.add_argument("--backend", choices=["sim", "can"], default="sim")
+    r.add_argument(
+        "--backend",
+        choices=["sim", "can"],
+        default="sim",
+        help="sim: the PyBullet simulator, logged in robot time (default); can: ODrive "
+        "drives over CAN (with --can-interface virtual: an emulated ODrive), wall time",
+    )
     r.add_argument(
         "--explore",
-        type=float,
+        type=seconds,
         default=30.0,
         metavar="SECONDS",
         help="robot time to run, s (default 30): the random explorer, or --level / --task",
@@ -109,5 +153,13 @@ def register(sub: Any) -> None:
         help="python-can interface for --backend can (virtual: with an emulated ODrive)",
     )
     r.add_argument("--can-channel", help="CAN channel (default from config: can0)")
+    r.add_argument(
+        "--view",
+        action="store_true",
+        help="serve the run live to Foxglove (a WebSocket server in the run's mesh)",
+    )
+    from controller.commands.view import view_arguments
+
+    view_arguments(r, prefix="view-")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_run)
