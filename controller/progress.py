@@ -16,6 +16,7 @@ class Progress:
         self.enabled = enabled
         self.tty = sys.stderr.isatty()
         self.t0 = time.monotonic()
+        self._first: tuple[float, int] | None = None  # (time, done) of the first update
         self._last_print = 0.0
         self._last_pct = -1
         self.done = 0
@@ -25,6 +26,8 @@ class Progress:
         if not self.enabled:
             return
         now = time.monotonic()
+        if self._first is None:
+            self._first = (now, done)
         pct = int(100 * done / self.total)
         if self.tty:
             if now - self._last_print < 0.1 and done < self.total:
@@ -32,14 +35,18 @@ class Progress:
         elif pct // 10 == self._last_pct // 10 and done < self.total:
             return
         self._last_print, self._last_pct = now, pct
-        el = now - self.t0
-        rate = done / el if el > 0 else 0.0
-        eta = (self.total - done) / rate if rate > 0 else float("nan")
+        # the rate from the first update on: the wait before the first unit (a start-up)
+        # is not the work's rate, and with no unit done since there is none to show
+        t1, d1 = self._first
+        rate = (done - d1) / (now - t1) if now > t1 and done > d1 else 0.0
+        speed = ""
+        if rate > 0:
+            speed = f" {_rate(rate)} {self.unit}/s, eta {(self.total - done) / rate:.0f} s"
         width = 30
         fill = int(width * done / self.total)
         text = (
             f"{self.label}{'[' + '#' * fill + '.' * (width - fill) + '] ' if self.tty else ''}"
-            f"{done}/{self.total} {self.unit} ({pct}%) {_rate(rate)} {self.unit}/s, eta {eta:.0f} s"
+            f"{done}/{self.total} {self.unit} ({pct}%){speed}"
         )
         sys.stderr.write(("\r" + text) if self.tty else (text + "\n"))
         sys.stderr.flush()

@@ -37,8 +37,8 @@ def register(sub: Any) -> None:
         "--budget",
         choices=list(BUDGETS),
         default="default",
-        help="robot time per phase: small (~12 min), default (~30 min, <= 10 min wall), "
-        "paper (~2 h)",
+        help="robot time per phase (default: default; its wall time <= 10 min on 2 cores): "
+        + "; ".join(f"{name}: {b.plan()}" for name, b in BUDGETS.items()),
     )
     d.add_argument("--config", help="a TOML file merged over the default configuration")
     d.add_argument("-q", "--quiet", action="store_true", help="no progress output")

@@ -22,128 +22,297 @@ def _plt() -> Any:
     return plt
 
 
-def fig_hierarchy(builds: list[dict[str, Any]], path: Path) -> None:
+def fig_hierarchy(builds: list[dict[str, Any]], path: Path) -> Any:
+    """Modules per layer, each labelled with its id (the ids the goals figure, the
+    task's activations and the logs' events use), each upper module linked to the
+    lower module that is its goal. Returns the figure."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 1.3 + 1.1 * len(builds)))
+    fig, ax = plt.subplots(figsize=(10, 1.5 + 1.2 * len(builds)))
     xs: list[np.ndarray] = []
     for lv, b in enumerate(builds):
         n = b["n_modules"]
+        ids = list(b.get("ids") or range(n))
         x = np.linspace(0, 1, n + 2)[1:-1] if n else np.zeros(0)
         xs.append(x)
         ax.scatter(x, np.full(n, lv), s=max(8, 200 / max(n, 1) ** 0.5), zorder=3)
+        for xm, mid in zip(x, ids, strict=False):
+            ax.text(
+                xm,
+                lv + 0.12,
+                str(mid),
+                ha="center",
+                va="bottom",
+                fontsize=5 if n > 30 else 7,
+                rotation=90 if n > 30 else 0,
+            )
         ax.text(1.02, lv, f"layer {lv}: {n}", va="center")
     for lv in range(1, len(builds)):
         for m, g in enumerate(builds[lv]["goals"]):
             if g < len(xs[lv - 1]):
                 ax.plot([xs[lv][m], xs[lv - 1][g]], [lv, lv - 1], color="0.6", lw=0.7, zorder=1)
     ax.set_yticks(range(len(builds)))
+    ax.set_ylim(-0.4, len(builds) - 0.3)
     ax.set_ylabel("layer")
     ax.set_xticks([])
     ax.set_xlim(-0.02, 1.25)
     ax.set_title(
-        "The hierarchy: modules per layer (lines: an upper module's goal is a lower module)"
+        "The hierarchy: modules per layer, numbered by id "
+        "(lines: an upper module's goal is a lower module)"
     )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return fig
+
+
+def place_labels(
+    points: list[tuple[float, float]], size: tuple[float, float]
+) -> list[tuple[float, float]]:
+    """Lower-left corners for labels of ``size`` (w, h, data units) near each point,
+    none overlapping another label or a point: the first free of 8 positions around the
+    point at growing distance (greedy, in the points' order)."""
+    w, h = size
+    boxes: list[tuple[float, float, float, float]] = []
+
+    def free(x: float, y: float) -> bool:
+        if any(x < b[2] and b[0] < x + w and y < b[3] and b[1] < y + h for b in boxes):
+            return False
+        return not any(
+            x - 0.01 < px < x + w + 0.01 and y - 0.01 < py < y + h + 0.01 for px, py in points
+        )
+
+    out = []
+    for px, py in points:
+        spot = (px + 0.02, py + 0.02)
+        found = False
+        for r in (k * h for k in (0.4, 1.0, 1.8, 2.8, 4.0, 5.4)):
+            for dx, dy in (
+                (r, r),
+                (r, -r - h),
+                (-r - w, r),
+                (-r - w, -r - h),
+                (r, -h / 2),
+                (-r - w, -h / 2),
+                (-w / 2, r),
+                (-w / 2, -r - h),
+            ):
+                if free(px + dx, py + dy):
+                    spot, found = (px + dx, py + dy), True
+                    break
+            if found:
+                break
+        boxes.append((spot[0], spot[1], spot[0] + w, spot[1] + h))
+        out.append(spot)
+    return out
 
 
 def fig_bottom_goals(
-    goals: list[int], grid_n: int, cams: list[str], targets: list[dict[str, Any]], path: Path
-) -> None:
+    goals: list[int],
+    grid_n: int,
+    cams: list[str],
+    targets: list[dict[str, Any]],
+    path: Path,
+    ids: list[int] | None = None,
+    frames: dict[str, tuple[int, np.ndarray]] | None = None,
+    period_s: float = 0.0,
+) -> Any:
+    """The bottom modules' goals (numbered by module id) and the target states on each
+    camera's image plane, over a frame of that camera (``frames``: camera -> (tick,
+    RGB image), paper figs. 7-8). Returns the figure."""
     plt = _plt()
-    fig, axes = plt.subplots(1, len(cams), figsize=(5 * len(cams), 4.6))
+    fig, axes = plt.subplots(1, len(cams), figsize=(6 * len(cams), 5.6))
     axes = np.atleast_1d(axes)
     cell = grid_n * grid_n
+    ids = list(range(len(goals))) if ids is None else ids
+    tcol = {t["name"]: f"C{k + 1}" for k, t in enumerate(targets)}
     for c, (ax, cam) in enumerate(zip(axes, cams, strict=True)):
+        title = f"{cam} camera image plane"
+        if frames and cam in frames:
+            tick, img = frames[cam]
+            ax.imshow(img, extent=(0, 1, 1, 0), zorder=0, alpha=0.8)
+            title += f"\nbehind: the task's frame at {tick * period_s:.1f} s (tick {tick})"
         k = np.arange(cell)
-        ax.scatter((k % grid_n) / (grid_n - 1), (k // grid_n) / (grid_n - 1), s=6, color="0.75")
-        mine = [g - c * cell for g in goals if c * cell <= g < (c + 1) * cell]
         ax.scatter(
-            [(g % grid_n) / (grid_n - 1) for g in mine],
-            [(g // grid_n) / (grid_n - 1) for g in mine],
-            s=70,
-            marker="s",
-            label=f"bottom module goals ({len(mine)})",
+            (k % grid_n) / (grid_n - 1),
+            (k // grid_n) / (grid_n - 1),
+            s=6,
+            color="0.6",
+            label="representative states",
         )
-        for t in targets:
-            uv = t["features"].get(cam)
-            if uv is not None:
-                ax.scatter(
-                    [uv[0]],
-                    [uv[1]],
-                    marker="*",
-                    s=120,
-                    color="red" if t["name"] == "front" else "orange",
-                )
-                ax.annotate(t["name"], uv, textcoords="offset points", xytext=(4, 4), fontsize=8)
+        mine = [
+            (mid, g - c * cell)
+            for mid, g in zip(ids, goals, strict=True)
+            if c * cell <= g < (c + 1) * cell
+        ]
+        ax.scatter(
+            [(g % grid_n) / (grid_n - 1) for _, g in mine],
+            [(g // grid_n) / (grid_n - 1) for _, g in mine],
+            s=130,
+            marker="s",
+            facecolor="#ffe066",
+            edgecolor="k",
+            zorder=3,
+            label=f"a bottom module's goal, its id ({len(mine)})",
+        )
+        for mid, g in mine:
+            ax.text(
+                (g % grid_n) / (grid_n - 1),
+                (g // grid_n) / (grid_n - 1),
+                str(mid),
+                ha="center",
+                va="center",
+                fontsize=6,
+                zorder=4,
+            )
+        seen = [
+            (t["name"], t["features"][cam]) for t in targets if t["features"].get(cam) is not None
+        ]
+        longest = max((len(n) for n, _ in seen), default=1)
+        spots = place_labels([(uv[0], uv[1]) for _, uv in seen], (0.02 * longest + 0.03, 0.06))
+        for (name, uv), (lx, ly) in zip(seen, spots, strict=True):
+            ax.scatter(
+                [uv[0]],
+                [uv[1]],
+                marker="*",
+                s=220,
+                color=tcol[name],
+                edgecolor="k",
+                zorder=5,
+                label=f"target {name}",
+            )
+            # v grows down here: the box [ly, ly + h] has its top edge on screen at ly
+            ax.annotate(
+                name,
+                uv,
+                xytext=(lx, ly),
+                ha="left",
+                va="top",
+                fontsize=8,
+                zorder=6,
+                arrowprops={"arrowstyle": "-", "color": "0.2", "lw": 0.6},
+                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "alpha": 0.85},
+            )
         ax.set_xlim(-0.05, 1.05)
         ax.set_ylim(1.05, -0.05)  # v down, as in the image
         ax.set_aspect("equal")
-        ax.set_title(f"{cam} camera image plane (u right, v down)")
-        ax.legend(loc="lower left", fontsize=8)
+        ax.set_xlabel("u (normalised image x, right)")
+        ax.set_ylabel("v (normalised image y, down)")
+        ax.set_title(title, fontsize=10)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), fontsize=8, ncols=3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return fig
 
 
-def fig_counts(builds: list[dict[str, Any]], path: Path) -> None:
+def fig_counts(builds: list[dict[str, Any]], path: Path) -> Any:
+    """Module count per layer as self-distribution swept its data, on a linear axis,
+    each layer's final count written at its line's end. Returns the figure."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = plt.subplots(figsize=(8, 4.4))
     for lv, b in enumerate(builds):
         t = np.asarray(b["count_times_s"], dtype=float) / 60.0
-        ax.step(
+        (line,) = ax.step(
             t,
             b["counts"],
             where="post",
             label=f"layer {lv} ({b['n_modules']} at the end, "
             f"{b['passes']} pass(es), data {b['data_s'] / 60:.1f} min)",
         )
+        if len(t):
+            ax.annotate(
+                str(b["n_modules"]),
+                (t[-1], b["counts"][-1]),
+                xytext=(4, 0),
+                textcoords="offset points",
+                va="center",
+                color=line.get_color(),
+                fontsize=9,
+                fontweight="bold",
+            )
     ax.set_xlabel(
         "robot time of the layer's exploration data swept (min; past its length = later passes)"
     )
     ax.set_ylabel("modules")
-    ax.set_yscale("symlog", linthresh=5)
+    ax.set_ylim(bottom=0)
+    ax.yaxis.get_major_locator().set_params(integer=True)
+    ax.grid(alpha=0.3)
     ax.set_title("Module count per layer during self-distribution")
     ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return fig
+
+
+#: what a gap in the "nearest the target" line means (target_module -1 in the log)
+NO_CANDIDATE = "gap: no candidate (the layer not considered that step: target_module -1)"
 
 
 def fig_activations(
     task: dict[str, Any], ids: list[list[int]], t0: int, period: float, path: Path
-) -> None:
+) -> Any:
+    """Per layer (top first) every module's goal activation over the task (rows by
+    module, labelled by id), the active module and the module nearest the target
+    marked; one colourbar for g. Returns the figure."""
     plt = _plt()
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
+
     L = task["layers"]
     fig, axes = plt.subplots(
-        len(L), 1, figsize=(10, 2.2 + 2.0 * len(L)), sharex=True, squeeze=False
+        len(L),
+        1,
+        figsize=(10, 2.6 + 2.0 * len(L)),
+        sharex=True,
+        squeeze=False,
+        layout="constrained",
     )
     t = (task["ticks"] - t0) * period
+    im, gaps = None, False
     for lv, ax in enumerate(axes[::-1, 0]):
         d = L[lv]
         G = d["G"]
         if G.size == 0:
             continue
         ext = [t[0], t[-1] if len(t) > 1 else t[0] + period, G.shape[1] - 0.5, -0.5]
-        ax.imshow(
+        im = ax.imshow(
             G.T, aspect="auto", extent=ext, cmap="viridis", vmin=0, vmax=1, interpolation="nearest"
         )
-        idx = {mid: i for i, mid in enumerate(ids[lv])} if lv < len(ids) else {}
+        lids = ids[lv] if lv < len(ids) else []
+        idx = {mid: i for i, mid in enumerate(lids)}
         act = np.array([idx.get(int(a), np.nan) for a in d["active"]], dtype=float)
         tgt = np.array([idx.get(int(a), np.nan) for a in d["target"]], dtype=float)
-        ax.plot(t, act, "r.", ms=2.5, label="active module")
-        ax.plot(t, tgt, "w-", lw=0.8, alpha=0.8, label="module nearest the target")
-        ax.set_ylabel(f"layer {lv}\nmodule")
-        if lv == len(L) - 1:
-            ax.legend(loc="upper right", fontsize=7)
+        ax.plot(t, act, "o", ms=3.5, mfc="red", mec="white", mew=0.4, label="active module")
+        ax.plot(t, tgt, "-", color="white", lw=1.2, label="module nearest the target")
+        gaps = gaps or bool(np.isnan(tgt).any())
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True, nbins=min(G.shape[1], 8)))
+        ax.yaxis.set_major_formatter(
+            FuncFormatter(
+                lambda v, _p, lids=lids: (
+                    str(lids[int(v)]) if 0 <= v < len(lids) and v == int(v) else ""
+                )
+            )
+        )
+        ax.set_ylabel(f"layer {lv}\nmodule id")
     axes[-1, 0].set_xlabel("task time (s)")
+    handles, labels = axes[-1, 0].get_legend_handles_labels()
+    if gaps:
+        from matplotlib.lines import Line2D
+
+        handles.append(Line2D([], [], ls="none"))
+        labels.append("white line's gaps: " + NO_CANDIDATE.removeprefix("gap: "))
+    # one legend under the plots (on the black-bodied figure it hides nothing)
+    fig.legend(handles, labels, loc="outside lower center", ncols=3, fontsize=8, facecolor="0.85")
+    if im is not None:
+        fig.colorbar(im, ax=axes[:, 0].tolist(), label="goal activation g", shrink=0.9)
     fig.suptitle(
-        "Goal activations per layer during the task (colour: g in [0, 1]; red: the active module)"
+        "Goal activations per layer during the task (colour: g; red: the active module; "
+        "white: the module nearest the target)",
+        fontsize=10,
     )
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return fig
 
 
 def fig_climb(
@@ -201,17 +370,38 @@ def fig_path(
     start: list[float],
     reached_tick: int | None,
     path: Path,
-) -> None:
-    """The task's path on the field (``geo``: the run's world; None: without the field)."""
+) -> Any:
+    """The task's whole path on the field (``geo``: the run's world; None: without the
+    field), coloured by the layer the strategy chose at each step, with its start, the
+    point the target was reached and its end. Returns the figure."""
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(8, 5.6))
+    fig, ax = plt.subplots(figsize=(9.5, 5.6))
     if geo is not None:
         draw_field(ax, geo)
-    end = reached_tick if reached_tick is not None else max(task["poses"], default=t0)
-    pts = np.array([task["poses"][k][:2] for k in sorted(task["poses"]) if t0 <= k <= end])
-    if len(pts):
-        ax.plot(pts[:, 0], pts[:, 1], "-", lw=1.2, label="robot path")
-    ax.plot([start[0]], [start[1]], "go", label="start")
+    ticks = sorted(k for k in task["poses"] if k >= t0)
+    pts = np.array([task["poses"][k][:2] for k in ticks]).reshape(-1, 2)
+    # the chosen layer at each pose's tick: the last step at or before it (-1 before any)
+    st, ch = np.asarray(task["ticks"]), np.asarray(task["chosen"])
+    pos = np.searchsorted(st, np.asarray(ticks), side="right") - 1
+    level = np.where(pos >= 0, ch[np.clip(pos, 0, None)] if ch.size else -1, -1)
+    names = {-1: "before the first step"}
+    for lv in sorted(set(level.tolist())) if len(pts) else []:
+        # each run of one level drawn with its neighbour point, so the path has no gaps
+        sel = level == lv
+        seg = np.flatnonzero(sel)
+        runs = np.split(seg, np.flatnonzero(np.diff(seg) > 1) + 1)
+        colour = "0.5" if lv < 0 else f"C{lv}"
+        for i, r in enumerate(runs):
+            r2 = np.append(r, r[-1] + 1) if r[-1] + 1 < len(pts) else r
+            ax.plot(
+                pts[r2, 0],
+                pts[r2, 1],
+                "-",
+                lw=1.6,
+                color=colour,
+                label=(names.get(lv) or f"layer {lv} chosen") if i == 0 else None,
+            )
+    ax.plot([start[0]], [start[1]], "go", ms=8, label="start", zorder=5)
     ax.arrow(
         start[0],
         start[1],
@@ -219,24 +409,48 @@ def fig_path(
         0.5 * math.sin(start[2]),
         color="g",
         width=0.02,
+        zorder=5,
     )
-    for tg in targets:
-        if tg.get("pose"):
-            x, y, yaw = tg["pose"]
-            ax.plot(
-                [x],
-                [y],
-                marker="*",
-                ls="none",
-                ms=12,
-                color="red" if tg["name"] == "front" else "orange",
-            )
-            ax.annotate(tg["name"], (x, y), textcoords="offset points", xytext=(4, -10), fontsize=8)
+    if reached_tick is not None and reached_tick in task["poses"]:
+        rx, ry, _ = task["poses"][reached_tick]
+        ax.plot(
+            [rx],
+            [ry],
+            "D",
+            ms=8,
+            mfc="none",
+            mec="k",
+            mew=1.5,
+            zorder=6,
+            label=f"target reached (tick {reached_tick})",
+        )
+    if len(pts):
+        ax.plot(pts[-1, 0], pts[-1, 1], "kX", ms=9, zorder=6, label="end of the phase")
+    poses = [(tg["name"], tg["pose"]) for tg in targets if tg.get("pose")]
+    spots = place_labels([(p[0], p[1]) for _, p in poses], (0.5, 0.25))
+    for (name, (x, y, _yaw)), (lx, ly) in zip(poses, spots, strict=True):
+        ax.plot(
+            [x],
+            [y],
+            marker="*",
+            ls="none",
+            ms=12,
+            zorder=4,
+            color="red" if name == "front" else "orange",
+        )
+        ax.annotate(
+            name,
+            (x, y),
+            xytext=(lx, ly),
+            fontsize=8,
+            arrowprops={"arrowstyle": "-", "color": "0.3", "lw": 0.5},
+        )
     ax.set_aspect("equal")
     ax.set_xlabel("x (m), towards the goal")
     ax.set_ylabel("y (m)")
-    ax.set_title("The task: the robot's path on the field")
-    ax.legend(fontsize=8, loc="lower left")
+    ax.set_title("The task: the robot's whole path on the field (colour: the layer chosen)")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+    return fig

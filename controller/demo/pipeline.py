@@ -63,6 +63,23 @@ class Budget:
     def explore(self, level: int) -> float:
         return self.explore_s[min(level, len(self.explore_s) - 1)]
 
+    def robot_s(self, n_layers: int) -> float:
+        """Robot time of a run that builds ``n_layers`` layers: an exploration and a
+        build phase per layer, then the task (what the phases' ``robot_s`` sum to)."""
+        return sum(self.explore(k) + self.build_s for k in range(n_layers)) + self.task_s
+
+    def plan(self) -> str:
+        """The planned robot time, from the budget: the number of layers is found by the
+        run (it stops when a layer holds one module), so per layer and in total for
+        as many layers as ``explore_s`` names."""
+        n = len(self.explore_s)
+        per = " + ".join(f"{s / 60:g}" for s in self.explore_s)
+        return (
+            f"exploration {per} min for layers 0-{n - 1} ({self.explore_s[-1] / 60:g} min for "
+            f"each layer above), {self.build_s:g} s per build, task {self.task_s / 60:g} min: "
+            f"{self.robot_s(n) / 60:.1f} min of robot time for {n} layers"
+        )
+
 
 #: The learner's settings the demo runs with (docs/demo.md has the measurements): a
 #: bottom discount of 0.9 per SMDP step, not per second (on the paper budget's 60 min of
@@ -86,7 +103,7 @@ DEMO_LEARNING: dict[str, Any] = {
     "strategy": {"require_progress": False},
 }
 
-#: default: about 30 min of simulated motion, <= 10 min wall on 2 cores (bench/demo.py)
+#: the robot time of each is ``Budget.plan()``; default: <= 10 min wall on 2 cores (bench/demo.py)
 BUDGETS: dict[str, Budget] = {
     "small": Budget(
         "small", [240.0, 180.0, 120.0], task_s=60.0, max_passes=2, learning=DEMO_LEARNING
@@ -146,21 +163,38 @@ class _Tail:
         if self.enabled:
             self.t.join(2.0)
 
+    #: the learner's lines worth a user's eye: a build's start, heartbeat and result, the
+    #: task's placing and reaching (not its closing JSON summary)
+    ECHO = ("building layer", "still building", " built in ", "robot placed", "reached")
+
     def _run(self) -> None:
-        pos = 0
-        while not self.stop.wait(0.5):
+        pos, rest = 0, b""
+        while True:
+            last = self.stop.wait(0.5)  # after stop: one more read, so no line is lost
             try:
                 with self.path.open("rb") as f:
                     f.seek(pos)
                     chunk = f.read()
                     pos += len(chunk)
             except OSError:
-                continue
-            for line in chunk.decode(errors="replace").splitlines():
-                if " learner: " in line and (
-                    "build" in line or "placed" in line or "reached" in line
+                chunk = b""
+            *lines, rest = (rest + chunk).split(b"\n")
+            for raw in lines:
+                line = raw.decode(errors="replace")
+                said = line.split(" learner: ", 1)[-1]
+                if (
+                    " learner: " in line
+                    and not said.startswith("{")
+                    and any(k in said for k in self.ECHO)
                 ):
-                    sys.stderr.write("    " + line.split(" learner: ", 1)[1] + "\n")
+                    sys.stderr.write("    " + said + "\n")
+            if last:
+                return
+
+
+def _transitions(path: Path) -> int:
+    with np.load(path) as z:
+        return int(z["dt"].shape[0])
 
 
 def demo_config(
@@ -217,14 +251,11 @@ def run_demo(
         hier.unlink()  # from scratch: never build on a previous run's layers
     phases: list[PhaseRecord] = []
     t_all = time.monotonic()
-    plan_s = sum(b.explore(k) for k in range(4)) + b.task_s
-    _say(
-        f"strata demo: seed {seed}, budget {b.name} (~{plan_s / 60:.0f} min of robot time planned), "
-        f"out {outd}",
-        progress,
-    )
+    _say(f"strata demo: seed {seed}, budget {b.name}, out {outd}", progress)
+    _say(f"planned: {b.plan()}", progress)
 
     # 1. targets, as the vision reads them at each target pose
+    _say("[targets] the target states, read by the vision at each target pose", progress)
     t0 = time.monotonic()
     with SimSession(cfg) as s:
         targets = [s.record_target(name) for name in TARGET_POSES]
@@ -248,22 +279,29 @@ def run_demo(
         )
     )
     _say(
-        f"[targets] {', '.join(t.name for t in targets)} recorded in {phases[-1].wall_s:.1f} s",
+        f"[targets] done in {phases[-1].wall_s:.1f} s wall: {', '.join(t.name for t in targets)}",
         progress,
     )
 
     k = [0]
+    done = [""]  # the finished phase's line, said with what it found
 
-    def phase(name: str, seconds: float, args: list[str]) -> PhaseRecord:
+    def said(result: str) -> None:
+        _say(f"{done[0]}: {result}; total {time.monotonic() - t_all:.0f} s wall", progress)
+
+    def phase(name: str, what: str, seconds: float, args: list[str]) -> PhaseRecord:
+        """One phase: a line saying what it does, a tick bar where ticks are the work
+        (not in a build: its work is before the first tick), a line when done."""
         k[0] += 1
         pcfg = copy.deepcopy(cfg)
         pcfg["seed"] = seed * 100 + k[0]
         pcfg["learning"] = {**cfg["learning"], "seed": seed * 100 + k[0]}
         rec = outd / f"{name}.mcap"
         logs = outd / "logs" / name
+        building = name.startswith("build")
+        ticks = round(seconds / cfg["hal"]["period_s"])
         _say(
-            f"[{name}] {seconds:g} s of robot time ({round(seconds / cfg['hal']['period_s'])} ticks)",
-            progress,
+            f"[{name}] {what}" + ("" if building else f", {seconds:g} s ({ticks} ticks)"), progress
         )
         with _Tail(logs / "learner.log", progress):
             res = run_stack(
@@ -273,7 +311,7 @@ def run_demo(
                 controller="learner",
                 controller_args=args,
                 log_dir=logs,
-                progress=progress,
+                progress=progress and not building,
             )
         pr = PhaseRecord(
             name,
@@ -285,11 +323,9 @@ def run_demo(
             res.ok,
         )
         phases.append(pr)
-        _say(
-            f"[{name}] {res.ticks} ticks in {res.wall_s:.1f} s wall ({pr.ticks_per_s:.0f} ticks/s); "
-            f"total so far {time.monotonic() - t_all:.0f} s",
-            progress,
-        )
+        if building:  # a build's few ticks at zero torque are not its work: no tick rate
+            pr.ticks_per_s = math.nan
+        done[0] = f"[{name}] done in {res.wall_s:.1f} s wall"
         if not res.ok:
             tail = (logs / "learner.log").read_text(errors="replace").splitlines()[-15:]
             raise StrataError(
@@ -308,9 +344,11 @@ def run_demo(
     ]
     phase(
         "explore0",
+        "random torques, the bottom layer's experience",
         b.explore(0),
         ["--mode", "explore", "--level", "0", "--data-out", str(outd / "data0.npz"), *common],
     )
+    said(f"{_transitions(outd / 'data0.npz')} transitions")
     counts: list[int] = []
     complete = False
     level = 0
@@ -318,6 +356,7 @@ def run_demo(
     while True:
         phase(
             f"build{level}",
+            f"building layer {level} from data{level}.npz",
             b.build_s,
             [
                 "--mode",
@@ -331,7 +370,7 @@ def run_demo(
         )
         h = load(hier)
         counts = [L.n_modules for L in h.layers]
-        _say(f"[build{level}] modules per layer: {counts}", progress)
+        said(f"modules per layer {counts}")
         if counts[-1] <= 1:
             complete = counts[-1] == 1
             break
@@ -340,6 +379,7 @@ def run_demo(
         level += 1
         phase(
             f"explore{level}",
+            f"layer {level - 1}'s modules activated at random, layer {level}'s experience",
             b.explore(level),
             [
                 "--mode",
@@ -351,17 +391,17 @@ def run_demo(
                 *common,
             ],
         )
-        tr_path = outd / f"data{level}.npz"
-        with np.load(tr_path) as z:
-            if z["dt"].shape[0] == 0:
-                _say(f"[explore{level}] gathered no transitions: stopping the climb", progress)
-                break
+        n_tr = _transitions(outd / f"data{level}.npz")
+        said(f"{n_tr} transitions" + ("" if n_tr else ": none, so the climb stops here"))
+        if n_tr == 0:
+            break
 
     # 4. the paper's task: far from the goal, facing away; target "front"
     rng = np.random.default_rng(seed)
     start = far_start(rng, *field_lw, goal_xy=goal_xy)
     phase(
         "task",
+        "far from the goal facing away, to the target front",
         b.task_s,
         [
             "--mode",
@@ -373,6 +413,16 @@ def run_demo(
             "--start=" + ",".join(f"{v:.6f}" for v in start),
             *common,
         ],
+    )
+    from controller.demo.report import read_events
+
+    reached = [e for e in read_events(outd / "task.mcap") if e["kind"] == "reached"]
+    said(f"target reached at tick {reached[0]['tick']}" if reached else "target not reached")
+    robot_s = sum(p.robot_s for p in phases)
+    _say(
+        f"robot time run: {robot_s / 60:.1f} min, {len(counts)} layers "
+        f"(the plan for {len(counts)} layers: {b.robot_s(len(counts)) / 60:.1f} min)",
+        progress,
     )
     meta = {
         "seed": seed,

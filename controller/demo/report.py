@@ -280,11 +280,20 @@ def make_report(out: str | Path) -> Path:
     lcfg = run["config"].get("learning", {})
     grid_n = int(lcfg.get("bottom", {}).get("grid_n", 9))
     cams = list(lcfg.get("bottom", {}).get("cameras", ["wide", "omni"]))
+    task_phase = next((p for p in run["phases"] if p["name"] == "task"), None)
     if builds:
         fig_hierarchy(builds, outd / "demo_hierarchy.png")
-        fig_bottom_goals(builds[0]["goals"], grid_n, cams, targets, outd / "demo_bottom_goals.png")
+        fig_bottom_goals(
+            builds[0]["goals"],
+            grid_n,
+            cams,
+            targets,
+            outd / "demo_bottom_goals.png",
+            ids=builds[0]["ids"],
+            frames=_task_frames(outd, run, summ, cams),
+            period_s=period,
+        )
         fig_counts(builds, outd / "demo_counts.png")
-    task_phase = next((p for p in run["phases"] if p["name"] == "task"), None)
     task = None
     if task_phase is not None:
         task = read_task(outd / task_phase["log"])
@@ -306,6 +315,37 @@ def make_report(out: str | Path) -> Path:
     md = outd / "report.md"
     md.write_text(_markdown(summ, run, builds))
     return md
+
+
+def _task_frames(
+    outd: Path, run: dict[str, Any], summ: dict[str, Any], cams: list[str]
+) -> dict[str, tuple[int, np.ndarray]]:
+    """A frame of each camera from the task's log, to draw the goals over: the one at
+    the tick the target was reached (the goal in view), else the last; none without
+    a task log or camera channels."""
+    from controller.mcaplog.plot import camera_frames
+
+    task = next((p for p in run["phases"] if p["name"] == "task"), None)
+    if task is None:
+        return {}
+    t = summ.get("task") or {}
+    tick = (
+        None if t.get("time_s") is None else t["start_tick"] + round(t["time_s"] / period_of(run))
+    )
+    try:
+        return camera_frames(
+            outd / task["log"],
+            str(run["config"]["robot"]["id"]),
+            tuple(cams),
+            None if tick is None else dict.fromkeys(cams, tick),
+        )
+    except Exception as e:  # the figure goes without its image, saying so in the log
+        log.warning("no camera frame from the task's log (%s)", e)
+        return {}
+
+
+def period_of(run: dict[str, Any]) -> float:
+    return float(run["config"]["hal"]["period_s"])
 
 
 def _markdown(s: dict[str, Any], run: dict[str, Any], builds: list[dict[str, Any]]) -> str:
@@ -402,7 +442,8 @@ def _markdown(s: dict[str, Any], run: dict[str, Any], builds: list[dict[str, Any
     for p in s["phases"]:
         lines.append(
             f"| {p['name']} | {p['robot_s']:g} | {p['wall_s']:.1f} | {p['ticks']} | "
-            f"{p['ticks_per_s']:.0f} | {p['log']} |"
+            f"{'-' if not math.isfinite(p['ticks_per_s']) else format(p['ticks_per_s'], '.0f')} | "
+            f"{p['log']} |"
         )
     lines += [
         "",

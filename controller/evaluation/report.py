@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.evaluation.stats import rate_text, wilson
 from controller.field import FieldGeometry, draw_field
 
 log = logging.getLogger(__name__)
@@ -29,13 +30,14 @@ def table_markdown(doc: dict[str, Any]) -> str:
         f"seed {s['seed']}, at most {s['max_s']:g} s each; theta_Q {s['theta_q']:g}; "
         f"hierarchy {doc['hierarchy']['module_counts']} modules per layer.",
         "",
-        "| target | strategy | reached | success rate | mean time (s) | median time (s) |",
+        "| target | strategy | reached | success rate (Wilson 95 % interval) | mean time (s) "
+        "| median time (s) |",
         "|---|---|---|---|---|---|",
     ]
     for run in doc["runs"]:
         lines.append(
             f"| {run['target']} | {LABELS.get(run['strategy'], run['strategy'])} | "
-            f"{run['successes']}/{run['n']} | {100 * run['success_rate']:.0f} % | "
+            f"{run['successes']}/{run['n']} | {rate_text(run['successes'], run['n'])} | "
             f"{_fmt_s(run['time_mean_s'])} | {_fmt_s(run['time_median_s'])} |"
         )
     pairs = paired(doc)
@@ -85,106 +87,181 @@ def write_json(doc: dict[str, Any], out: Path) -> Path:
     return p
 
 
-def write_figures(doc: dict[str, Any], out: Path, prefix: str = "eval_") -> list[Path]:
-    """Success bars, paths of a few runs on the field, time distributions, success vs distance."""
-    import matplotlib
+def _name(r: dict[str, Any]) -> str:
+    return f"{r['target']}: {LABELS.get(r['strategy'], r['strategy'])}"
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def _colour(strategy: str) -> str:
+    return {"layered": "C0", "bottom": "C1"}.get(strategy, "C2")
+
+
+def fig_success(doc: dict[str, Any]) -> Any:
+    """Success rate per (target, strategy) as horizontal bars (their labels one per row,
+    never overlapping), each with its Wilson 95 % interval and ``k/n``."""
+    from matplotlib.figure import Figure
 
     runs = doc["runs"]
-    paths: list[Path] = []
-    names = [f"{r['target']}\n{LABELS.get(r['strategy'], r['strategy'])}" for r in runs]
-
-    fig, ax = plt.subplots(figsize=(max(5, 1.1 * len(runs)), 3.5))
-    ax.bar(
-        range(len(runs)),
-        [100 * r["success_rate"] for r in runs],
-        color=[
-            "C0" if r["strategy"] == "layered" else "C1" if r["strategy"] == "bottom" else "C2"
-            for r in runs
-        ],
+    fig = Figure(figsize=(7.5, 1.2 + 0.45 * len(runs)), layout="constrained")
+    ax = fig.subplots()
+    y = np.arange(len(runs))[::-1]
+    rates = [100 * r["successes"] / r["n"] if r["n"] else 0.0 for r in runs]
+    ci = [wilson(r["successes"], r["n"]) for r in runs]
+    err = np.array(
+        [[rt - 100 * lo, 100 * hi - rt] for rt, (lo, hi) in zip(rates, ci, strict=True)]
+    ).T
+    ax.barh(
+        y,
+        rates,
+        color=[_colour(r["strategy"]) for r in runs],
+        xerr=err.reshape(2, -1),
+        capsize=3,
+        ecolor="k",
     )
-    ax.set_xticks(range(len(runs)), names, fontsize=7)
-    ax.set_ylabel("success rate (%)")
-    ax.set_ylim(0, 105)
-    ax.set_title(f"{doc['settings']['starts']} far, facing-away starts")
-    fig.tight_layout()
-    paths.append(out / f"{prefix}success.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    for yy, r, (lo, hi) in zip(y, runs, ci, strict=True):
+        ax.text(
+            101,
+            yy,
+            f"{r['successes']}/{r['n']}  [{100 * lo:.0f}, {100 * hi:.0f}] %",
+            va="center",
+            fontsize=8,
+        )
+    ax.set_yticks(y, [_name(r) for r in runs], fontsize=8)
+    ax.set_xlabel("success rate (%), bars: Wilson 95 % interval")
+    ax.set_xlim(0, 135)
+    ax.set_xticks(range(0, 101, 20))
+    ax.set_title(f"{doc['settings']['starts']} far, facing-away starts", fontsize=10)
+    return fig
+
+
+def fig_paths(doc: dict[str, Any]) -> Any | None:
+    """The first six episodes' paths per strategy on the main target (dotted: failed)."""
+    from matplotlib.figure import Figure
 
     w = doc["world"]
     geo = FieldGeometry(*w["field_m"], w["goal_width_m"], tuple(w["goal_xy"]))
-    front = [r for r in runs if r["target"] == doc["settings"]["main_target"]]
-    if front:
-        fig, axes = plt.subplots(1, len(front), figsize=(4.2 * len(front), 3.4), squeeze=False)
-        for ax, run in zip(axes[0], front, strict=True):
-            draw_field(ax, geo, goal_lw=5.0, labels=False)
-            for k, res in enumerate(run["results"][:6]):
-                xy = res["path"]
-                if not xy:
-                    continue
-                xs, ys = zip(*xy, strict=True)
-                ax.plot(xs, ys, lw=1, color=f"C{k}", ls="-" if res["success"] else ":")
-                ax.plot(xs[0], ys[0], "o", color=f"C{k}", ms=4)
-                ax.arrow(
-                    xs[0],
-                    ys[0],
-                    0.4 * math.cos(res["start"][2]),
-                    0.4 * math.sin(res["start"][2]),
-                    color=f"C{k}",
-                    head_width=0.12,
-                )
-            tp = doc["targets"][run["target"]]["pose"]
-            ax.plot(tp[0], tp[1], "k*", ms=10)
-            ax.set_title(
-                f"{LABELS.get(run['strategy'], run['strategy'])} (dotted: failed)", fontsize=8
+    front = [r for r in doc["runs"] if r["target"] == doc["settings"]["main_target"]]
+    if not front:
+        return None
+    fig = Figure(figsize=(4.4 * len(front), 3.8), layout="constrained")
+    axes = fig.subplots(1, len(front), squeeze=False)
+    for ax, run in zip(axes[0], front, strict=True):
+        draw_field(ax, geo, goal_lw=5.0, labels=False)
+        for k, res in enumerate(run["results"][:6]):
+            xy = res["path"]
+            if not xy:
+                continue
+            xs, ys = zip(*xy, strict=True)
+            ax.plot(xs, ys, lw=1, color=f"C{k}", ls="-" if res["success"] else ":")
+            ax.plot(xs[0], ys[0], "o", color=f"C{k}", ms=4)
+            ax.plot(xs[-1], ys[-1], "x", color=f"C{k}", ms=5)
+            ax.arrow(
+                xs[0],
+                ys[0],
+                0.4 * math.cos(res["start"][2]),
+                0.4 * math.sin(res["start"][2]),
+                color=f"C{k}",
+                head_width=0.12,
             )
-        fig.tight_layout()
-        paths.append(out / f"{prefix}paths.png")
-        fig.savefig(paths[-1], dpi=110)
-        plt.close(fig)
+        tp = doc["targets"][run["target"]]["pose"]
+        ax.plot(tp[0], tp[1], "k*", ms=10)
+        ax.set_xlabel("x (m), towards the goal")
+        ax.set_ylabel("y (m)")
+        ax.set_title(
+            f"{LABELS.get(run['strategy'], run['strategy'])}: {run['successes']}/{run['n']} "
+            f"reached\n(o start, x end, dotted: failed, star: target)",
+            fontsize=8,
+        )
+    return fig
 
-    fig, ax = plt.subplots(figsize=(max(5, 1.1 * len(runs)), 3.5))
+
+def fig_times(doc: dict[str, Any]) -> Any:
+    """Time to target of the successes per (target, strategy), horizontal boxes."""
+    from matplotlib.figure import Figure
+
+    runs = doc["runs"]
+    fig = Figure(figsize=(7.5, 1.2 + 0.45 * len(runs)), layout="constrained")
+    ax = fig.subplots()
     data = [[res["time_s"] for res in r["results"] if res["success"]] for r in runs]
-    ax.boxplot([d if d else [math.nan] for d in data], showfliers=True)
-    for k, d in enumerate(data):
+    y = np.arange(len(runs))[::-1] + 1
+    import matplotlib
+
+    # horizontal boxes: ``orientation`` since matplotlib 3.10 (``vert`` deprecated in 3.11)
+    major, minor = (int(x) for x in matplotlib.__version__.split(".")[:2])
+    flip = {"orientation": "horizontal"} if (major, minor) >= (3, 10) else {"vert": False}
+    ax.boxplot([d if d else [math.nan] for d in data], positions=y, showfliers=True, **flip)
+    for yy, d in zip(y, data, strict=True):
         ax.plot(
-            np.full(len(d), k + 1) + np.linspace(-0.15, 0.15, len(d)) if d else [],
             d,
+            np.full(len(d), yy) + np.linspace(-0.15, 0.15, len(d)),
             ".",
             ms=3,
             color="k",
             alpha=0.5,
         )
-    ax.set_xticks(range(1, len(runs) + 1), names, fontsize=7)
-    ax.set_ylabel("time to target (s), successes")
-    fig.tight_layout()
-    paths.append(out / f"{prefix}times.png")
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    ax.set_yticks(
+        y, [f"{_name(r)} ({len(d)})" for r, d in zip(runs, data, strict=True)], fontsize=8
+    )
+    ax.set_xlabel("time to target (s), successes only (their number in brackets)")
+    return fig
 
-    if front:
-        fig, ax = plt.subplots(figsize=(5, 3.5))
-        dists = [res["distance_m"] for res in front[0]["results"]]
-        edges = np.linspace(min(dists), max(dists) + 1e-9, 5)
-        for run in front:
-            d = np.array([res["distance_m"] for res in run["results"]])
-            ok = np.array([res["success"] for res in run["results"]], dtype=float)
-            mids, rates = [], []
-            for a, b in zip(edges[:-1], edges[1:], strict=True):
-                sel = (d >= a) & (d < b)
-                if sel.any():
-                    mids.append((a + b) / 2)
-                    rates.append(100 * ok[sel].mean())
-            ax.plot(mids, rates, "o-", label=LABELS.get(run["strategy"], run["strategy"]))
-        ax.set_xlabel("start distance to the goal (m)")
-        ax.set_ylabel("success rate (%)")
-        ax.set_ylim(-5, 105)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        paths.append(out / f"{prefix}distance.png")
-        fig.savefig(paths[-1], dpi=110)
-        plt.close(fig)
+
+def fig_distance(doc: dict[str, Any]) -> Any | None:
+    """Success rate against start distance on the main target, four distance bins,
+    each rate with its Wilson 95 % interval."""
+    from matplotlib.figure import Figure
+
+    front = [r for r in doc["runs"] if r["target"] == doc["settings"]["main_target"]]
+    if not front:
+        return None
+    fig = Figure(figsize=(5.5, 3.8), layout="constrained")
+    ax = fig.subplots()
+    dists = [res["distance_m"] for res in front[0]["results"]]
+    edges = np.linspace(min(dists), max(dists) + 1e-9, 5)
+    for j, run in enumerate(front):
+        d = np.array([res["distance_m"] for res in run["results"]])
+        ok = np.array([res["success"] for res in run["results"]], dtype=bool)
+        mids, rates, lo, hi = [], [], [], []
+        for a, b in zip(edges[:-1], edges[1:], strict=True):
+            sel = (d >= a) & (d < b)
+            if sel.any():
+                k, n = int(ok[sel].sum()), int(sel.sum())
+                w0, w1 = wilson(k, n)
+                # strategies side by side in a bin, so their intervals do not hide each other
+                mids.append((a + b) / 2 + (j - (len(front) - 1) / 2) * 0.08 * (b - a))
+                rates.append(100 * k / n)
+                lo.append(100 * k / n - 100 * w0)
+                hi.append(100 * w1 - 100 * k / n)
+        ax.errorbar(
+            mids,
+            rates,
+            yerr=[lo, hi],
+            fmt="o-",
+            capsize=3,
+            label=LABELS.get(run["strategy"], run["strategy"]),
+        )
+    ax.set_xlabel("start distance to the goal (m)")
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(-5, 105)
+    ax.set_title("bars: Wilson 95 % interval of each bin's rate", fontsize=9)
+    ax.legend(fontsize=8)
+    return fig
+
+
+def write_figures(doc: dict[str, Any], out: Path, prefix: str = "eval_") -> list[Path]:
+    """Success bars, paths of a few runs on the field, time distributions, success vs
+    distance (PNG, Agg): ``fig_success``, ``fig_paths``, ``fig_times``, ``fig_distance``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    paths: list[Path] = []
+    for name, make in (
+        ("success", fig_success),
+        ("paths", fig_paths),
+        ("times", fig_times),
+        ("distance", fig_distance),
+    ):
+        fig = make(doc)
+        if fig is not None:
+            paths.append(out / f"{prefix}{name}.png")
+            fig.savefig(paths[-1], dpi=110)
     return paths

@@ -294,13 +294,17 @@ def run_jobs(
 
 
 def summarize(records: list[EpisodeRecord]) -> dict[str, Any]:
-    """Success rate and time to target (over successes) of one group of episodes."""
+    """Success rate with its Wilson 95 % interval (fractions) and time to target (over
+    successes) of one group of episodes."""
+    from controller.evaluation.stats import wilson
+
     ok = [r.time_s for r in records if r.success]
     n = len(records)
     return {
         "n": n,
         "successes": len(ok),
         "success_rate": len(ok) / n if n else math.nan,
+        "success_ci95": list(wilson(len(ok), n)),
         "time_mean_s": statistics.fmean(ok) if ok else None,
         "time_median_s": statistics.median(ok) if ok else None,
     }

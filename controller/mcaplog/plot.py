@@ -17,8 +17,10 @@
   (the paper's figs. 9-11).
 - ``log_goals.png`` (if the log holds ``learner/events``): the bottom modules' goal
   states over each camera's image plane (the paper's figs. 7, 8), from the add / move /
-  delete events replayed in order, on the bottom layer's grid as the run configured it
-  (``[learning.bottom]`` in the log's config; the learner's default otherwise).
+  delete events replayed in order, or from the ``hierarchy_loaded`` events of a run that
+  loaded its hierarchy (the demo's task), on the bottom layer's grid as the run
+  configured it (``[learning.bottom]`` in the log's config; the learner's default
+  otherwise), over a frame of each camera from the log (the last that saw the goal).
 
 Time on every time axis is robot time: ``tick * hal.period_s`` (s), the same clock for
 every topic, whatever the wall-clock speed of the run (lockstep runs faster than real
@@ -29,6 +31,7 @@ This module reads the log; the figures are drawn by :mod:`controller.mcaplog.plo
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 from collections import defaultdict
@@ -71,6 +74,8 @@ class LogData:
     #: the bottom layer's state layout (ALGORITHM.md 1): grid_n x grid_n nodes per camera
     grid_n: int = BottomConfig.grid_n
     cameras: tuple[str, ...] = messages.CAMERAS
+    #: camera -> (tick, RGB image) of a frame to draw behind the goals (make_figures reads it)
+    frames: dict[str, tuple[int, np.ndarray]] = field(default_factory=dict)
 
     def times(self, topic: str) -> np.ndarray:
         """Robot time (s) of each message of ``topic``: its ``tick`` times the period."""
@@ -143,19 +148,73 @@ def bottom_grid(cfg: dict[str, Any]) -> tuple[int, tuple[str, ...]]:
 
 
 def bottom_goals(events: list[Any]) -> dict[int, int]:
-    """The bottom layer's final goal set, module -> state index, from its events in
-    order: ``add`` and ``move`` set a module's goal state, ``delete`` removes the module;
-    other kinds (a layer built, ...) do not change goals. Module numbers are taken as
-    stable ids (a delete does not renumber the others)."""
+    """The bottom layer's final goal set, module id -> state index, from its events in
+    order: ``hierarchy_loaded`` (a run that loads its hierarchy, as the task does) sets
+    the loaded layer's goals, ``add`` and ``move`` set a module's goal state, ``delete``
+    removes the module; other kinds (a layer built, ...) do not change goals. Module
+    numbers are stable ids (a delete does not renumber the others)."""
     goals: dict[int, int] = {}
     for e in events:
         if e.layer != 0:
             continue
-        if e.kind in ("add", "move"):
+        if e.kind == "hierarchy_loaded":
+            d = json.loads(e.detail_json or "{}")
+            goals = {int(i): int(g) for i, g in zip(d["ids"], d["goals"], strict=True)}
+        elif e.kind in ("add", "move"):
             goals[int(e.module)] = int(e.state)
         elif e.kind == "delete":
             goals.pop(int(e.module), None)
     return goals
+
+
+def loaded_from(events: list[Any]) -> str | None:
+    """The file the run's hierarchy was loaded from (its ``hierarchy_loaded`` events),
+    or None if the run built its own or loaded none."""
+    for e in events:
+        if e.kind == "hierarchy_loaded":
+            return str(json.loads(e.detail_json or "{}").get("path"))
+    return None
+
+
+def camera_frames(
+    path: str | os.PathLike[str],
+    robot: str,
+    cameras: tuple[str, ...] = messages.CAMERAS,
+    ticks: dict[str, int] | None = None,
+) -> dict[str, tuple[int, np.ndarray]]:
+    """One recorded frame per camera, camera -> (tick, H x W x 3 uint8 RGB): the frame
+    of ``ticks[camera]`` if given and logged, else the camera's last frame; cameras
+    the log has no images of are left out (a log recorded without them)."""
+    keys = {messages.key(robot, f"camera/{c}/image"): c for c in cameras}
+    found: dict[str, tuple[int, bytes]] = {}
+    want = ticks or {}
+    for m in iter_raw(path, list(keys)):
+        cam = keys[m.topic]
+        if cam in want and found.get(cam, (None,))[0] == want[cam]:
+            continue  # the asked-for frame is had
+        found[cam] = (int(m.sequence), m.data)
+    out: dict[str, tuple[int, np.ndarray]] = {}
+    for cam, (tick, raw) in found.items():
+        try:
+            out[cam] = (tick, messages.image_array(messages.decode(f"camera/{cam}/image", raw)))
+        except (messages.MessageError, ValueError) as e:
+            log.warning(
+                "the %s frame at tick %d does not decode (%s): no image behind", cam, tick, e
+            )
+    return out
+
+
+def goal_ticks(data: LogData) -> dict[str, int]:
+    """Per camera, the first tick its vision saw the goal nearest the image's centre
+    (a frame that shows the goal, as the paper's figs. 7-8 do)."""
+    best: dict[str, tuple[float, int]] = {}
+    for m in data.msgs["vision/goal"]:
+        for cam in data.cameras:
+            b = getattr(m, f"goal_{cam}")
+            off = abs(b.u - 0.5) + abs(b.v - 0.5)
+            if b.visible and (cam not in best or off < best[cam][0]):
+                best[cam] = (off, int(m.tick))
+    return {cam: tick for cam, (_off, tick) in best.items()}
 
 
 def state_to_image(
@@ -195,6 +254,8 @@ def make_figures(data: LogData) -> dict[str, Any]:
     ]
     figs: dict[str, Any] = {}
     for name, topics, make in makers:
+        if name == "goals" and data.msgs["learner/events"] and not data.frames:
+            data.frames = camera_frames(data.path, data.robot, data.cameras, goal_ticks(data))
         if any(data.msgs[t] for t in topics):
             figs[name] = make(data)
         else:
@@ -241,8 +302,11 @@ __all__ = [
     "LogData",
     "bottom_goals",
     "bottom_grid",
+    "camera_frames",
     "field_geometry",
+    "goal_ticks",
     "load_log",
+    "loaded_from",
     "make_figures",
     "plot_log",
     "state_to_image",

@@ -13,7 +13,7 @@ import numpy as np
 
 from controller import messages
 from controller.field import draw_field, field_geometry
-from controller.mcaplog.plot import _DPI, LogData, bottom_goals, state_to_image
+from controller.mcaplog.plot import _DPI, LogData, bottom_goals, loaded_from, state_to_image
 
 log = logging.getLogger(__name__)
 
@@ -77,7 +77,7 @@ def fig_path(data: LogData) -> Any:
         )
         ax.plot(rx[0], ry[0], "s", color="k", ms=7, label="robot start", zorder=5)
         ax.plot(rx[-1], ry[-1], "^", color="k", ms=8, label="robot end", zorder=5)
-        fig.colorbar(pts, ax=ax, label="robot time [s]", shrink=0.8)
+        fig.colorbar(pts, ax=ax, label="robot time [s]", shrink=0.6, location="bottom")
         if geo is None:
             ax.margins(0.1)
     else:
@@ -86,7 +86,8 @@ def fig_path(data: LogData) -> Any:
     ax.set_xlabel("x [m] (towards the goal)")
     ax.set_ylabel("y [m] (left)")
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize=8, framealpha=0.85)
+    # outside the field, so it covers neither the start nor the path
+    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, framealpha=0.85)
     ax.set_title(data.title("Robot and ball on the field (sim/pose)"), fontsize=10)
     return fig
 
@@ -185,13 +186,13 @@ def _image_aspect(cfg: dict[str, Any]) -> dict[str, float]:
     return aspect
 
 
-def _image_axes(ax: Any, cam: str, aspect: float) -> None:
+def _image_axes(ax: Any, cam: str, aspect: float, title: str = "") -> None:
     ax.set_xlim(0, 1)
     ax.set_ylim(1, 0)  # v down, as in the image
     ax.set_box_aspect(aspect)
     ax.set_xlabel("u (normalised, right)")
     ax.set_ylabel("v (normalised, down)")
-    ax.set_title(f"{cam} camera image plane", fontsize=9)
+    ax.set_title(title or f"{cam} camera image plane", fontsize=9)
 
 
 def fig_vision_image(data: LogData) -> Any:
@@ -298,7 +299,9 @@ def fig_activations(data: LogData) -> Any:
 
 
 def fig_goals(data: LogData) -> Any:
-    goals = bottom_goals(data.msgs["learner/events"])
+    events = data.msgs["learner/events"]
+    goals = bottom_goals(events)
+    source = loaded_from(events)
     aspect = _image_aspect(data.config)
     fig, axes = _figure(1, 2, size=(10.5, 4.9))
     nodes = np.linspace(0, 1, data.grid_n)
@@ -309,6 +312,12 @@ def fig_goals(data: LogData) -> Any:
         per_cam[cam].append((module, u, v))
     for col, cam in enumerate(messages.CAMERAS):
         ax = axes[0, col]
+        title = ""
+        if cam in data.frames:
+            tick, img = data.frames[cam]
+            # the image spans [0, 1] x [0, 1] in normalised (u, v), v down
+            ax.imshow(img, extent=(0, 1, 1, 0), zorder=0, alpha=0.85, aspect="auto")
+            title = f"{cam} camera, behind: its frame at {tick * data.period_s:.1f} s (tick {tick})"
         ax.scatter(uu.ravel(), vv.ravel(), s=6, color="0.75", label="representative states")
         pts = per_cam.get(cam, [])
         if pts:
@@ -319,18 +328,29 @@ def fig_goals(data: LogData) -> Any:
                 facecolor="#ffe066",
                 edgecolor="k",
                 zorder=3,
-                label=f"goal of a module ({len(pts)})",
+                label=f"goal of a module, its id ({len(pts)})",
             )
             for module, u, v in pts:
                 ax.text(u, v, str(module), ha="center", va="center", fontsize=7, zorder=4)
-        _image_axes(ax, cam, aspect[cam])
+        _image_axes(ax, cam, aspect[cam], title)
         ax.set_xlim(-0.07, 1.07)
         ax.set_ylim(1.07, -0.07)
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), fontsize=8, ncols=2)
+    if not goals:
+        fig.text(
+            0.5,
+            0.5,
+            "no bottom-layer goals in this log: they are in the log of the run that built "
+            "layer 0\n(its add / move / delete events) or, for a run that loads its hierarchy, "
+            "in its hierarchy_loaded events",
+            ha="center",
+            va="center",
+            fontsize=9,
+            bbox={"facecolor": "white", "alpha": 0.9},
+        )
+    where = f"loaded from {source}" if source else "from learner/events"
     fig.suptitle(
-        data.title(
-            f"Bottom-layer modules' goal states ({len(goals)} modules, from learner/events)"
-        ),
+        data.title(f"Bottom-layer modules' goal states ({len(goals)} modules, {where})"),
         fontsize=10,
     )
     return fig

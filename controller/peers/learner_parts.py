@@ -63,6 +63,28 @@ def load_hierarchy(path: str | None, lcfg: LearningConfig) -> Hierarchy:
     return Hierarchy(lcfg)
 
 
+def loaded_events(h: Hierarchy, path: str | None) -> list[AgentEvent]:
+    """One ``hierarchy_loaded`` event per layer of a hierarchy read from ``path``
+    (none for a new one): the file, the layer's module ids and each module's goal, so
+    a log of a run that loads its hierarchy (the task) says what it ran with and
+    ``strata log plot`` can draw its goals."""
+    return [
+        AgentEvent(
+            "hierarchy_loaded",
+            0,
+            {
+                "path": str(path),
+                "level": L.level,
+                "n_modules": L.n_modules,
+                "ids": [int(x) for x in L.ids],
+                "goals": [int(x) for x in L.goals],
+            },
+            L.level,
+        )
+        for L in h.layers
+    ]
+
+
 def load_target(opts: LearnerOptions) -> Target:
     if not opts.targets:
         raise ConfigError("task mode needs --targets FILE")

@@ -63,6 +63,8 @@ def run(cfg: dict[str, Any], bus: BusOptions, opts: LearnerOptions) -> int:
             if opts.wait_recorder:  # the build's and the task's first events must be logged
                 node.wait_for_peers(["recorder"], 10.0)
                 time.sleep(0.3)
+            for ev in parts.loaded_events(h, opts.hierarchy):
+                out.event(ev)
             parts.build_first(h, opts, out)
             agent, start_event = parts.make_agent(cfg, lcfg, h, opts)
         except (LearningError, ConfigError) as exc:
@@ -95,7 +97,9 @@ def run(cfg: dict[str, Any], bus: BusOptions, opts: LearnerOptions) -> int:
         node.stop.wait()
         with lock:
             figures, tr = agent.finish()
-            summary = {"mode": opts.mode, "level": opts.level, "last_tick": dog.last_tick}
+            # a build phase's layer is its build_level (its --level is the unused default)
+            level = opts.build_level if opts.mode == "build" else opts.level
+            summary = {"mode": opts.mode, "level": level, "last_tick": dog.last_tick}
             summary.update(figures)
             if tr is not None and opts.data_out:
                 save_transitions(tr, opts.data_out)

@@ -13,6 +13,7 @@ from controller.commands import main
 from controller.config import ConfigError, load_config
 from controller.evaluation.evaluate import evaluate, write_outputs
 from controller.evaluation.runner import EpisodeRunner, Job, flat_for
+from controller.evaluation.stats import wilson
 from controller.learning import Layer, load, save
 from controller.training.simulator import learning_config, train_sim
 
@@ -105,11 +106,17 @@ def test_json_and_table_agree_with_the_per_start_results(evaluated):
             "flat": "flat Q \\(this target\\)",
         }
         m = re.search(
-            rf"\| {run['target']} \| {label[run['strategy']]} \| (\d+)/(\d+) \| (\d+) % \|", table
+            rf"\| {run['target']} \| {label[run['strategy']]} \| (\d+)/(\d+) \| (\d+) % "
+            rf"\((\d+)-(\d+)\) \|",
+            table,
         )
         assert m, table
         assert (int(m[1]), int(m[2])) == (len(ok), 2)
         assert int(m[3]) == round(100 * len(ok) / 2)
+        # every rate with its Wilson 95 % interval, in the table and the JSON
+        lo, hi = wilson(len(ok), 2)
+        assert (int(m[4]), int(m[5])) == (round(100 * lo), round(100 * hi))
+        assert run["success_ci95"] == pytest.approx([lo, hi])
     for t in (
         "front",
         "left",
