@@ -238,7 +238,7 @@ def fig_counts(builds: list[dict[str, Any]], path: Path) -> Any:
     ax.yaxis.get_major_locator().set_params(integer=True)
     ax.grid(alpha=0.3)
     ax.set_title("Module count per layer during self-distribution")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="lower right")  # late in a sweep the counts are high: room below
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

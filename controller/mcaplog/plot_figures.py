@@ -87,7 +87,7 @@ def fig_path(data: LogData) -> Any:
     ax.set_ylabel("y [m] (left)")
     ax.grid(alpha=0.3)
     # outside the field, so it covers neither the start nor the path
-    ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, framealpha=0.85)
+    fig.legend(*ax.get_legend_handles_labels(), loc="outside right upper", fontsize=8)
     ax.set_title(data.title("Robot and ball on the field (sim/pose)"), fontsize=10)
     return fig
 

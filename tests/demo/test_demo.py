@@ -4,7 +4,10 @@ real MCAP logs read back. The report's numbers are recomputed here from the logs
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
+import re
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -32,10 +35,13 @@ TINY = Budget(
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp_path_factory.mktemp("demo")
-    res = run_demo(out, seed=3, budget=TINY, progress=False)
+    console = io.StringIO()  # what a user sees: the progress the demo writes to stderr
+    with contextlib.redirect_stderr(console):
+        res = run_demo(out, seed=3, budget=TINY, progress=True)
     return {
         "out": out,
         "res": res,
+        "console": console.getvalue(),
         "report": json.loads((out / "report.json").read_text()),
         "run": json.loads((out / "run.json").read_text()),
     }
@@ -142,3 +148,86 @@ def test_cli_rejects_an_unknown_budget(capsys: pytest.CaptureFixture[str]) -> No
         build_parser().parse_args(["demo", "--budget", "huge"])
     assert exc.value.code == 2
     assert "invalid choice: 'huge'" in capsys.readouterr().err
+
+
+def test_console_one_start_and_one_done_line_per_phase(demo: dict[str, Any]) -> None:
+    lines = demo["console"].splitlines()
+    phases = [p["name"] for p in demo["run"]["phases"]]
+    assert phases[0] == "targets" and phases[-1] == "task"
+    for name in phases:
+        mine = [ln for ln in lines if ln.startswith(f"[{name}] ")]
+        assert len(mine) == 2, (name, mine)
+        assert mine[1].startswith(f"[{name}] done in ") and " s wall" in mine[1]
+        start, end = lines.index(mine[0]), lines.index(mine[1])
+        between = lines[start + 1 : end]
+        if name.startswith("build"):
+            level = int(name.removeprefix("build"))
+            assert mine[0] == f"[{name}] building layer {level} from data{level}.npz"
+            # no tick bar and no rate: a build's work is before its first tick
+            assert not any("ticks" in ln or "/s" in ln for ln in between), between
+            assert f"    building layer {level} from " in between[0]
+            assert any(f"layer {level} built in " in ln for ln in between)
+            assert "modules per layer [" in mine[1]
+        elif name != "targets":
+            assert re.search(r", \d+ s \(\d+ ticks\)$", mine[0]), mine[0]
+        # the learner's closing JSON summary is not echoed
+        assert not any(ln.lstrip().startswith("{") for ln in between)
+
+
+def test_console_states_the_planned_robot_time_once_and_it_is_what_ran(
+    demo: dict[str, Any],
+) -> None:
+    console = demo["console"]
+    assert console.count("planned: ") == 1
+    assert f"planned: {TINY.plan()}\n" in console
+    assert "robot time" in TINY.plan() and console.count("min of robot time") == 1
+    n = demo["report"]["layers"]
+    ran = sum(p["robot_s"] for p in demo["run"]["phases"])
+    assert ran == pytest.approx(TINY.robot_s(n))
+    assert (
+        f"robot time run: {ran / 60:.1f} min, {n} layers "
+        f"(the plan for {n} layers: {TINY.robot_s(n) / 60:.1f} min)" in console
+    )
+
+
+def test_help_gives_each_budgets_plan() -> None:
+    from controller.commands import build_parser
+    from controller.demo.pipeline import BUDGETS
+
+    sub = next(a for a in build_parser()._actions if a.dest == "cmd")
+    helptext = " ".join(sub.choices["demo"].format_help().split())
+    for b in BUDGETS.values():
+        assert " ".join(b.plan().split()) in helptext
+
+
+def test_build_summaries_name_their_layer(demo: dict[str, Any]) -> None:
+    for p in demo["run"]["phases"]:
+        if not p["name"].startswith("build"):
+            continue
+        level = int(p["name"].removeprefix("build"))
+        events = _messages(demo["out"] / p["log"], "/learner/events")
+        built = [json.loads(e.detail_json) for e in events if e.kind == "layer_built"]
+        end = [json.loads(e.detail_json) for e in events if e.kind == "phase_end"]
+        assert [b["level"] for b in built] == [level]
+        assert [e["level"] for e in end] == [level]
+
+
+def test_task_log_holds_the_loaded_hierarchy_and_plots_its_goals(
+    demo: dict[str, Any], tmp_path: Path
+) -> None:
+    from controller.mcaplog.plot import load_log, make_figures
+
+    out = demo["out"]
+    h = load(out / "hierarchy.npz")
+    events = _messages(out / "task.mcap", "/learner/events")
+    loaded = [json.loads(e.detail_json) for e in events if e.kind == "hierarchy_loaded"]
+    assert [d["level"] for d in loaded] == list(range(len(h.layers)))
+    for d, L in zip(loaded, h.layers, strict=True):
+        assert d["path"] == str(out / "hierarchy.npz")
+        assert d["ids"] == [int(x) for x in L.ids] and d["goals"] == [int(x) for x in L.goals]
+    fig = make_figures(load_log(out / "task.mcap"))["goals"]
+    title = fig.get_suptitle()
+    assert f"({h.layers[0].n_modules} modules, loaded from {out / 'hierarchy.npz'})" in title
+    drawn = [t.get_text() for ax in fig.axes[:2] for t in ax.texts]
+    assert sorted(int(x) for x in drawn) == sorted(int(x) for x in h.layers[0].ids)
+    assert all(len(ax.get_images()) == 1 for ax in fig.axes[:2])  # the task's frames behind

@@ -88,7 +88,7 @@ def test_success_bars_have_one_label_per_row_and_wilson_intervals() -> None:
     # overlap however many runs there are
     ys = [t.get_position()[1] for t in ax.get_yticklabels()]
     assert len(set(ys)) == len(ys)
-    fig.canvas.draw()
+    fig.draw_without_rendering()  # runs the layout (a bare Figure's canvas draws nothing)
     boxes = [t.get_window_extent() for t in ax.get_yticklabels()]
     assert not boxes[0].overlaps(boxes[1])
     # the error bars span each rate's Wilson interval

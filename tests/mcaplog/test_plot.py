@@ -3,9 +3,11 @@ holding learner messages, with their content checked against the log."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -16,8 +18,11 @@ from controller import messages
 from controller.mcaplog.errors import LogFileError, LogFormatError, LogTruncatedError
 from controller.mcaplog.plot import (
     bottom_goals,
+    camera_frames,
     field_geometry,
+    goal_ticks,
     load_log,
+    loaded_from,
     make_figures,
     plot_log,
     state_to_image,
@@ -196,3 +201,80 @@ def test_cli_plot_prints_the_files(run_log: Path, tmp_path: Path) -> None:
     )
     assert res.returncode == 0, res.stderr
     assert res.stdout.split() == [str(out / n) for n in RUN_PNGS]
+
+
+def _event(kind: str, layer: int, module: int = -1, state: int = -1, **detail: object) -> Any:
+    return messages.LearnerEvent(
+        tick=0, kind=kind, layer=layer, module=module, state=state, detail_json=json.dumps(detail)
+    )
+
+
+def test_a_loaded_hierarchy_sets_the_goals_and_later_events_apply_on_top() -> None:
+    loaded = _event("hierarchy_loaded", 0, path="h.npz", ids=[0, 3, 7], goals=[40, 81, 161])
+    upper = _event("hierarchy_loaded", 1, path="h.npz", ids=[0], goals=[2])
+    events = [loaded, upper, _event("move", 0, 3, 121), _event("delete", 0, 7)]
+    assert bottom_goals(events) == {0: 40, 3: 121}
+    assert loaded_from(events) == "h.npz"
+    assert loaded_from([_event("add", 0, 0, 40)]) is None
+
+
+def test_camera_frames_are_the_logged_images_of_the_asked_ticks(run_log: Path) -> None:
+    data = load_log(run_log)
+    ticks = goal_ticks(data)
+    assert ticks  # this run sees the goal in a camera at least
+    for cam, tick in ticks.items():
+        m = next(v for v in data.msgs["vision/goal"] if v.tick == tick)
+        assert getattr(m, f"goal_{cam}").visible
+    frames = camera_frames(run_log, data.robot, messages.CAMERAS, ticks)
+    logged = {
+        (m.topic.split("/")[3], m.sequence): messages.image_array(m.message)
+        for m in iter_decoded(run_log)
+        if m.topic.endswith("/image")
+    }
+    assert set(frames) == set(messages.CAMERAS)
+    for cam, (tick, img) in frames.items():
+        # the asked tick, or the last frame for a camera that never saw the goal
+        assert tick == ticks.get(cam, RUN_TICKS - 1)
+        assert np.array_equal(img, logged[(cam, tick)])
+    # no ticks asked: the last frame of each camera
+    last = camera_frames(run_log, data.robot)
+    assert {c: t for c, (t, _) in last.items()} == dict.fromkeys(messages.CAMERAS, RUN_TICKS - 1)
+
+
+def test_goals_drawn_over_a_frame_from_a_loaded_hierarchy_or_said_missing(
+    run_log: Path, tmp_path: Path
+) -> None:
+    from controller.mcaplog.plot_figures import fig_goals
+
+    log = tmp_path / "learner.mcap"
+    write_learner_log(log)
+    data = load_log(log)
+    data.frames = camera_frames(run_log, data.robot)
+    data.msgs["learner/events"] = [
+        _event("hierarchy_loaded", 0, path="runs/h.npz", ids=[4, 9], goals=[40, 121])
+    ]
+    fig = fig_goals(data)
+    assert "2 modules, loaded from runs/h.npz" in fig.get_suptitle()
+    wide, omni = fig.axes[:2]
+    assert [t.get_text() for t in wide.texts] == ["4"] and [t.get_text() for t in omni.texts] == [
+        "9"
+    ]
+    for ax in (wide, omni):
+        assert len(ax.get_images()) == 1
+        assert ax.get_images()[0].get_extent() == [0, 1, 1, 0]
+        assert f"(tick {RUN_TICKS - 1})" in ax.get_title()
+    # a log without the goals says where they are instead of drawing an empty figure
+    data.msgs["learner/events"] = [_event("layer_built", 1)]
+    fig = fig_goals(data)
+    assert "0 modules" in fig.get_suptitle()
+    assert any("hierarchy_loaded" in t.get_text() for t in fig.texts)
+
+
+def test_path_legend_is_outside_the_field(run_log: Path) -> None:
+    fig = make_figures(load_log(run_log))["path"]
+    ax = fig.axes[0]
+    assert ax.get_legend() is None and len(fig.legends) == 1
+    fig.draw_without_rendering()  # runs the layout (a bare Figure's canvas draws nothing)
+    # beside the axes: it covers neither the start nor the path
+    right_edge = ax.transData.transform((ax.get_xlim()[1], 0.0))[0]  # the drawn box's
+    assert fig.legends[0].get_window_extent().x0 >= right_edge
