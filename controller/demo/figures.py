@@ -10,7 +10,18 @@ from typing import Any
 
 import numpy as np
 
+from controller.demo.goals_figure import fig_bottom_goals, place_labels
 from controller.field import FieldGeometry, draw_field
+
+__all__ = [
+    "fig_activations",
+    "fig_bottom_goals",
+    "fig_climb",
+    "fig_counts",
+    "fig_hierarchy",
+    "fig_path",
+    "place_labels",
+]
 
 
 def _plt() -> Any:
@@ -59,146 +70,6 @@ def fig_hierarchy(builds: list[dict[str, Any]], path: Path) -> Any:
         "The hierarchy: modules per layer, numbered by id "
         "(lines: an upper module's goal is a lower module)"
     )
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return fig
-
-
-def place_labels(
-    points: list[tuple[float, float]], size: tuple[float, float]
-) -> list[tuple[float, float]]:
-    """Lower-left corners for labels of ``size`` (w, h, data units) near each point,
-    none overlapping another label or a point: the first free of 8 positions around the
-    point at growing distance (greedy, in the points' order)."""
-    w, h = size
-    boxes: list[tuple[float, float, float, float]] = []
-
-    def free(x: float, y: float) -> bool:
-        if any(x < b[2] and b[0] < x + w and y < b[3] and b[1] < y + h for b in boxes):
-            return False
-        return not any(
-            x - 0.01 < px < x + w + 0.01 and y - 0.01 < py < y + h + 0.01 for px, py in points
-        )
-
-    out = []
-    for px, py in points:
-        spot = (px + 0.02, py + 0.02)
-        found = False
-        for r in (k * h for k in (0.4, 1.0, 1.8, 2.8, 4.0, 5.4)):
-            for dx, dy in (
-                (r, r),
-                (r, -r - h),
-                (-r - w, r),
-                (-r - w, -r - h),
-                (r, -h / 2),
-                (-r - w, -h / 2),
-                (-w / 2, r),
-                (-w / 2, -r - h),
-            ):
-                if free(px + dx, py + dy):
-                    spot, found = (px + dx, py + dy), True
-                    break
-            if found:
-                break
-        boxes.append((spot[0], spot[1], spot[0] + w, spot[1] + h))
-        out.append(spot)
-    return out
-
-
-def fig_bottom_goals(
-    goals: list[int],
-    grid_n: int,
-    cams: list[str],
-    targets: list[dict[str, Any]],
-    path: Path,
-    ids: list[int] | None = None,
-    frames: dict[str, tuple[int, np.ndarray]] | None = None,
-    period_s: float = 0.0,
-) -> Any:
-    """The bottom modules' goals (numbered by module id) and the target states on each
-    camera's image plane, over a frame of that camera (``frames``: camera -> (tick,
-    RGB image), paper figs. 7-8). Returns the figure."""
-    plt = _plt()
-    fig, axes = plt.subplots(1, len(cams), figsize=(6 * len(cams), 5.6))
-    axes = np.atleast_1d(axes)
-    cell = grid_n * grid_n
-    ids = list(range(len(goals))) if ids is None else ids
-    tcol = {t["name"]: f"C{k + 1}" for k, t in enumerate(targets)}
-    for c, (ax, cam) in enumerate(zip(axes, cams, strict=True)):
-        title = f"{cam} camera image plane"
-        if frames and cam in frames:
-            tick, img = frames[cam]
-            ax.imshow(img, extent=(0, 1, 1, 0), zorder=0, alpha=0.8)
-            title += f"\nbehind: the task's frame at {tick * period_s:.1f} s (tick {tick})"
-        k = np.arange(cell)
-        ax.scatter(
-            (k % grid_n) / (grid_n - 1),
-            (k // grid_n) / (grid_n - 1),
-            s=6,
-            color="0.6",
-            label="representative states",
-        )
-        mine = [
-            (mid, g - c * cell)
-            for mid, g in zip(ids, goals, strict=True)
-            if c * cell <= g < (c + 1) * cell
-        ]
-        ax.scatter(
-            [(g % grid_n) / (grid_n - 1) for _, g in mine],
-            [(g // grid_n) / (grid_n - 1) for _, g in mine],
-            s=130,
-            marker="s",
-            facecolor="#ffe066",
-            edgecolor="k",
-            zorder=3,
-            label=f"a bottom module's goal, its id ({len(mine)})",
-        )
-        for mid, g in mine:
-            ax.text(
-                (g % grid_n) / (grid_n - 1),
-                (g // grid_n) / (grid_n - 1),
-                str(mid),
-                ha="center",
-                va="center",
-                fontsize=6,
-                zorder=4,
-            )
-        seen = [
-            (t["name"], t["features"][cam]) for t in targets if t["features"].get(cam) is not None
-        ]
-        longest = max((len(n) for n, _ in seen), default=1)
-        spots = place_labels([(uv[0], uv[1]) for _, uv in seen], (0.02 * longest + 0.03, 0.06))
-        for (name, uv), (lx, ly) in zip(seen, spots, strict=True):
-            ax.scatter(
-                [uv[0]],
-                [uv[1]],
-                marker="*",
-                s=220,
-                color=tcol[name],
-                edgecolor="k",
-                zorder=5,
-                label=f"target {name}",
-            )
-            # v grows down here: the box [ly, ly + h] has its top edge on screen at ly
-            ax.annotate(
-                name,
-                uv,
-                xytext=(lx, ly),
-                ha="left",
-                va="top",
-                fontsize=8,
-                zorder=6,
-                arrowprops={"arrowstyle": "-", "color": "0.2", "lw": 0.6},
-                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "alpha": 0.85},
-            )
-        ax.set_xlim(-0.05, 1.05)
-        ax.set_ylim(1.05, -0.05)  # v down, as in the image
-        ax.set_aspect("equal")
-        ax.set_xlabel("u (normalised image x, right)")
-        ax.set_ylabel("v (normalised image y, down)")
-        ax.set_title(title, fontsize=10)
-        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), fontsize=8, ncols=3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

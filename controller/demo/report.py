@@ -40,6 +40,7 @@ from controller.demo.figures import (
     fig_hierarchy,
     fig_path,
 )
+from controller.demo.goals_figure import task_frames
 from controller.field import field_geometry
 from controller.mcaplog.reader import iter_decoded
 
@@ -290,7 +291,7 @@ def make_report(out: str | Path) -> Path:
             targets,
             outd / "demo_bottom_goals.png",
             ids=builds[0]["ids"],
-            frames=_task_frames(outd, run, summ, cams),
+            frames=task_frames(outd, run, summ, cams),
             period_s=period,
         )
         fig_counts(builds, outd / "demo_counts.png")
@@ -315,37 +316,6 @@ def make_report(out: str | Path) -> Path:
     md = outd / "report.md"
     md.write_text(_markdown(summ, run, builds))
     return md
-
-
-def _task_frames(
-    outd: Path, run: dict[str, Any], summ: dict[str, Any], cams: list[str]
-) -> dict[str, tuple[int, np.ndarray]]:
-    """A frame of each camera from the task's log, to draw the goals over: the one at
-    the tick the target was reached (the goal in view), else the last; none without
-    a task log or camera channels."""
-    from controller.mcaplog.plot import camera_frames
-
-    task = next((p for p in run["phases"] if p["name"] == "task"), None)
-    if task is None:
-        return {}
-    t = summ.get("task") or {}
-    tick = (
-        None if t.get("time_s") is None else t["start_tick"] + round(t["time_s"] / period_of(run))
-    )
-    try:
-        return camera_frames(
-            outd / task["log"],
-            str(run["config"]["robot"]["id"]),
-            tuple(cams),
-            None if tick is None else dict.fromkeys(cams, tick),
-        )
-    except Exception as e:  # the figure goes without its image, saying so in the log
-        log.warning("no camera frame from the task's log (%s)", e)
-        return {}
-
-
-def period_of(run: dict[str, Any]) -> float:
-    return float(run["config"]["hal"]["period_s"])
 
 
 def _markdown(s: dict[str, Any], run: dict[str, Any], builds: list[dict[str, Any]]) -> str:
