@@ -40,6 +40,7 @@ from controller.demo.figures import (
     fig_hierarchy,
     fig_path,
 )
+from controller.demo.goals_figure import task_frames
 from controller.field import field_geometry
 from controller.mcaplog.reader import iter_decoded
 
@@ -280,11 +281,20 @@ def make_report(out: str | Path) -> Path:
     lcfg = run["config"].get("learning", {})
     grid_n = int(lcfg.get("bottom", {}).get("grid_n", 9))
     cams = list(lcfg.get("bottom", {}).get("cameras", ["wide", "omni"]))
+    task_phase = next((p for p in run["phases"] if p["name"] == "task"), None)
     if builds:
         fig_hierarchy(builds, outd / "demo_hierarchy.png")
-        fig_bottom_goals(builds[0]["goals"], grid_n, cams, targets, outd / "demo_bottom_goals.png")
+        fig_bottom_goals(
+            builds[0]["goals"],
+            grid_n,
+            cams,
+            targets,
+            outd / "demo_bottom_goals.png",
+            ids=builds[0]["ids"],
+            frames=task_frames(outd, run, summ, cams),
+            period_s=period,
+        )
         fig_counts(builds, outd / "demo_counts.png")
-    task_phase = next((p for p in run["phases"] if p["name"] == "task"), None)
     task = None
     if task_phase is not None:
         task = read_task(outd / task_phase["log"])
@@ -402,7 +412,8 @@ def _markdown(s: dict[str, Any], run: dict[str, Any], builds: list[dict[str, Any
     for p in s["phases"]:
         lines.append(
             f"| {p['name']} | {p['robot_s']:g} | {p['wall_s']:.1f} | {p['ticks']} | "
-            f"{p['ticks_per_s']:.0f} | {p['log']} |"
+            f"{'-' if not math.isfinite(p['ticks_per_s']) else format(p['ticks_per_s'], '.0f')} | "
+            f"{p['log']} |"
         )
     lines += [
         "",
