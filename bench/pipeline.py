@@ -46,7 +46,7 @@ def stack(ticks: int, record: bool) -> tuple[float, list[float], list[float]]:
     # Clock arrival times, taken by a watcher of our own in this process.
     res = run_stack(
         cfg,
-        seconds=ticks * cfg["hal"]["period_s"],
+        seconds=ticks * cfg.hal.period_s,
         record=rec,
         progress=False,
         log_dir=tmp / "logs",

@@ -20,7 +20,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from controller.config import learning_config, load_config
+from controller.config import StrataConfig, learning_config, load_config
 from controller.evaluation.runner import (
     EpisodeRecord,
     _FlatPolicy,
@@ -37,7 +37,7 @@ log = logging.getLogger(__name__)
 
 
 def flat_reach(
-    cfg: dict[str, Any],
+    cfg: StrataConfig,
     minutes: list[float],
     *,
     starts: int,

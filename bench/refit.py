@@ -31,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from controller.config import ConfigError, load_config
+from controller.config import ConfigError, StrataConfig, load_config, parse_overrides
 from controller.evaluation.runner import (
     EpisodeRunner,
     Job,
@@ -49,42 +49,38 @@ from controller.learning.errors import LearningConfigError, LearningError
 from controller.learning.layer import _pairs
 from controller.learning.transitions import Transitions
 from controller.progress import Progress
+from hal.coerce import deep_merge
 
 #: representative actions that turn on the spot: (-1, 1) and (1, -1)
 SPIN = np.flatnonzero((REP_TORQUES[:, 0] == -REP_TORQUES[:, 1]) & (REP_TORQUES[:, 0] != 0))
 
 
 def parse_variant(text: str) -> dict[str, Any]:
-    """``"gamma=0.9,discount_per=step,first=6680"`` -> a dict (numbers as numbers); "" -> {}."""
+    """``"gamma=0.9,discount_per=step,first=6680"`` -> ``{"gamma": 0.9, ...}``: keys of
+    the ``[learning.bottom_layer]`` table, each typed and checked by the config's one
+    KEY=VALUE parser (:func:`controller.config.parse_overrides`), plus ``first``; "" -> {}."""
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    firsts = [p for p in parts if p.partition("=")[0].strip() == "first"]
+    if len(firsts) > 1:
+        raise ConfigError(f"variant {text!r}: first is given twice")
     out: dict[str, Any] = {}
-    for part in filter(None, (p.strip() for p in text.split(","))):
-        key, sep, val = (x.strip() for x in part.partition("="))
-        if not sep or not key:
-            raise ConfigError(f"variant {text!r}: expected KEY=VALUE[,KEY=VALUE], got {part!r}")
-        if key in out:
-            raise ConfigError(f"variant {text!r}: {key} is given twice")
-        if key == "first":
-            try:
-                out[key] = int(val)
-            except ValueError:
-                raise ConfigError(
-                    f"variant {text!r}: first must be a whole number, got {val!r}"
-                ) from None
-            continue
-        out[key] = _literal(val)
-    return out
-
-
-def _literal(val: str) -> Any:
-    """A TOML-like scalar: an integer, a number, true / false, else the string itself."""
-    if val in ("true", "false"):
-        return val == "true"
-    for kind in (int, float):
+    try:
+        out.update(
+            parse_overrides(
+                [p for p in parts if p not in firsts], LayerConfig, "learning.bottom_layer"
+            )
+        )
+    except ConfigError as exc:
+        raise ConfigError(f"variant {text!r}: {exc}") from None
+    for part in firsts:
+        val = part.partition("=")[2].strip()
         try:
-            return kind(val)
+            out["first"] = int(val)
         except ValueError:
-            pass
-    return val
+            raise ConfigError(
+                f"variant {text!r}: first must be a whole number, got {val!r}"
+            ) from None
+    return out
 
 
 def value_shape(flat: FlatQ, tr: Transitions, omni: range) -> dict[str, float]:
@@ -132,16 +128,15 @@ def _settings(base: LearningConfig, v: dict[str, Any], n: int) -> tuple[int | No
         raise ConfigError(
             f"variant {v}: first must be in [1, {n}] (the transitions stored), got {first}"
         )
-    d = base.to_dict()
-    d["bottom_layer"].update(settings)
     try:
+        d = deep_merge(base.to_dict(), {"bottom_layer": settings})
         return first, LearningConfig.from_dict(d).bottom_layer
     except LearningConfigError as exc:
         raise ConfigError(f"variant {v}: {exc}") from None
 
 
 def refit(
-    cfg: dict[str, Any],
+    cfg: StrataConfig,
     hierarchy: str | Path,
     variants: list[dict[str, Any]],
     *,
@@ -196,9 +191,7 @@ def refit(
                     "robot_s": float(tr.dt.sum()),
                     "goal": flat.goal,
                     # SMDP steps of at most two control ticks (the node changed at once)
-                    "short_step_share": float(
-                        np.mean(tr.dt <= 2 * float(cfg["hal"]["period_s"]) + 1e-9)
-                    ),
+                    "short_step_share": float(np.mean(tr.dt <= 2 * cfg.hal.period_s + 1e-9)),
                     "fit": dataclasses.asdict(fit) if fit else None,
                     **value_shape(flat, tr, omni),
                     **summarize(recs),

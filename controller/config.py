@@ -15,6 +15,7 @@ world file) in :mod:`sim_backend.config`; ``learning`` in
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -113,8 +114,8 @@ class ExplorerConfig(Section):
 @dataclass
 class StrataConfig(Section):
     """The whole run config. ``learning.seed`` is the run's ``seed`` unless the
-    ``[learning]`` table sets one. ``json.dumps(cfg)`` and ``cfg.to_dict()`` give the
-    same content."""
+    ``[learning]`` table sets one. ``cfg.to_dict()`` is its plain content (what a log
+    records)."""
 
     seed: int = setting(0, ge=0)
     robot: RobotConfig = setting(default_factory=RobotConfig)
@@ -137,13 +138,6 @@ class StrataConfig(Section):
             elif isinstance(lt, Mapping) and "seed" not in lt:
                 d["learning"] = {**lt, "seed": seed}
         return super().from_dict(d, "" if where is None else where)
-
-    def __setitem__(self, key: str, value: Any) -> None:
-        """As :meth:`Section.__setitem__`; a ``learning`` table without a seed takes
-        the run's, as in a file."""
-        if key == "learning" and isinstance(value, Mapping) and "seed" not in value:
-            value = {**value, "seed": self.seed}
-        super().__setitem__(key, value)
 
     def merged(self, over: Mapping[str, Any]) -> StrataConfig:
         """A new config: ``over`` (a nested dict, e.g. from :func:`parse_overrides`)
@@ -195,21 +189,26 @@ def parse_overrides(
     return _parse_overrides(items, root, getattr(root, "WHERE", "") if where is None else where)
 
 
-def set_path(cfg: StrataConfig | dict[str, Any], dotted: str, value: Any) -> None:
+def set_path(cfg: Section, dotted: str, value: Any) -> None:
     """Set ``a.b.c`` in ``cfg`` (the key must exist), checked like the file's value."""
     keys = dotted.split(".")
     node: Any = cfg
     for k in keys[:-1]:
-        node = node[k]
-    if keys[-1] not in node:
+        node = getattr(node, k, None)
+        if not isinstance(node, Section):
+            raise ConfigError(f"unknown config key {dotted!r}")
+    if keys[-1] not in node.__dataclass_fields__:
         raise ConfigError(f"unknown config key {dotted!r}")
-    node[keys[-1]] = value
+    setattr(node, keys[-1], value)
 
 
 def learning_config(cfg: StrataConfig | Mapping[str, Any], seed: int | None = None) -> Any:
     """The run's ``[learning]`` table as a ``LearningConfig``; its seed is the run's
     unless the table sets one (``seed`` here overrides both). ``cfg`` may be the plain
     dict a log or ``--run-config`` holds."""
+    if isinstance(cfg, StrataConfig):
+        lc = cfg.learning
+        return lc if seed is None else dataclasses.replace(lc, seed=int(seed))
     d = to_plain(cfg.get("learning") or {})
     d.setdefault("seed", int(cfg.get("seed", 0)))
     if seed is not None:

@@ -13,6 +13,7 @@ from typing import Any
 
 from controller import messages
 from controller.bus import BusOptions, Node, bus_from_args
+from controller.config import StrataConfig
 from controller.run import bus_file
 
 #: which peer publishes a topic by convention (for the report only)
@@ -40,14 +41,14 @@ class DoctorOptions:
 
 
 def endpoints(
-    cfg: dict[str, Any], connect: str | None = None, zenoh_config: str | None = None
+    cfg: StrataConfig, connect: str | None = None, zenoh_config: str | None = None
 ) -> BusOptions | None:
     """The bus of a running strata: ``connect`` / ``zenoh_config`` if given, else the
     endpoints ``strata run`` left in its bus file; None if there is neither."""
     bus = bus_from_args(None, connect, zenoh_config)
     if bus.connect or bus.config_file:
         return bus
-    bf = bus_file(cfg["robot"]["id"])
+    bf = bus_file(cfg.robot.id)
     try:
         info = json.loads(bf.read_text())
     except (OSError, ValueError):
@@ -55,10 +56,10 @@ def endpoints(
     return BusOptions([], list(info.get("endpoints", [])))
 
 
-def doctor(cfg: dict[str, Any], opts: DoctorOptions, out: Any = None) -> int:
+def doctor(cfg: StrataConfig, opts: DoctorOptions, out: Any = None) -> int:
     """Print the report to ``out`` (default stdout); 0 if the bus was reached, else 1."""
     out = out or sys.stdout
-    robot = cfg["robot"]["id"]
+    robot = cfg.robot.id
     if opts.zenoh_config:
         from controller.security import report
 

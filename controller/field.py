@@ -10,9 +10,11 @@ centre; metres.
 from __future__ import annotations
 
 import logging
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from controller.config import StrataConfig
 from hal.errors import ConfigError
 
 log = logging.getLogger(__name__)
@@ -50,20 +52,25 @@ class FieldGeometry:
         )
 
 
-def load_field(cfg: dict[str, Any]) -> FieldGeometry:
+def load_field(cfg: StrataConfig) -> FieldGeometry:
     """The field of the run's world (the config's ``sim.world`` over the default world
     file, as the sim backend loads it). ConfigError if that world file is not usable."""
     from sim_backend.config import load_world_config  # PyBullet-free: the config only
 
-    world_path = (cfg.get("sim") or {}).get("world", "") or None
-    return FieldGeometry.from_world(load_world_config(world_path))
+    return FieldGeometry.from_world(load_world_config(cfg.sim.world or None))
 
 
-def field_geometry(cfg: dict[str, Any]) -> FieldGeometry | None:
+def field_geometry(cfg: StrataConfig | Mapping[str, Any]) -> FieldGeometry | None:
     """:func:`load_field`, or None if it cannot be had (no sim backend installed, the
-    world file gone or broken): for pictures, which then go without the field."""
+    world file gone or broken): for pictures, which then go without the field. ``cfg``
+    may be the plain dict a log recorded (a log of another version must still plot)."""
     try:
-        return load_field(cfg)
+        if isinstance(cfg, StrataConfig):
+            return load_field(cfg)
+        from sim_backend.config import load_world_config
+
+        world_path = (cfg.get("sim") or {}).get("world", "") or None
+        return FieldGeometry.from_world(load_world_config(world_path))
     except ImportError:
         log.info("sim_backend not importable; drawing without the field")
     except (ConfigError, OSError, KeyError, TypeError, ValueError) as e:

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from controller import bus as busmod
+from controller.config import StrataConfig
 from controller.progress import Progress
 
 log = logging.getLogger(__name__)
@@ -121,7 +122,7 @@ def stop_peer(p: PeerProcess, timeout_s: float = 10.0) -> int:
 
 
 def run_stack(
-    cfg: dict[str, Any],
+    cfg: StrataConfig,
     *,
     seconds: float,
     record: Path | None,
@@ -133,8 +134,8 @@ def run_stack(
 ) -> RunResult:
     """Run hal + vision + ``controller`` (+ recorder when ``record``) for ``seconds``
     of robot time. Returns when every peer has exited."""
-    robot = cfg["robot"]["id"]
-    ticks = max(1, round(seconds / cfg["hal"]["period_s"]))
+    robot = cfg.robot.id
+    ticks = max(1, round(seconds / cfg.hal.period_s))
     names = ["vision", controller, *(["recorder"] if record else []), *(extra_peers or {})]
     buses = mesh(["hal", *names, "run"])
     if log_dir is None:
@@ -145,7 +146,7 @@ def run_stack(
         )
     log_dir.mkdir(parents=True, exist_ok=True)
     run_config = log_dir / "run-config.json"
-    run_config.write_text(json.dumps(cfg, indent=2))
+    run_config.write_text(json.dumps(cfg.to_dict(), indent=2))
     bf = bus_file(robot)
     try:
         bf.parent.mkdir(parents=True, exist_ok=True)

@@ -31,9 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from controller.config import load_config  # noqa: E402
 from hal.can import protocol as p  # noqa: E402
-from hal.can.drive import WHEELS, CanDriveConfig, CanWheelDrive  # noqa: E402
+from hal.can.drive import WHEELS, CanWheelDrive  # noqa: E402
 from hal.can.emulator import EmulatedODrive  # noqa: E402
-from hal.drive import DriveConfig  # noqa: E402
 from hal.errors import StrataError  # noqa: E402
 
 
@@ -111,15 +110,13 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
         cfg = load_config(args.config)
-        can_cfg = dict(cfg["can"])
         if args.emulate:
-            can_cfg.update(interface="virtual", channel=args.channel or "strata-smoke")
+            cfg.can.update(interface="virtual", channel=args.channel or "strata-smoke")
         if args.interface:
-            can_cfg["interface"] = args.interface
+            cfg.can.interface = args.interface
         if args.channel:
-            can_cfg["channel"] = args.channel
-        cc = CanDriveConfig.from_dict(can_cfg)
-        dc = DriveConfig.from_dict(dict(cfg["hal"]["drive"]))
+            cfg.can.channel = args.channel
+        cc, dc = cfg.can, cfg.hal.drive
         if abs(args.torque) > dc.torque_limit_nm:
             raise StrataError(f"--torque {args.torque} is above the limit {dc.torque_limit_nm} N m")
         emu = EmulatedODrive(cc.channel, cc.node_ids, heartbeat_period_s=cc.heartbeat_period_s)

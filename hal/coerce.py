@@ -244,10 +244,10 @@ def coerce(cls: type[T], data: Any, where: str = "") -> T:
                     f"unknown setting {_join(where, str(key))}; known here: {', '.join(fields)}"
                 )
             base = _default(fields[key])
-            if isinstance(v, Mapping) and not isinstance(v, Section) and isinstance(base, Mapping):
+            if isinstance(v, Mapping) and isinstance(base, Mapping | Section):
                 # a partial table fills in over this field's default, which may differ
                 # from its class's defaults (LearningConfig's upper_layer, say)
-                v = deep_merge(base, v)
+                v = deep_merge(to_plain(base), v)
             kwargs[key] = coerce_value(hints[key], _spec(fields[key]), v, _join(where, key))
         for name, f in fields.items():
             if name not in kwargs and _default(f) is dataclasses.MISSING:
@@ -293,26 +293,16 @@ def to_plain(x: Any) -> Any:
     return x
 
 
-def _leaf(v: Any) -> Any:
-    """How a field's value reads by key: as the dict config held it (a tuple as a list;
-    a table is its section or dict itself, so writes into it stay visible)."""
-    return to_plain(v) if isinstance(v, tuple) else v
-
-
 def _rebuild(cls: type[Any], d: dict[str, Any]) -> Any:
     return coerce(cls, d, cls.WHERE)
 
 
-class Section(dict):  # type: ignore[type-arg]
+class Section:
     """Base of every settings dataclass: checked when built, ``to_dict`` /
-    ``from_dict``.
-
-    Transitional, for code written against the plain dict config while it is converted
-    to attributes: a section is also a ``dict`` of its fields, holding what the dict
-    config held (lists, not tuples; tables as sections), so ``cfg["hal"]["period_s"]``,
-    ``.get``, ``json.dumps(cfg)`` and ``dict(cfg)`` keep working. Writing by key
-    (``cfg["hal"]["period_s"] = v``, ``update``) is checked like a file's value; a frozen
-    section refuses it; keys cannot be removed. Attributes are the typed values.
+    ``from_dict``. Read a setting as an attribute (``cfg.hal.period_s``); a section is
+    not a mapping (``cfg["hal"]`` is a TypeError). Setting an attribute after the
+    section is built (``cfg.hal.period_s = v``, :meth:`update`) is checked like a
+    file's value; a frozen section refuses it.
     """
 
     #: the dotted path of this table in the run config, for messages when built directly
@@ -329,8 +319,8 @@ class Section(dict):  # type: ignore[type-arg]
                 v = getattr(self, f.name)
                 v = coerce_value(hints[f.name], _spec(f), v, _join(where, f.name))
                 object.__setattr__(self, f.name, v)
-                dict.__setitem__(self, f.name, _leaf(v))
             self.check(where)
+        object.__setattr__(self, "_built", True)
 
     def check(self, where: str) -> None:
         """Checks across fields; raise :class:`ConfigError` naming the keys."""
@@ -346,38 +336,27 @@ class Section(dict):  # type: ignore[type-arg]
         return out
 
     def __setattr__(self, name: str, value: Any) -> None:
-        object.__setattr__(self, name, value)
-        if name in self.__dataclass_fields__:  # type: ignore[attr-defined]
-            dict.__setitem__(self, name, _leaf(value))
-
-    def __setitem__(self, key: str, value: Any) -> None:
-        """Set one key as a file would: unknown key, type and range checked."""
-        fields = {f.name: f for f in dataclasses.fields(self)}  # type: ignore[arg-type]
-        path = _join(self.WHERE, key)
+        """Before the section is built: as a dataclass. After: a field is set as a
+        file would set it (unknown key, type and range checked)."""
+        fields = self.__dataclass_fields__  # type: ignore[attr-defined]
+        if not self.__dict__.get("_built"):
+            object.__setattr__(self, name, value)
+            return
+        path = _join(self.WHERE, name)
         with _as(type(self)):
-            if key not in fields:
+            if name not in fields:
                 raise ConfigError(f"unknown setting {path}; known here: {', '.join(fields)}")
-            v = coerce_value(_hints(type(self))[key], _spec(fields[key]), value, path)
-            setattr(self, key, v)  # a frozen section raises FrozenInstanceError here
+            v = coerce_value(_hints(type(self))[name], _spec(fields[name]), value, path)
+            object.__setattr__(self, name, v)
             self.check(self.WHERE)
 
-    def update(self, other: Any = (), /, **kw: Any) -> None:
-        """Set several keys at once as a file would (checked together, so a change of
+    def update(self, other: Mapping[str, Any] | None = None, /, **kw: Any) -> None:
+        """Set several fields at once as a file would (checked together, so a change of
         two related keys does not fail half way)."""
         with _as(type(self)):
-            new = coerce(type(self), {**self.to_dict(), **dict(other), **kw}, self.WHERE)
+            new = coerce(type(self), {**self.to_dict(), **dict(other or {}), **kw}, self.WHERE)
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            setattr(self, f.name, getattr(new, f.name))
-
-    def setdefault(self, key: str, default: Any = None) -> Any:
-        if key not in self:
-            self[key] = default  # unknown: the error naming it
-        return self[key]
-
-    def _fixed(self, *_: Any, **__: Any) -> Any:
-        raise ConfigError(f"the keys of [{self.WHERE or type(self).__name__}] are fixed")
-
-    __delitem__ = pop = popitem = clear = __ior__ = _fixed
+            object.__setattr__(self, f.name, getattr(new, f.name))
 
     def __copy__(self) -> Any:
         return _rebuild(type(self), self.to_dict())

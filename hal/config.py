@@ -7,7 +7,9 @@ The ``[can]`` table is :class:`hal.can.config.CanConfig`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
+from hal.can.config import CanConfig
 from hal.coerce import Section, setting
 from hal.drive import DriveConfig
 
@@ -36,3 +38,15 @@ class HalConfig(Section):
     lockstep_timeout_s: float = setting(0.15, gt=0)
     ready_timeout_s: float = setting(30.0, gt=0)
     drive: DriveConfig = setting(default_factory=DriveConfig)
+
+
+class RunConfig(Protocol):
+    """What a hardware backend reads of the run config (``controller.config``'s
+    ``StrataConfig`` is one; hal does not import it): the ``[hal]`` and ``[can]``
+    tables. A backend that reads more (the simulator's ``[sim]``) declares its own."""
+
+    @property
+    def hal(self) -> HalConfig: ...
+
+    @property
+    def can(self) -> CanConfig: ...

@@ -12,11 +12,11 @@ declaring it in its own metadata::
     mybot = "mybot.hardware:MyBotHardware"
 
 * hardware (``strata.hal_backends``): a :class:`~hal.hardware.Hardware` subclass or
-  factory called with ``(config dict, seed)``, chosen by ``hal.backend``;
+  factory called with ``(run config, seed)``, chosen by ``hal.backend``;
 * camera (``strata.camera_backends``): a class with
   ``from_config(name, table) -> Camera``, chosen by ``can.camera_backend``;
 * CAN plant (``strata.can_plants``): what the emulated ODrive's motors drive, chosen
-  by ``can.emulate_plant``: a factory called with ``(config dict, seed)`` that
+  by ``can.emulate_plant``: a factory called with ``(run config, seed)`` that
   returns ``(world, cameras)`` (see :class:`hal.can.hardware.CoupledWorld`).
 
 The built-in names work without any installed metadata (a source checkout on
@@ -44,7 +44,7 @@ HARDWARE_GROUP = "strata.hal_backends"
 CAMERA_GROUP = "strata.camera_backends"
 CAN_PLANT_GROUP = "strata.can_plants"
 
-#: hardware backend name -> "module:factory"; the factory takes (config dict, seed).
+#: hardware backend name -> "module:factory"; the factory takes (run config, seed).
 HARDWARE_BACKENDS: dict[str, str] = {
     "sim": "sim_backend.hardware:SimHardware",
     "can": "hal.can.hardware:CanHardware",
@@ -56,7 +56,7 @@ CAMERA_BACKENDS: dict[str, str] = {
     "opencv": "hal.opencv_camera:OpenCVCamera",
 }
 
-#: CAN plant name -> "module:factory"; the factory takes (config dict, seed) and returns
+#: CAN plant name -> "module:factory"; the factory takes (run config, seed) and returns
 #: (world, cameras). ``"motor"`` (plain motor dynamics in the emulator) needs no entry.
 CAN_PLANTS: dict[str, str] = {
     "sim": "sim_backend.can_plant:sim_plant",
@@ -71,8 +71,10 @@ class CameraFactory(Protocol):
     def from_config(self, name: str, d: dict[str, Any], /) -> Camera: ...
 
 
-HardwareFactory = Callable[[dict[str, Any], int], Hardware]
-PlantFactory = Callable[[dict[str, Any], int], "tuple[CoupledWorld, dict[str, Camera]]"]
+#: the first argument is the run config (``controller.config.StrataConfig``; each
+#: backend declares what it reads of it as a Protocol, :class:`hal.config.RunConfig`)
+HardwareFactory = Callable[[Any, int], Hardware]
+PlantFactory = Callable[[Any, int], "tuple[CoupledWorld, dict[str, Camera]]"]
 
 
 def backends(table: dict[str, str], group: str) -> dict[str, str]:
@@ -105,7 +107,7 @@ def _load(table: dict[str, str], kind: str, name: str) -> Any:
     return getattr(importlib.import_module(module), attr)
 
 
-def open_hardware(name: str, config: dict[str, Any], seed: int) -> Hardware:
+def open_hardware(name: str, config: Any, seed: int) -> Hardware:
     """Create (not yet connected) the hardware backend ``name`` from the full config."""
     factory: HardwareFactory = _load(HARDWARE_BACKENDS, "hardware", name)
     return factory(config, seed)

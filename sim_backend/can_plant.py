@@ -8,19 +8,20 @@ hal itself never imports the simulator.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from hal.camera import Camera
 from sim_backend.camera import make_sim_cameras
+from sim_backend.config import SimRunConfig
 from sim_backend.world import SimWorld, load_world_config
 
 __all__ = ["sim_plant"]
 
 
-def sim_plant(config: dict[str, Any], seed: int) -> tuple[SimWorld, dict[str, Camera]]:
+def sim_plant(config: SimRunConfig, seed: int) -> tuple[SimWorld, dict[str, Camera]]:
     """The world of ``sim.world`` (merged over ``sim_backend/world.toml``) seeded with
     ``seed``, not yet connected, and its two cameras."""
-    path = config.get("sim", {}).get("world") or None  # None: sim_backend/world.toml
+    path = config.sim.world or None  # None: sim_backend/world.toml
     world = SimWorld(load_world_config(path), seed)
     return world, make_sim_cameras(world)
 

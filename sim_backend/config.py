@@ -11,9 +11,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from hal.coerce import Section, deep_merge, setting
+from hal.config import RunConfig
 from hal.errors import ConfigError
 from hal.tomlconfig import read_toml
 
@@ -36,6 +37,13 @@ class SimConfig(Section):
     WHERE = "sim"
 
     world: str = ""
+
+
+class SimRunConfig(RunConfig, Protocol):
+    """What the simulator backends read of the run config: ``[hal]`` and ``[sim]``."""
+
+    @property
+    def sim(self) -> SimConfig: ...
 
 
 @dataclass

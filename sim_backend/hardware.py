@@ -5,13 +5,11 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 from typing import TYPE_CHECKING, Any
 
-from hal.drive import DriveConfig
-from hal.errors import ConfigError
 from hal.hardware import Hardware, SimControls
 from sim_backend.camera import make_sim_cameras
+from sim_backend.config import SimRunConfig
 from sim_backend.drive import SimDrive
 from sim_backend.world import SimWorld, load_world_config
 
@@ -35,22 +33,10 @@ class SimHardware(Hardware):
 
     lockstep = True
 
-    def __init__(self, config: dict[str, Any], seed: int) -> None:
-        try:
-            period_s = float(config["hal"]["period_s"])
-            drive_dict = dict(config["hal"]["drive"])
-            world_path = config.get("sim", {}).get("world", "")
-        except (KeyError, TypeError, ValueError) as exc:
-            raise ConfigError(
-                f"sim hardware needs hal.period_s, hal.drive and sim.world: {exc}"
-            ) from None
-        if not (math.isfinite(period_s) and period_s > 0):
-            raise ConfigError(
-                f"hal.period_s must be a positive number of seconds, got {period_s!r}"
-            )
-        super().__init__(period_s)
-        drive_cfg = dataclasses.replace(DriveConfig.from_dict(drive_dict), watchdog_period_s=0.0)
-        self.world = SimWorld(load_world_config(world_path or None), seed)
+    def __init__(self, config: SimRunConfig, seed: int) -> None:
+        super().__init__(config.hal.period_s)  # checked > 0 by the config's coercer
+        drive_cfg = dataclasses.replace(config.hal.drive, watchdog_period_s=0.0)
+        self.world = SimWorld(load_world_config(config.sim.world or None), seed)
         self.cameras = make_sim_cameras(self.world)
         self.drive: SimDrive = SimDrive(self.world, drive_cfg, clock=lambda: self.world.sim_time_s)
 

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from hal.camera import Camera, CameraModel, PinholeModel
+from hal.config import RunConfig
 from hal.drive import DriveConfig, WheelDrive, WheelSample
 from hal.errors import CameraError
 from hal.hardware import Hardware
@@ -229,7 +230,7 @@ class FakeSim(FakeHardware):
         }
 
 
-def fake_hardware(config: dict[str, Any], seed: int) -> FakeHardware:
-    """A hardware backend factory (``(config, seed)``, as the registry calls it): a
+def fake_hardware(config: RunConfig, seed: int) -> FakeHardware:
+    """A hardware backend factory (``(run config, seed)``, as the registry calls it): a
     FakeHardware at ``hal.period_s``."""
-    return FakeHardware(float(config.get("hal", {}).get("period_s", 0.02)))
+    return FakeHardware(config.hal.period_s)

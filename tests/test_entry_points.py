@@ -17,7 +17,7 @@ from typing import Any
 import gymnasium
 import pytest
 
-from controller.config import load_config
+from controller.config import StrataConfig, load_config
 from hal import registry
 from hal.errors import ConfigError
 from tests.fakes import FakeCamera, FakeHardware
@@ -74,7 +74,7 @@ def test_an_installed_package_adds_backends_and_cannot_replace_a_built_in(
 ) -> None:
     names = {ep.name for ep in importlib.metadata.entry_points(group=registry.HARDWARE_GROUP)}
     assert "fakebot" in names  # the distribution is really installed on sys.path
-    cfg = {"hal": {"period_s": 0.05}}
+    cfg = load_config(overrides={"hal": {"period_s": 0.05}})
     hw = registry.open_hardware("fakebot", cfg, seed=0)
     assert isinstance(hw, FakeHardware) and hw.period_s == 0.05
     assert registry.camera_class("fake") is FakeCamera
@@ -86,11 +86,11 @@ def test_an_installed_package_adds_backends_and_cannot_replace_a_built_in(
         registry.open_hardware("warp", cfg, seed=0)
 
 
-def _can_config(**can: Any) -> dict[str, Any]:
+def _can_config(**can: Any) -> StrataConfig:
     cfg = load_config()
     channel = f"strata-registry-{next(_channels)}-{time.monotonic_ns()}"
-    cfg["can"].update(interface="virtual", channel=channel, emulate=True, emulate_plant="motor")
-    cfg["can"].update(can)
+    cfg.can.update(interface="virtual", channel=channel, emulate=True, emulate_plant="motor")
+    cfg.can.update(can)
     return cfg
 
 

@@ -8,7 +8,10 @@ import json
 import logging
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from controller.config import StrataConfig
 
 
 def setup_logging(verbose: int, name: str = "strata") -> None:
@@ -38,17 +41,17 @@ def bus_args(p: argparse.ArgumentParser) -> None:
     )
 
 
-def load_cfg(args: argparse.Namespace) -> dict[str, Any]:
+def load_cfg(args: argparse.Namespace) -> StrataConfig:
     """The run's config: ``--run-config`` (the merged JSON ``strata run`` hands its peers)
     or the defaults with ``--config`` and ``--seed``; ``--robot`` over either."""
-    from controller.config import load_config
+    from controller.config import StrataConfig, load_config
 
     if getattr(args, "run_config", None):
-        cfg = json.loads(Path(args.run_config).read_text())
+        cfg = StrataConfig.from_dict(json.loads(Path(args.run_config).read_text()))
     else:
         cfg = load_config(args.config, seed=args.seed)
     if getattr(args, "robot", None):
-        cfg["robot"]["id"] = args.robot
+        cfg.robot.id = args.robot
     return cfg
 
 

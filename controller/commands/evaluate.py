@@ -25,7 +25,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         args.hierarchy,
         starts=args.starts,
         targets=csv(args.targets),
-        seed=cfg["seed"],
+        seed=cfg.seed,
         max_s=args.max_s,
         theta_q=args.theta_q,
         min_distance_m=args.min_distance,

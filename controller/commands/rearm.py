@@ -22,7 +22,7 @@ def cmd_rearm(args: argparse.Namespace) -> int:
         raise StrataError(
             "no running strata found; pass --connect tcp/HOST:PORT or --zenoh-config FILE"
         )
-    with Node("rearm", cfg["robot"]["id"], bus) as node:
+    with Node("rearm", cfg.robot.id, bus) as node:
         for reply in node.session.get(node.key("wheels/rearm"), timeout=args.timeout):
             ok = getattr(reply, "ok", None)
             if ok is None:

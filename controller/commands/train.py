@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 from controller.commands._common import config_args, load_cfg
-from hal.errors import ConfigError
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -31,38 +30,20 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_train_sim(args: argparse.Namespace) -> int:
-    from controller.config import learning_config
+    from controller.config import merge_config, parse_overrides
     from controller.learning import LearningConfig, save
     from controller.training.simulator import train_sim
 
     logging.getLogger("controller.learning.layer").setLevel(logging.ERROR)
     cfg = load_cfg(args)
-    lc = learning_config(cfg)
-    if args.set:
-        d = lc.to_dict()
-        for item in args.set:
-            key, sep, val = item.partition("=")
-            if not sep:
-                raise ConfigError(
-                    f"--set wants KEY=VALUE (e.g. bottom_layer.gamma=0.6), got {item!r}"
-                )
-            node = d
-            *parents, leaf = key.split(".")
-            for k in parents:
-                if not isinstance(node.get(k), dict):
-                    raise ConfigError(f"--set: unknown learning setting {key!r}")
-                node = node[k]
-            try:
-                node[leaf] = json.loads(val)
-            except ValueError:
-                node[leaf] = val
-        lc = LearningConfig.from_dict(d)
+    if args.set:  # keys of the [learning] table, typed and checked: one line if bad
+        cfg = merge_config(cfg, {"learning": parse_overrides(args.set, LearningConfig)})
     h, rep = train_sim(
         cfg,
         bottom_minutes=args.minutes,
         upper_minutes=args.upper_minutes,
-        seed=cfg["seed"],
-        lcfg=lc,
+        seed=cfg.seed,
+        lcfg=cfg.learning,
         max_layers=args.max_layers,
         max_passes=args.max_passes,
         progress=not args.quiet,

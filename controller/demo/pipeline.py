@@ -27,19 +27,20 @@ import math
 import sys
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from controller.config import load_config
-from controller.learning import LearningConfig, load
+from controller.config import StrataConfig, load_config, load_toml, merge_config
+from controller.learning import load
 from controller.run import run_stack
 from controller.sim import SimSession
 from controller.task import TARGET_POSES, far_start, save_targets
+from hal.coerce import deep_merge
 from hal.errors import ConfigError, StrataError
-from hal.tomlconfig import merge
 
 log = logging.getLogger(__name__)
 
@@ -58,45 +59,19 @@ class Budget:
     task_s: float = 90.0
     build_s: float = 1.0  # a build phase's lockstep time after the build (zero torques)
     max_passes: int = 5
+    #: learner settings over the library's defaults (which are the measured settings
+    #: every budget runs with, docs/demo.md), under a user's file: none for the three
     learning: dict[str, Any] = field(default_factory=dict)
 
     def explore(self, level: int) -> float:
         return self.explore_s[min(level, len(self.explore_s) - 1)]
 
 
-#: The learner's settings the demo runs with (docs/demo.md has the measurements): a
-#: bottom discount of 0.9 per SMDP step, not per second (on the paper budget's 60 min of
-#: motion the per-second discount's greedy policy turned on the spot from every far
-#: start, 0/12, and 12/12 per step: docs/evaluation.md), theta_add 0.85 and a move
-#: margin of 0.05 (without it every small goal move refits a module), fitted iteration
-#: capped, and the paper's strategy test alone (see below).
-DEMO_LEARNING: dict[str, Any] = {
-    "bottom_layer": {
-        "gamma": 0.9,
-        "discount_per": "step",
-        "theta_add": 0.85,
-        "fitted_max_iter": 60,
-        "fitted_tol": 1e-3,
-        "move_margin": 0.05,
-    },
-    "upper_layer": {"fitted_max_iter": 100, "fitted_tol": 1e-3},
-    # the paper's test alone (Q >= theta_Q): with the progress test too, a layer whose
-    # candidate sits at its goal ends the climb there, and on seed 0 (per-second bottom
-    # discount) layer 0 ran from the start with no climb at all (docs/demo.md)
-    "strategy": {"require_progress": False},
-}
-
 #: default: about 30 min of simulated motion, <= 10 min wall on 2 cores (bench/demo.py)
 BUDGETS: dict[str, Budget] = {
-    "small": Budget(
-        "small", [240.0, 180.0, 120.0], task_s=60.0, max_passes=2, learning=DEMO_LEARNING
-    ),
-    "default": Budget(
-        "default", [720.0, 540.0, 360.0, 240.0], task_s=90.0, max_passes=3, learning=DEMO_LEARNING
-    ),
-    "paper": Budget(
-        "paper", [3600.0, 2100.0, 1200.0, 600.0], task_s=120.0, max_passes=5, learning=DEMO_LEARNING
-    ),
+    "small": Budget("small", [240.0, 180.0, 120.0], task_s=60.0, max_passes=2),
+    "default": Budget("default", [720.0, 540.0, 360.0, 240.0], task_s=90.0, max_passes=3),
+    "paper": Budget("paper", [3600.0, 2100.0, 1200.0, 600.0], task_s=120.0, max_passes=5),
 }
 
 
@@ -167,31 +142,23 @@ def demo_config(
     seed: int,
     budget: Budget,
     config_file: str | None = None,
-    overrides: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    """The run's merged config: defaults (+ a user file), the budget's learner settings."""
-    cfg = load_config(config_file, seed=seed)
-    cfg["hal"]["backend"] = "sim"
+    overrides: Mapping[str, Any] | None = None,
+) -> StrataConfig:
+    """The run's merged config: the defaults, the budget's learner settings, a user's
+    file, then ``overrides`` (a nested dict, :func:`controller.config.parse_overrides`),
+    each merged setting by setting (a file's ``[learning.bottom_layer]`` gamma keeps
+    the rest) and checked once; ``seed`` wins over all."""
+    over = deep_merge({"learning": budget.learning}, load_toml(config_file) if config_file else {})
+    over = deep_merge(over, overrides or {})
+    over["seed"] = seed
+    cfg = merge_config(load_config(seed=seed), over)
+    cfg.hal.backend = "sim"
     # the hal waits while the learner builds a layer before the first tick
-    cfg["hal"]["ready_timeout_s"] = max(float(cfg["hal"]["ready_timeout_s"]), 1800.0)
+    cfg.hal.ready_timeout_s = max(cfg.hal.ready_timeout_s, 1800.0)
     # Reproducible from the seed: a tick must wait for its command even on a loaded
     # machine (the default 0.15 s lets the world advance without one, measured on 2
     # shared cores), and the learner's no-vision watchdog must not fire before that.
-    cfg["hal"]["lockstep_timeout_s"] = max(
-        float(cfg["hal"]["lockstep_timeout_s"]), LOCKSTEP_TIMEOUT_S
-    )
-    # the budget's learner settings, then the config file's [learning], then overrides,
-    # each setting by setting (a file's [learning.bottom_layer] gamma keeps the rest)
-    learning = copy.deepcopy(budget.learning)
-    for over in (cfg.get("learning") or {}, (overrides or {}).get("learning", {})):
-        learning = merge(
-            learning, over, what="learning", open_tables=("learning",), where="learning"
-        )
-    LearningConfig.from_dict(learning)  # a clear error now, not in a peer later
-    cfg["learning"] = learning
-    for k, v in (overrides or {}).items():
-        if k != "learning":
-            cfg.setdefault(k, {}).update(v) if isinstance(v, dict) else cfg.__setitem__(k, v)
+    cfg.hal.lockstep_timeout_s = max(cfg.hal.lockstep_timeout_s, LOCKSTEP_TIMEOUT_S)
     return cfg
 
 
@@ -201,7 +168,7 @@ def run_demo(
     seed: int = 0,
     budget: str | Budget = "default",
     config_file: str | None = None,
-    overrides: dict[str, Any] | None = None,
+    overrides: Mapping[str, Any] | None = None,
     progress: bool = True,
     report: bool = True,
 ) -> DemoResult:
@@ -257,12 +224,11 @@ def run_demo(
     def phase(name: str, seconds: float, args: list[str]) -> PhaseRecord:
         k[0] += 1
         pcfg = copy.deepcopy(cfg)
-        pcfg["seed"] = seed * 100 + k[0]
-        pcfg["learning"] = {**cfg["learning"], "seed": seed * 100 + k[0]}
+        pcfg.seed = pcfg.learning.seed = seed * 100 + k[0]
         rec = outd / f"{name}.mcap"
         logs = outd / "logs" / name
         _say(
-            f"[{name}] {seconds:g} s of robot time ({round(seconds / cfg['hal']['period_s'])} ticks)",
+            f"[{name}] {seconds:g} s of robot time ({round(seconds / cfg.hal.period_s)} ticks)",
             progress,
         )
         with _Tail(logs / "learner.log", progress):
@@ -314,7 +280,7 @@ def run_demo(
     counts: list[int] = []
     complete = False
     level = 0
-    max_layers = int(cfg["learning"].get("upper", {}).get("max_layers", 6))
+    max_layers = cfg.learning.upper.max_layers
     while True:
         phase(
             f"build{level}",

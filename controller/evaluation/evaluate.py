@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from controller.config import StrataConfig
 from controller.evaluation.report import table_markdown, write_figures, write_json
 from controller.evaluation.runner import (
     STRATEGIES,
@@ -43,7 +44,7 @@ VERSION = 1
 
 
 def evaluate(
-    cfg: dict[str, Any],
+    cfg: StrataConfig,
     hierarchy: str | Path,
     *,
     starts: int = 50,
@@ -158,7 +159,7 @@ def evaluate(
             "other_strategies": other_strategies,
             "backend": "in-process SimSession (sim backend, same vision and command scaling "
             "as the peers, no bus)",
-            "period_s": cfg["hal"]["period_s"],
+            "period_s": cfg.hal.period_s,
         },
         "world": {
             "field_m": list(field_lw),

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.config import StrataConfig
 from controller.learning import FlatQ, Hierarchy, TaskStrategy, bottom_state, load
 from controller.learning.config import LayerConfig
 from controller.learning.contrib import State
@@ -157,7 +158,7 @@ class EpisodeRunner:
 
     def __init__(
         self,
-        cfg: dict[str, Any],
+        cfg: StrataConfig,
         hierarchy: str | Path | Hierarchy,
         *,
         max_s: float,
@@ -246,7 +247,7 @@ _worker: EpisodeRunner | None = None
 
 
 def _init_worker(
-    cfg: dict[str, Any], hierarchy: str, max_s: float, theta_q: float | None, tol: float
+    cfg: StrataConfig, hierarchy: str, max_s: float, theta_q: float | None, tol: float
 ) -> None:
     global _worker
     logging.getLogger("controller.learning.layer").setLevel(logging.ERROR)
@@ -259,7 +260,7 @@ def _work(job: Job) -> EpisodeRecord:
 
 
 def run_jobs(
-    cfg: dict[str, Any],
+    cfg: StrataConfig,
     hierarchy: str | Path,
     jobs: list[Job],
     *,

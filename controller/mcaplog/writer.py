@@ -39,6 +39,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
 from mcap.writer import Writer as McapWriter
 
 from controller.mcaplog.errors import LogError, LogFileError, LogWriterClosedError
+from hal.coerce import Section, to_plain
 
 logger = logging.getLogger(__name__)
 
@@ -140,7 +141,7 @@ class LogWriter:
         queue_size: int = 4096,
         queue_max_bytes: int = 256 * 1024 * 1024,
         flush_interval_s: float = 1.0,
-        config: Mapping[str, Any] | None = None,
+        config: Section | Mapping[str, Any] | None = None,
         seed: int | None = None,
         metadata: Mapping[str, Mapping[str, str]] | None = None,
         profile: str = "",
@@ -203,7 +204,7 @@ class LogWriter:
                 "software_version": software_version(),
                 "python": platform.python_version(),
                 "seed": "" if seed is None else str(seed),
-                "config": json.dumps(dict(config or {}), sort_keys=True, default=str),
+                "config": json.dumps(to_plain(config or {}), sort_keys=True, default=str),
                 "started_unix_ns": str(time.time_ns()),
             }
             self._mcap.add_metadata(RUN_METADATA_NAME, run)

@@ -11,6 +11,7 @@ from typing import Any
 
 from controller import messages
 from controller.bus import BusOptions, Node
+from controller.config import StrataConfig
 from controller.learning.agents import RandomHold
 
 __all__ = ["run"]
@@ -18,10 +19,10 @@ __all__ = ["run"]
 log = logging.getLogger(__name__)
 
 
-def run(cfg: dict[str, Any], bus: BusOptions) -> int:
-    ex = cfg["explorer"]
-    policy = RandomHold(cfg["seed"], cfg["hal"]["period_s"], ex["hold_min_s"], ex["hold_max_s"])
-    node = Node("explorer", cfg["robot"]["id"], bus)
+def run(cfg: StrataConfig, bus: BusOptions) -> int:
+    ex = cfg.explorer
+    policy = RandomHold(cfg.seed, cfg.hal.period_s, ex.hold_min_s, ex.hold_max_s)
+    node = Node("explorer", cfg.robot.id, bus)
     node.install_signal_handlers()
     with node:
         pub = node.publisher("wheels/command")

@@ -18,6 +18,7 @@ import time
 from typing import Any
 
 from controller.bus import BusOptions, Node
+from controller.config import StrataConfig
 from controller.peers.hal_io import GuardedDrive, PlaceQueue, TickPublisher, run_ticks
 from controller.peers.lockstep import LockstepGate, WallClockGate
 from hal.registry import open_hardware
@@ -26,15 +27,15 @@ log = logging.getLogger(__name__)
 
 
 def run(
-    cfg: dict[str, Any],
+    cfg: StrataConfig,
     bus: BusOptions,
     *,
     ticks: int | None = None,
     wait_for: list[str] | None = None,
 ) -> int:
-    hal_cfg = cfg["hal"]
-    hw = open_hardware(hal_cfg["backend"], cfg, cfg["seed"])
-    node = Node("hal", cfg["robot"]["id"], bus)
+    hal_cfg = cfg.hal
+    hw = open_hardware(hal_cfg.backend, cfg, cfg.seed)
+    node = Node("hal", cfg.robot.id, bus)
     node.install_signal_handlers()
     slot = LockstepGate()
     with node, hw:
@@ -58,11 +59,11 @@ def run(
         node.queryable("sim/place", places.on_query)
         node.announce()
         if wait_for:
-            missing = node.wait_for_peers(wait_for, hal_cfg["ready_timeout_s"])
+            missing = node.wait_for_peers(wait_for, hal_cfg.ready_timeout_s)
             if node.stop.is_set():
                 return 130
             if missing:
-                why = f"did not come up within {hal_cfg['ready_timeout_s']:.0f} s; not starting"
+                why = f"did not come up within {hal_cfg.ready_timeout_s:.0f} s; not starting"
                 log.error("hal: peers %s %s", sorted(missing), why)
                 return 2
             time.sleep(0.2)  # let their subscriptions reach this session too
@@ -71,7 +72,7 @@ def run(
         log.info("hal: running %s ticks of %.1f ms (%s)", n, hw.period_s * 1e3, mode)
         t0 = time.monotonic()
         applied, waits_timed_out = run_ticks(
-            hw, drive, slot, out, places, ticks, float(hal_cfg["lockstep_timeout_s"]), node.stop
+            hw, drive, slot, out, places, ticks, float(hal_cfg.lockstep_timeout_s), node.stop
         )
         elapsed = time.monotonic() - t0
         hw.drive.stop()

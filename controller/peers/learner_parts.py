@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from controller import messages
 from controller.bus import Node
+from controller.config import StrataConfig
 from controller.learning import Hierarchy, LearningConfig, bottom_state, load, save
 from controller.learning.agents import (
     Agent,
@@ -75,16 +76,16 @@ def load_target(opts: LearnerOptions) -> Target:
 
 
 def make_agent(
-    cfg: dict[str, Any], lcfg: LearningConfig, h: Hierarchy, opts: LearnerOptions
+    cfg: StrataConfig, lcfg: LearningConfig, h: Hierarchy, opts: LearnerOptions
 ) -> tuple[Agent, AgentEvent | None]:
     """The agent of ``opts.mode`` (and ``opts.level``) over ``h``, and for a task its
     ``task_start`` event (the target, what the strategy aims at, the start)."""
     if opts.mode not in MODES:
         raise ConfigError(f"learner mode must be one of {', '.join(MODES)}, got {opts.mode!r}")
-    period_s = float(cfg["hal"]["period_s"])
+    period_s = float(cfg.hal.period_s)
     if opts.mode == "explore" and opts.level == 0:
-        ex = cfg["explorer"]
-        hold = RandomHold(lcfg.seed, period_s, ex["hold_min_s"], ex["hold_max_s"])
+        ex = cfg.explorer
+        hold = RandomHold(lcfg.seed, period_s, ex.hold_min_s, ex.hold_max_s)
         return RandomExplorer(h, lcfg.bottom, hold, period_s), None
     if opts.mode == "explore":
         return LayerExplorer(h, lcfg.bottom, int(opts.level), period_s), None

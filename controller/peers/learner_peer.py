@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from controller.bus import BusOptions, Node
-from controller.config import learning_config
+from controller.config import StrataConfig, learning_config
 from controller.learning import LearningError
 from controller.learning.agents import TaskAgent
 from controller.learning.transition_store import save_transitions
@@ -51,8 +51,8 @@ class LearnerOptions:
     vision_timeout: float = 1.0  # no vision for this long (s, wall): zero torques
 
 
-def run(cfg: dict[str, Any], bus: BusOptions, opts: LearnerOptions) -> int:
-    node = Node("learner", cfg["robot"]["id"], bus)
+def run(cfg: StrataConfig, bus: BusOptions, opts: LearnerOptions) -> int:
+    node = Node("learner", cfg.robot.id, bus)
     node.install_signal_handlers()
     lcfg, lock = learning_config(cfg), threading.Lock()
     with node:

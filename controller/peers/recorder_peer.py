@@ -16,28 +16,28 @@ import threading
 import time
 from collections import Counter
 from pathlib import Path
-from typing import Any
 
 import zenoh
 
 from controller import messages
 from controller.bus import BusOptions, Node
+from controller.config import StrataConfig
 from controller.mcaplog.writer import LogWriter
 
 log = logging.getLogger(__name__)
 
 
-def run(cfg: dict[str, Any], bus: BusOptions, *, out: str) -> int:
+def run(cfg: StrataConfig, bus: BusOptions, *, out: str) -> int:
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    node = Node("recorder", cfg["robot"]["id"], bus)
+    node = Node("recorder", cfg.robot.id, bus)
     node.install_signal_handlers()
     channels: dict[str, int] = {}
     lock = threading.Lock()
     # what was heard: "ours" (this robot's topics), "other_robot", "foreign" (a key
     # that is no Strata topic), "no_envelope" (no or malformed envelope: kept anyway)
     heard: Counter[str] = Counter()
-    with LogWriter(path, config=cfg, seed=cfg["seed"]) as writer, node:
+    with LogWriter(path, config=cfg, seed=cfg.seed) as writer, node:
 
         def channel_for(key_expr: str) -> int:
             ch = channels.get(key_expr)

@@ -11,6 +11,7 @@ from typing import Any
 
 from controller import messages
 from controller.bus import BusOptions, Node
+from controller.config import StrataConfig
 from controller.vision.circle import mirror_circles
 from controller.vision.pairing import FramePairer
 from controller.vision.segment import BlobResult, Segmenter
@@ -22,11 +23,11 @@ def _fill(dst: Any, b: BlobResult) -> None:
     dst.visible, dst.u, dst.v, dst.area_px = b.visible, b.u, b.v, b.area_px
 
 
-def run(cfg: dict[str, Any], bus: BusOptions) -> int:
-    seg = Segmenter.from_config(cfg["vision"])
+def run(cfg: StrataConfig, bus: BusOptions) -> int:
+    seg = Segmenter.from_config(cfg.vision)
     circles = mirror_circles(cfg)
     log.info("vision: mirror circles (cx, cy, r px) %s", circles or "none")
-    node = Node("vision", cfg["robot"]["id"], bus)
+    node = Node("vision", cfg.robot.id, bus)
     node.install_signal_handlers()
     pairer = FramePairer(messages.CAMERAS, on_drop=node.drop)
     with node:

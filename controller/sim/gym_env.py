@@ -14,13 +14,14 @@ the ``reset`` seed, or at ``options["pose"] = (x, y, yaw)``.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from controller.config import load_config
+from controller.config import StrataConfig, load_config
 from controller.sim.episodes import Episode
 from controller.sim.session import SimSession
 from controller.task import DEFAULT_TOL, Target, far_start
@@ -31,7 +32,7 @@ class StrataNavEnv(gym.Env):
 
     def __init__(
         self,
-        cfg: dict[str, Any] | None = None,
+        cfg: StrataConfig | Mapping[str, Any] | None = None,
         *,
         obs: str = "features",
         target: str | Target = "front",
@@ -43,7 +44,8 @@ class StrataNavEnv(gym.Env):
             raise ValueError(f"obs must be 'features' or 'image', got {obs!r}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.cfg = cfg or load_config()
+        # a plain nested dict (gymnasium.make's kwargs) is merged over the defaults
+        self.cfg = cfg if isinstance(cfg, StrataConfig) else load_config(overrides=cfg)
         self.obs_kind, self.max_s, self.tol, self.render_mode = (
             obs,
             float(max_s),

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.config import StrataConfig
 from controller.task import Features, Target, target_pose
 from controller.vision.segment import Segmenter
 from hal.errors import ConfigError
@@ -30,14 +31,14 @@ class Observation:
 class SimSession:
     """A connected sim robot with its vision. Use as a context manager."""
 
-    def __init__(self, cfg: dict[str, Any], seed: int | None = None) -> None:
+    def __init__(self, cfg: StrataConfig, seed: int | None = None) -> None:
         self.cfg = cfg
-        self.hw = open_hardware("sim", cfg, cfg["seed"] if seed is None else seed)
+        self.hw = open_hardware("sim", cfg, cfg.seed if seed is None else seed)
         if not isinstance(self.hw, SimControls):
             raise ConfigError("hardware backend 'sim' has no simulator controls")
         self.controls: SimControls = self.hw
         self.world = self.hw.world  # type: ignore[attr-defined]  # its config, camera models
-        self.seg = Segmenter.from_config(cfg["vision"])
+        self.seg = Segmenter.from_config(cfg.vision)
         self.limit = self.hw.drive.config.torque_limit_nm  # type: ignore[union-attr]
         self.period_s = self.hw.period_s
 

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from controller import messages
-from controller.config import learning_config
+from controller.config import StrataConfig, learning_config
 from controller.learning.config import LearningConfig
 from controller.learning.hierarchy import BuildReport, Hierarchy
 from controller.learning.store import save
@@ -39,7 +39,7 @@ class LogFrames:
     ticks: int  # vision ticks in the log
     paired: int  # of them with an exploration command
     period_s: float
-    config: dict[str, Any]
+    config: StrataConfig  # the run's, as the log recorded it
     seed: int | None
 
 
@@ -47,11 +47,8 @@ def frames_from_log(path: str | Path) -> LogFrames:
     """The per-frame stream of an exploration log: one frame per tick that has both a
     vision message and an exploration command, in tick order."""
     meta = run_metadata(path)
-    cfg = meta.get("config") or {}
-    if not cfg:
-        raise ConfigError(f"{path}: no strata.run metadata (config): is it a Strata log?")
-    period = float(cfg["hal"]["period_s"])
-    robot = cfg["robot"]["id"]
+    cfg = recorded_config(path, meta.get("config"))
+    period, robot = cfg.hal.period_s, cfg.robot.id
     vision: dict[int, Any] = {}
     commands: dict[int, Any] = {}
     topics = [messages.key(robot, "vision/goal"), messages.key(robot, "wheels/command")]
@@ -73,6 +70,26 @@ def frames_from_log(path: str | Path) -> LogFrames:
             )
         )
     return LogFrames(frames, len(vision), len(frames), period, cfg, meta.get("seed"))
+
+
+def recorded_config(path: str | Path, recorded: Any) -> StrataConfig:
+    """The run config a log recorded (its ``strata.run`` metadata), checked: a
+    :class:`ConfigError` of one line if it is missing, lacks the ``[hal]`` or
+    ``[robot]`` table this reads, or holds a value this version does not take."""
+    if not recorded:
+        raise ConfigError(f"{path}: no strata.run metadata (config): is it a Strata log?")
+    if not isinstance(recorded, dict):
+        raise ConfigError(f"{path}: the recorded run config is not a table: {recorded!r}")
+    missing = [t for t in ("hal", "robot") if not isinstance(recorded.get(t), dict)]
+    if missing:
+        raise ConfigError(
+            f"{path}: the recorded run config has no [{'] or ['.join(missing)}] table "
+            "(a log of another program, or a damaged metadata record)"
+        )
+    try:
+        return StrataConfig.from_dict(recorded)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: the recorded run config: {exc}") from None
 
 
 def transitions_from_frames(frames: list[FeatureFrame], lcfg: LearningConfig) -> Transitions:

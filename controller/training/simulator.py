@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from controller.config import learning_config
+from controller.config import StrataConfig, learning_config
 from controller.learning import (
     FeatureFrame,
     Hierarchy,
@@ -77,12 +77,12 @@ class TrainReport:
 
 
 def random_frames(
-    sim: SimSession, cfg: dict[str, Any], seed: int, n: int, bar: Progress | None = None
+    sim: SimSession, cfg: StrataConfig, seed: int, n: int, bar: Progress | None = None
 ) -> list[FeatureFrame]:
     """``n`` ticks of the explorer peer's random motion (``RandomHold``), in process:
     the bottom layer's per-frame stream, as the learner peer would collect it."""
-    ex = cfg["explorer"]
-    walk = RandomHold(seed, sim.period_s, ex["hold_min_s"], ex["hold_max_s"])
+    ex = cfg.explorer
+    walk = RandomHold(seed, sim.period_s, ex.hold_min_s, ex.hold_max_s)
     frames: list[FeatureFrame] = []
 
     def policy(feats: Features, k: int) -> tuple[float, float]:
@@ -107,7 +107,7 @@ def _every(bar: Progress | None, n: int, ticks: int = 300) -> Callable[[int], No
 
 
 def train_sim(
-    cfg: dict[str, Any],
+    cfg: StrataConfig,
     *,
     bottom_minutes: float,
     upper_minutes: float,
@@ -131,7 +131,7 @@ def train_sim(
         raise ConfigError(f"bottom exploration must be > 0 minutes, got {bottom_minutes!r}")
     if upper_minutes < 0:
         raise ConfigError(f"upper exploration must be >= 0 minutes, got {upper_minutes!r}")
-    seed = int(cfg["seed"] if seed is None else seed)
+    seed = int(cfg.seed if seed is None else seed)
     lcfg = lcfg or learning_config(cfg, seed)
     h = Hierarchy(lcfg)
     rep = TrainReport()

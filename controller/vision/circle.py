@@ -15,31 +15,29 @@ the render keeps, by half a pixel of rounding, and change what it sees).
 
 from __future__ import annotations
 
-from typing import Any
-
+from controller.config import StrataConfig
 from hal.camera import OmniMirrorModel
 from hal.opencv_camera import model_from_config
 
 Circle = tuple[float, float, float]
 
 
-def uses_camera_tables(cfg: dict[str, Any]) -> bool:
+def uses_camera_tables(cfg: StrataConfig) -> bool:
     """True when the hal's cameras are the ``[can.cameras.*]`` devices: the can
     backend, unless its emulated ODrive drives the simulated robot (then the
     simulator's cameras are used, as :class:`hal.can.hardware.CanHardware` does)."""
-    if cfg["hal"]["backend"] != "can":
+    if cfg.hal.backend != "can":
         return False
-    can = cfg.get("can", {})
-    return not (can.get("emulate", False) and can.get("emulate_plant", "sim") == "sim")
+    return not (cfg.can.emulate and cfg.can.emulate_plant == "sim")
 
 
-def mirror_circles(cfg: dict[str, Any]) -> dict[str, Circle]:
+def mirror_circles(cfg: StrataConfig) -> dict[str, Circle]:
     """Camera name -> (cx, cy, r) px of its mirror disc, for the cameras that have one
     in this run (empty: segment whole images)."""
     if not uses_camera_tables(cfg):
         return {}
     out: dict[str, Circle] = {}
-    for name, table in (cfg.get("can", {}).get("cameras") or {}).items():
+    for name, table in cfg.can.cameras.items():  # an open table: each camera's own keys
         if not isinstance(table, dict) or str(table.get("source", "")).strip() == "":
             continue  # no such camera (the hal leaves it out too)
         if table.get("model", "pinhole") != "omni":

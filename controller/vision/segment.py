@@ -8,12 +8,15 @@ centroid of the whole image is (0.5, 0.5).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
 
 from hal.errors import ConfigError
+
+if TYPE_CHECKING:
+    from controller.config import VisionConfig
 
 
 @dataclass(frozen=True)
@@ -58,15 +61,11 @@ class Segmenter:
         self._masks: dict[tuple[int, int, float, float, float], np.ndarray] = {}
 
     @classmethod
-    def from_config(cls, vision_cfg: dict[str, Any]) -> Segmenter:
+    def from_config(cls, vision_cfg: VisionConfig) -> Segmenter:
         return cls(
-            ColourRange.from_lists(
-                vision_cfg["goal_hsv_lo"], vision_cfg["goal_hsv_hi"], "vision.goal"
-            ),
-            ColourRange.from_lists(
-                vision_cfg["ball_hsv_lo"], vision_cfg["ball_hsv_hi"], "vision.ball"
-            ),
-            int(vision_cfg.get("min_area_px", 3)),
+            ColourRange.from_lists(vision_cfg.goal_hsv_lo, vision_cfg.goal_hsv_hi, "vision.goal"),
+            ColourRange.from_lists(vision_cfg.ball_hsv_lo, vision_cfg.ball_hsv_hi, "vision.ball"),
+            vision_cfg.min_area_px,
         )
 
     def _circle(self, h: int, w: int, circle: tuple[float, float, float]) -> np.ndarray:

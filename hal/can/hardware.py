@@ -29,17 +29,20 @@ import threading
 import time
 from collections.abc import Callable
 from types import FrameType
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from hal.camera import Camera
 from hal.can.config import CanConfig, CanDriveConfig
 from hal.can.drive import CanWheelDrive
 from hal.can.emulator import EmulatedODrive, ExternalPlant, MotorPlant
 from hal.can.protocol import AxisState
-from hal.drive import DriveConfig, WheelSample
+from hal.drive import WheelSample
 from hal.errors import BackendNotFoundError, ConfigError
 from hal.hardware import Hardware
 from hal.registry import PlantFactory, camera_class, can_plant
+
+if TYPE_CHECKING:
+    from hal.config import RunConfig
 
 log = logging.getLogger(__name__)
 
@@ -77,13 +80,11 @@ class CoupledWorld(Protocol):
 class CanHardware(Hardware):
     """``CanHardware(config, seed)`` from the whole merged config (see module doc)."""
 
-    def __init__(self, config: dict[str, Any], seed: int) -> None:
-        hal_cfg = config.get("hal", {})
-        super().__init__(float(hal_cfg.get("period_s", 1 / 30)))
-        can_cfg = dict(config.get("can", {}))
-        self.can_config = cc = CanConfig.from_dict(can_cfg)  # keys, types, ranges: one line
+    def __init__(self, config: RunConfig, seed: int) -> None:
+        super().__init__(config.hal.period_s)
+        self.can_config = cc = config.can
         self.seed = int(seed)
-        self.emulate = bool(can_cfg.get("emulate", False))
+        self.emulate = cc.emulate
         self.emulator: EmulatedODrive | None = None
         self.world: CoupledWorld | None = None
         self._plant: ExternalPlant | None = None
@@ -93,7 +94,7 @@ class CanHardware(Hardware):
                     f"can.emulate needs can.interface = 'virtual' (got {cc.interface!r}): "
                     "an emulated ODrive on a real bus would fight the real ones"
                 )
-            plant_kind = can_cfg.get("emulate_plant", "sim")
+            plant_kind = cc.emulate_plant
             if plant_kind != "motor":
                 make_world = _plant_factory(plant_kind)
                 self._plant = ExternalPlant(2)
@@ -106,12 +107,12 @@ class CanHardware(Hardware):
                 interface="virtual",
                 plant=plant,
                 heartbeat_period_s=cc.heartbeat_period_s,
-                watchdog_timeout_s=float(can_cfg.get("emulator_watchdog_s", 0.5)),
+                watchdog_timeout_s=cc.emulator_watchdog_s,
                 seed=self.seed,
             )
-        self.drive = CanWheelDrive(cc, DriveConfig.from_dict(dict(hal_cfg.get("drive", {}))))
+        self.drive = CanWheelDrive(cc, config.hal.drive)
         if not self.cameras:
-            self.cameras = self._make_cameras(can_cfg)
+            self.cameras = self._make_cameras(cc)
         self._old_sigterm: Any = None
         #: coupled ticks whose frames did not cross within SYNC_TIMEOUT_S
         self.sync_misses = 0
@@ -196,13 +197,10 @@ class CanHardware(Hardware):
         return self.world.ground_truth(vision=vision)
 
     # -- internals ----------------------------------------------------------------------
-    def _make_cameras(self, can_cfg: dict[str, Any]) -> dict[str, Camera]:
-        cams = can_cfg.get("cameras", {}) or {}
-        if not isinstance(cams, dict):
-            raise ConfigError(f"can.cameras must be a table of camera tables, got {cams!r}")
-        backend = can_cfg.get("camera_backend", "opencv")
+    def _make_cameras(self, cc: CanConfig) -> dict[str, Camera]:
+        cams = cc.cameras  # an open table: each camera's table is its backend's
         try:
-            camera_cls = camera_class(str(backend))
+            camera_cls = camera_class(cc.camera_backend)
         except BackendNotFoundError as exc:
             raise ConfigError(f"can.camera_backend: {exc}") from None
 

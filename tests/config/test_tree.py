@@ -188,22 +188,23 @@ def test_bad_overrides_are_one_line_naming_the_key(items: list[str], msg: str) -
     assert str(exc.value).startswith(msg) and "\n" not in str(exc.value)
 
 
-def test_read_and_written_by_key_for_dict_style_code() -> None:
+def test_settings_are_attributes_checked_when_set_and_not_a_mapping() -> None:
     cfg = load_config()
-    # as the dict config read: lists, plain strings, tables
-    assert cfg["hal"]["period_s"] == cfg.hal.period_s and cfg["can"]["node_ids"] == [0, 1]
-    assert cfg["hal"]["drive"]["timeout_action"] == "idle" and "drive" in cfg["hal"]
-    assert cfg.get("sim", {}).get("world") == "" and dict(cfg["robot"]) == {"id": "r0"}
-    cfg["hal"]["backend"] = "can"  # checked as a file's value is
+    assert cfg.can.node_ids == (0, 1) and cfg.hal.drive.timeout_action.value == "idle"
+    cfg.hal.backend = "can"  # checked as a file's value is
     assert cfg.hal.backend == "can"
     with pytest.raises(ConfigError, match="hal.period_s must be a number > 0, got 0"):
-        cfg["hal"]["period_s"] = 0
+        cfg.hal.period_s = 0
     with pytest.raises(ConfigError, match="unknown setting hal.perod_s"):
-        cfg["hal"]["perod_s"] = 1
-    cfg["can"].update({"interface": "virtual", "heartbeat_period_s": 0.05})
+        cfg.hal.perod_s = 1  # type: ignore[attr-defined]
+    cfg.can.update({"interface": "virtual", "heartbeat_period_s": 0.05})
     assert cfg.can.interface == "virtual" and cfg.can.heartbeat_period_s == 0.05
-    cfg["learning"] = {"bottom_layer": {"gamma": 0.8}}
-    assert cfg.learning.bottom_layer.gamma == 0.8 and cfg.learning.bottom_layer.theta_add == 0.85
+    # a consumer still reading the config as a dict fails loudly, not silently
+    with pytest.raises(TypeError):
+        cfg["hal"]  # type: ignore[index]
+    with pytest.raises(AttributeError):
+        cfg.get("hal")  # type: ignore[attr-defined]
+    assert cfg.to_dict()["hal"]["backend"] == "can"
 
 
 def test_the_can_node_id_limit_is_the_protocols() -> None:

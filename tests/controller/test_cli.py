@@ -66,7 +66,7 @@ def test_bad_config_is_a_clear_error(tmp_path: Path) -> None:
 
 def test_doctor_and_rearm_on_a_live_run(tmp_path: Path) -> None:
     cfg = load_config(seed=1)
-    cfg["robot"]["id"] = "doc"
+    cfg.robot.id = "doc"
     t = threading.Thread(
         target=run_stack,
         args=(cfg,),
@@ -100,7 +100,7 @@ def test_doctor_and_rearm_on_a_live_run(tmp_path: Path) -> None:
 
 def test_doctor_without_a_run_says_what_to_do() -> None:
     cfg = load_config()
-    cfg["robot"]["id"] = "nobody-here"
+    cfg.robot.id = "nobody-here"
     out = io.StringIO()
     assert doctor(cfg, DoctorOptions(seconds=0.1), out=out) == 1
     assert "--connect" in out.getvalue()

@@ -40,6 +40,47 @@ def test_usage_and_config_errors_exit_2(tmp_path: Path, capsys: pytest.CaptureFi
     assert not any("Traceback" in line for line in err)
 
 
+@pytest.mark.parametrize(
+    ("recorded", "says"),
+    [
+        ({"seed": 1, "robot": {"id": "r0"}}, "has no [hal] table"),
+        ({"seed": 1}, "has no [hal] or [robot] table"),
+        ({"hal": {"period_s": "fast"}, "robot": {"id": "r0"}}, "hal.period_s must be"),
+    ],
+)
+def test_train_on_a_log_whose_config_lacks_a_table_is_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture, recorded: dict, says: str
+) -> None:
+    from controller.mcaplog.writer import LogWriter
+
+    log = tmp_path / "odd.mcap"
+    with LogWriter(log, config=recorded, seed=1, queue_size=0):
+        pass  # a real log, its run record holding that config
+    assert main(["train", "--log", str(log), "-o", str(tmp_path / "h")]) == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err[-1].startswith("strata: error: ") and says in err[-1], err
+    assert not any("Traceback" in line for line in err)
+
+
+def test_run_flags_apply_only_when_given(tmp_path: Path) -> None:
+    from controller.commands.run import run_config
+
+    f = tmp_path / "robot.toml"
+    f.write_text('[hal]\nbackend = "can"\n[can]\ninterface = "virtual"\nchannel = "bench"\n')
+    cfg = run_config(build_parser().parse_args(["run", "--config", str(f)]))
+    assert (cfg.hal.backend, cfg.can.interface, cfg.can.channel) == ("can", "virtual", "bench")
+    assert cfg.can.emulate is False  # the file's, not the flag's
+    args = build_parser().parse_args(
+        ["run", "--config", str(f), "--backend", "sim", "--can-channel", "vcan1"]
+    )
+    cfg = run_config(args)
+    assert (cfg.hal.backend, cfg.can.interface, cfg.can.channel) == ("sim", "virtual", "vcan1")
+    cfg = run_config(build_parser().parse_args(["run", "--can-interface", "virtual"]))
+    assert (cfg.hal.backend, cfg.can.interface, cfg.can.emulate) == ("sim", "virtual", True)
+    cfg = run_config(build_parser().parse_args(["run"]))
+    assert (cfg.hal.backend, cfg.can.interface) == ("sim", "socketcan")  # the defaults
+
+
 def test_ctrl_c_exits_130_and_stops_the_peers(tmp_path: Path) -> None:
     proc = subprocess.Popen(
         [sys.executable, "-m", "controller", "run", "--explore", "600", "-q", "--seed", "2"],

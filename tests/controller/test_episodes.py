@@ -30,9 +30,9 @@ def _views(frames: list[FeatureFrame]) -> list[Any]:
 
 
 def test_random_motion_is_the_old_loop_tick_for_tick(cfg: dict[str, Any]) -> None:
-    ex = cfg["explorer"]
+    ex = cfg.explorer
     with SimSession(cfg, 4) as sim:  # the loop random_frames had before run_episode
-        walk = RandomHold(4, sim.period_s, ex["hold_min_s"], ex["hold_max_s"])
+        walk = RandomHold(4, sim.period_s, ex.hold_min_s, ex.hold_max_s)
         old: list[FeatureFrame] = []
         for k in range(TICKS):
             feats = sim.observe().features
@@ -83,7 +83,7 @@ def test_an_episode_to_a_target_is_the_old_loop(cfg: dict[str, Any]) -> None:
     assert target2 == target
     assert res.path == path and res.ticks == ticks and not res.success
     assert got == seen[: len(got)] and len(got) == TICKS  # no policy call after the last tick
-    assert res.time_s == pytest.approx(TICKS * cfg["hal"]["period_s"])
+    assert res.time_s == pytest.approx(TICKS * cfg.hal.period_s)
 
 
 def test_the_field_from_the_world_config_is_the_simulators(cfg: dict[str, Any]) -> None:
@@ -97,7 +97,7 @@ def test_the_field_from_the_world_config_is_the_simulators(cfg: dict[str, Any]) 
 
 def test_a_bad_world_file_draws_without_the_field(tmp_path: Any) -> None:
     cfg = load_config()
-    cfg["sim"]["world"] = str(tmp_path / "gone.toml")
+    cfg.sim.world = str(tmp_path / "gone.toml")
     assert field_geometry(cfg) is None
     assert isinstance(field_geometry(load_config()), FieldGeometry)
 
@@ -105,7 +105,7 @@ def test_a_bad_world_file_draws_without_the_field(tmp_path: Any) -> None:
 def test_the_log_plot_takes_the_runs_grid() -> None:
     from controller.mcaplog.plot import bottom_grid, state_to_image
 
-    cfg = load_config()
+    cfg = load_config().to_dict()  # the plain dict a log records
     assert bottom_grid(cfg) == (9, ("wide", "omni"))
     cfg["learning"] = {"bottom": {"grid_n": 5, "cameras": ["omni"]}}
     assert bottom_grid(cfg) == (5, ("omni",))

@@ -37,9 +37,9 @@ def run_once(tmp: Path, seed: int) -> tuple[Any, dict[str, list[tuple[int, Any]]
     cfg = load_config(seed=seed)
     # Determinism is what is tested here, not the lockstep timeout: a loaded CI machine
     # must not turn a late command into a tick without one (tests/faults test that).
-    cfg["hal"]["lockstep_timeout_s"] = 2.0
+    cfg.hal.lockstep_timeout_s = 2.0
     record = tmp / f"run-{seed}.mcap"
-    res = run_stack(cfg, seconds=TICKS * cfg["hal"]["period_s"], record=record, progress=False)
+    res = run_stack(cfg, seconds=TICKS * cfg.hal.period_s, record=record, progress=False)
     assert res.ok, res.exit_codes
     return cfg, read_log(record)
 
@@ -96,7 +96,7 @@ def test_logged_vision_agrees_with_ground_truth_projection(runs: dict[str, Any])
     cfg, log = runs["cfg"], runs["a"]
     poses = {m.tick: m for _, m in log["sim/pose"]}
     vision = {m.tick: m for _, m in log["vision/goal"]}
-    world = SimWorld(load_world_config(None), cfg["seed"])
+    world = SimWorld(load_world_config(None), cfg.seed)
     compared = defaultdict(int)
     with world:
         for tick in range(0, TICKS, 10):

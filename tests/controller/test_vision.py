@@ -15,7 +15,7 @@ ORANGE = (255, 110, 0)
 
 @pytest.fixture
 def seg() -> Segmenter:
-    return Segmenter.from_config(load_config()["vision"])
+    return Segmenter.from_config(load_config().vision)
 
 
 def test_rectangle_centroid_and_area(seg: Segmenter) -> None:

@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-from controller.demo.pipeline import DEMO_LEARNING, Budget, run_demo
+from controller.demo.pipeline import Budget, run_demo
 from controller.demo.report import FIGURES
 from controller.learning import load
 from controller.mcaplog.reader import iter_decoded
@@ -25,7 +25,7 @@ TINY = Budget(
     task_s=6.0,
     build_s=0.3,
     max_passes=1,
-    learning={**DEMO_LEARNING, "bottom": {"grid_n": 5}},
+    learning={"bottom": {"grid_n": 5}},
 )
 
 

@@ -141,7 +141,7 @@ def write_seed_logs(folder: Path) -> list[Path]:
     from controller.mcaplog.writer import LogWriter
 
     cfg = load_config(seed=5)
-    robot = cfg["robot"]["id"]
+    robot = cfg.robot.id
     paths = []
     for comp in ("zstd", "lz4", "none"):
         p = folder / f"seed-{comp}.mcap"

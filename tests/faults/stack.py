@@ -94,8 +94,8 @@ class FaultStack:
         self.tmp = tmp
         self.ticks = ticks
         self.cfg = cfg or load_config(seed=seed)
-        self.period_s = float(self.cfg["hal"]["period_s"])
-        self.robot = self.cfg["robot"]["id"]
+        self.period_s = float(self.cfg.hal.period_s)
+        self.robot = self.cfg.robot.id
         self.controller = controller
         self.controller_args = controller_args or []
         self.names = ["vision", controller, *(["recorder"] if record else [])]
@@ -112,7 +112,7 @@ class FaultStack:
     def start(self) -> FaultStack:
         import json
 
-        self.run_config.write_text(json.dumps(self.cfg))
+        self.run_config.write_text(json.dumps(self.cfg.to_dict()))
         self.probe.open()
         for n in self.names:
             extra = ["--out", str(self.record)] if n == "recorder" and self.record else []

@@ -135,7 +135,7 @@ def test_fuzz_every_subscriber(tmp_path: Path, figure) -> None:
     assert by_topic["strata/r-other/wheels/command"] == sent["recorder"]["other_robot"]
 
     # No unsafe torque, ever: every wheel state in the log is finite and within the limit.
-    limit = st.cfg["hal"]["drive"]["torque_limit_nm"]
+    limit = st.cfg.hal.drive.torque_limit_nm
     log = read_log(st.record, ("wheels/state", "wheels/command"), skip_bad=True)
     states = [m for _, _, m in log["wheels/state"]]  # only the hal puts there
     assert [s.tick for s in states] == list(range(TICKS))

@@ -34,7 +34,7 @@ T0 = 1_800_000_000_000_000_000
 
 def _log(path: Path, ticks: int = 60, gap_ns: int = 0, goal_schema: bytes | None = None) -> Path:
     cfg = load_config(seed=3)
-    robot = cfg["robot"]["id"]
+    robot = cfg.robot.id
     with LogWriter(path, config=cfg, seed=3, queue_size=0, chunk_size=600) as w:
         ch = {}
         for topic in ("vision/goal", "wheels/command"):

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from controller.config import load_config
+from controller.config import StrataConfig, load_config
 from hal.can import protocol as p
 from hal.can.hardware import CanHardware
 from hal.drive import DriveHealth
@@ -23,9 +23,9 @@ from hal.registry import open_hardware
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _config(channel: str, **can_over) -> dict:
+def _config(channel: str, **can_over) -> StrataConfig:
     cfg = load_config()
-    cfg["can"].update(
+    cfg.can.update(
         {
             "interface": "virtual",
             "channel": channel,
@@ -55,7 +55,7 @@ def test_registry_opens_can_hardware_and_it_drives_the_emulated_odrive(channel):
 
 def test_advance_keeps_the_control_period(channel):
     cfg = _config(channel)
-    cfg["hal"]["period_s"] = 0.02
+    cfg.hal.period_s = 0.02
     with CanHardware(cfg, seed=0) as hw:
         t0 = time.monotonic()
         for _ in range(10):
@@ -81,7 +81,7 @@ SCRIPT = textwrap.dedent("""
     from controller.config import load_config
     from hal.can.hardware import CanHardware
     cfg = load_config()
-    cfg["can"].update(interface="virtual", channel=sys.argv[1], emulate=True,
+    cfg.can.update(interface="virtual", channel=sys.argv[1], emulate=True,
                       emulate_plant="motor", heartbeat_period_s=0.05)
     hw = CanHardware(cfg, seed=0)
     emu = hw.emulator
@@ -124,7 +124,7 @@ def test_sigterm_stops_with_zero_torque_then_idle(channel, tmp_path):
 
 def _coupled_run(channel: str, seed: int) -> tuple[list, list, int]:
     cfg = load_config()
-    cfg["can"].update(interface="virtual", channel=channel, emulate=True)
+    cfg.can.update(interface="virtual", channel=channel, emulate=True)
     hw = CanHardware(cfg, seed=seed)
     poses, wheels = [], []
     with hw:
@@ -149,7 +149,7 @@ def test_the_coupled_can_path_repeats_with_the_same_seed(channel):
 def test_coupled_to_the_simulator_the_can_path_drives_the_pybullet_robot(channel):
     pytest.importorskip("pybullet")
     cfg = load_config()
-    cfg["can"].update(interface="virtual", channel=channel, emulate=True)  # plant "sim"
+    cfg.can.update(interface="virtual", channel=channel, emulate=True)  # plant "sim"
     hw = CanHardware(cfg, seed=1)
     assert hw.lockstep and set(hw.cameras) == {"wide", "omni"}
     with hw:

@@ -14,13 +14,13 @@ from tests.controller.test_pipeline import read_log
 
 def test_can_virtual_run_logs_commands_and_both_wheels(tmp_path: Path) -> None:
     cfg = load_config(seed=2)
-    cfg["hal"]["backend"] = "can"
-    cfg["can"].update(interface="virtual", emulate=True, channel="strata-test-run")
+    cfg.hal.backend = "can"
+    cfg.can.update(interface="virtual", emulate=True, channel="strata-test-run")
     rec = tmp_path / "can.mcap"
     res = run_stack(cfg, seconds=4.0, record=rec, progress=False)
     assert res.ok, res.exit_codes
     log = read_log(rec)
-    n = round(4.0 / cfg["hal"]["period_s"])
+    n = round(4.0 / cfg.hal.period_s)
     assert len(log["wheels/command"]) == n and len(log["wheels/state"]) == n
     states = [m for _, m in log["wheels/state"]]
     assert all(s.health == "ready" and s.bus == "ok" for s in states)

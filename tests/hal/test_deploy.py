@@ -91,9 +91,9 @@ def test_robot_toml_builds_the_can_drive_and_cameras():
     assert set(cfg["can"]) <= EXTRA_KEYS | set(CanDriveConfig.__dataclass_fields__)
     # what the default config already knows merges cleanly (the camera keys await
     # their defaults in controller/strata.toml)
-    known = {k: v for k, v in cfg["can"].items() if k in load_config()["can"]}
+    known = {k: v for k, v in cfg["can"].items() if k in load_config().can.to_dict()}
     merged = load_config(overrides={"robot": cfg["robot"], "hal": cfg["hal"], "can": known})
-    assert merged["hal"]["backend"] == "can" and merged["can"]["direction"] == [1, -1]
+    assert merged.hal.backend == "can" and merged.can.direction == (1, -1)
 
 
 def test_smoke_test_passes_against_the_emulated_odrive(capsys):

@@ -108,20 +108,20 @@ def test_camera_contract(video):
 
 
 def test_the_vision_hsv_range_finds_the_goal_in_the_donut(video):
-    vision = load_config()["vision"]
+    vision = load_config().vision
     with _camera(video) as cam:
         rgb = cam.read().image
     hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
     mask = (
         cv2.inRange(
             hsv,
-            np.array(vision["goal_hsv_lo"], np.uint8),
-            np.array(vision["goal_hsv_hi"], np.uint8),
+            np.array(vision.goal_hsv_lo, np.uint8),
+            np.array(vision.goal_hsv_hi, np.uint8),
         )
         > 0
     )
     vs, us = np.nonzero(mask)
-    assert len(us) >= vision["min_area_px"]
+    assert len(us) >= vision.min_area_px
     assert float(cam.model.bearing_of_pixel(us.mean(), vs.mean())) == pytest.approx(
         GOAL_BEARING, abs=0.05
     )

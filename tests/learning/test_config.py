@@ -31,11 +31,10 @@ def test_defaults_are_the_measured_settings() -> None:
 
 
 def test_the_demo_passes_exactly_the_defaults() -> None:
-    from controller.demo.pipeline import BUDGETS, DEMO_LEARNING
+    from controller.demo.pipeline import BUDGETS, demo_config
 
-    assert LearningConfig.from_dict(DEMO_LEARNING) == LearningConfig()
     for b in BUDGETS.values():
-        assert LearningConfig.from_dict(b.learning) == LearningConfig()
+        assert b.learning == {} and demo_config(3, b).learning == LearningConfig(seed=3)
 
 
 def test_from_dict_merges_and_round_trips() -> None:

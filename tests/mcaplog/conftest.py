@@ -19,7 +19,7 @@ RUN_SEED = 7
 def run_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     cfg = load_config(seed=RUN_SEED)
     record = tmp_path_factory.mktemp("run") / "run.mcap"
-    res = run_stack(cfg, seconds=RUN_TICKS * cfg["hal"]["period_s"], record=record, progress=False)
+    res = run_stack(cfg, seconds=RUN_TICKS * cfg.hal.period_s, record=record, progress=False)
     assert res.ok, res.exit_codes
     assert record.is_file()
     return record

@@ -40,8 +40,8 @@ def active_module(layer: int, tick: int) -> int:
 
 def write_learner_log(path: Path, seed: int = 11, world: str = "") -> dict[str, Any]:
     cfg = load_config(seed=seed)
-    cfg["sim"]["world"] = world
-    robot, period = cfg["robot"]["id"], cfg["hal"]["period_s"]
+    cfg.sim.world = world
+    robot, period = cfg.robot.id, cfg.hal.period_s
     t0 = 1_800_000_000_000_000_000
     with LogWriter(path, config=cfg, seed=seed, queue_size=0) as w:
         ch = {}

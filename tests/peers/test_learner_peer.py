@@ -31,7 +31,7 @@ def _vision(tick: int) -> Any:
 def learner(tmp_path: Path) -> Any:
     cfg = load_config(seed=5)
     run_cfg = tmp_path / "cfg.json"
-    run_cfg.write_text(json.dumps(cfg))
+    run_cfg.write_text(json.dumps(cfg.to_dict()))
     mine, theirs = loopback_endpoint(free_port()), loopback_endpoint(free_port())
     log_path = tmp_path / "learner.log"
     with log_path.open("wb") as fh:
@@ -61,7 +61,7 @@ def learner(tmp_path: Path) -> Any:
             stderr=subprocess.STDOUT,
             env=peer_env(),
         )
-    node = Node("test", cfg["robot"]["id"], BusOptions([mine], [theirs]))
+    node = Node("test", cfg.robot.id, BusOptions([mine], [theirs]))
     try:
         with node:
             yield node, proc, log_path, tmp_path

@@ -26,25 +26,25 @@ YELLOW = (255, 220, 0)  # inside the goal's HSV box
 
 def test_the_robot_file_gives_vision_the_omni_cameras_circle() -> None:
     cfg = load_config(ROBOT_TOML)
-    omni = cfg["can"]["cameras"]["omni"]
+    omni = cfg.can.cameras["omni"]
     assert mirror_circles(cfg) == {"omni": (omni["cx"], omni["cy"], omni["radius_px"])}
     assert mirror_circles(cfg) == {"omni": (64.0, 64.0, 62.0)}
 
 
 def test_the_circle_follows_the_camera_table_and_its_defaults() -> None:
     cfg = load_config(ROBOT_TOML)
-    del cfg["can"]["cameras"]["omni"]["cx"], cfg["can"]["cameras"]["omni"]["cy"]
+    del cfg.can.cameras["omni"]["cx"], cfg.can.cameras["omni"]["cy"]
     assert mirror_circles(cfg) == {"omni": (64.0, 64.0, 62.0)}  # the hal's default: the centre
-    cfg["can"]["cameras"]["omni"]["radius_px"] = 50.0
+    cfg.can.cameras["omni"]["radius_px"] = 50.0
     assert mirror_circles(cfg)["omni"][2] == 50.0
-    cfg["can"]["cameras"]["omni"]["source"] = ""  # no omni camera: nothing to mask
+    cfg.can.cameras["omni"]["source"] = ""  # no omni camera: nothing to mask
     assert mirror_circles(cfg) == {}
 
 
 def test_simulated_images_are_segmented_whole() -> None:
     assert mirror_circles(load_config()) == {}  # the render is black outside its mirror
     cfg = load_config(ROBOT_TOML)
-    cfg["can"].update(interface="virtual", emulate=True, emulate_plant="sim")
+    cfg.can.update(interface="virtual", emulate=True, emulate_plant="sim")
     assert mirror_circles(cfg) == {}  # the emulated ODrive's cameras are the simulator's
 
 
@@ -61,7 +61,7 @@ def test_the_vision_peer_on_the_robot_ignores_the_goal_colour_outside_the_mirror
     cfg = load_config(ROBOT_TOML)
     buses = mesh(["vision", "cam"])
     run_config = tmp_path / "run-config.json"
-    run_config.write_text(json.dumps(cfg))
+    run_config.write_text(json.dumps(cfg.to_dict()))
     vision = spawn_peer("vision", run_config, buses["vision"], tmp_path / "vision.log")
     got: dict[int, Any] = {}
     lock = threading.Lock()
@@ -76,7 +76,7 @@ def test_the_vision_peer_on_the_robot_ignores_the_goal_colour_outside_the_mirror
     centre = corner.copy()
     centre[60:68, 60:68] = YELLOW
     try:
-        with Node("cam", cfg["robot"]["id"], buses["cam"]) as cam:
+        with Node("cam", cfg.robot.id, buses["cam"]) as cam:
             cam.subscribe("vision/goal", on_goal)
             cam.announce()
             assert not cam.wait_for_peers(["vision"], 30.0), vision.tail()

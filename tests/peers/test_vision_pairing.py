@@ -32,13 +32,13 @@ def test_hostile_sequence_numbers_do_not_lose_real_ticks(tmp_path: Path, figure)
     cfg = load_config(seed=0)
     buses = mesh(["vision", "cam"])
     run_config = tmp_path / "run-config.json"
-    run_config.write_text(json.dumps(cfg))
+    run_config.write_text(json.dumps(cfg.to_dict()))
     vision = spawn_peer("vision", run_config, buses["vision"], tmp_path / "vision.log")
     got: list[int] = []
     lock = threading.Lock()
     rng = np.random.default_rng(1)
     try:
-        with Node("cam", cfg["robot"]["id"], buses["cam"]) as cam:
+        with Node("cam", cfg.robot.id, buses["cam"]) as cam:
             cam.subscribe(
                 "vision/goal",
                 lambda m, s, t: (lock.acquire(), got.append(int(m.tick)), lock.release()),

@@ -16,7 +16,7 @@ from hal.errors import ConfigError, NotConnectedError
 from sim_backend.camera import SimCamera, make_sim_cameras
 from sim_backend.world import SimWorld, load_world_config
 
-VISION = load_config()["vision"]
+VISION = load_config().vision
 
 
 def _hsv_mask(rgb: np.ndarray, lo: list[int], hi: list[int]) -> np.ndarray:
@@ -87,8 +87,8 @@ def test_only_goal_in_goal_colours_only_ball_in_ball_colours(world: SimWorld, po
     world.place_robot(*pose)
     world.place_ball(pose[0] + 1.0 * math.cos(pose[2]), pose[1] + 1.0 * math.sin(pose[2]))
     rgb, seg = world.render("wide"), world.segmentation("wide")
-    goal = _hsv_mask(rgb, VISION["goal_hsv_lo"], VISION["goal_hsv_hi"])
-    ball = _hsv_mask(rgb, VISION["ball_hsv_lo"], VISION["ball_hsv_hi"])
+    goal = _hsv_mask(rgb, VISION.goal_hsv_lo, VISION.goal_hsv_hi)
+    ball = _hsv_mask(rgb, VISION.ball_hsv_lo, VISION.ball_hsv_hi)
     np.testing.assert_array_equal(goal, seg == world.goal_id)
     np.testing.assert_array_equal(ball, seg == world.ball_id)
     assert ball.any()
@@ -96,10 +96,10 @@ def test_only_goal_in_goal_colours_only_ball_in_ball_colours(world: SimWorld, po
     omni, seg = world.render("omni"), world.segmentation("omni")
     goal_truth, ball_truth = seg == world.goal_id, seg == world.ball_id
     np.testing.assert_array_equal(
-        _hsv_mask(omni, VISION["goal_hsv_lo"], VISION["goal_hsv_hi"]), goal_truth
+        _hsv_mask(omni, VISION.goal_hsv_lo, VISION.goal_hsv_hi), goal_truth
     )
     np.testing.assert_array_equal(
-        _hsv_mask(omni, VISION["ball_hsv_lo"], VISION["ball_hsv_hi"]), ball_truth
+        _hsv_mask(omni, VISION.ball_hsv_lo, VISION.ball_hsv_hi), ball_truth
     )
     assert goal_truth.any() and ball_truth.any()
 

@@ -118,12 +118,9 @@ def test_same_seed_same_run_through_the_bundle(tmp_path) -> None:
 
 
 def test_bad_config_is_a_config_error(tmp_path) -> None:
-    cfg = load_config().to_dict()  # a plain dict: the typed config refuses -1 itself
-    cfg["hal"]["period_s"] = -1
-    with pytest.raises(ConfigError, match="period_s"):
-        SimHardware(cfg, 0)
+    cfg = load_config()
+    with pytest.raises(ConfigError, match="hal.period_s must be a number > 0, got -1"):
+        cfg.hal.period_s = -1  # the typed config refuses it before any backend sees it
     cfg = load_config(overrides={"sim": {"world": str(tmp_path / "missing.toml")}})
     with pytest.raises(ConfigError, match="not found"):
         SimHardware(cfg, 0)
-    with pytest.raises(ConfigError, match="hal"):
-        SimHardware({}, 0)

@@ -13,7 +13,7 @@ from controller.config import load_config
 from sim_backend.world import SimWorld
 from tests.sim_backend.helpers import wrap
 
-VISION = load_config()["vision"]
+VISION = load_config().vision
 
 
 def _goal_bearing(g: dict) -> float:
@@ -113,8 +113,8 @@ def test_goal_foot_radius_grows_with_distance_as_the_model_says(world: SimWorld)
         ii, jj = np.nonzero(
             cv2.inRange(
                 cv2.cvtColor(img, cv2.COLOR_RGB2HSV),
-                np.array(VISION["goal_hsv_lo"], np.uint8),
-                np.array(VISION["goal_hsv_hi"], np.uint8),
+                np.array(VISION.goal_hsv_lo, np.uint8),
+                np.array(VISION.goal_hsv_hi, np.uint8),
             )
         )
         r = np.hypot(jj + 0.5 - m.cx, ii + 0.5 - m.cy)
@@ -134,8 +134,8 @@ def test_ball_seen_at_its_true_bearing(world: SimWorld, bearing_deg: float) -> N
     ii, jj = np.nonzero(
         cv2.inRange(
             cv2.cvtColor(img, cv2.COLOR_RGB2HSV),
-            np.array(VISION["ball_hsv_lo"], np.uint8),
-            np.array(VISION["ball_hsv_hi"], np.uint8),
+            np.array(VISION.ball_hsv_lo, np.uint8),
+            np.array(VISION.ball_hsv_hi, np.uint8),
         )
     )
     assert ii.size > 5
