@@ -27,8 +27,10 @@ setpoint by itself ``stop_margin_s`` before a command's age reaches
 Telemetry: every ``telemetry_period_s`` the tx loop asks (RTR) for Get_Temperature,
 Get_Bus_Voltage_Current and Get_Torques; the answers go into each wheel's state.
 
-This module is longer than the house's ~400 lines: one class whose threads share the
-per-axis state, and splitting it would spread that state's locking over files.
+The class is built in layers, one file per role: :mod:`hal.can.axis` (what each axis
+last said), :mod:`hal.can.link` (the three threads and the frames), :mod:`hal.can.service`
+(report, limits, SDO, calibration, the ODrive's watchdog) and this module (start-up,
+the WheelDrive hooks, health).
 
 A drive is alive by the age of its last heartbeat: CAN has no connections, a successful
 send proves nothing. Missing heartbeats (> ``heartbeat_missing_periods`` periods), an
@@ -44,82 +46,30 @@ rad/s. On the wire torques are N m at the motor and positions motor revolutions:
 from __future__ import annotations
 
 import collections
-import errno
-import json
 import logging
 import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import Any
 
 import can
 
 from hal.can import protocol as p
+from hal.can.axis import WHEELS, AxisNode
 from hal.can.config import CanDriveConfig  # the [can] table; re-exported here
-from hal.drive import DriveConfig, WheelDrive, WheelSample
-from hal.errors import ConfigError, DriveError, DriveTimeoutError
+from hal.can.link import ERROR_READ_S, IDLE_FEED_S
+from hal.can.service import AxisService, load_endpoints
+from hal.drive import DriveConfig, WheelSample
+from hal.errors import DriveError, DriveTimeoutError
+
+__all__ = ["WHEELS", "CanDriveConfig", "CanWheelDrive", "load_endpoints"]
 
 log = logging.getLogger(__name__)
 
-WHEELS = ("left", "right")
 TWO_PI = 2.0 * math.pi
 
 
-@dataclass
-class _Node:
-    """What we last heard from one axis (times are ``time.monotonic()``)."""
-
-    node_id: int
-    hb_time: float | None = None
-    axis_error: int = 0
-    axis_state: int = p.AxisState.UNDEFINED
-    procedure_result: int = p.ProcedureResult.SUCCESS
-    trajectory_done: bool = False
-    enc_time: float | None = None
-    pos_rev: float = 0.0
-    vel_rev_s: float = 0.0
-    version: p.Version | None = None
-    serial_number: int | None = None
-    # Get_Error: time of the answer, and the time of the heartbeat error it answers
-    err_time: float | None = None
-    err_asked: float | None = None
-    active_errors: int = 0
-    disarm_reason: int = 0
-    # low-rate telemetry (None until the first answer), motor side
-    fet_temp_c: float | None = None
-    motor_temp_c: float | None = None
-    bus_voltage_v: float | None = None
-    bus_current_a: float | None = None
-    torque_target_nm: float | None = None
-    torque_estimate_nm: float | None = None
-    iq_setpoint_a: float | None = None
-    iq_measured_a: float | None = None
-    electrical_power_w: float | None = None
-    mechanical_power_w: float | None = None
-
-
-#: where each :data:`protocol.FLOAT_PAIRS` answer goes in :class:`_Node` (encoder aside)
-_PAIR_FIELDS = {
-    p.GET_IQ: ("iq_setpoint_a", "iq_measured_a"),
-    p.GET_TEMPERATURE: ("fet_temp_c", "motor_temp_c"),
-    p.GET_BUS_VOLTAGE_CURRENT: ("bus_voltage_v", "bus_current_a"),
-    p.GET_TORQUES: ("torque_target_nm", "torque_estimate_nm"),
-    p.GET_POWERS: ("electrical_power_w", "mechanical_power_w"),
-}
-#: while idle the zero setpoint is resent this often (s): it feeds the ODrives' own
-#: watchdogs (every frame to an axis does), which firmware may trip in idle too; a
-#: watchdog timeout should be well above it (can.odrive_watchdog_s >= 0.1)
-IDLE_FEED_S = 0.05
-#: what the tx loop asks for every telemetry_period_s
-TELEMETRY = (p.GET_TEMPERATURE, p.GET_BUS_VOLTAGE_CURRENT, p.GET_TORQUES)
-#: how long a fault waits for the Get_Error answer that names its disarm reason (the
-#: axis with the error has disarmed itself; the other one is stopped at most this late)
-ERROR_READ_S = 0.1
-
-
-class CanWheelDrive(WheelDrive):
+class CanWheelDrive(AxisService):
     """Two ODrive axes over python-can. See the module docstring for the threads.
 
     ``bus_factory`` (default ``can.Bus(interface=, channel=, bitrate=)``) opens the bus;
@@ -136,7 +86,7 @@ class CanWheelDrive(WheelDrive):
         self.can_config = cc = can_config or CanDriveConfig()
         self._bus_factory = bus_factory or self._default_bus
         self._bus: can.BusABC | None = None
-        self._nodes = [_Node(n) for n in cc.node_ids]
+        self._nodes = [AxisNode(n) for n in cc.node_ids]
         self._by_id = {n: i for i, n in enumerate(cc.node_ids)}
         self._motor_per_wheel = [d / cc.gear_ratio for d in cc.direction]
         self._stats.update(
@@ -176,7 +126,6 @@ class CanWheelDrive(WheelDrive):
         self._threads: dict[str, threading.Thread] = {}
         self._rx_thread: threading.Thread | None = None
 
-    # -- WheelDrive hooks -----------------------------------------------------------------
     def _connect(self) -> None:
         cc = self.can_config
         self._stop.clear()
@@ -369,93 +318,11 @@ class CanWheelDrive(WheelDrive):
     def _bus_state(self) -> str:
         return self._bus_status
 
-    # -- extra public API ---------------------------------------------------------------
     def estop(self) -> None:
         """Send CANSimple Estop to both axes (they latch ESTOP_REQUESTED and idle) and
         fault the drive; :meth:`rearm` clears it."""
         self._send_all(p.encode_estop)
         self.fault("emergency stop requested")
-
-    def axis_report(self) -> list[dict[str, Any]]:
-        """Per wheel: node id, heartbeat age s, firmware, axis state, decoded error, the
-        heartbeat's procedure result and trajectory-done flag, the last Get_Error's
-        active errors and disarm reason, and the telemetry (motor side, None until read)."""
-        now = time.monotonic()
-        return [
-            {
-                "wheel": self._name(i),
-                "node_id": n.node_id,
-                "heartbeat_age_s": None if n.hb_time is None else now - n.hb_time,
-                "firmware": None if n.version is None else str(n.version),
-                "serial_number": n.serial_number,
-                "axis_state": p.describe_state(n.axis_state),
-                "axis_error": p.describe_error(n.axis_error),
-                "procedure_result": p.describe_result(n.procedure_result),
-                "trajectory_done": n.trajectory_done,
-                "active_errors": None if n.err_time is None else p.describe_error(n.active_errors),
-                "disarm_reason": None if n.err_time is None else p.describe_error(n.disarm_reason),
-                **{f: getattr(n, f) for pair in _PAIR_FIELDS.values() for f in pair},
-            }
-            for i, n in enumerate(self._nodes)
-        ]
-
-    def set_limits(self, velocity_limit_rev_s: float, current_limit_a: float) -> None:
-        """Set_Limits to both axes: velocity limit (motor rev/s) and current limit (A)."""
-        self._send_all(lambda n: p.encode_set_limits(n, velocity_limit_rev_s, current_limit_a))
-
-    def sdo_write(self, wheel: int, endpoint_id: int, kind: str, value: float | int | bool) -> None:
-        """Write ``value`` of type ``kind`` (flat_endpoints.json's type) to an endpoint of
-        wheel ``wheel`` (0 left, 1 right). The ODrive does not confirm; read it back."""
-        node = self._nodes[wheel].node_id
-        self._send_frame(p.encode_sdo_write(node, endpoint_id, kind, value))
-
-    def sdo_read(self, wheel: int, endpoint_id: int, kind: str, timeout_s: float = 0.2) -> Any:
-        """Read an endpoint of wheel ``wheel``; raises :class:`DriveTimeoutError` when
-        the ODrive does not answer within ``timeout_s``."""
-        node = self._nodes[wheel].node_id
-        key = (node, endpoint_id)
-        with self._sdo_cond:
-            self._sdo_answers.pop(key, None)
-        self._send_frame(p.encode_sdo_read(node, endpoint_id))
-        with self._sdo_cond:
-            if not self._sdo_cond.wait_for(lambda: key in self._sdo_answers, timeout_s):
-                raise DriveTimeoutError(
-                    f"{self._name(wheel)}: no answer to SDO read of endpoint {endpoint_id}"
-                )
-            raw = self._sdo_answers.pop(key)
-        return p.sdo_value(kind, raw)
-
-    def calibrate(self, timeout_s: float = 30.0) -> list[str]:
-        """Run FULL_CALIBRATION_SEQUENCE on both axes (drive must be disengaged: call
-        :meth:`stop` first) and wait until both are back in IDLE. Returns per wheel the
-        procedure result (with the disarm reason when it failed)."""
-        if self._engaged:
-            raise DriveError("calibrate() needs idle axes; call stop() first")
-        t0 = time.monotonic()
-        self._send_all(lambda n: p.encode_set_axis_state(n, p.AxisState.FULL_CALIBRATION_SEQUENCE))
-        hb = self.can_config.heartbeat_period_s
-        # first a heartbeat that shows the sequence running (or already refused), then idle
-        self._wait(
-            lambda: all(n.hb_time and n.hb_time > t0 + hb for n in self._nodes), 3 * hb + 0.5, None
-        )
-        self._wait(
-            lambda: all(
-                n.axis_state == p.AxisState.IDLE and n.procedure_result != p.ProcedureResult.BUSY
-                for n in self._nodes
-            ),
-            timeout_s,
-            lambda: "calibration did not finish: " + self._axis_summary(),
-        )
-        self._read_errors(t0)
-        out = []
-        for i, n in enumerate(self._nodes):
-            if n.procedure_result == p.ProcedureResult.SUCCESS:
-                out.append("SUCCESS")
-            else:
-                out.append(
-                    f"{p.describe_result(n.procedure_result)}, disarm reason {self._disarm(i)}"
-                )
-        return out
 
     @property
     def motor_setpoint_nm(self) -> tuple[float, float]:
@@ -463,94 +330,14 @@ class CanWheelDrive(WheelDrive):
         with self._tx_lock:
             return self._setpoint
 
-    def encoder_estimates(self) -> list[tuple[float, float]]:
-        """The last encoder estimates per wheel as received: motor rev, motor rev/s."""
-        return [(n.pos_rev, n.vel_rev_s) for n in self._nodes]
-
     def wheel_speeds_m_s(self) -> tuple[float, float]:
         """Ground speed of each wheel, m/s (positive forward)."""
         left, right = self._read_state()
         r = self.can_config.wheel_radius_m
         return left.velocity_rad_s * r, right.velocity_rad_s * r
 
-    # -- internals ----------------------------------------------------------------------
-    def _name(self, i: int) -> str:
-        return f"{WHEELS[i]} wheel (node {self._nodes[i].node_id})"
-
-    def _axis_summary(self) -> str:
-        return "; ".join(f"{self._name(i)}: {self._detail(i)}" for i in range(len(self._nodes)))
-
-    def _disarm(self, i: int) -> str:
-        n = self._nodes[i]
-        return "not read" if n.err_time is None else p.describe_error(n.disarm_reason)
-
-    def _detail(self, i: int, with_error: bool = True) -> str:
-        """State, procedure result, disarm reason (and axis error) of axis ``i``."""
-        n = self._nodes[i]
-        out = (
-            f"state {p.describe_state(n.axis_state)}, procedure result "
-            f"{p.describe_result(n.procedure_result)}, disarm reason {self._disarm(i)}"
-        )
-        if n.axis_error and with_error:
-            out += f", axis error {p.describe_error(n.axis_error)}"
-        return out
-
-    def _read_errors(self, since: float, timeout_s: float = 0.3) -> None:
-        """Ask every axis for Get_Error and wait (up to ``timeout_s``) for answers
-        newer than ``since``."""
-        self._send_all(lambda n: p.encode_request(n, p.GET_ERROR))
-        self._wait(
-            lambda: all(n.err_time is not None and n.err_time > since for n in self._nodes),
-            timeout_s,
-            None,
-        )
-
-    def _set_odrive_watchdog(self) -> None:
-        """The ODrive's own watchdog through SDO, so a hung robot computer stops the
-        wheels even when this process cannot. Needs the firmware's flat_endpoints.json:
-        endpoint ids differ between firmware versions and boards."""
-        cc = self.can_config
-        if not cc.flat_endpoints:
-            log.warning(
-                "CAN drive: the ODrives' own watchdog is not set (can.flat_endpoints not "
-                "given); only this process stops the wheels on a command timeout"
-            )
-            return
-        ids = load_endpoints(cc.flat_endpoints, [n.version for n in self._nodes])
-        timeout_id, timeout_kind = ids["axis0.config.watchdog_timeout"]
-        enable_id, enable_kind = ids["axis0.config.enable_watchdog"]
-        enable = cc.odrive_watchdog_s > 0
-        for i in range(len(self._nodes)):
-            if enable:
-                self.sdo_write(i, timeout_id, timeout_kind, cc.odrive_watchdog_s)
-            self.sdo_write(i, enable_id, enable_kind, enable)
-            got_on = self.sdo_read(i, enable_id, enable_kind)
-            got_t = self.sdo_read(i, timeout_id, timeout_kind)
-            if bool(got_on) != enable or (enable and abs(got_t - cc.odrive_watchdog_s) > 1e-6):
-                raise DriveError(
-                    f"{self._name(i)}: the ODrive's watchdog reads back enabled={got_on}, "
-                    f"timeout {got_t} s after writing {enable}, {cc.odrive_watchdog_s} s"
-                )
-        if enable:
-            self._idle_feed_s = min(IDLE_FEED_S, cc.odrive_watchdog_s / 4)
-        log.info("CAN drive: ODrive watchdogs %s", f"{cc.odrive_watchdog_s} s" if enable else "off")
-
-    def _send_frame(self, msg: can.Message) -> None:
-        with self._tx_lock:
-            self._txq.append(msg)
-        self._tx_wake.set()
-
     def _fresh_closed_loop(self) -> list[bool]:
         return [n.axis_state == p.AxisState.CLOSED_LOOP_CONTROL for n in self._nodes]
-
-    def _default_bus(self) -> can.BusABC:
-        cc = self.can_config
-        kwargs: dict[str, Any] = {"interface": cc.interface, "channel": cc.channel}
-        if cc.interface not in ("socketcan", "virtual"):
-            kwargs["bitrate"] = cc.bitrate  # socketcan's bitrate is set with `ip link`
-        if cc.interface == "virtual":
-            kwargs["receive_own_messages"] = False
-        return can.Bus(**kwargs)
 
     def _configure_and_engage(self) -> None:
         self._send_all(
@@ -560,289 +347,3 @@ class CanWheelDrive(WheelDrive):
         )
         self._apply(0.0, 0.0)  # a zero setpoint before the axes go live
         self._send_all(lambda n: p.encode_set_axis_state(n, p.AxisState.CLOSED_LOOP_CONTROL))
-
-    def _send_all(self, make: Callable[[int], can.Message]) -> None:
-        with self._tx_lock:
-            for n in self._nodes:
-                self._txq.append(make(n.node_id))
-        self._tx_wake.set()
-
-    def _wait(
-        self, cond: Callable[[], bool], timeout: float, reason: Callable[[], str] | None
-    ) -> bool:
-        end = time.monotonic() + timeout
-        while not cond():
-            if time.monotonic() > end:
-                if reason is None:
-                    return False
-                raise DriveTimeoutError(reason())
-            time.sleep(0.002)
-        return True
-
-    def _wait_tx_drained(self, timeout: float) -> None:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            with self._tx_lock:
-                if not self._txq:
-                    return
-            if not self._threads.get("tx") or not self._threads["tx"].is_alive():
-                return
-            time.sleep(0.001)
-        log.warning("CAN drive: %d frames still queued at close", len(self._txq))
-
-    def _start(self, name: str, target: Callable[[], None]) -> threading.Thread:
-        t = threading.Thread(target=target, name=f"can-drive-{name}", daemon=True)
-        self._threads[name] = t
-        t.start()
-        return t
-
-    def _shutdown_threads(self) -> None:
-        self._stop.set()
-        self._tx_wake.set()
-        for t in list(self._threads.values()) + ([self._rx_thread] if self._rx_thread else []):
-            if t is not threading.current_thread():
-                t.join(timeout=1.0)
-        self._threads.clear()
-        self._rx_thread = None
-        bus, self._bus = self._bus, None
-        if bus is not None:
-            try:
-                bus.shutdown()
-            except Exception:  # closing must not fail on an already broken bus
-                log.exception("CAN drive: bus shutdown failed")
-
-    # bus and receive side -----------------------------------------------------------------
-    def _open_bus(self) -> None:
-        self._bus = self._bus_factory()
-        self._bus_broken.clear()
-        self._bus_status = "ok"
-        self._rx_thread = threading.Thread(
-            target=self._rx_loop, args=(self._bus,), name="can-drive-rx", daemon=True
-        )
-        self._rx_thread.start()
-
-    def _bus_error(self, reason: str) -> None:
-        """Called from any thread when the bus misbehaves: report, fault, reopen."""
-        if self._bus_broken.is_set():
-            return
-        self._stats["bus_errors"] += 1
-        self._bus_status = f"error: {reason}"
-        self._bus_fault = f"CAN bus error: {reason}"
-        log.error("CAN drive: bus error: %s", reason)
-        self._bus_broken.set()
-
-    def _rx_loop(self, bus: can.BusABC) -> None:
-        try:
-            while not self._stop.is_set() and not self._bus_broken.is_set():
-                try:
-                    msg = bus.recv(timeout=0.05)
-                except (can.CanError, OSError, ValueError) as exc:
-                    self._bus_error(f"receive failed: {exc}")
-                    return
-                if msg is not None:
-                    self._on_frame(msg)
-        except Exception as exc:  # a bug must not kill the receive side silently
-            log.exception("CAN drive: receive thread died")
-            self._bus_error(f"receive thread died: {exc}")
-
-    def _on_frame(self, msg: can.Message) -> None:
-        if msg.is_error_frame:
-            self._stats["rx_garbage"] += 1
-            return
-        node, cmd = p.split_id(msg.arbitration_id)
-        i = self._by_id.get(node)
-        if msg.is_extended_id or i is None or msg.is_remote_frame:
-            self._stats["rx_foreign"] += 1  # someone else's traffic on a shared bus
-            return
-        n = self._nodes[i]
-        try:
-            if cmd == p.HEARTBEAT:
-                hb = p.decode_heartbeat(msg.data)
-                if hb.axis_error and hb.axis_error != n.axis_error:
-                    # a new error: ask why the axis disarmed (named in the fault)
-                    n.err_asked = time.monotonic()
-                    self._send_frame(p.encode_request(n.node_id, p.GET_ERROR))
-                n.axis_error, n.axis_state = hb.axis_error, hb.axis_state
-                n.procedure_result, n.trajectory_done = hb.procedure_result, hb.trajectory_done
-                n.hb_time = time.monotonic()
-            elif cmd == p.GET_ENCODER_ESTIMATES:
-                n.pos_rev, n.vel_rev_s = p.decode_encoder_estimates(msg.data)
-                n.enc_time = time.monotonic()
-            elif cmd in _PAIR_FIELDS:
-                a, b = p.decode_float_pair(cmd, msg.data)
-                fa, fb = _PAIR_FIELDS[cmd]
-                setattr(n, fa, a)
-                setattr(n, fb, b)
-            elif cmd == p.GET_ERROR:
-                n.active_errors, n.disarm_reason = p.decode_error(msg.data)
-                n.err_time = time.monotonic()
-            elif cmd == p.GET_VERSION:
-                n.version = p.decode_version(msg.data)
-            elif cmd == p.ADDRESS:
-                _, n.serial_number = p.decode_address(msg.data)
-            elif cmd == p.TXSDO:
-                endpoint, raw = p.decode_txsdo(msg.data)
-                with self._sdo_cond:
-                    self._sdo_answers[(n.node_id, endpoint)] = raw
-                    self._sdo_cond.notify_all()
-            else:
-                self._stats["rx_foreign"] += 1
-                return
-            self._stats["rx_frames"] += 1
-        except p.CanFrameError as exc:
-            self._stats["rx_garbage"] += 1
-            log.debug("CAN drive: garbage frame from node %d: %s", node, exc)
-
-    def _supervise(self) -> None:
-        backoff = self.can_config.reopen_backoff_s
-        while not self._stop.wait(0.02):
-            rx = self._rx_thread
-            if not self._bus_broken.is_set() and rx is not None and not rx.is_alive():
-                self._bus_error("receive thread died")
-            if not self._bus_broken.is_set():
-                continue
-            attempt = 0
-            while not self._stop.is_set():
-                attempt += 1
-                old, self._bus = self._bus, None
-                if rx is not None and rx is not threading.current_thread():
-                    rx.join(timeout=0.5)
-                if old is not None:
-                    try:
-                        old.shutdown()
-                    except Exception:
-                        log.debug("CAN drive: shutdown of the broken bus failed", exc_info=True)
-                self._bus_status = f"reopening (attempt {attempt}): {self._bus_fault}"
-                if self._stop.wait(backoff):
-                    return
-                try:
-                    self._open_bus()
-                except Exception as exc:
-                    log.warning("CAN drive: bus reopen %d failed: %s", attempt, exc)
-                    backoff = min(backoff * 2, self.can_config.reopen_backoff_max_s)
-                    continue
-                self._stats["bus_reopens"] += 1
-                log.info("CAN drive: bus reopened after %d attempt(s)", attempt)
-                if not self._engaged:
-                    # The stop sent while the bus was down may never have left: say it again,
-                    # or an ODrive would hold its last torque until its own watchdog trips.
-                    self._apply(0.0, 0.0)
-                    self._send_all(lambda n: p.encode_set_axis_state(n, p.AxisState.IDLE))
-                backoff = self.can_config.reopen_backoff_s
-                break
-
-    # transmit side ----------------------------------------------------------------------
-    def _tx_loop(self) -> None:
-        cc = self.can_config
-        period = cc.setpoint_period_s
-        next_telemetry = time.monotonic() + cc.telemetry_period_s
-        while True:
-            with self._tx_lock:
-                stop_at = self._stop_at
-            wait = period if stop_at is None else min(period, stop_at - time.monotonic())
-            self._tx_wake.wait(max(wait, 0.0))
-            self._tx_wake.clear()
-            sent_setpoint = False
-            with self._tx_lock:
-                if self._stop_at is not None and time.monotonic() >= self._stop_at:
-                    # the command is about to time out: zero torque now, so it is on the
-                    # bus within command_timeout_s; the base watchdog idles the axes after
-                    self._setpoint, self._stop_at = (0.0, 0.0), None
-                    self._stats["setpoint_expired"] += 1
-                    if not self._txq or self._txq[-1] is not None:
-                        self._txq.append(None)
-            while True:
-                with self._tx_lock:
-                    if not self._txq:
-                        break
-                    item = self._txq.popleft()
-                    sp = self._setpoint
-                if item is None:
-                    self._send_setpoint(sp)
-                    sent_setpoint = True
-                else:
-                    self._transmit(item)
-            if self._stop.is_set():
-                return
-            now = time.monotonic()
-            if (
-                not sent_setpoint
-                and ((self._engaged and self._connected) or self._engaging)
-                and now - self._last_setpoint_tx >= period * 0.9
-            ):
-                with self._tx_lock:
-                    sp = self._setpoint
-                self._send_setpoint(sp)
-            elif (
-                not sent_setpoint
-                and self._idle_feed_s is not None
-                and self._connected
-                and now - self._last_setpoint_tx >= self._idle_feed_s
-            ):
-                with self._tx_lock:
-                    sp = self._setpoint  # zero while idle
-                self._send_setpoint(sp)
-            if cc.telemetry_period_s > 0 and now >= next_telemetry and self._connected:
-                next_telemetry = now + cc.telemetry_period_s
-                for n in self._nodes:
-                    for cmd in TELEMETRY:
-                        self._transmit(p.encode_request(n.node_id, cmd))
-
-    def _send_setpoint(self, sp: tuple[float, float]) -> None:
-        self._last_setpoint_tx = time.monotonic()
-        for n, t in zip(self._nodes, sp, strict=True):
-            self._transmit(p.encode_set_input_torque(n.node_id, t))
-
-    def _transmit(self, msg: can.Message) -> bool:
-        bus = self._bus
-        if bus is None or self._bus_broken.is_set():
-            self._stats["tx_dropped"] += 1
-            return False
-        deadline = time.monotonic() + self.can_config.tx_retry_s
-        while True:
-            try:
-                bus.send(msg, timeout=self.can_config.tx_retry_s or None)
-            except can.CanOperationError as exc:
-                if exc.error_code == errno.ENOBUFS and time.monotonic() < deadline:
-                    self._stats["tx_retries"] += 1
-                    time.sleep(0.0005)
-                    continue
-                if exc.error_code == errno.ENOBUFS:
-                    self._stats["tx_dropped"] += 1  # full queue: counted, never fatal
-                    return False
-                self._stats["tx_errors"] += 1
-                self._bus_error(f"send failed: {exc}")
-                return False
-            except (can.CanError, OSError) as exc:
-                self._stats["tx_errors"] += 1
-                self._bus_error(f"send failed: {exc}")
-                return False
-            self._stats["tx_frames"] += 1
-            return True
-
-
-def load_endpoints(path: str, versions: list[p.Version | None]) -> dict[str, tuple[int, str]]:
-    """Endpoint name -> (id, type) from ODrive's ``flat_endpoints.json`` at ``path``.
-
-    The ids are specific to one firmware version (and board): the file's
-    ``fw_version`` must be the firmware the axes reported, or writing an id could
-    change some other setting.
-    """
-    try:
-        with open(path, encoding="utf-8") as f:
-            doc = json.load(f)
-        fw = str(doc.get("fw_version", ""))
-        endpoints = doc["endpoints"]
-        out = {str(k): (int(v["id"]), str(v["type"])) for k, v in endpoints.items()}
-    except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
-        raise ConfigError(f"can.flat_endpoints {path}: not a flat_endpoints.json ({exc})") from exc
-    found = {".".join(map(str, v.fw)) for v in versions if v is not None}
-    if found != {fw}:
-        raise ConfigError(
-            f"can.flat_endpoints {path} is for firmware {fw or '(none given)'}, the ODrives "
-            f"run {', '.join(sorted(found))}: endpoint ids differ between versions"
-        )
-    for name in ("axis0.config.watchdog_timeout", "axis0.config.enable_watchdog"):
-        if name not in out:
-            raise ConfigError(f"can.flat_endpoints {path} has no endpoint {name}")
-    return out
