@@ -343,7 +343,7 @@ def run_demo(
     meta = {
         "seed": seed,
         "budget": asdict(b),
-        "config": cfg,
+        "config": cfg.to_dict(),
         "phases": [asdict(p) for p in phases],
         "task_start": list(start),
         "goal_xy": list(goal_xy),
