@@ -12,10 +12,13 @@ from __future__ import annotations
 import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from controller.config import StrataConfig
 from hal.errors import ConfigError
+
+if TYPE_CHECKING:
+    from sim_backend.config import WorldConfig
 
 log = logging.getLogger(__name__)
 
@@ -39,25 +42,20 @@ class FieldGeometry:
         return self.length_m, self.width_m
 
     @classmethod
-    def from_world(cls, w: dict[str, Any]) -> FieldGeometry:
-        """From a world dict (:func:`sim_backend.config.load_world_config`). The goal is
+    def from_world(cls, w: WorldConfig) -> FieldGeometry:
+        """From the world's config (:func:`sim_backend.config.load_world`). The goal is
         a panel against the +x wall centred on y = 0, its face ``goal.depth_m`` in front
         of the wall: where ``SimWorld.ground_truth`` puts it (the same expression)."""
-        f, g = w["field"], w["goal"]
-        return cls(
-            float(f["length_m"]),
-            float(f["width_m"]),
-            float(g["width_m"]),
-            (float(f["length_m"] / 2 - g["depth_m"]), 0.0),
-        )
+        f, g = w.field, w.goal
+        return cls(f.length_m, f.width_m, g.width_m, (f.length_m / 2 - g.depth_m, 0.0))
 
 
 def load_field(cfg: StrataConfig) -> FieldGeometry:
     """The field of the run's world (the config's ``sim.world`` over the default world
     file, as the sim backend loads it). ConfigError if that world file is not usable."""
-    from sim_backend.config import load_world_config  # PyBullet-free: the config only
+    from sim_backend.config import load_world  # PyBullet-free: the config only
 
-    return FieldGeometry.from_world(load_world_config(cfg.sim.world or None))
+    return FieldGeometry.from_world(load_world(cfg.sim.world or None))
 
 
 def field_geometry(cfg: StrataConfig | Mapping[str, Any]) -> FieldGeometry | None:
@@ -67,10 +65,10 @@ def field_geometry(cfg: StrataConfig | Mapping[str, Any]) -> FieldGeometry | Non
     try:
         if isinstance(cfg, StrataConfig):
             return load_field(cfg)
-        from sim_backend.config import load_world_config
+        from sim_backend.config import load_world
 
         world_path = (cfg.get("sim") or {}).get("world", "") or None
-        return FieldGeometry.from_world(load_world_config(world_path))
+        return FieldGeometry.from_world(load_world(world_path))
     except ImportError:
         log.info("sim_backend not importable; drawing without the field")
     except (ConfigError, OSError, KeyError, TypeError, ValueError) as e:

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 from hal.camera import Camera
 from sim_backend.camera import make_sim_cameras
 from sim_backend.config import SimRunConfig
-from sim_backend.world import SimWorld, load_world_config
+from sim_backend.world import SimWorld, load_world
 
 __all__ = ["sim_plant"]
 
@@ -22,7 +22,7 @@ def sim_plant(config: SimRunConfig, seed: int) -> tuple[SimWorld, dict[str, Came
     """The world of ``sim.world`` (merged over ``sim_backend/world.toml``) seeded with
     ``seed``, not yet connected, and its two cameras."""
     path = config.sim.world or None  # None: sim_backend/world.toml
-    world = SimWorld(load_world_config(path), seed)
+    world = SimWorld(load_world(path), seed)
     return world, make_sim_cameras(world)
 
 

@@ -216,8 +216,3 @@ def load_world(path: str | Path | None = None) -> WorldConfig:
     if path:
         cfg = deep_merge(cfg, read_toml(path, "world file"))
     return WorldConfig.from_dict(cfg)
-
-
-def load_world_config(path: str | Path | None = None) -> dict[str, Any]:
-    """:func:`load_world` as the plain dict :class:`~sim_backend.world.SimWorld` reads."""
-    return load_world(path).to_dict()

@@ -11,7 +11,7 @@ from hal.hardware import Hardware, SimControls
 from sim_backend.camera import make_sim_cameras
 from sim_backend.config import SimRunConfig
 from sim_backend.drive import SimDrive
-from sim_backend.world import SimWorld, load_world_config
+from sim_backend.world import SimWorld, load_world
 
 __all__ = ["SimHardware", "make_sim_cameras"]
 
@@ -36,7 +36,7 @@ class SimHardware(Hardware):
     def __init__(self, config: SimRunConfig, seed: int) -> None:
         super().__init__(config.hal.period_s)  # checked > 0 by the config's coercer
         drive_cfg = dataclasses.replace(config.hal.drive, watchdog_period_s=0.0)
-        self.world = SimWorld(load_world_config(config.sim.world or None), seed)
+        self.world = SimWorld(load_world(config.sim.world or None), seed)
         self.cameras = make_sim_cameras(self.world)
         self.drive: SimDrive = SimDrive(self.world, drive_cfg, clock=lambda: self.world.sim_time_s)
 

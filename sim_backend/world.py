@@ -15,7 +15,7 @@ import logging
 import math
 import operator
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, TypeVar, cast
 
@@ -26,9 +26,9 @@ import pybullet as p
 from hal.camera import CameraModel, OmniMirrorModel, PinholeModel
 from hal.drive import WheelSample
 from hal.errors import ConfigError, InvalidCommandError, NotConnectedError, StrataError
-from sim_backend.config import DEFAULT_WORLD_PATH, load_world_config
+from sim_backend.config import DEFAULT_WORLD_PATH, OmniCameraConfig, WorldConfig, load_world
 
-__all__ = ["CAMERAS", "DEFAULT_WORLD_PATH", "SimWorld", "load_world_config"]
+__all__ = ["CAMERAS", "DEFAULT_WORLD_PATH", "SimWorld", "load_world"]
 
 log = logging.getLogger(__name__)
 
@@ -70,7 +70,7 @@ def _locked(method: _F) -> _F:
     return cast(_F, wrapper)
 
 
-def _rgba(rgb: list[float]) -> list[float]:
+def _rgba(rgb: Sequence[float]) -> list[float]:
     return [*rgb, 1.0]
 
 
@@ -123,18 +123,18 @@ class _OmniRig:
     """Several pinhole views around the mirror's viewpoint and the lookup table that
     turns them into the hyperbolic-mirror image, computed once."""
 
-    def __init__(self, c: dict[str, Any]) -> None:
-        size, n = c["size"], c["views"]
-        self.view_w, self.view_h, self.n = c["view_width"], c["view_height"], n
-        r_max = c["radius_px"]
+    def __init__(self, c: OmniCameraConfig) -> None:
+        size, n = c.size, c.views
+        self.view_w, self.view_h, self.n = c.view_width, c.view_height, n
+        r_max = c.radius_px
         self.model = OmniMirrorModel(
-            size, size, size / 2, size / 2, r_max, r_max * c["xi"], c["mirror_height_m"], c["xi"]
+            size, size, size / 2, size / 2, r_max, r_max * c.xi, c.mirror_height_m, c.xi
         )
         m = self.model
         jj, ii = np.meshgrid(np.arange(size), np.arange(size))
         u, v = jj + 0.5, ii + 0.5  # pixel centres (hal.camera: (0, 0) is a corner)
         r = np.hypot(u - m.cx, v - m.cy)
-        r_min = float(m.radius_of_distance(c["min_distance_m"]))
+        r_min = float(m.radius_of_distance(c.min_distance_m))
         inside = (r <= r_max) & (r >= r_min)
         bearing = m.bearing_of_pixel(u, v)
         rho = m.distance_of_radius(r)
@@ -150,7 +150,7 @@ class _OmniRig:
         )
         sector = np.round(bearing / (2 * math.pi / n)).astype(int) % n
         # Each view is pitched to the middle of the band it must cover.
-        self.pitch = 0.5 * math.atan2(m.mirror_height_m, c["min_distance_m"])
+        self.pitch = 0.5 * math.atan2(m.mirror_height_m, c.min_distance_m)
         self.axes = [_camera_axes(2 * math.pi * k / n, self.pitch) for k in range(n)]
         xc = np.zeros(r.shape)
         yc = np.zeros(r.shape)
@@ -203,12 +203,12 @@ class _OmniRig:
 class SimWorld:
     """The PyBullet world behind the simulated hardware.
 
-    ``world_cfg`` is a dict from :func:`load_world_config`; ``seed`` draws the random
+    ``world_cfg`` is the world's typed config (:func:`load_world`); ``seed`` draws the random
     start poses (``[start] mode = "random"``). Nothing touches PyBullet before
     :meth:`connect`.
     """
 
-    def __init__(self, world_cfg: dict[str, Any], seed: int) -> None:
+    def __init__(self, world_cfg: WorldConfig, seed: int) -> None:
         try:  # ints and numpy integers, not floats, strings or bools
             index = -1 if isinstance(seed, bool) else operator.index(seed)
         except TypeError:
@@ -225,13 +225,13 @@ class SimWorld:
         self._engaged = False  # an idle motor makes no torque
         self._time_ns = 0
         self._substep_s: float | None = None
-        wc = world_cfg["cameras"]["wide"]
+        wc = world_cfg.cameras.wide
         self._wide = PinholeModel.from_fov(
-            wc["width"], wc["height"], wc["hfov_deg"], wc["vfov_deg"], wc["tilt_deg"]
+            wc.width, wc.height, wc.hfov_deg, wc.vfov_deg, wc.tilt_deg
         )
-        self._omni = _OmniRig(world_cfg["cameras"]["omni"])
-        r = world_cfg["robot"]
-        self._base_z = r["ground_clearance_m"] + r["body_height_m"] / 2  # base origin above floor
+        self._omni = _OmniRig(world_cfg.cameras.omni)
+        r = world_cfg.robot
+        self._base_z = r.ground_clearance_m + r.body_height_m / 2  # base origin above floor
 
     # -- life cycle -----------------------------------------------------------------
     @property
@@ -258,19 +258,19 @@ class SimWorld:
         self._rng = np.random.default_rng(self.seed)
         self._time_ns, self._substep_s = 0, None
         self._cmd, self._engaged = (0.0, 0.0), False
-        ph = self.cfg["physics"]
-        bc.setGravity(0, 0, -ph["gravity_m_s2"])
+        ph = self.cfg.physics
+        bc.setGravity(0, 0, -ph.gravity_m_s2)
         bc.setPhysicsEngineParameter(
-            numSolverIterations=ph["solver_iterations"], deterministicOverlappingPairs=1
+            numSolverIterations=ph.solver_iterations, deterministicOverlappingPairs=1
         )
         self._build_field()
         self._build_ball()
         self._build_robot()
-        st = self.cfg["start"]
-        if st["mode"] == "fixed":
-            x, y, yaw = st["robot"]
+        st = self.cfg.start
+        if st.mode == "fixed":
+            x, y, yaw = st.robot
             self.place_robot(x, y, math.radians(yaw))
-            self.place_ball(*st["ball"])
+            self.place_ball(*st.ball)
         else:
             self.place_random()
         # The whole physics state at the start, so that an episode can begin from
@@ -278,8 +278,8 @@ class SimWorld:
         self._start_state = bc.saveState()
         log.info(
             "sim world up: field %.1f x %.1f m, seed %d, omni views %d x %dx%d (%.0f x %.0f deg)",
-            self.cfg["field"]["length_m"],
-            self.cfg["field"]["width_m"],
+            self.cfg.field.length_m,
+            self.cfg.field.width_m,
             self.seed,
             self._omni.n,
             self._omni.view_w,
@@ -309,7 +309,7 @@ class SimWorld:
         return self._bc
 
     # -- building -------------------------------------------------------------------
-    def _static_box(self, half: list[float], pos: list[float], rgb: list[float]) -> int:
+    def _static_box(self, half: list[float], pos: list[float], rgb: Sequence[float]) -> int:
         bc = self._client()
         col = bc.createCollisionShape(p.GEOM_BOX, halfExtents=half)
         vis = bc.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=_rgba(rgb))
@@ -317,54 +317,52 @@ class SimWorld:
         return body
 
     def _build_field(self) -> None:
-        f, g = self.cfg["field"], self.cfg["goal"]
+        f, g = self.cfg.field, self.cfg.goal
         hl, hw, t, h = (
-            f["length_m"] / 2,
-            f["width_m"] / 2,
-            f["wall_thickness_m"],
-            f["wall_height_m"],
+            f.length_m / 2,
+            f.width_m / 2,
+            f.wall_thickness_m,
+            f.wall_height_m,
         )
-        self.floor_id = self._static_box(
-            [hl + 2 * t, hw + 2 * t, 0.05], [0, 0, -0.05], f["floor_rgb"]
-        )
+        self.floor_id = self._static_box([hl + 2 * t, hw + 2 * t, 0.05], [0, 0, -0.05], f.floor_rgb)
         walls = [
             ([t / 2, hw + t, h / 2], [hl + t / 2, 0, h / 2]),
             ([t / 2, hw + t, h / 2], [-hl - t / 2, 0, h / 2]),
             ([hl, t / 2, h / 2], [0, hw + t / 2, h / 2]),
             ([hl, t / 2, h / 2], [0, -hw - t / 2, h / 2]),
         ]
-        self.wall_ids = [self._static_box(half, pos, f["wall_rgb"]) for half, pos in walls]
-        d = g["depth_m"]
+        self.wall_ids = [self._static_box(half, pos, f.wall_rgb) for half, pos in walls]
+        d = g.depth_m
         self.goal_id = self._static_box(
-            [d / 2, g["width_m"] / 2, g["height_m"] / 2],
-            [hl - d / 2, 0, g["height_m"] / 2],
-            g["rgb"],
+            [d / 2, g.width_m / 2, g.height_m / 2],
+            [hl - d / 2, 0, g.height_m / 2],
+            g.rgb,
         )
         bc = self._client()
         for body in [self.floor_id, *self.wall_ids, self.goal_id]:
-            bc.changeDynamics(body, -1, lateralFriction=f["friction"], restitution=f["restitution"])
+            bc.changeDynamics(body, -1, lateralFriction=f.friction, restitution=f.restitution)
 
     def _build_ball(self) -> None:
-        b, bc = self.cfg["ball"], self._client()
-        col = bc.createCollisionShape(p.GEOM_SPHERE, radius=b["radius_m"])
-        vis = bc.createVisualShape(p.GEOM_SPHERE, radius=b["radius_m"], rgbaColor=_rgba(b["rgb"]))
-        self.ball_id = bc.createMultiBody(b["mass_kg"], col, vis, [0, 0, b["radius_m"]])
+        b, bc = self.cfg.ball, self._client()
+        col = bc.createCollisionShape(p.GEOM_SPHERE, radius=b.radius_m)
+        vis = bc.createVisualShape(p.GEOM_SPHERE, radius=b.radius_m, rgbaColor=_rgba(b.rgb))
+        self.ball_id = bc.createMultiBody(b.mass_kg, col, vis, [0, 0, b.radius_m])
         bc.changeDynamics(
             self.ball_id,
             -1,
-            lateralFriction=b["lateral_friction"],
-            rollingFriction=b["rolling_friction"],
-            restitution=b["restitution"],
+            lateralFriction=b.lateral_friction,
+            rollingFriction=b.rolling_friction,
+            restitution=b.restitution,
         )
 
     def _build_robot(self) -> None:
-        r, bc = self.cfg["robot"], self._client()
-        half = [r["body_length_m"] / 2, r["body_width_m"] / 2, r["body_height_m"] / 2]
+        r, bc = self.cfg.robot, self._client()
+        half = [r.body_length_m / 2, r.body_width_m / 2, r.body_height_m / 2]
         body_col = bc.createCollisionShape(p.GEOM_BOX, halfExtents=half)
-        body_vis = bc.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=_rgba(r["rgb"]))
+        body_vis = bc.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=_rgba(r.rgb))
         # Cylinders lie along local z: turn them so the axle is along y.
         axle = p.getQuaternionFromEuler([math.pi / 2, 0, 0])
-        wr, ww = r["wheel_radius_m"], r["wheel_width_m"]
+        wr, ww = r.wheel_radius_m, r.wheel_width_m
         # A sphere touches the floor at one point under the axle: cylinder contacts in
         # Bullet jump between edge points and make a symmetric robot veer.
         wheel_col = bc.createCollisionShape(p.GEOM_SPHERE, radius=wr)
@@ -375,22 +373,22 @@ class SimWorld:
             visualFrameOrientation=axle,
             rgbaColor=[0.1, 0.1, 0.1, 1],
         )
-        cr = r["caster_radius_m"]
+        cr = r.caster_radius_m
         caster_col = bc.createCollisionShape(p.GEOM_SPHERE, radius=cr)
         caster_vis = bc.createVisualShape(p.GEOM_SPHERE, radius=cr, rgbaColor=[0.3, 0.3, 0.3, 1])
         zb = self._base_z
         wheel_z, caster_z = wr - zb, cr - zb
-        ty, cx = r["track_m"] / 2, r["caster_offset_m"]
+        ty, cx = r.track_m / 2, r.caster_offset_m
         self.robot_id = bc.createMultiBody(
-            baseMass=r["mass_kg"],
+            baseMass=r.mass_kg,
             baseCollisionShapeIndex=body_col,
             baseVisualShapeIndex=body_vis,
             basePosition=[0, 0, zb],
             linkMasses=[
-                r["wheel_mass_kg"],
-                r["wheel_mass_kg"],
-                r["caster_mass_kg"],
-                r["caster_mass_kg"],
+                r.wheel_mass_kg,
+                r.wheel_mass_kg,
+                r.caster_mass_kg,
+                r.caster_mass_kg,
             ],
             linkCollisionShapeIndices=[wheel_col, wheel_col, caster_col, caster_col],
             linkVisualShapeIndices=[wheel_vis, wheel_vis, caster_vis, caster_vis],
@@ -413,7 +411,7 @@ class SimWorld:
             bc.changeDynamics(
                 self.robot_id,
                 link,
-                lateralFriction=r["wheel_friction"],
+                lateralFriction=r.wheel_friction,
                 rollingFriction=0.0,
                 spinningFriction=0.0,
             )
@@ -458,11 +456,11 @@ class SimWorld:
         return (WheelSample(js[0][0], js[0][1], cmd[0]), WheelSample(js[1][0], js[1][1], cmd[1]))
 
     def _motor_torques(self, velocities: tuple[float, float]) -> list[float]:
-        r = self.cfg["robot"]
+        r = self.cfg.robot
         tmax, wfree, visc = (
-            r["motor_max_torque_nm"],
-            r["motor_free_speed_rad_s"],
-            r["wheel_viscous_nm_s"],
+            r.motor_max_torque_nm,
+            r.motor_free_speed_rad_s,
+            r.wheel_viscous_nm_s,
         )
         out = []
         for cmd, w in zip(self._cmd, velocities, strict=True):
@@ -482,7 +480,7 @@ class SimWorld:
         if not (math.isfinite(period_s) and period_s > 0):
             raise ConfigError(f"step period must be a positive number of seconds, got {period_s!r}")
         bc = self._client()
-        n = max(1, math.ceil(period_s / self.cfg["physics"]["max_substep_s"] - 1e-9))
+        n = max(1, math.ceil(period_s / self.cfg.physics.max_substep_s - 1e-9))
         dt = period_s / n
         if dt != self._substep_s:
             bc.setTimeStep(dt)
@@ -498,8 +496,8 @@ class SimWorld:
 
     # -- placing --------------------------------------------------------------------
     def _check_inside(self, what: str, x: float, y: float, clearance: float) -> None:
-        f = self.cfg["field"]
-        hl, hw = f["length_m"] / 2 - clearance, f["width_m"] / 2 - clearance
+        f = self.cfg.field
+        hl, hw = f.length_m / 2 - clearance, f.width_m / 2 - clearance
         if not (all(math.isfinite(v) for v in (x, y)) and abs(x) <= hl and abs(y) <= hw):
             raise ConfigError(
                 f"{what} at ({x}, {y}) is outside the field: |x| <= {hl:.2f} "
@@ -507,8 +505,8 @@ class SimWorld:
             )
 
     def robot_radius_m(self) -> float:
-        r = self.cfg["robot"]
-        return math.hypot(r["body_length_m"] / 2, r["track_m"] / 2 + r["wheel_width_m"] / 2)
+        r = self.cfg.robot
+        return math.hypot(r.body_length_m / 2, r.track_m / 2 + r.wheel_width_m / 2)
 
     @_locked
     def place_robot(self, x: float, y: float, yaw: float) -> None:
@@ -536,7 +534,7 @@ class SimWorld:
     def place_ball(self, x: float, y: float) -> None:
         """Put the ball at rest on the floor at world (x, y) metres."""
         x, y = float(x), float(y)
-        rad = self.cfg["ball"]["radius_m"]
+        rad = self.cfg.ball.radius_m
         self._check_inside("ball", x, y, rad)
         bc = self._client()
         bc.resetBasePositionAndOrientation(self.ball_id, [x, y, rad], [0, 0, 0, 1])
@@ -546,11 +544,11 @@ class SimWorld:
     def place_random(self) -> None:
         """Robot and ball at random (from the world's seeded generator), apart from
         each other and the walls by ``[start] margin_m``."""
-        f, m = self.cfg["field"], self.cfg["start"]["margin_m"]
-        rr, br = self.robot_radius_m(), self.cfg["ball"]["radius_m"]
+        f, m = self.cfg.field, self.cfg.start.margin_m
+        rr, br = self.robot_radius_m(), self.cfg.ball.radius_m
 
         def draw(clear: float) -> tuple[float, float]:
-            hl, hw = f["length_m"] / 2 - clear, f["width_m"] / 2 - clear
+            hl, hw = f.length_m / 2 - clear, f.width_m / 2 - clear
             return float(self._rng.uniform(-hl, hl)), float(self._rng.uniform(-hw, hw))
 
         x, y = draw(rr + m)
@@ -569,9 +567,9 @@ class SimWorld:
     def goal_front_corners(self) -> np.ndarray:
         """4 x 3 world corners (metres) of the goal panel's face towards the field:
         bottom-left, bottom-right, top-right, top-left as seen from the field."""
-        f, g = self.cfg["field"], self.cfg["goal"]
-        x = f["length_m"] / 2 - g["depth_m"]
-        w, h = g["width_m"] / 2, g["height_m"]
+        f, g = self.cfg.field, self.cfg.goal
+        x = f.length_m / 2 - g.depth_m
+        w, h = g.width_m / 2, g.height_m
         return np.array([[x, w, 0.0], [x, -w, 0.0], [x, -w, h], [x, w, h]])
 
     @_locked
@@ -586,12 +584,12 @@ class SimWorld:
         pos, orn = bc.getBasePositionAndOrientation(self.robot_id)
         yaw = p.getEulerFromQuaternion(orn)[2]
         ball = bc.getBasePositionAndOrientation(self.ball_id)[0]
-        f, g = self.cfg["field"], self.cfg["goal"]
+        f, g = self.cfg.field, self.cfg.goal
         out: dict[str, Any] = {
             "time_s": self.sim_time_s,
             "robot": {"x": float(pos[0]), "y": float(pos[1]), "yaw": float(yaw)},
             "ball": {"x": float(ball[0]), "y": float(ball[1])},
-            "goal": {"x": float(f["length_m"] / 2 - g["depth_m"]), "y": 0.0},
+            "goal": {"x": float(f.length_m / 2 - g.depth_m), "y": 0.0},
         }
         if vision:
             blobs = {name: self._blobs(name) for name in CAMERAS}
@@ -628,12 +626,12 @@ class SimWorld:
         rows (x right, y down, z forward; for the omni camera, robot x forward, y left,
         z up) in the world frame."""
         pos, rot = self._robot_pose()
-        c = self.cfg["cameras"]
+        c = self.cfg.cameras
         if camera == "wide":
-            off = np.array([c["wide"]["forward_m"], 0.0, c["wide"]["height_m"] - self._base_z])
-            axes = _camera_axes(0.0, math.radians(c["wide"]["tilt_deg"])) @ rot.T
+            off = np.array([c.wide.forward_m, 0.0, c.wide.height_m - self._base_z])
+            axes = _camera_axes(0.0, math.radians(c.wide.tilt_deg)) @ rot.T
         elif camera == "omni":
-            off = np.array([0.0, 0.0, c["omni"]["mirror_height_m"] - self._base_z])
+            off = np.array([0.0, 0.0, c.omni.mirror_height_m - self._base_z])
             axes = rot.T.copy()
         else:
             raise ConfigError(f"no sim camera {camera!r}; known: {', '.join(CAMERAS)}")
@@ -642,7 +640,7 @@ class SimWorld:
     def _get_image(
         self, w: int, h: int, view: list[float], proj: list[float], segmentation: bool
     ) -> tuple[np.ndarray, np.ndarray | None]:
-        rd = self.cfg["render"]
+        rd = self.cfg.render
         flags = 0 if segmentation else p.ER_NO_SEGMENTATION_MASK
         _, _, rgba, _, seg = self._client().getCameraImage(
             w,
@@ -650,10 +648,10 @@ class SimWorld:
             view,
             proj,
             shadow=0,
-            lightDirection=rd["light_direction"],
-            lightAmbientCoeff=rd["ambient"],
-            lightDiffuseCoeff=rd["diffuse"],
-            lightSpecularCoeff=rd["specular"],
+            lightDirection=rd.light_direction,
+            lightAmbientCoeff=rd.ambient,
+            lightDiffuseCoeff=rd.diffuse,
+            lightSpecularCoeff=rd.specular,
             renderer=p.ER_TINY_RENDERER,
             flags=flags,
         )
@@ -661,17 +659,17 @@ class SimWorld:
         return rgb, (np.asarray(seg).reshape(h, w) if segmentation else None)
 
     def _render_wide(self, segmentation: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
-        m, rd = self._wide, self.cfg["render"]
+        m, rd = self._wide, self.cfg.render
         eye, axes = self.camera_pose("wide")
-        proj = _projection_matrix(m.width, m.height, m.fx, m.fy, rd["near_m"], rd["far_m"])
+        proj = _projection_matrix(m.width, m.height, m.fx, m.fy, rd.near_m, rd.far_m)
         return self._get_image(m.width, m.height, _view_matrix(eye, axes), proj, segmentation)
 
     def _render_omni_views(
         self, segmentation: bool = False
     ) -> tuple[np.ndarray, np.ndarray | None]:
-        o, rd = self._omni, self.cfg["render"]
+        o, rd = self._omni, self.cfg.render
         eye, robot_axes = self.camera_pose("omni")
-        proj = _projection_matrix(o.view_w, o.view_h, o.fx, o.fy, rd["near_m"], rd["far_m"])
+        proj = _projection_matrix(o.view_w, o.view_h, o.fx, o.fy, rd.near_m, rd.far_m)
         rgbs: list[np.ndarray] = []
         segs: list[Any] = []  # arrays, or None each when not segmentation
         for k in range(o.n):
@@ -688,15 +686,15 @@ class SimWorld:
     def render_overview(self, width: int = 640, height: int = 400) -> np.ndarray:
         """A bird's-eye view of the whole field from above its -x, -y corner (for
         documentation and debugging), H x W x 3 uint8 RGB."""
-        f, rd = self.cfg["field"], self.cfg["render"]
+        f, rd = self.cfg.field, self.cfg.render
         target = np.array([0.3, 0.0, 0.0])
-        eye = np.array([-0.45 * f["length_m"], -0.9 * f["width_m"], 0.8 * f["length_m"]])
+        eye = np.array([-0.45 * f.length_m, -0.9 * f.width_m, 0.8 * f.length_m])
         z = (target - eye) / np.linalg.norm(target - eye)
         x = np.cross(z, [0.0, 0.0, 1.0])
         x /= np.linalg.norm(x)
         axes = np.stack([x, np.cross(z, x), z])
         fy = (height / 2) / math.tan(math.radians(22))
-        proj = _projection_matrix(width, height, fy, fy, rd["near_m"], 4 * rd["far_m"])
+        proj = _projection_matrix(width, height, fy, fy, rd.near_m, 4 * rd.far_m)
         return np.ascontiguousarray(
             self._get_image(width, height, _view_matrix(eye, axes), proj, False)[0]
         )
@@ -729,4 +727,4 @@ class SimWorld:
 
 def world_from_path(path: str | Path | None, seed: int) -> SimWorld:
     """A (not yet connected) world from a world file (None / "" = the default)."""
-    return SimWorld(load_world_config(path), seed)
+    return SimWorld(load_world(path), seed)

@@ -17,7 +17,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from sim_backend.world import SimWorld, load_world_config
+from sim_backend.world import SimWorld, load_world
 
 
 def _label(img: np.ndarray, text: str) -> np.ndarray:
@@ -54,7 +54,7 @@ def main() -> None:
     )
     ap.add_argument("--ball", type=float, nargs=2, default=[2.9, 0.25], metavar=("X", "Y"))
     args = ap.parse_args()
-    with SimWorld(load_world_config(args.world or None), args.seed) as w:
+    with SimWorld(load_world(args.world or None), args.seed) as w:
         w.place_robot(*args.pose)
         w.place_ball(*args.ball)
         img = snapshot(w)

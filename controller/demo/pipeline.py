@@ -196,8 +196,8 @@ def run_demo(
     with SimSession(cfg) as s:
         targets = [s.record_target(name) for name in TARGET_POSES]
         goal_xy = s.goal_xy()
-        fl = s.world.cfg["field"]
-        field_lw = (float(fl["length_m"]), float(fl["width_m"]))
+        fl = s.world.cfg.field
+        field_lw = (fl.length_m, fl.width_m)
     save_targets(outd / "targets.json", targets)
     for t in targets:
         if not t.features.visible:

@@ -174,14 +174,14 @@ def _image_aspect(cfg: dict[str, Any]) -> dict[str, float]:
     aspect = {"wide": 0.75, "omni": 1.0}
     geo_world = None
     try:
-        from sim_backend.config import load_world_config
+        from sim_backend.config import load_world
 
-        geo_world = load_world_config((cfg.get("sim") or {}).get("world") or None)
+        geo_world = load_world((cfg.get("sim") or {}).get("world") or None)
     except Exception:  # only the drawing's proportions depend on it
         log.debug("no world config for the image aspect", exc_info=True)
     if geo_world is not None:
-        wide = geo_world["cameras"]["wide"]
-        aspect["wide"] = wide["height"] / wide["width"]
+        wide = geo_world.cameras.wide
+        aspect["wide"] = wide.height / wide.width
     return aspect
 
 

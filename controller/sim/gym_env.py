@@ -67,8 +67,8 @@ class StrataNavEnv(gym.Env):
             )
         self._ep: Episode | None = None
         self._last: Any = None
-        f = self.sim.world.cfg["field"]
-        self._field = (f["length_m"], f["width_m"])
+        f = self.sim.world.cfg.field
+        self._field = (f.length_m, f.width_m)
 
     def _observe(self) -> Any:
         assert self._ep is not None

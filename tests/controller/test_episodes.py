@@ -89,10 +89,10 @@ def test_an_episode_to_a_target_is_the_old_loop(cfg: dict[str, Any]) -> None:
 def test_the_field_from_the_world_config_is_the_simulators(cfg: dict[str, Any]) -> None:
     geo = load_field(cfg)
     with SimSession(cfg) as sim:
-        f = sim.world.cfg["field"]
-        assert geo.size == (f["length_m"], f["width_m"])
+        f = sim.world.cfg.field
+        assert geo.size == (f.length_m, f.width_m)
         assert geo.goal_xy == sim.goal_xy()
-        assert geo.goal_width_m == sim.world.cfg["goal"]["width_m"]
+        assert geo.goal_width_m == sim.world.cfg.goal.width_m
 
 
 def test_a_bad_world_file_draws_without_the_field(tmp_path: Any) -> None:

@@ -15,7 +15,7 @@ from controller import messages
 from controller.config import load_config
 from controller.run import run_stack
 from hal.errors import ConfigError
-from sim_backend.world import SimWorld, load_world_config
+from sim_backend.world import SimWorld, load_world
 
 TICKS = 300
 #: centroid tolerance, normalised image units (~1.5 px of the 64-px wide image)
@@ -96,7 +96,7 @@ def test_logged_vision_agrees_with_ground_truth_projection(runs: dict[str, Any])
     cfg, log = runs["cfg"], runs["a"]
     poses = {m.tick: m for _, m in log["sim/pose"]}
     vision = {m.tick: m for _, m in log["vision/goal"]}
-    world = SimWorld(load_world_config(None), cfg.seed)
+    world = SimWorld(load_world(None), cfg.seed)
     compared = defaultdict(int)
     with world:
         for tick in range(0, TICKS, 10):

@@ -24,7 +24,7 @@ from controller.mcaplog.plot import (
 )
 from controller.mcaplog.reader import iter_decoded
 from controller.run import PACKAGE_ROOT, peer_env
-from sim_backend.world import load_world_config
+from sim_backend.world import load_world
 from tests.mcaplog.conftest import RUN_SEED, RUN_TICKS
 from tests.mcaplog.learner_log import FINAL_BOTTOM_GOALS, LAYER_SIZES, write_learner_log
 
@@ -52,8 +52,8 @@ def test_plot_writes_every_png_of_a_real_run(run_log: Path, tmp_path: Path) -> N
 def test_path_plot_shows_the_logged_path_inside_the_field(run_log: Path) -> None:
     data = load_log(run_log)
     assert data.seed == RUN_SEED and data.ticks == RUN_TICKS
-    world = load_world_config(None)
-    hx, hy = world["field"]["length_m"] / 2, world["field"]["width_m"] / 2
+    world = load_world(None)
+    hx, hy = world.field.length_m / 2, world.field.width_m / 2
     fig = make_figures(data)["path"]
     ax = fig.axes[0]
     assert "seed 7" in ax.get_title() and run_log.name in ax.get_title()
@@ -64,7 +64,7 @@ def test_path_plot_shows_the_logged_path_inside_the_field(run_log: Path) -> None
         hy,
     ]
     goal = _line(ax, "goal")
-    g = world["goal"]["width_m"] / 2
+    g = world.goal.width_m / 2
     assert list(goal.get_xdata()) == [hx, hx] and list(goal.get_ydata()) == [-g, g]
     robot = _line(ax, "robot (colour: time)")
     x, y = np.asarray(robot.get_xdata()), np.asarray(robot.get_ydata())

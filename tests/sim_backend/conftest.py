@@ -6,12 +6,12 @@ from collections.abc import Iterator
 
 import pytest
 
-from sim_backend.world import SimWorld, load_world_config
+from sim_backend.world import SimWorld, load_world
 
 
 @pytest.fixture(scope="module")
 def world() -> Iterator[SimWorld]:
-    w = SimWorld(load_world_config(None), seed=0)
+    w = SimWorld(load_world(None), seed=0)
     w.connect()
     yield w
     w.close()

@@ -14,7 +14,7 @@ from controller.config import load_config
 from hal.camera import OmniMirrorModel, PinholeModel
 from hal.errors import ConfigError, NotConnectedError
 from sim_backend.camera import SimCamera, make_sim_cameras
-from sim_backend.world import SimWorld, load_world_config
+from sim_backend.world import SimWorld, load_world
 
 VISION = load_config().vision
 
@@ -25,7 +25,7 @@ def _hsv_mask(rgb: np.ndarray, lo: list[int], hi: list[int]) -> np.ndarray:
 
 
 def test_camera_contract() -> None:
-    w = SimWorld(load_world_config(None), 3)
+    w = SimWorld(load_world(None), 3)
     cams = make_sim_cameras(w)
     assert set(cams) == {"wide", "omni"}
     assert isinstance(cams["wide"].model, PinholeModel) and isinstance(
@@ -49,8 +49,8 @@ def test_camera_contract() -> None:
             cam.close()
             with pytest.raises(NotConnectedError):
                 cam.read()
-        assert cams["wide"].model.width == w.cfg["cameras"]["wide"]["width"]
-        assert cams["omni"].model.width == w.cfg["cameras"]["omni"]["size"]
+        assert cams["wide"].model.width == w.cfg.cameras.wide.width
+        assert cams["omni"].model.width == w.cfg.cameras.omni.size
     finally:
         w.close()
     with pytest.raises(ConfigError, match="no sim camera"):

@@ -74,7 +74,7 @@ def _model_goal_mask(world: SimWorld) -> np.ndarray:
             & (hit[..., 2] >= 0)
             & (hit[..., 2] <= c[2, 2])
         )
-    r_min = m.radius_of_distance(world.cfg["cameras"]["omni"]["min_distance_m"])
+    r_min = m.radius_of_distance(world.cfg.cameras.omni.min_distance_m)
     return mask & np.isfinite(rho) & (r <= m.radius_px) & (r >= r_min)
 
 

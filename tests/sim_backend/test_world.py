@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from hal.errors import ConfigError, InvalidCommandError, NotConnectedError
-from sim_backend.world import SimWorld, load_world_config
+from sim_backend.world import SimWorld, load_world
 from tests.sim_backend.helpers import wrap
 
 PERIOD = 1 / 30
@@ -17,7 +17,7 @@ PERIOD = 1 / 30
 
 def _run(seed: int, commands: list[tuple[float, float]], ticks_each: int = 15) -> list[dict]:
     """Poses after each block of ticks of a fresh world driven by ``commands``."""
-    with SimWorld(load_world_config(None), seed) as w:
+    with SimWorld(load_world(None), seed) as w:
         w.set_wheels_engaged(True)
         poses = [w.ground_truth()]
         for cmd in commands:
@@ -49,7 +49,7 @@ def test_other_commands_or_seed_give_other_poses() -> None:
 
 
 def test_reconnect_starts_over() -> None:
-    w = SimWorld(load_world_config(None), 4)
+    w = SimWorld(load_world(None), 4)
     with w:
         first = w.ground_truth()
         w.set_wheels_engaged(True)
@@ -113,7 +113,7 @@ def test_speed_saturates_below_the_motor_free_speed(world: SimWorld) -> None:
     world.set_wheel_torques(1.0, 1.0)
     for _ in range(60):
         world.step(PERIOD)
-    w_free = world.cfg["robot"]["motor_free_speed_rad_s"]
+    w_free = world.cfg.robot.motor_free_speed_rad_s
     v = world.wheel_states()[0].velocity_rad_s
     assert 0.8 * w_free < v < w_free
 
@@ -125,7 +125,7 @@ def test_place_robot_and_ball(world: SimWorld) -> None:
     g = world.ground_truth()
     assert g["robot"] == pytest.approx({"x": 1.5, "y": -2.0, "yaw": 1.0}, abs=1e-9)
     assert g["ball"] == pytest.approx({"x": -2.0, "y": 1.0}, abs=1e-9)
-    assert g["goal"] == {"x": 4.5 - world.cfg["goal"]["depth_m"], "y": 0.0}
+    assert g["goal"] == {"x": 4.5 - world.cfg.goal.depth_m, "y": 0.0}
     for _ in range(10):  # placed at rest: nothing drifts
         world.step(PERIOD)
     g2 = world.ground_truth()
@@ -143,7 +143,7 @@ def test_place_outside_the_field_is_refused(world: SimWorld, pose) -> None:
 
 def test_random_starts_stay_inside_and_apart() -> None:
     for seed in range(5):
-        with SimWorld(load_world_config(None), seed) as w:
+        with SimWorld(load_world(None), seed) as w:
             g = w.ground_truth()
             r, b = g["robot"], g["ball"]
             assert abs(r["x"]) < 4.5 - 0.5 and abs(r["y"]) < 3.0 - 0.5
@@ -153,10 +153,10 @@ def test_random_starts_stay_inside_and_apart() -> None:
 def test_bad_torque_and_seed_types(world: SimWorld) -> None:
     with pytest.raises(InvalidCommandError):
         world.set_wheel_torques(float("nan"), 0.0)
-    assert SimWorld(load_world_config(None), np.int64(3)).seed == 3
+    assert SimWorld(load_world(None), np.int64(3)).seed == 3
     for bad in (1.5, True, "1"):
         with pytest.raises(ConfigError):
-            SimWorld(load_world_config(None), bad)
+            SimWorld(load_world(None), bad)
 
 
 def test_concurrent_wheel_reads_while_stepping(world: SimWorld) -> None:
@@ -188,13 +188,13 @@ def test_concurrent_wheel_reads_while_stepping(world: SimWorld) -> None:
 
 
 def test_use_before_connect_and_bad_period() -> None:
-    w = SimWorld(load_world_config(None), 0)
+    w = SimWorld(load_world(None), 0)
     with pytest.raises(NotConnectedError):
         w.step(PERIOD)
     with pytest.raises(NotConnectedError):
         w.render("wide")
     with pytest.raises(ConfigError):
-        SimWorld(load_world_config(None), -1)
+        SimWorld(load_world(None), -1)
     with w:
         with pytest.raises(ConfigError):
             w.step(0.0)
