@@ -59,7 +59,7 @@ def test_replayed_images_into_a_fresh_vision_peer_give_the_same_goals(
 
     cfg = run_metadata(run_log)["config"]
     run_config = tmp_path / "run-config.json"
-    run_config.write_text(json.dumps(cfg.to_dict()))
+    run_config.write_text(json.dumps(cfg))  # the plain dict the log recorded
     buses = mesh(["vision", "recorder", "replay", "watch"])
     out = tmp_path / "replayed.mcap"
     peers = [
@@ -74,7 +74,7 @@ def test_replayed_images_into_a_fresh_vision_peer_give_the_same_goals(
     ]
     seen: list[int] = []
     try:
-        with Node("watch", cfg.robot.id, buses["watch"]) as watch:
+        with Node("watch", cfg["robot"]["id"], buses["watch"]) as watch:
             watch.subscribe("vision/goal", lambda msg, seq, stamp: seen.append(int(msg.tick)))
             missing = watch.wait_for_peers(["vision", "recorder"], timeout_s=30)
             assert not missing, (missing, [p.tail() for p in peers])
@@ -82,7 +82,7 @@ def test_replayed_images_into_a_fresh_vision_peer_give_the_same_goals(
             # at the recorded pace: see replay.py on --fast and the vision peer's pairing
             report = replay(run_log, buses["replay"], rate=1.0, topics=IMAGE_TOPICS, wait_s=10)
             assert report.unmatched == []
-            assert report.sent == {messages.key(cfg.robot.id, t): RUN_TICKS for t in IMAGE_TOPICS}
+            assert report.sent == {messages.key(cfg["robot"]["id"], t): RUN_TICKS for t in IMAGE_TOPICS}
             deadline = time.monotonic() + 30
             while len(seen) < RUN_TICKS and time.monotonic() < deadline:
                 time.sleep(0.05)
