@@ -82,7 +82,9 @@ def test_replayed_images_into_a_fresh_vision_peer_give_the_same_goals(
             # at the recorded pace: see replay.py on --fast and the vision peer's pairing
             report = replay(run_log, buses["replay"], rate=1.0, topics=IMAGE_TOPICS, wait_s=10)
             assert report.unmatched == []
-            assert report.sent == {messages.key(cfg["robot"]["id"], t): RUN_TICKS for t in IMAGE_TOPICS}
+            assert report.sent == {
+                messages.key(cfg["robot"]["id"], t): RUN_TICKS for t in IMAGE_TOPICS
+            }
             deadline = time.monotonic() + 30
             while len(seen) < RUN_TICKS and time.monotonic() < deadline:
                 time.sleep(0.05)
