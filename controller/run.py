@@ -30,6 +30,7 @@ from types import FrameType
 from typing import Any
 
 from controller import bus as busmod
+from controller.config import StrataConfig
 from controller.progress import Progress
 
 log = logging.getLogger(__name__)
@@ -133,7 +134,7 @@ def stop_peer(p: PeerProcess, timeout_s: float = 10.0) -> int:
 
 
 def run_stack(
-    cfg: dict[str, Any],
+    cfg: StrataConfig,
     *,
     seconds: float,
     record: Path | None,
@@ -145,8 +146,8 @@ def run_stack(
 ) -> RunResult:
     """Run hal + vision + ``controller`` (+ recorder when ``record``) for ``seconds``
     of robot time. Returns when every peer has exited."""
-    robot = cfg["robot"]["id"]
-    ticks = max(1, round(seconds / cfg["hal"]["period_s"]))
+    robot = cfg.robot.id
+    ticks = max(1, round(seconds / cfg.hal.period_s))
     names = ["vision", controller, *(["recorder"] if record else []), *(extra_peers or {})]
     buses = mesh(["hal", *names, "run"])
     # without a log, the peer logs go to a temporary folder, removed unless a peer failed
@@ -159,7 +160,7 @@ def run_stack(
         )
     log_dir.mkdir(parents=True, exist_ok=True)
     run_config = log_dir / "run-config.json"
-    run_config.write_text(json.dumps(cfg, indent=2))
+    run_config.write_text(json.dumps(cfg.to_dict(), indent=2))
     bf = bus_file(robot)
     try:
         bf.parent.mkdir(parents=True, exist_ok=True)
@@ -171,7 +172,7 @@ def run_stack(
                     "pid": os.getpid(),
                     "started": time.time(),
                     # what the recorder and the live view stamp with (strata view reads it)
-                    "time_base": "robot" if cfg["hal"]["backend"] == "sim" else "wall",
+                    "time_base": "robot" if cfg.hal.backend == "sim" else "wall",
                 }
             )
         )

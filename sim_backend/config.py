@@ -11,9 +11,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from hal.coerce import Section, deep_merge, setting
+from hal.config import RunConfig
 from hal.errors import ConfigError
 from hal.tomlconfig import read_toml
 
@@ -36,6 +37,13 @@ class SimConfig(Section):
     WHERE = "sim"
 
     world: str = ""
+
+
+class SimRunConfig(RunConfig, Protocol):
+    """What the simulator backends read of the run config: ``[hal]`` and ``[sim]``."""
+
+    @property
+    def sim(self) -> SimConfig: ...
 
 
 @dataclass
@@ -208,8 +216,3 @@ def load_world(path: str | Path | None = None) -> WorldConfig:
     if path:
         cfg = deep_merge(cfg, read_toml(path, "world file"))
     return WorldConfig.from_dict(cfg)
-
-
-def load_world_config(path: str | Path | None = None) -> dict[str, Any]:
-    """:func:`load_world` as the plain dict :class:`~sim_backend.world.SimWorld` reads."""
-    return load_world(path).to_dict()

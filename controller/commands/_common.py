@@ -9,7 +9,10 @@ import logging
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from controller.config import StrataConfig
 
 #: every command's exit codes: done, failed, a usage or config error, stopped by Ctrl-C
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -109,17 +112,17 @@ def bus_args(p: argparse.ArgumentParser) -> None:
     )
 
 
-def load_cfg(args: argparse.Namespace) -> dict[str, Any]:
+def load_cfg(args: argparse.Namespace) -> StrataConfig:
     """The run's config: ``--run-config`` (the merged JSON ``strata run`` hands its peers)
     or the defaults with ``--config`` and ``--seed``; ``--robot`` over either."""
-    from controller.config import load_config
+    from controller.config import StrataConfig, load_config
 
     if getattr(args, "run_config", None):
-        cfg = json.loads(Path(args.run_config).read_text())
+        cfg = StrataConfig.from_dict(json.loads(Path(args.run_config).read_text()))
     else:
         cfg = load_config(args.config, seed=args.seed)
     if getattr(args, "robot", None):
-        cfg["robot"]["id"] = args.robot
+        cfg.robot.id = args.robot
     return cfg
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from controller.commands._common import (
     EXIT_FAILED,
@@ -37,20 +37,34 @@ def controller_of(args: argparse.Namespace) -> tuple[str, list[str]]:
     return "learner", cargs
 
 
+if TYPE_CHECKING:
+    from controller.config import StrataConfig
+
+
+def run_config(args: argparse.Namespace) -> StrataConfig:
+    """The config with the flags that were given over it: ``--backend``,
+    ``--can-interface`` (``virtual`` also starts the emulated ODrive) and
+    ``--can-channel``; a flag not given leaves the config's value (a file's
+    ``hal.backend = "can"`` is not replaced by a default)."""
+    cfg = load_cfg(args)
+    if args.backend is not None:
+        cfg.hal.backend = args.backend
+    if args.can_interface is not None:
+        cfg.can.interface = args.can_interface
+        if args.can_interface == "virtual":
+            cfg.can.emulate = True
+    if args.can_channel is not None:
+        cfg.can.channel = args.can_channel
+    return cfg
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from controller.run import run_stack
 
-    cfg = load_cfg(args)
-    cfg["hal"]["backend"] = args.backend
-    if args.backend == "can":
-        cfg["can"]["interface"] = args.can_interface
-        if args.can_channel:
-            cfg["can"]["channel"] = args.can_channel
-        if args.can_interface == "virtual":
-            cfg["can"]["emulate"] = True
+    cfg = run_config(args)
     record = Path(args.record) if args.record else None
     print(
-        f"strata run: backend {args.backend}, seed {cfg['seed']}, robot {cfg['robot']['id']}, "
+        f"strata run: backend {cfg.hal.backend}, seed {cfg.seed}, robot {cfg.robot.id}, "
         f"{args.explore:g} s of robot time"
         + (f", config {args.config}" if args.config else ", default config"),
         file=sys.stderr,
@@ -117,9 +131,8 @@ def register(sub: Any) -> None:
     r.add_argument(
         "--backend",
         choices=["sim", "can"],
-        default="sim",
-        help="sim: the PyBullet simulator, logged in robot time (default); can: ODrive "
-        "drives over CAN (with --can-interface virtual: an emulated ODrive), wall time",
+        help="sim: the PyBullet simulator, logged in robot time; can: ODrive drives over CAN "
+        "(with --can-interface virtual: an emulated ODrive), wall time (default from config: sim)",
     )
     r.add_argument(
         "--explore",
@@ -149,8 +162,8 @@ def register(sub: Any) -> None:
     r.add_argument("--record", metavar="FILE.mcap", help="log every message to this MCAP file")
     r.add_argument(
         "--can-interface",
-        default="socketcan",
-        help="python-can interface for --backend can (virtual: with an emulated ODrive)",
+        help="python-can interface for --backend can (default from config: socketcan; "
+        "virtual: with an emulated ODrive)",
     )
     r.add_argument("--can-channel", help="CAN channel (default from config: can0)")
     r.add_argument(

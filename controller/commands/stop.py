@@ -24,7 +24,7 @@ def cmd_stop(args: argparse.Namespace) -> int:
         raise StrataError(
             "no running strata found; pass --connect tcp/HOST:PORT or --zenoh-config FILE"
         )
-    with Node("stop", cfg["robot"]["id"], bus) as node:
+    with Node("stop", cfg.robot.id, bus) as node:
         deadline = time.monotonic() + args.timeout
         while time.monotonic() < deadline:  # the link may still be coming up: ask again
             left = max(0.1, deadline - time.monotonic())

@@ -3,6 +3,11 @@ with the robot placed by hand at the target (:mod:`controller.targets`)."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from controller.config import StrataConfig
+
 import argparse
 import json
 import sys
@@ -15,12 +20,10 @@ from controller.commands._common import bus_args, config_args, load_cfg
 from hal.errors import StrataError
 
 
-def _store(args: argparse.Namespace, cfg: dict[str, Any]) -> Any:
+def _store(args: argparse.Namespace, cfg: StrataConfig) -> Any:
     from controller.targets import TargetStore, default_targets_path
 
-    return TargetStore(
-        Path(args.targets) if args.targets else default_targets_path(cfg["robot"]["id"])
-    )
+    return TargetStore(Path(args.targets) if args.targets else default_targets_path(cfg.robot.id))
 
 
 def cmd_record(args: argparse.Namespace) -> int:
@@ -59,7 +62,7 @@ def cmd_record(args: argparse.Namespace) -> int:
             with lock:
                 pose.append((msg.robot.x, msg.robot.y, msg.robot.yaw))
 
-    with Node("target", cfg["robot"]["id"], bus) as node:
+    with Node("target", cfg.robot.id, bus) as node:
         node.subscribe("vision/goal", on_vision)
         node.subscribe("sim/pose", on_pose)  # the simulator's ground truth, for reports
         if not first.wait(args.wait):

@@ -17,7 +17,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     from controller.run import bus_file
 
     cfg = load_cfg(args)
-    robot = cfg["robot"]["id"]
+    robot = cfg.robot.id
     bus = endpoints(cfg, args.connect, args.zenoh_config)
     if bus is None:
         print(

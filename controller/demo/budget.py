@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["BUDGETS", "DEMO_LEARNING", "Budget"]
+__all__ = ["BUDGETS", "Budget"]
 
 
 @dataclass
@@ -18,6 +18,8 @@ class Budget:
     task_s: float = 90.0
     build_s: float = 1.0  # a build phase's lockstep time after the build (zero torques)
     max_passes: int = 5
+    #: learner settings over the library's defaults (which are the measured settings
+    #: every budget runs with, docs/demo.md), under a user's file: none for the three
     learning: dict[str, Any] = field(default_factory=dict)
 
     def explore(self, level: int) -> float:
@@ -41,37 +43,9 @@ class Budget:
         )
 
 
-#: The learner's settings the demo runs with (docs/demo.md has the measurements): a
-#: bottom discount of 0.9 per SMDP step, not per second (on the paper budget's 60 min of
-#: motion the per-second discount's greedy policy turned on the spot from every far
-#: start, 0/12, and 12/12 per step: docs/evaluation.md), theta_add 0.85 and a move
-#: margin of 0.05 (without it every small goal move refits a module), fitted iteration
-#: capped, and the paper's strategy test alone (see below).
-DEMO_LEARNING: dict[str, Any] = {
-    "bottom_layer": {
-        "gamma": 0.9,
-        "discount_per": "step",
-        "theta_add": 0.85,
-        "fitted_max_iter": 60,
-        "fitted_tol": 1e-3,
-        "move_margin": 0.05,
-    },
-    "upper_layer": {"fitted_max_iter": 100, "fitted_tol": 1e-3},
-    # the paper's test alone (Q >= theta_Q): with the progress test too, a layer whose
-    # candidate sits at its goal ends the climb there, and on seed 0 (per-second bottom
-    # discount) layer 0 ran from the start with no climb at all (docs/demo.md)
-    "strategy": {"require_progress": False},
-}
-
 #: the robot time of each is ``Budget.plan()``; default: <= 10 min wall on 2 cores (bench/demo.py)
 BUDGETS: dict[str, Budget] = {
-    "small": Budget(
-        "small", [240.0, 180.0, 120.0], task_s=60.0, max_passes=2, learning=DEMO_LEARNING
-    ),
-    "default": Budget(
-        "default", [720.0, 540.0, 360.0, 240.0], task_s=90.0, max_passes=3, learning=DEMO_LEARNING
-    ),
-    "paper": Budget(
-        "paper", [3600.0, 2100.0, 1200.0, 600.0], task_s=120.0, max_passes=5, learning=DEMO_LEARNING
-    ),
+    "small": Budget("small", [240.0, 180.0, 120.0], task_s=60.0, max_passes=2),
+    "default": Budget("default", [720.0, 540.0, 360.0, 240.0], task_s=90.0, max_passes=3),
+    "paper": Budget("paper", [3600.0, 2100.0, 1200.0, 600.0], task_s=120.0, max_passes=5),
 }

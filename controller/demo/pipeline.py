@@ -27,24 +27,24 @@ import math
 import sys
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from controller.config import load_config
-from controller.demo.budget import BUDGETS, DEMO_LEARNING, Budget
-from controller.learning import LearningConfig, load
+from controller.config import StrataConfig, load_config, load_toml, merge_config
+from controller.demo.budget import BUDGETS, Budget
+from controller.learning import load
 from controller.run import run_stack
 from controller.sim import SimSession
 from controller.task import TARGET_POSES, far_start, save_targets
+from hal.coerce import deep_merge
 from hal.errors import ConfigError, StrataError
-from hal.tomlconfig import merge
 
 __all__ = [
     "BUDGETS",
-    "DEMO_LEARNING",
     "Budget",
     "DemoResult",
     "PhaseRecord",
@@ -144,31 +144,23 @@ def demo_config(
     seed: int,
     budget: Budget,
     config_file: str | None = None,
-    overrides: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    """The run's merged config: defaults (+ a user file), the budget's learner settings."""
-    cfg = load_config(config_file, seed=seed)
-    cfg["hal"]["backend"] = "sim"
+    overrides: Mapping[str, Any] | None = None,
+) -> StrataConfig:
+    """The run's merged config: the defaults, the budget's learner settings, a user's
+    file, then ``overrides`` (a nested dict, :func:`controller.config.parse_overrides`),
+    each merged setting by setting (a file's ``[learning.bottom_layer]`` gamma keeps
+    the rest) and checked once; ``seed`` wins over all."""
+    over = deep_merge({"learning": budget.learning}, load_toml(config_file) if config_file else {})
+    over = deep_merge(over, overrides or {})
+    over["seed"] = seed
+    cfg = merge_config(load_config(seed=seed), over)
+    cfg.hal.backend = "sim"
     # the hal waits while the learner builds a layer before the first tick
-    cfg["hal"]["ready_timeout_s"] = max(float(cfg["hal"]["ready_timeout_s"]), 1800.0)
+    cfg.hal.ready_timeout_s = max(cfg.hal.ready_timeout_s, 1800.0)
     # Reproducible from the seed: a tick must wait for its command even on a loaded
     # machine (the default 0.15 s lets the world advance without one, measured on 2
     # shared cores), and the learner's no-vision watchdog must not fire before that.
-    cfg["hal"]["lockstep_timeout_s"] = max(
-        float(cfg["hal"]["lockstep_timeout_s"]), LOCKSTEP_TIMEOUT_S
-    )
-    # the budget's learner settings, then the config file's [learning], then overrides,
-    # each setting by setting (a file's [learning.bottom_layer] gamma keeps the rest)
-    learning = copy.deepcopy(budget.learning)
-    for over in (cfg.get("learning") or {}, (overrides or {}).get("learning", {})):
-        learning = merge(
-            learning, over, what="learning", open_tables=("learning",), where="learning"
-        )
-    LearningConfig.from_dict(learning)  # a clear error now, not in a peer later
-    cfg["learning"] = learning
-    for k, v in (overrides or {}).items():
-        if k != "learning":
-            cfg.setdefault(k, {}).update(v) if isinstance(v, dict) else cfg.__setitem__(k, v)
+    cfg.hal.lockstep_timeout_s = max(cfg.hal.lockstep_timeout_s, LOCKSTEP_TIMEOUT_S)
     return cfg
 
 
@@ -178,7 +170,7 @@ def run_demo(
     seed: int = 0,
     budget: str | Budget = "default",
     config_file: str | None = None,
-    overrides: dict[str, Any] | None = None,
+    overrides: Mapping[str, Any] | None = None,
     progress: bool = True,
     report: bool = True,
 ) -> DemoResult:
@@ -203,8 +195,8 @@ def run_demo(
     with SimSession(cfg) as s:
         targets = [s.record_target(name) for name in TARGET_POSES]
         goal_xy = s.goal_xy()
-        fl = s.world.cfg["field"]
-        field_lw = (float(fl["length_m"]), float(fl["width_m"]))
+        fl = s.world.cfg.field
+        field_lw = (fl.length_m, fl.width_m)
     save_targets(outd / "targets.json", targets)
     for t in targets:
         if not t.features.visible:
@@ -237,12 +229,11 @@ def run_demo(
         (not in a build: its work is before the first tick), a line when done."""
         k[0] += 1
         pcfg = copy.deepcopy(cfg)
-        pcfg["seed"] = seed * 100 + k[0]
-        pcfg["learning"] = {**cfg["learning"], "seed": seed * 100 + k[0]}
+        pcfg.seed = pcfg.learning.seed = seed * 100 + k[0]
         rec = outd / f"{name}.mcap"
         logs = outd / "logs" / name
         building = name.startswith("build")
-        ticks = round(seconds / cfg["hal"]["period_s"])
+        ticks = round(seconds / cfg.hal.period_s)
         _say(
             f"[{name}] {what}" + ("" if building else f", {seconds:g} s ({ticks} ticks)"), progress
         )
@@ -295,7 +286,7 @@ def run_demo(
     counts: list[int] = []
     complete = False
     level = 0
-    max_layers = int(cfg["learning"].get("upper", {}).get("max_layers", 6))
+    max_layers = cfg.learning.upper.max_layers
     while True:
         phase(
             f"build{level}",
@@ -370,7 +361,7 @@ def run_demo(
     meta = {
         "seed": seed,
         "budget": asdict(b),
-        "config": cfg,
+        "config": cfg.to_dict(),
         "phases": [asdict(p) for p in phases],
         "task_start": list(start),
         "goal_xy": list(goal_xy),

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from controller import messages
 from controller.bus import Node
+from controller.config import StrataConfig
 from controller.learning import Hierarchy, LearningConfig, bottom_state, load, save
 from controller.learning.agents import (
     Agent,
@@ -105,23 +106,23 @@ def load_target(opts: LearnerOptions, robot: str) -> Target:
 
 
 def make_agent(
-    cfg: dict[str, Any], lcfg: LearningConfig, h: Hierarchy, opts: LearnerOptions
+    cfg: StrataConfig, lcfg: LearningConfig, h: Hierarchy, opts: LearnerOptions
 ) -> tuple[Agent, AgentEvent | None]:
     """The agent of ``opts.mode`` (and ``opts.level``) over ``h``, and for a task its
     ``task_start`` event (the target, what the strategy aims at, the start)."""
     if opts.mode not in MODES:
         raise ConfigError(f"learner mode must be one of {', '.join(MODES)}, got {opts.mode!r}")
-    period_s = float(cfg["hal"]["period_s"])
+    period_s = float(cfg.hal.period_s)
     if opts.mode == "explore" and opts.level == 0:
-        ex = cfg["explorer"]
-        hold = RandomHold(lcfg.seed, period_s, ex["hold_min_s"], ex["hold_max_s"])
+        ex = cfg.explorer
+        hold = RandomHold(lcfg.seed, period_s, ex.hold_min_s, ex.hold_max_s)
         return RandomExplorer(h, lcfg.bottom, hold, period_s), None
     if opts.mode == "explore":
         ex = LayerExplorer(h, lcfg.bottom, int(opts.level), period_s, opts.explore_seed)
         return ex, None
     if opts.mode != "task":
         return Idle(h, lcfg.bottom, opts.mode), None
-    t = load_target(opts, str(cfg["robot"]["id"]))
+    t = load_target(opts, str(cfg.robot.id))
     st = bottom_state(t.features.views(), lcfg.bottom.cameras, lcfg.bottom.grid_n)
     if st is None:
         raise ConfigError(f"target {t.name!r}: no camera sees the goal there")

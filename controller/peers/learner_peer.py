@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from controller.bus import BusOptions, Node
-from controller.config import learning_config
+from controller.config import StrataConfig, learning_config
 from controller.learning import LearningError
 from controller.learning.agents import TaskAgent
 from controller.learning.transition_store import save_transitions
@@ -53,8 +53,8 @@ class LearnerOptions:
     goal_lost_s: float = 5.0  # task: no camera sees the goal this long (s, robot): stop (0: never)
 
 
-def run(cfg: dict[str, Any], bus: BusOptions, opts: LearnerOptions) -> int:
-    node = Node("learner", cfg["robot"]["id"], bus)
+def run(cfg: StrataConfig, bus: BusOptions, opts: LearnerOptions) -> int:
+    node = Node("learner", cfg.robot.id, bus)
     node.install_signal_handlers()
     lcfg, lock = learning_config(cfg), threading.Lock()
     with node:
@@ -71,7 +71,7 @@ def run(cfg: dict[str, Any], bus: BusOptions, opts: LearnerOptions) -> int:
             agent, start_event = parts.make_agent(cfg, lcfg, h, opts)
             task = agent if isinstance(agent, TaskAgent) else None
             if task is not None:
-                agent = parts.GoalLostStop(task, opts.goal_lost_s, float(cfg["hal"]["period_s"]))
+                agent = parts.GoalLostStop(task, opts.goal_lost_s, float(cfg.hal.period_s))
         except (LearningError, ConfigError) as exc:
             log.error("learner: %s", exc)
             return 2

@@ -31,13 +31,13 @@ import threading
 import time
 from collections import Counter
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import zenoh
 
 from controller import messages
 from controller.bus import BusOptions, Node
+from controller.config import StrataConfig
 from controller.mcaplog.reader import WALL_TIMES_NAME
 from controller.mcaplog.writer import TIME_METADATA_NAME, LogWriter
 
@@ -114,21 +114,21 @@ class WallTable:
         return buf.getvalue()
 
 
-def run(cfg: dict[str, Any], bus: BusOptions, *, out: str) -> int:
+def run(cfg: StrataConfig, bus: BusOptions, *, out: str) -> int:
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    node = Node("recorder", cfg["robot"]["id"], bus)
+    node = Node("recorder", cfg.robot.id, bus)
     node.install_signal_handlers()
     channels: dict[str, int] = {}
     lock = threading.Lock()
     # what was heard: "ours" (this robot's topics), "other_robot", "foreign" (a key
     # that is no Strata topic), "no_envelope" (no or malformed envelope: kept anyway)
     heard: Counter[str] = Counter()
-    robot_time = cfg["hal"]["backend"] == "sim"
-    clock = RobotClock(round(float(cfg["hal"]["period_s"]) * 1e9))
+    robot_time = cfg.hal.backend == "sim"
+    clock = RobotClock(round(float(cfg.hal.period_s) * 1e9))
     walls = WallTable()
     with LogWriter(
-        path, config=cfg, seed=cfg["seed"], time_base="robot" if robot_time else "wall"
+        path, config=cfg, seed=cfg.seed, time_base="robot" if robot_time else "wall"
     ) as writer:
         with node:
 

@@ -18,6 +18,11 @@ client gets). Binds to 127.0.0.1 by default: open it to a network on purpose onl
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from controller.config import StrataConfig
+
 import logging
 import threading
 import time
@@ -136,7 +141,7 @@ class LiveView:
 
 
 def run(
-    cfg: dict[str, Any],
+    cfg: StrataConfig,
     bus: BusOptions,
     *,
     host: str = "127.0.0.1",
@@ -147,13 +152,13 @@ def run(
     """Serve the bus to Foxglove until SIGINT / SIGTERM. ``on_ready(url)`` is called
     once the server listens (``strata view`` prints it). ``robot_time``: stamp in robot
     time (default: if the config's backend is the simulator)."""
-    robot = cfg["robot"]["id"]
+    robot = cfg.robot.id
     view = LiveView(
         robot,
         host=host,
         port=port,
-        robot_time=cfg["hal"]["backend"] == "sim" if robot_time is None else robot_time,
-        period_ns=round(float(cfg["hal"]["period_s"]) * 1e9),
+        robot_time=cfg.hal.backend == "sim" if robot_time is None else robot_time,
+        period_ns=round(float(cfg.hal.period_s) * 1e9),
     )
     node = Node("view", robot, bus)
     if threading.current_thread() is threading.main_thread():

@@ -30,9 +30,9 @@ def _views(frames: list[FeatureFrame]) -> list[Any]:
 
 
 def test_random_motion_is_the_old_loop_tick_for_tick(cfg: dict[str, Any]) -> None:
-    ex = cfg["explorer"]
+    ex = cfg.explorer
     with SimSession(cfg, 4) as sim:  # the loop random_frames had before run_episode
-        walk = RandomHold(4, sim.period_s, ex["hold_min_s"], ex["hold_max_s"])
+        walk = RandomHold(4, sim.period_s, ex.hold_min_s, ex.hold_max_s)
         old: list[FeatureFrame] = []
         for k in range(TICKS):
             feats = sim.observe().features
@@ -83,21 +83,21 @@ def test_an_episode_to_a_target_is_the_old_loop(cfg: dict[str, Any]) -> None:
     assert target2 == target
     assert res.path == path and res.ticks == ticks and not res.success
     assert got == seen[: len(got)] and len(got) == TICKS  # no policy call after the last tick
-    assert res.time_s == pytest.approx(TICKS * cfg["hal"]["period_s"])
+    assert res.time_s == pytest.approx(TICKS * cfg.hal.period_s)
 
 
 def test_the_field_from_the_world_config_is_the_simulators(cfg: dict[str, Any]) -> None:
     geo = load_field(cfg)
     with SimSession(cfg) as sim:
-        f = sim.world.cfg["field"]
-        assert geo.size == (f["length_m"], f["width_m"])
+        f = sim.world.cfg.field
+        assert geo.size == (f.length_m, f.width_m)
         assert geo.goal_xy == sim.goal_xy()
-        assert geo.goal_width_m == sim.world.cfg["goal"]["width_m"]
+        assert geo.goal_width_m == sim.world.cfg.goal.width_m
 
 
 def test_a_bad_world_file_draws_without_the_field(tmp_path: Any) -> None:
     cfg = load_config()
-    cfg["sim"]["world"] = str(tmp_path / "gone.toml")
+    cfg.sim.world = str(tmp_path / "gone.toml")
     assert field_geometry(cfg) is None
     assert isinstance(field_geometry(load_config()), FieldGeometry)
 

@@ -59,7 +59,7 @@ def test_replayed_images_into_a_fresh_vision_peer_give_the_same_goals(
 
     cfg = run_metadata(run_log)["config"]
     run_config = tmp_path / "run-config.json"
-    run_config.write_text(json.dumps(cfg))
+    run_config.write_text(json.dumps(cfg))  # the plain dict the log recorded
     buses = mesh(["vision", "recorder", "replay", "watch"])
     out = tmp_path / "replayed.mcap"
     peers = [

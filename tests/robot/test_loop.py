@@ -97,8 +97,8 @@ def test_record_explore_train_and_reach_on_the_emulated_odrive(tmp_path: Path) -
 
     # 1. placed at the target: hal and vision up (the robot's units), nothing driving
     cfg = load_config(str(_config(tmp_path, "rec", _world(tmp_path, "rec", TARGET), False)))
-    cfg["hal"]["backend"] = "can"
-    cfg["can"].update(interface="virtual", emulate=True)
+    cfg.hal.backend = "can"
+    cfg.can.update(interface="virtual", emulate=True)
     rc = tmp_path / "rec-run.json"
     rc.write_text(json.dumps(cfg))
     buses = mesh(["hal", "vision", "cli"])

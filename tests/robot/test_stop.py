@@ -32,8 +32,8 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 def test_operator_stop_zeroes_the_wheels_within_a_period_until_rearmed(tmp_path: Path) -> None:
     cfg = load_config(seed=0)
-    cfg["hal"]["backend"] = "can"
-    cfg["can"].update(interface="virtual", emulate=True, emulate_plant="motor")
+    cfg.hal.backend = "can"
+    cfg.can.update(interface="virtual", emulate=True, emulate_plant="motor")
     rc = tmp_path / "run-config.json"
     rc.write_text(json.dumps(cfg))
     buses = mesh(["hal", "test"])
@@ -64,7 +64,7 @@ def test_operator_stop_zeroes_the_wheels_within_a_period_until_rearmed(tmp_path:
             assert all(m.health == "fault" and m.fault == OPERATOR_STOP for m in after)
             assert all(m.left.torque_nm == 0 == m.right.torque_nm for m in after)
             assert not any(m.engaged for m in after)
-            period_s = float(cfg["hal"]["period_s"])
+            period_s = float(cfg.hal.period_s)
             print(
                 f"stop query round trip {round_trip_s * 1e3:.1f} ms (period {period_s * 1e3:.1f})"
             )

@@ -14,9 +14,9 @@ from controller.config import load_config
 from hal.camera import OmniMirrorModel, PinholeModel
 from hal.errors import ConfigError, NotConnectedError
 from sim_backend.camera import SimCamera, make_sim_cameras
-from sim_backend.world import SimWorld, load_world_config
+from sim_backend.world import SimWorld, load_world
 
-VISION = load_config()["vision"]
+VISION = load_config().vision
 
 
 def _hsv_mask(rgb: np.ndarray, lo: list[int], hi: list[int]) -> np.ndarray:
@@ -25,7 +25,7 @@ def _hsv_mask(rgb: np.ndarray, lo: list[int], hi: list[int]) -> np.ndarray:
 
 
 def test_camera_contract() -> None:
-    w = SimWorld(load_world_config(None), 3)
+    w = SimWorld(load_world(None), 3)
     cams = make_sim_cameras(w)
     assert set(cams) == {"wide", "omni"}
     assert isinstance(cams["wide"].model, PinholeModel) and isinstance(
@@ -49,8 +49,8 @@ def test_camera_contract() -> None:
             cam.close()
             with pytest.raises(NotConnectedError):
                 cam.read()
-        assert cams["wide"].model.width == w.cfg["cameras"]["wide"]["width"]
-        assert cams["omni"].model.width == w.cfg["cameras"]["omni"]["size"]
+        assert cams["wide"].model.width == w.cfg.cameras.wide.width
+        assert cams["omni"].model.width == w.cfg.cameras.omni.size
     finally:
         w.close()
     with pytest.raises(ConfigError, match="no sim camera"):
@@ -87,8 +87,8 @@ def test_only_goal_in_goal_colours_only_ball_in_ball_colours(world: SimWorld, po
     world.place_robot(*pose)
     world.place_ball(pose[0] + 1.0 * math.cos(pose[2]), pose[1] + 1.0 * math.sin(pose[2]))
     rgb, seg = world.render("wide"), world.segmentation("wide")
-    goal = _hsv_mask(rgb, VISION["goal_hsv_lo"], VISION["goal_hsv_hi"])
-    ball = _hsv_mask(rgb, VISION["ball_hsv_lo"], VISION["ball_hsv_hi"])
+    goal = _hsv_mask(rgb, VISION.goal_hsv_lo, VISION.goal_hsv_hi)
+    ball = _hsv_mask(rgb, VISION.ball_hsv_lo, VISION.ball_hsv_hi)
     np.testing.assert_array_equal(goal, seg == world.goal_id)
     np.testing.assert_array_equal(ball, seg == world.ball_id)
     assert ball.any()
@@ -96,10 +96,10 @@ def test_only_goal_in_goal_colours_only_ball_in_ball_colours(world: SimWorld, po
     omni, seg = world.render("omni"), world.segmentation("omni")
     goal_truth, ball_truth = seg == world.goal_id, seg == world.ball_id
     np.testing.assert_array_equal(
-        _hsv_mask(omni, VISION["goal_hsv_lo"], VISION["goal_hsv_hi"]), goal_truth
+        _hsv_mask(omni, VISION.goal_hsv_lo, VISION.goal_hsv_hi), goal_truth
     )
     np.testing.assert_array_equal(
-        _hsv_mask(omni, VISION["ball_hsv_lo"], VISION["ball_hsv_hi"]), ball_truth
+        _hsv_mask(omni, VISION.ball_hsv_lo, VISION.ball_hsv_hi), ball_truth
     )
     assert goal_truth.any() and ball_truth.any()
 
