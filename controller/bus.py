@@ -9,6 +9,9 @@ the peer's liveliness token, stamps every put with the envelope (sequence number
 time), decodes and checks every received payload, and counts what it drops by
 reason instead of crashing. Sessions are always closed explicitly (a process with an
 open session can hang at exit).
+
+Over 400 lines: :class:`Node` is the one place every received sample is checked
+(envelope, key, type tag, stamp, signature) and counted; its checks stay with it.
 """
 
 from __future__ import annotations

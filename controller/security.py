@@ -21,6 +21,9 @@ What :func:`may_put` cannot know statically: subjects restricted by ``interfaces
 what the identity may put on), and a key it lists is only reachable if the link that
 carries the put was opened by the identity (Zenoh's user/password check authenticates
 the connecting side to the listening side only).
+
+Over 400 lines: one model of Zenoh's configs (identities, ACL rules and the paths
+between peers) read by every report; split, each part would re-parse the same json5.
 """
 
 from __future__ import annotations

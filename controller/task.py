@@ -104,13 +104,12 @@ def reached(now: Features, target: Features, tol: float = DEFAULT_TOL) -> bool:
 TARGET_POSES: dict[str, tuple[float, float, float]] = {
     "front": (1.0, 0.0, 0.0),  # the paper's: in front of the goal, watching it
     "near": (0.7, 0.0, 0.0),  # closer in front: the goal fills the wide image
-    # the goal seen from the left / right; 2 m rather than 1.5 m after the pose sweep of
-    # docs/evaluation.md (at 1.5 m: 75 % / 33 % with the demo hierarchy)
+    # the goal seen from the left / right (the distance: docs/evaluation.md, pose sweep)
     "left": (2.0, 1.2, 0.0),
     "right": (2.0, -1.2, 0.0),
-    # The goal seen from far, both cameras seeing it. Beyond ~3 m the wide camera loses
-    # the goal and every distance gives the same omni features within 1/16, so a target
-    # there (3.5 m, before 2026-12-13) is "reached" by turning to face the goal anywhere.
+    # The goal seen from far, both cameras seeing it: beyond ~3 m the wide camera loses
+    # the goal and the omni features no longer resolve distance (docs/evaluation.md,
+    # "The far target"), so a farther target would be reached by turning on the spot.
     "far": (2.5, 0.0, 0.0),
 }
 

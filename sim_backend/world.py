@@ -6,6 +6,9 @@ Frames: world x along the field towards the goal, y to the left, z up, origin at
 field's centre on the floor. Robot frame: x forward, y left, z up, origin on the axle's
 midpoint; yaw is counter-clockwise from world x, radians. Lockstep: time moves only by
 :meth:`SimWorld.step`; the same seed and the same calls give the same numbers.
+
+Over 400 lines: one PyBullet world (bodies, physics, both cameras' renders) whose
+methods share the client id and body handles; the camera models are already apart.
 """
 
 from __future__ import annotations

@@ -47,7 +47,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def view_arguments(p: argparse.ArgumentParser, prefix: str = "") -> None:
     """``--port`` / ``--host`` (``--view-port`` / ``--view-host`` on ``strata run``)."""
-    from controller.peers.view_peer import DEFAULT_PORT
+    from controller.liveview import DEFAULT_PORT
 
     p.add_argument(
         f"--{prefix}port",

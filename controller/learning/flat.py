@@ -1,12 +1,11 @@
-"""A flat continuous-Q learner for one target: the baseline of the layered one (issue 4).
+"""A flat continuous-Q learner for one target: the baseline of the layered one.
 
 One module of the bottom layer whose goal is one of the target's nearest
 representative states (one per camera that sees the goal), learned from the same
 experience by the same learner, and its greedy policy. Which of the target's nodes:
 by default the one the experience reaches most often (:func:`best_goal`), since a
-module learns only from transitions that end at its goal; with the wide camera's node
-at the paper's target, 16 of the demo's 6 680 transitions, the flat learner never
-found the goal (0/50), with the omni camera's node (66 transitions) it does.
+module learns only from transitions that end at its goal (measured in
+docs/evaluation.md, "The flat baseline").
 """
 
 from __future__ import annotations

@@ -9,6 +9,9 @@ j", and it learns from SMDP steps in which a lower module really ran its greedy 
 
 Module indices of layer L-1 are the state/action indices of layer L, so changing a
 layer invalidates the layers above it: :meth:`Hierarchy.build_layer` drops them.
+
+Over 400 lines: :class:`Hierarchy` and its :class:`Explorer` share the layers' state
+(module ids, goals, SMDP bookkeeping); apart, each would reach into the other.
 """
 
 from __future__ import annotations

@@ -129,9 +129,9 @@ class TaskStrategy:
         L0 = hierarchy.layers[0]
         g0 = L0.activations(target)
         # Several bottom modules can be at the target, one per camera's node (g = 1 for
-        # each): the one whose value covers most of the state space leads (np.argmax's
-        # first index led before, and a wide-camera module learned from 18 transitions
-        # took every start to 0 %); the others finish the approach (decide()).
+        # each): the one whose value covers most of the state space leads, since a module
+        # learned from few transitions covers little (docs/evaluation.md, "The strategy
+        # refinement"); the others finish the approach (decide()).
         at_target = np.flatnonzero(member(L0.goals, target.at))
         self.finishers: list[int] = []
         if at_target.size >= 2:

@@ -8,6 +8,9 @@ end of the file is read). Otherwise, or with ``scan=True``, the whole file is re
 order (chunk CRCs checked). A file without a footer raises
 :class:`~controller.mcaplog.errors.LogTruncatedError` whose ``partial`` attribute holds
 what could be read.
+
+Over 400 lines: the trusted-summary path and the full scan give one report and share
+its types; both must agree record for record.
 """
 
 from __future__ import annotations

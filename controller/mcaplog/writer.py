@@ -16,6 +16,9 @@ Times are integer nanoseconds (``log_time_ns``, ``publish_time_ns``), on whateve
 clock the caller uses; ``time_base`` names it in the run metadata: ``"wall"`` (Unix
 time: a real robot) or ``"robot"`` (the simulator's clock: the recorder of a simulated
 run, which keeps the wall times beside them, see :mod:`controller.peers.recorder_peer`).
+
+Over 400 lines: the chunking, the queue and its writer thread, and the counters are
+one object's invariants (which messages are on disk), kept in one class.
 """
 
 from __future__ import annotations

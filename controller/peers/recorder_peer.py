@@ -22,9 +22,7 @@ topic and sequence) written when the file is finished. The
 
 from __future__ import annotations
 
-import array
 import dataclasses
-import io
 import json
 import logging
 import threading
@@ -32,86 +30,16 @@ import time
 from collections import Counter
 from pathlib import Path
 
-import numpy as np
 import zenoh
 
 from controller import messages
 from controller.bus import BusOptions, Node
 from controller.config import StrataConfig
 from controller.mcaplog.reader import WALL_TIMES_NAME
+from controller.mcaplog.timebase import RobotClock, WallTable, time_record
 from controller.mcaplog.writer import TIME_METADATA_NAME, LogWriter
 
 log = logging.getLogger(__name__)
-
-#: topics whose envelope sequence number is the world's tick
-TICKED = frozenset(
-    {
-        "camera/wide/image",
-        "camera/omni/image",
-        "vision/goal",
-        "wheels/command",
-        "wheels/state",
-        "sim/pose",
-        "clock",
-        "learner/activations",
-    }
-)
-
-#: the row type of the wall-time table (attachment ``reader.WALL_TIMES_NAME``)
-WALL_TIMES_DTYPE = np.dtype(
-    [("channel", "<u2"), ("sequence", "<u4"), ("log_time", "<u8"), ("publish_time", "<u8")]
-)
-
-
-class RobotClock:
-    """Robot time (ns) of a message from its topic and sequence number (see the module
-    docstring). ``on_clock`` anchors tick -> simulated ns; thread-safe."""
-
-    def __init__(self, period_ns: int) -> None:
-        self.period_ns = int(period_ns)
-        self._anchor = (0, 0)  # (tick, sim ns): tick 0 is robot time 0 until a clock says
-        self.latest = 0
-        self._lock = threading.Lock()
-
-    def on_clock(self, tick: int, sim_time_ns: int) -> None:
-        with self._lock:
-            self._anchor = (int(tick), int(sim_time_ns))
-
-    def of(self, topic: str | None, seq: int) -> int:
-        with self._lock:
-            if topic in TICKED:
-                tick0, t0 = self._anchor
-                t = max(0, t0 + (int(seq) - tick0) * self.period_ns)
-            else:
-                t = self.latest
-            self.latest = max(self.latest, t)
-            return t
-
-
-class WallTable:
-    """The wall times of every message written, appended from the bus threads."""
-
-    def __init__(self) -> None:
-        self._cols = [array.array("Q") for _ in range(4)]
-        self._lock = threading.Lock()
-        self.first_ns: int | None = None
-        self.last_ns: int | None = None
-
-    def add(self, channel: int, seq: int, log_ns: int, publish_ns: int) -> None:
-        with self._lock:
-            for col, v in zip(self._cols, (channel, seq, log_ns, publish_ns), strict=True):
-                col.append(v)
-            self.first_ns = log_ns if self.first_ns is None else self.first_ns
-            self.last_ns = log_ns
-
-    def npy(self) -> bytes:
-        with self._lock:
-            t = np.zeros(len(self._cols[0]), dtype=WALL_TIMES_DTYPE)
-            for name, col in zip(WALL_TIMES_DTYPE.names or (), self._cols, strict=True):
-                t[name] = np.frombuffer(col, dtype=np.uint64) if len(col) else 0
-        buf = io.BytesIO()
-        np.save(buf, t, allow_pickle=False)
-        return buf.getvalue()
 
 
 def run(cfg: StrataConfig, bus: BusOptions, *, out: str) -> int:
@@ -196,7 +124,7 @@ def run(cfg: StrataConfig, bus: BusOptions, *, out: str) -> int:
             writer.add_attachment(
                 WALL_TIMES_NAME, "application/x-npy", walls.npy(), create_time_ns=time.time_ns()
             )
-        writer.add_metadata(TIME_METADATA_NAME, _time_record(robot_time, clock, walls))
+        writer.add_metadata(TIME_METADATA_NAME, time_record(robot_time, clock, walls))
     stats = writer.stats()
     log.info(
         "recorder: %s finished; %s; heard %s",
@@ -205,15 +133,3 @@ def run(cfg: StrataConfig, bus: BusOptions, *, out: str) -> int:
         json.dumps(heard),
     )
     return 0
-
-
-def _time_record(robot_time: bool, clock: RobotClock, walls: WallTable) -> dict[str, str]:
-    rec = {"time_base": "robot" if robot_time else "wall"}
-    if robot_time:
-        rec["robot_end_ns"] = str(clock.latest)
-        rec["period_ns"] = str(clock.period_ns)
-    if walls.first_ns is not None and walls.last_ns is not None:
-        rec["wall_start_ns"] = str(walls.first_ns)
-        rec["wall_end_ns"] = str(walls.last_ns)
-        rec["wall_duration_s"] = f"{(walls.last_ns - walls.first_ns) / 1e9:.6f}"
-    return rec

@@ -21,6 +21,9 @@ with the other open.
 What the motors do is a :class:`Plant`: :class:`MotorPlant` integrates simple motor
 dynamics in wall time; :class:`ExternalPlant` only holds values that someone else (the
 simulator coupling in :mod:`hal.can.hardware`) reads and writes.
+
+Over 400 lines: one emulated ODrive, its two axes' state machines and the test
+injections act on the same per-axis state under one lock.
 """
 
 from __future__ import annotations

@@ -19,6 +19,9 @@ remote (RTR) frame with their id (:func:`encode_request`).
 
 Longer than the house's ~400 lines: one encoder / decoder per message of the DBC that
 either side uses, kept together so they can be read against the DBC in one place.
+
+Over 400 lines: one codec function per CANSimple message, kept together so the file
+reads against the DBC message by message.
 """
 
 from __future__ import annotations

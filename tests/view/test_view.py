@@ -18,7 +18,7 @@ import websockets
 
 from controller import messages
 from controller.bus import Node, free_port
-from controller.peers.view_peer import LiveView
+from controller.liveview import LiveView
 from controller.run import PACKAGE_ROOT, mesh, peer_env
 from tests.view.foxglove_client import SUBPROTOCOL, connect_retrying, decoder, fetch
 
