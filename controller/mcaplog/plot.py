@@ -9,6 +9,8 @@
   own extent.
 - ``log_wheels.png``: wheel torques over time, measured (``wheels/state`` torque_nm) and
   commanded (``wheels/command`` left/right, scaled by the drive's torque limit to N m).
+- ``log_drive.png`` (a CAN run's log): the drives' bus voltage and current and their
+  motor and FET temperatures per wheel (``wheels/state``, at ``can.telemetry_period_s``).
 - ``log_vision_time.png``: goal and ball centroids (u, v) per camera over time
   (``vision/goal``), gaps where the blob is not seen.
 - ``log_vision_image.png``: the same centroids as a scatter over each image plane.
@@ -242,20 +244,23 @@ def state_to_image(
 
 def make_figures(data: LogData) -> dict[str, Any]:
     """name -> matplotlib Figure of every plot the log's data allows, in a fixed order:
-    path, wheels, vision_time, vision_image, activations, goals; a plot whose topics
+    path, wheels, drive, vision_time, vision_image, activations, goals; a plot whose topics
     the log lacks is left out. ``plot_log`` writes each as ``log_<name>.png``."""
     from controller.mcaplog.plot_figures import (
         fig_activations,
+        fig_drive,
         fig_goals,
         fig_path,
         fig_vision_image,
         fig_vision_time,
         fig_wheels,
+        has_telemetry,
     )
 
     makers = [
         ("path", ("sim/pose",), fig_path),
         ("wheels", ("wheels/state", "wheels/command"), fig_wheels),
+        ("drive", ("wheels/state",), fig_drive),
         ("vision_time", ("vision/goal",), fig_vision_time),
         ("vision_image", ("vision/goal",), fig_vision_image),
         ("activations", ("learner/activations",), fig_activations),
@@ -265,6 +270,8 @@ def make_figures(data: LogData) -> dict[str, Any]:
     for name, topics, make in makers:
         if name == "goals" and data.msgs["learner/events"] and not data.frames:
             data.frames = camera_frames(data.path, data.robot, data.cameras, goal_ticks(data))
+        if name == "drive" and not has_telemetry(data.msgs["wheels/state"]):
+            continue  # the simulator measures no bus voltage or temperatures
         if any(data.msgs[t] for t in topics):
             figs[name] = make(data)
         else:

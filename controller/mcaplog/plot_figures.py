@@ -131,6 +131,45 @@ def fig_wheels(data: LogData) -> Any:
     return fig
 
 
+#: the drive telemetry a CAN backend measures (ODrive 0.6: Get_Bus_Voltage_Current,
+#: Get_Temperature), per wheel in ``wheels/state``; 0 where it was not measured
+#: (plain proto3 doubles: the simulator sets none of them)
+TELEMETRY = (
+    ("bus_voltage_v", "bus voltage [V]"),
+    ("bus_current_a", "bus current [A]"),
+    ("motor_temp_c", "motor temperature [°C]"),
+    ("fet_temp_c", "FET temperature [°C]"),
+)
+
+
+def has_telemetry(states: list[Any]) -> bool:
+    """Whether any wheel state carries drive telemetry (a CAN run's log)."""
+    return any(getattr(getattr(m, side), f) != 0.0 for m in states for side in ("left", "right") for f, _ in TELEMETRY)  # fmt: skip
+
+
+def fig_drive(data: LogData) -> Any:
+    """The drives' bus voltage and current and their motor and FET temperatures over
+    time, per wheel, read at the backend's low rate (``can.telemetry_period_s``)."""
+    states = data.msgs["wheels/state"]
+    ts = data.times("wheels/state")
+    fig, axes = _figure(len(TELEMETRY), 1, size=(9.0, 7.2), sharex=True)
+    for ax, (field_name, label) in zip(axes[:, 0], TELEMETRY, strict=True):
+        for side, colour in (("left", "#1f77b4"), ("right", "#d62728")):
+            v = np.array([getattr(getattr(m, side), field_name) for m in states], dtype=float)
+            keep = v != 0.0  # not measured at that tick
+            if keep.any():
+                ax.plot(ts[keep], v[keep], ".-", ms=3, lw=1.0, color=colour, label=f"{side} drive")
+        if not ax.lines:
+            _no_data(ax, label.split(" [")[0])
+        else:
+            ax.legend(loc="upper right", fontsize=8, ncols=2)
+        ax.set_ylabel(label, fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time [s]")
+    axes[0, 0].set_title(data.title("Drive telemetry (wheels/state)"), fontsize=10)
+    return fig
+
+
 def _blob_series(goals: list[Any], name: str) -> tuple[np.ndarray, np.ndarray]:
     """(u, v) of one blob field, NaN where it is not visible (so lines break there)."""
     u = np.array([getattr(m, name).u if getattr(m, name).visible else np.nan for m in goals])

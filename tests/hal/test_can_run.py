@@ -45,3 +45,12 @@ def test_can_virtual_run_logs_commands_and_both_wheels(tmp_path: Path) -> None:
     info = describe(rec)
     assert info.time_base == "wall" and info.start_ns is not None and info.start_ns > 1.7e18
     assert wall_times(rec) == {}
+    # ... and `strata log plot` draws it: bus voltage and both temperatures, per wheel
+    from controller.mcaplog.plot import load_log, make_figures, plot_log
+
+    figs = make_figures(load_log(rec))
+    axes = figs["drive"].axes
+    assert [len(ax.lines) for ax in axes] == [2, 2, 2, 2]  # left and right on every row
+    volts = axes[0].lines[0].get_ydata()
+    assert len(volts) >= 4 and set(volts) == {24.0}  # 4 s at one reading every 0.5 s
+    assert any(p.name == "log_drive.png" for p in plot_log(rec, tmp_path / "plots"))
