@@ -1,7 +1,7 @@
 """The ``strata`` command line: the only place argparse lives.
 
 One module per command (``run``, ``node``, ``doctor``, ``rearm``, ``demo``, ``train``
-and ``train-sim``, ``evaluate``, ``log``), each with ``register(subparsers)`` adding its
+and ``train-sim``, ``evaluate``, ``sweep``, ``log``), each with ``register(subparsers)`` adding its
 parser and a ``cmd_*(args) -> int``; below them only plain functions and dataclasses.
 :func:`main` sets up logging once and applies the exit codes: 0 done, 1 failed, 2 a
 usage or config error (argparse's own, or any :class:`~hal.errors.StrataError`), 130
@@ -18,7 +18,7 @@ from controller.commands._common import setup_logging
 from hal.errors import StrataError
 
 #: the command modules, in the order ``strata --help`` lists them
-COMMANDS = ("run", "node", "doctor", "rearm", "demo", "evaluate", "train", "log")
+COMMANDS = ("run", "node", "doctor", "rearm", "demo", "evaluate", "train", "sweep", "log")
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 

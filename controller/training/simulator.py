@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -110,7 +110,7 @@ def train_sim(
     cfg: dict[str, Any],
     *,
     bottom_minutes: float,
-    upper_minutes: float,
+    upper_minutes: float | Sequence[float],
     seed: int | None = None,
     lcfg: LearningConfig | None = None,
     max_layers: int | None = None,
@@ -121,7 +121,8 @@ def train_sim(
 
     ``bottom_minutes``: robot minutes of random motion for the bottom layer;
     ``upper_minutes``: robot minutes of exploration for each upper layer (0: bottom
-    layer only); ``max_layers``: stop after this many layers (default: the learner's
+    layer only), or one value per layer 1, 2, ... (the last repeats upward, as a demo
+    budget's ``explore_s``); ``max_layers``: stop after this many layers (default: the learner's
     ``upper.max_layers``); ``max_passes``: self-distribution passes over each layer's
     data (each added or moved module is refitted from all of it, so this bounds the
     cost; the report says whether the layer settled). Returns the hierarchy and what
@@ -129,7 +130,10 @@ def train_sim(
     """
     if bottom_minutes <= 0:
         raise ConfigError(f"bottom exploration must be > 0 minutes, got {bottom_minutes!r}")
-    if upper_minutes < 0:
+    uppers = (
+        [float(upper_minutes)] if isinstance(upper_minutes, int | float) else list(upper_minutes)
+    )
+    if not uppers or min(uppers) < 0:
         raise ConfigError(f"upper exploration must be >= 0 minutes, got {upper_minutes!r}")
     seed = int(cfg["seed"] if seed is None else seed)
     lcfg = lcfg or learning_config(cfg, seed)
@@ -167,10 +171,13 @@ def train_sim(
         )
         limit = lcfg.upper.max_layers if max_layers is None else int(max_layers)
         k_all = n
-        while upper_minutes > 0 and h.needs_layer() and len(h.layers) < limit:
+        while h.needs_layer() and len(h.layers) < limit:
             level = len(h.layers)
+            upper = uppers[min(level - 1, len(uppers) - 1)]
+            if upper <= 0:
+                break
             explorer = h.explorer(level, seed=seed + 1000 * level)
-            m = round(upper_minutes * 60.0 / dt)
+            m = round(upper * 60.0 / dt)
             bar = Progress(m, "ticks", label=f"layer {level} exploration ", enabled=progress)
             run_episode(
                 sim,

@@ -1,0 +1,101 @@
+"""The sweep file and the command line: one line naming a bad key, an unreachable
+scheduler, the plan and its cost (--dry-run); Wilson intervals."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from controller.commands import main
+from controller.sweep.config import SweepConfig, load_sweep
+from controller.sweep.report import wilson
+from hal.errors import ConfigError
+from tests.sweep.conftest import TINY, free_port
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize(
+    ("edit", "named"),
+    [
+        (("seeds = [0]", "seedz = [0]"), "sweep.seedz"),
+        (("max_s = 2.0", "max_s = -1"), "episodes.max_s"),
+        (("b8 = [8]", "b8 = [0]"), "budgets"),
+        (('strategies = ["layered", "bottom"]', 'strategies = ["layerd"]'), "episodes.strategies"),
+        (('targets = ["front"]', 'targets = ["behind"]'), "episodes.targets"),
+        (
+            ("[settings.default]", "[settings.g]\nbottom_layer = { gama = 0.6 }"),
+            "settings.g.bottom_layer.gama",
+        ),
+        (
+            ("[settings.default]", "[settings.g]\nbottom_layer = { gamma = 2 }"),
+            "settings.g.bottom_layer.gamma",
+        ),
+    ],
+)
+def test_bad_key_is_one_line_naming_it(tmp_path: Path, edit: tuple[str, str], named: str) -> None:
+    p = tmp_path / "bad.toml"
+    assert edit[0] in TINY
+    p.write_text(TINY.replace(*edit))
+    with pytest.raises(ConfigError) as ei:
+        load_sweep(p)
+    msg = str(ei.value)
+    assert named in msg and "\n" not in msg, msg
+
+
+def test_cli_bad_config_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    p = tmp_path / "bad.toml"
+    p.write_text(TINY.replace("starts = 3", "startz = 3"))
+    assert main(["sweep", "--config", str(p), "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "episodes.startz" in err[0]
+
+
+def test_unreachable_scheduler_one_line(
+    tiny_toml: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    addr = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
+    t0 = time.monotonic()
+    rc = main(
+        [
+            "sweep",
+            "--config",
+            str(tiny_toml),
+            "--scheduler",
+            addr,
+            "--timeout",
+            "2",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    assert rc == 2 and time.monotonic() - t0 < 30
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("strata: error")]
+    assert len(err) == 1 and addr in err[0]
+
+
+def test_dry_run_prints_plan_and_cost(
+    tiny_toml: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["sweep", "--config", str(tiny_toml), "--dry-run", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "train seed 0 budget b8 [8.0] s" in out
+    assert "episodes: 6 (1 trainings" in out
+    assert "to do: 1 trainings" in out and "min wall on 2 worker(s)" in out
+    assert not (tmp_path / "sweep.json").exists()
+
+
+def test_shipped_sweeps_load() -> None:
+    for name in ("small", "paper"):
+        sc, _ = load_sweep(ROOT / "sweeps" / f"{name}.toml")
+        assert isinstance(sc, SweepConfig) and sc.sweep.name == name
+    paper, _ = load_sweep(ROOT / "sweeps" / "paper.toml")
+    assert len(paper.sweep.seeds) >= 5 and len(paper.budgets) >= 4
+
+
+def test_wilson() -> None:
+    lo, hi = wilson(8, 10)  # the textbook value: 0.490-0.943
+    assert lo == pytest.approx(0.4902, abs=1e-3) and hi == pytest.approx(0.9433, abs=1e-3)
+    assert wilson(0, 5)[0] == 0.0 and wilson(5, 5)[1] == 1.0
