@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from controller.sweep.config import SweepConfig, learning_table
-from controller.sweep.tasks import EpisodeSpec, TrainSpec, episode_task, train_task
+from controller.sweep.tasks import EpisodeSpec, TrainSpec, code_version, episode_task, train_task
 from hal.errors import StrataError
 
 #: measured wall seconds per simulator tick on one core (docs/sweeps.md, "Cost"): a
@@ -141,6 +141,11 @@ class SweepProgress:
         )
         self.done, self.done_w, self.t0, self.last = 0, 0.0, time.monotonic(), 0.0
         self.counts = {"train": 0, "episode": 0}
+        if enabled:
+            sys.stderr.write(
+                f"sweep: 0/{total} tasks, ~{weight / 60:.1f} CPU min estimated "
+                "(the ETA follows from the first finished task)\n"
+            )
 
     def add(self, kind: str, w: float) -> None:
         self.done += 1
@@ -197,7 +202,14 @@ def run_plan(
     weight = sum(plan.train_cost_s(k) for k in todo_t) + sum(plan.episode_cost_s(e) for e in todo_e)
     bar = SweepProgress(len(todo_t) + len(todo_e), weight, progress)
 
+    code = code_version()
+
     def got(kind: str, res: dict[str, Any], w: float) -> None:
+        if res.get("code_version") != code:
+            raise StrataError(
+                f"a worker runs code version {res.get('code_version')}, this sweep "
+                f"{code}: install the same commit and packages on every machine (docs/sweeps.md)"
+            )
         if kind == "train":
             cache.put_train(res)
             trains[res["key"]] = res
@@ -212,9 +224,9 @@ def run_plan(
 
     if client is None:
         for k in todo_t:
-            got("train", train_task(plan.trainings[k]), plan.train_cost_s(k))
+            got("train", train_task(plan.trainings[k], k), plan.train_cost_s(k))
         for e in todo_e:
-            got("episode", episode_task(e, trains[e.train_key]), plan.episode_cost_s(e))
+            got("episode", episode_task(e, e.key(), trains[e.train_key]), plan.episode_cost_s(e))
     else:
         _run_dask(client, plan, todo_t, todo_e, trains, got)
     st.wall_s = time.monotonic() - t0
@@ -239,7 +251,7 @@ def _run_dask(
     tfut: dict[str, Any] = {}
     kinds: dict[str, tuple[str, float]] = {}
     for k in todo_t:
-        f = client.submit(train_task, plan.trainings[k], key=f"train-{k}", pure=False)
+        f = client.submit(train_task, plan.trainings[k], k, key=f"train-{k}", pure=False)
         tfut[k] = f
         kinds[f.key] = ("train", plan.train_cost_s(k))
     needed = {e.train_key for e in todo_e} - set(tfut)
@@ -247,7 +259,8 @@ def _run_dask(
         tfut[k] = client.submit(_given, trains[k], key=f"trained-{k}", pure=False)
     futs = list(tfut[k] for k in todo_t)
     for e in todo_e:
-        f = client.submit(episode_task, e, tfut[e.train_key], key=f"episode-{e.key()}", pure=False)
+        ek = e.key()
+        f = client.submit(episode_task, e, ek, tfut[e.train_key], key=f"episode-{ek}", pure=False)
         kinds[f.key] = ("episode", plan.episode_cost_s(e))
         futs.append(f)
     try:

@@ -11,7 +11,7 @@ Two intervals per cell (budget, settings, target, strategy):
   of replication; wider, and the honest one for "this budget and these settings").
 
 Everything in ``sweep.json`` is a function of the inputs except the keys named
-``wall_s`` and the ``timing`` table (how and where it ran).
+``wall_s`` and ``cpu_s`` and the ``timing`` table (how and where it ran).
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ from pathlib import Path
 from typing import Any
 
 FORMAT, VERSION = "strata-sweep", 1
+#: the keys whose values vary run to run: wall and CPU times, how the sweep ran
+VARYING = ("wall_s", "cpu_s", "build_wall_s", "timing")
 Z95 = 1.959963984540054
 
 
@@ -57,6 +59,7 @@ def build_doc(
                 "module_counts": t["module_counts"],
                 "report": t["report"],
                 "wall_s": t["wall_s"],
+                "cpu_s": t.get("cpu_s"),
             }
         )
     episodes = []
@@ -313,9 +316,7 @@ def _nan(x: Any) -> Any:
 def strip_wall(x: Any) -> Any:
     """``x`` without the keys that vary run to run (``wall_s``, ``timing``)."""
     if isinstance(x, dict):
-        return {
-            k: strip_wall(v) for k, v in x.items() if k not in ("wall_s", "timing", "build_wall_s")
-        }
+        return {k: strip_wall(v) for k, v in x.items() if k not in VARYING}
     if isinstance(x, list):
         return [strip_wall(v) for v in x]
     return x

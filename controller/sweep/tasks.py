@@ -11,7 +11,7 @@
 Nothing else goes in: the simulator is seeded from the spec, an episode starts from
 the world's restored start state (:meth:`SimSession.place`), so the same spec gives
 the same output on any process, in any order. The only outputs that vary are the wall
-times, under keys named ``wall_s``. Each spec's :meth:`key` is the SHA-256 of its
+times, under keys named ``wall_s`` (and ``cpu_s``, this process's CPU seconds). Each spec's :meth:`key` is the SHA-256 of its
 content and :func:`code_version` (the source of everything a task runs), the name of
 its result in the cache.
 """
@@ -105,18 +105,21 @@ class TrainSpec:
         period = float(self.cfg["hal"]["period_s"])
         max_layers = int(self.cfg["learning"].get("upper", {}).get("max_layers", 6))
         levels = [self.explore_s[min(k, len(self.explore_s) - 1)] for k in range(max_layers)]
-        return round(sum(levels[:3]) / period)  # 3 layers: what a small budget builds
+        # the demo's budgets build 3 (small) to 5 (default, paper) layers: count up to 5
+        return round(sum(levels[: min(5, len(self.explore_s) + 1)]) / period)
 
 
-def train_task(spec: TrainSpec) -> dict[str, Any]:
-    """Train and return ``{"key", "hierarchy": npz bytes, "report", "module_counts",
-    "wall_s"}``."""
+def train_task(spec: TrainSpec, key: str) -> dict[str, Any]:
+    """Train and return ``{"key", "code_version", "hierarchy": npz bytes, "report",
+    "module_counts", "explore_s", "wall_s", "cpu_s"}``. ``key`` is ``spec.key()`` as the
+    sweep's process computed it (this process's code version is returned beside it:
+    the sweep checks that every worker runs the same code)."""
     from controller.config import learning_config
     from controller.learning import save
     from controller.training.simulator import train_sim
 
     logging.getLogger("controller.learning.layer").setLevel(logging.ERROR)
-    t0 = time.monotonic()
+    t0, c0 = time.monotonic(), time.process_time()
     cfg = _own_cfg(spec.cfg, spec.seed)
     h, rep = train_sim(
         cfg,
@@ -130,12 +133,14 @@ def train_task(spec: TrainSpec) -> dict[str, Any]:
         data = save(h, Path(d) / "h.npz").read_bytes()
     report = rep.to_dict()
     return {
-        "key": spec.key(),
+        "key": key,
+        "code_version": code_version(),
         "hierarchy": data,
         "report": report,
         "module_counts": report["module_counts"],
         "explore_s": sum(lr["explore_s"] for lr in report["layers"]),
         "wall_s": time.monotonic() - t0,
+        "cpu_s": time.process_time() - c0,
     }
 
 
@@ -193,15 +198,22 @@ def _runner(spec: EpisodeSpec, hierarchy: bytes) -> Any:
     return _RUNNERS[rk]
 
 
-def episode_task(spec: EpisodeSpec, trained: dict[str, Any]) -> dict[str, Any]:
-    """Run the episode; ``trained`` is :func:`train_task`'s result for ``spec.train_key``.
-    Returns the episode record (:class:`EpisodeRecord` as a dict) with ``key`` and
-    ``wall_s``."""
+def episode_task(spec: EpisodeSpec, key: str, trained: dict[str, Any]) -> dict[str, Any]:
+    """Run the episode; ``trained`` is :func:`train_task`'s result for ``spec.train_key``,
+    ``key`` is ``spec.key()`` as the sweep computed it. Returns the episode record
+    (:class:`EpisodeRecord` as a dict) with ``key``, ``code_version``, ``wall_s`` and
+    ``cpu_s``."""
     from controller.evaluation.runner import Job
 
     if trained["key"] != spec.train_key:
         raise ValueError(f"episode of training {spec.train_key} given {trained['key']}")
-    t0 = time.monotonic()
+    t0, c0 = time.monotonic(), time.process_time()
     runner = _runner(spec, trained["hierarchy"])
     rec = runner.run(Job(spec.target, spec.strategy, spec.index, spec.start)).to_dict()
-    return {"key": spec.key(), **rec, "wall_s": time.monotonic() - t0}
+    return {
+        "key": key,
+        "code_version": code_version(),
+        **rec,
+        "wall_s": time.monotonic() - t0,
+        "cpu_s": time.process_time() - c0,
+    }

@@ -71,7 +71,8 @@ def test_unreachable_scheduler_one_line(
             str(tmp_path),
         ]
     )
-    assert rc == 2 and time.monotonic() - t0 < 30
+    # --timeout 2: no hang (the bound is loose: the imports alone took 50 s under a load of 40)
+    assert rc == 2 and time.monotonic() - t0 < 150
     err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("strata: error")]
     assert len(err) == 1 and addr in err[0]
 
