@@ -142,3 +142,17 @@ def test_sigkill_a_worker_mid_sweep(serial_run: dict[str, Any], tmp_path: Path) 
                 p.wait(10)
             except subprocess.TimeoutExpired:
                 p.kill()
+
+
+def test_a_worker_on_other_code_is_one_line(
+    serial_run: dict[str, Any], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from hal.errors import StrataError
+
+    cache = tmp_path / "cache"
+    shutil.copytree(serial_run["cache"], cache)
+    next((cache / "episodes").glob("*.json")).unlink()
+    monkeypatch.setattr(engine, "code_version", lambda: "0123456789abcdef")
+    with pytest.raises(StrataError) as ei:
+        engine.run_plan(serial_run["plan"], engine.Cache(cache), progress=False)
+    assert "code version" in str(ei.value) and "\n" not in str(ei.value)
