@@ -207,7 +207,7 @@ def figures(doc: dict[str, Any], out: Path) -> list[Path]:
     cells = doc["summary"]
     paths = []
     fig, axes = plt.subplots(
-        2, len(targets), figsize=(4.2 * len(targets), 6.5), squeeze=False, sharex=True
+        2, len(targets), figsize=(max(6.0, 4.2 * len(targets)), 6.5), squeeze=False, sharex=True
     )
     for j, tg in enumerate(targets):
         for si, sname in enumerate(settings):
@@ -257,7 +257,7 @@ def figures(doc: dict[str, Any], out: Path) -> list[Path]:
     axes[0][0].set_ylabel("success rate (mean over seeds)")
     axes[1][0].set_ylabel("time to target (s, median)")
     axes[0][0].legend(fontsize=8)
-    fig.suptitle("learning curve: lines the seed mean / median, bands min-max over training seeds")
+    fig.suptitle("learning curve (line: over seeds, band: lowest to highest seed)", fontsize=10)
     fig.tight_layout()
     p = out / "learning_curve.png"
     fig.savefig(p, dpi=110)

@@ -54,4 +54,4 @@ def serial_run(tiny_toml: Path, tmp_path_factory: pytest.TempPathFactory) -> dic
     cache = engine.Cache(tmp_path_factory.mktemp("serial") / "cache")
     trains, eps, st = engine.run_plan(plan, cache, progress=False)
     doc = report.build_doc(sc, plan, trains, eps, {**st.__dict__, "where": "here"}, code_version())
-    return {"doc": report.strip_wall(doc), "cache": cache.root, "plan": plan, "sc": sc}
+    return {"raw": doc, "doc": report.strip_wall(doc), "cache": cache.root, "plan": plan, "sc": sc}

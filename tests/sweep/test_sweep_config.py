@@ -100,3 +100,21 @@ def test_wilson() -> None:
     lo, hi = wilson(8, 10)  # the textbook value: 0.490-0.943
     assert lo == pytest.approx(0.4902, abs=1e-3) and hi == pytest.approx(0.9433, abs=1e-3)
     assert wilson(0, 5)[0] == 0.0 and wilson(5, 5)[1] == 1.0
+
+
+def test_outputs_written(serial_run: dict[str, object], tmp_path: Path) -> None:
+    import json
+
+    from controller.sweep import report
+
+    doc = serial_run["raw"]
+    paths = report.write(doc, tmp_path)  # type: ignore[arg-type]
+    names = sorted(p.name for p in paths)
+    assert names == ["learning_curve.png", "success_per_target.png", "sweep.json", "sweep.md"]
+    back = json.loads((tmp_path / "sweep.json").read_text())
+    assert len(back["episodes"]) == 6 and back["trainings"][0]["module_counts"]
+    md = (tmp_path / "sweep.md").read_text()
+    assert "| default | b8 |" in md and "95 % (seeds)" in md
+    for p in paths:
+        if p.suffix == ".png":
+            assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
