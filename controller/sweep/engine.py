@@ -300,7 +300,9 @@ def connect(scheduler: str | None, workers: int, timeout_s: float = 10.0) -> tup
         n_workers=workers,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        # loopback only, a free port: the scheduler's HTTP server (health, metrics)
+        # would otherwise take :8787 on every interface
+        dashboard_address="127.0.0.1:0",
         host="127.0.0.1",
     )
     return Client(cluster), cluster

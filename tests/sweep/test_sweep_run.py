@@ -28,8 +28,8 @@ def _doc(run: dict[str, Any], trains: Any, eps: Any, st: Any) -> dict[str, Any]:
 
 
 SLOW = pytest.mark.slow  # reason: starts Dask worker processes (each imports PyBullet, numpy,
-# OpenCV) and retrains the tiny hierarchy in one: 134 s (LocalCluster) and 91 s (kill) under a
-# load average of 30 on 2 cores, measured; the in-process fixture took 32 s there
+# OpenCV) and retrains the tiny hierarchy in one: 18 s (LocalCluster) and 29 s (kill) at a load
+# average of 8 on 2 shared cores, 108 s and 57 s at a load of 35 (measured)
 
 
 @SLOW
@@ -85,7 +85,16 @@ def test_sigkill_a_worker_mid_sweep(serial_run: dict[str, Any], tmp_path: Path) 
     dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
     procs = [
         subprocess.Popen(
-            [*dask, "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+            [
+                *dask,
+                "--host",
+                "127.0.0.1",
+                "--port",
+                str(port),
+                "--no-dashboard",
+                "--dashboard-address",
+                "127.0.0.1:0",
+            ],
             env=env,
             stderr=subprocess.DEVNULL,
         )
@@ -101,6 +110,8 @@ def test_sigkill_a_worker_mid_sweep(serial_run: dict[str, Any], tmp_path: Path) 
         "1",
         "--no-dashboard",
         "--no-nanny",
+        "--dashboard-address",
+        "127.0.0.1:0",
         "--host",
         "127.0.0.1",
     ]
