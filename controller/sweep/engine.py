@@ -26,12 +26,13 @@ from controller.sweep.config import SweepConfig, learning_table
 from controller.sweep.tasks import EpisodeSpec, TrainSpec, code_version, episode_task, train_task
 from hal.errors import StrataError
 
-#: CPU seconds per simulator tick on one core (docs/sweeps.md, "Cost"): a training's
-#: exploration tick with its share of the layer builds (5.1 ms: the in-process trainings
-#: measured here, CPU time), an episode tick (2.8 ms: strata evaluate's 139 359 ticks in
-#: 394 s on 2 workers, docs/evaluation.md)
-TRAIN_S_PER_TICK = 0.0051
-EPISODE_S_PER_TICK = 0.0028
+#: CPU seconds per simulator tick on one core (docs/sweeps.md, "Cost"), measured on
+#: sweeps/small.toml (load average 8-12 on 2 cores): a training's exploration tick with
+#: its share of the layer builds, 5.0 ms (41.7 CPU s over 8 400 ticks; 5.1 ms on a
+#: 540 s training), an episode tick, 5.0 ms (108 CPU s over 21 600 ticks; strata
+#: evaluate measured 2.8 ms of wall per tick on a quieter machine, docs/evaluation.md)
+TRAIN_S_PER_TICK = 0.005
+EPISODE_S_PER_TICK = 0.005
 #: an episode's ticks as a share of its maximum: 0.31 on the default budget's hierarchy
 #: (417 359 ticks in 750 episodes of <= 1 800, docs/evaluation.md), 0.14 on the paper's;
 #: a small budget's episodes fail more and run longer, so 0.5 for an estimate
