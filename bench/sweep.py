@@ -1,6 +1,6 @@
 """Sweep throughput: episodes/s in one process and on a two-worker LocalCluster.
 
-    python bench/sweep.py [--starts 6] [--max-s 10] [--budget 20]
+    python bench/sweep.py [--starts 6] [--max-s 10] [--budget 20]   # 20+ episodes amortise start-up
 
 Trains one small hierarchy (``--budget`` robot seconds of bottom-layer exploration,
 not timed), then runs the same episodes (layered and bottom-only toward "front" from
