@@ -1,8 +1,8 @@
 """The ``strata`` command line: the only place argparse lives.
 
 One module per command (``run``, ``view``, ``node``, ``doctor``, ``target``, ``stop``,
-``rearm``, ``demo``, ``train``
-and ``train-sim``, ``evaluate``, ``log``), each with ``register(subparsers)`` adding its
+``rearm``, ``demo``, ``train`` and ``train-sim``, ``evaluate``, ``sweep``, ``log``), each
+with ``register(subparsers)`` adding its
 parser and a ``cmd_*(args) -> int``; below them only plain functions and dataclasses.
 :func:`main` sets up logging once and applies the exit codes: 0 done, 1 failed, 2 a
 usage or config error (argparse's own, or any :class:`~hal.errors.StrataError`), 130
@@ -38,6 +38,7 @@ COMMANDS = (
     "demo",
     "evaluate",
     "train",
+    "sweep",
     "log",
 )
 
