@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from controller.learning import FlatQ, Hierarchy, TaskStrategy, bottom_state, load
+from controller.learning import FlatQ, Hierarchy, TaskStrategy, load
 from controller.learning.config import LayerConfig
 from controller.learning.contrib import State
 from controller.learning.errors import LearningError
@@ -85,7 +85,7 @@ class EpisodeRecord:
 def target_state(h: Hierarchy, target: Target) -> State:
     """The bottom-layer state of a recorded target (the goal must be visible there)."""
     b = h.cfg.bottom
-    s = bottom_state(target.features.views(), b.cameras, b.grid_n)
+    s = b.state(target.features.views())
     if s is None:
         raise ConfigError(f"target {target.name!r}: no camera sees the goal at {target.pose}")
     return s
@@ -127,7 +127,7 @@ class _StrategyPolicy:
 
     def __call__(self, feats: Features, tick: int) -> tuple[float, float]:
         b = self.h.cfg.bottom
-        d = self.s.decide(bottom_state(feats.views(), b.cameras, b.grid_n))
+        d = self.s.decide(b.state(feats.views()))
         if d.chosen_level is not None:
             self.level_ticks[d.chosen_level] += 1
         active = [lv for lv, mid in enumerate(d.active()) if mid is not None]
@@ -144,7 +144,7 @@ class _FlatPolicy:
 
     def __call__(self, feats: Features, tick: int) -> tuple[float, float]:
         b = self.h.cfg.bottom
-        s = bottom_state(feats.views(), b.cameras, b.grid_n)
+        s = b.state(feats.views())
         if s is None:  # nothing seen: the flat learner has no state, so no torque
             return 0.0, 0.0
         self.level_ticks[0] += 1

@@ -15,9 +15,11 @@ and an unknown key, a wrong type or a value out of range is one line naming it.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from controller.learning.contrib import PolarGrid, State, block_sizes, bottom_state
 from controller.learning.errors import LearningConfigError
 from hal.coerce import Section, setting
 
@@ -26,6 +28,12 @@ ONLINE_FORMS = ("averager", "eq4")
 DISCOUNT_UNITS = ("second", "step")
 CUTS = ("smdp", "frame")
 V_FORMS = ("eq3", "node_max")
+OMNI_GRIDS = ("square", "polar")
+
+
+def _increasing(v: tuple[float, ...]) -> str | None:
+    ok = len(v) >= 2 and all(b > a for a, b in zip(v, v[1:], strict=False))
+    return None if ok else "at least 2 increasing radii"
 
 
 def _distinct(v: tuple[str, ...]) -> str | None:
@@ -113,6 +121,35 @@ class BottomConfig(Section):
     cut: str = setting("smdp", choices=CUTS)
     max_step_s: float = setting(3.0, gt=0.0, le=1e6)  # an SMDP step lasts at most this, s
     action_tol: float = setting(1e-6, ge=0.0, le=1.0)  # torques this close: one action
+    # the omni camera's nodes: "square" (grid_n x grid_n, as the wide camera's) or
+    # "polar" (omni_sectors bearings x the omni_rings radii: contrib.PolarGrid), so
+    # that far ranges straight ahead get distinct nodes (docs/evaluation.md, seed 23)
+    omni_grid: str = setting("square", choices=OMNI_GRIDS)
+    omni_sectors: int = setting(16, ge=3, le=360)
+    # ring radii, normalised image units from the omni image's centre, increasing;
+    # fitted to the goal's radius facing it: 0.25 (< 0.5 m), 0.32 (0.7 m), 0.36 (1.1 m),
+    # 0.39 (1.6 m), 0.41 (2.1 m), 0.425 (2.7 m), 0.44 (3.5 m), 0.455 (5.5 m), 0.47 (> 7 m)
+    omni_rings: tuple[float, ...] = setting(
+        (0.25, 0.32, 0.36, 0.39, 0.41, 0.425, 0.44, 0.455, 0.47),
+        ge=0.0,
+        le=0.75,
+        check=_increasing,
+    )
+
+    def polar(self) -> PolarGrid | None:
+        """The omni camera's polar grid, or None for the square one."""
+        if self.omni_grid != "polar":
+            return None
+        return PolarGrid(self.omni_sectors, tuple(self.omni_rings))
+
+    @property
+    def n_states(self) -> int:
+        """How many bottom-layer states (every camera's block)."""
+        return sum(block_sizes(self.cameras, self.grid_n, self.polar()))
+
+    def state(self, views: Mapping[str, tuple[float, float] | None]) -> State | None:
+        """:func:`bottom_state` with these settings: the one mapping every caller uses."""
+        return bottom_state(views, self.cameras, self.grid_n, self.polar())
 
 
 @dataclass

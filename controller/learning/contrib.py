@@ -91,35 +91,114 @@ def nearest_node(u: float, v: float, n: int = 9) -> int:
     return max(0, min(n - 1, l_)) * n + max(0, min(n - 1, k))
 
 
+@dataclass(frozen=True)
+class PolarGrid:
+    """A polar grid of nodes over the omni image: ``sectors`` bearings x ``len(rings)`` radii.
+
+    The omni image is a disc about its centre (0.5, 0.5): a goal's bearing is its angle
+    there and its range is told by its radius, which grows ever more slowly with range
+    (facing the goal in the simulator: 0.35 at 1 m, 0.43 at 3 m, 0.45 at 5 m, 0.46 at
+    7 m; docs/evaluation.md). A square grid puts 3.3-9 m straight ahead on one node; rings
+    at radii fitted to that curve give equal steps of range distinct nodes, and sectors
+    keep bearings apart at every range.
+
+    ``rings`` are the nodes' radii (normalised image units, increasing, in [0, 0.75]);
+    a radius below the first or above the last counts as that ring. Bearing is 0
+    straight up in the image (straight ahead of the robot), increasing to the left
+    (smaller u); sector ``j`` is centred on bearing ``2 pi j / sectors`` and the last
+    sector wraps round to sector 0. Node ``(ring k, sector j)`` has index
+    ``k * sectors + j``. Weights are bilinear in (ring position, bearing).
+    """
+
+    sectors: int
+    rings: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        r = self.rings
+        if self.sectors < 3:
+            raise LearningError(f"a polar grid needs at least 3 sectors, got {self.sectors}")
+        if len(r) < 2 or any(b <= a for a, b in zip(r, r[1:], strict=False)) or r[0] < 0:
+            raise LearningError(f"polar rings must be >= 2 increasing radii >= 0, got {r!r}")
+
+    @property
+    def size(self) -> int:
+        return self.sectors * len(self.rings)
+
+    def position(self, u: float, v: float) -> tuple[float, float]:
+        """(ring position in [0, len(rings) - 1], sector position in [0, sectors))."""
+        du, dv = float(u) - 0.5, float(v) - 0.5
+        r = math.hypot(du, dv)
+        rp = float(np.interp(r, self.rings, np.arange(len(self.rings), dtype=float)))
+        # 0 up, + to the left; the centre itself (no bearing) counts as bearing 0
+        theta = math.atan2(-du, -dv) % (2.0 * math.pi) if r > 0 else 0.0
+        sp = theta / (2.0 * math.pi) * self.sectors
+        return rp, (sp if sp < self.sectors else 0.0)
+
+    def weights(self, u: float, v: float) -> tuple[np.ndarray, np.ndarray]:
+        """Bilinear weights of (u, v) over its 4 surrounding nodes (distinct, summing to 1)."""
+        rp, sp = self.position(u, v)
+        k0 = min(int(math.floor(rp)), len(self.rings) - 2)
+        fr = rp - k0
+        j0 = int(math.floor(sp)) % self.sectors
+        fs = sp - math.floor(sp)
+        j1 = (j0 + 1) % self.sectors
+        S = self.sectors
+        idx = np.array([k0 * S + j0, k0 * S + j1, (k0 + 1) * S + j0, (k0 + 1) * S + j1], np.int64)
+        w = np.array([(1 - fr) * (1 - fs), (1 - fr) * fs, fr * (1 - fs), fr * fs])
+        return idx, w
+
+    def nearest(self, u: float, v: float) -> int:
+        """Index of the node nearest to (u, v) in (ring position, bearing) (ties: lower)."""
+        rp, sp = self.position(u, v)
+        k = int(math.floor(rp + 0.5 - 1e-12))
+        j = int(math.floor(sp + 0.5 - 1e-12)) % self.sectors
+        return k * self.sectors + j
+
+
 def bottom_state(
     views: Mapping[str, tuple[float, float] | None],
     cameras: Iterable[str] = ("wide", "omni"),
     n: int = 9,
+    omni: PolarGrid | None = None,
 ) -> State | None:
     """The bottom layer's state from each camera's goal centroid.
 
     ``views`` maps camera name to the normalised centroid (u, v) of the goal, or None
     when that camera does not see it. Each visible camera's block of bilinear weights is
     scaled by 1/(number of visible cameras). None when no camera sees the goal (the
-    state is unknown: no update is made from it).
+    state is unknown: no update is made from it). With ``omni`` the camera named
+    "omni" has that polar grid's block instead of the ``n x n`` square one (the blocks
+    follow each other in camera order: :func:`block_sizes`).
     """
     cams = tuple(cameras)
     idxs, ws, at = [], [], []
-    for c, name in enumerate(cams):
+    off = 0
+    for name, size in zip(cams, block_sizes(cams, n, omni), strict=True):
+        base, off = off, off + size
         uv = views.get(name)
         if uv is None:
             continue
         u, v = float(uv[0]), float(uv[1])
         if not (math.isfinite(u) and math.isfinite(v)):
             raise LearningError(f"camera {name!r}: centroid must be finite, got {uv!r}")
-        i, w = grid_weights(u, v, n)
-        idxs.append(i + c * n * n)
+        if omni is not None and name == "omni":
+            i, w = omni.weights(u, v)
+            near = omni.nearest(u, v)
+        else:
+            i, w = grid_weights(u, v, n)
+            near = nearest_node(u, v, n)
+        idxs.append(i + base)
         ws.append(w)
-        at.append(c * n * n + nearest_node(u, v, n))
+        at.append(base + near)
     if not idxs:
         return None
     k = len(idxs)
     return State(np.concatenate(idxs), np.concatenate(ws) / k, tuple(sorted(at)))
+
+
+def block_sizes(cameras: Iterable[str], n: int = 9, omni: PolarGrid | None = None) -> list[int]:
+    """Number of bottom-layer states per camera, in camera order (their sum: all of them)."""
+    return [omni.size if omni is not None and c == "omni" else n * n for c in cameras]
 
 
 def torque_weights(left: float, right: float) -> tuple[np.ndarray, np.ndarray]:

@@ -68,8 +68,7 @@ class Hierarchy:
         n_bottom_actions: int = N_ACTIONS,
     ) -> None:
         self.cfg = (cfg or LearningConfig()).validate()
-        n = self.cfg.bottom.grid_n
-        self.n_bottom_states = int(n_bottom_states or len(self.cfg.bottom.cameras) * n * n)
+        self.n_bottom_states = int(n_bottom_states or self.cfg.bottom.n_states)
         self.n_bottom_actions = int(n_bottom_actions)
         self.layers: list[Layer] = []
         self.data: list[Transitions] = []

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from controller import messages
 from controller.bus import Node
-from controller.learning import Hierarchy, LearningConfig, bottom_state, load, save
+from controller.learning import Hierarchy, LearningConfig, load, save
 from controller.learning.agents import (
     Agent,
     AgentEvent,
@@ -91,7 +91,7 @@ def make_agent(
     if opts.mode != "task":
         return Idle(h, lcfg.bottom, opts.mode), None
     t = load_target(opts)
-    st = bottom_state(t.features.views(), lcfg.bottom.cameras, lcfg.bottom.grid_n)
+    st = lcfg.bottom.state(t.features.views())
     if st is None:
         raise ConfigError(f"target {t.name!r}: no camera sees the goal there")
 

@@ -27,7 +27,6 @@ from controller.learning import (
     FeatureFrame,
     Hierarchy,
     LearningConfig,
-    bottom_state,
     bottom_transitions,
 )
 from controller.learning.agents import RandomHold
@@ -174,9 +173,7 @@ def train_sim(
             bar = Progress(m, "ticks", label=f"layer {level} exploration ", enabled=progress)
             run_episode(
                 sim,
-                lambda feats, k, ex=explorer: (
-                    ex.step(bottom_state(feats.views(), bc.cameras, bc.grid_n), dt).torques
-                ),
+                lambda feats, k, ex=explorer: ex.step(bc.state(feats.views()), dt).torques,
                 max_ticks=m,
                 on_tick=_every(bar, m),
             )

@@ -9,7 +9,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from controller.learning.config import BottomConfig
-from controller.learning.contrib import State, bottom_state
+from controller.learning.contrib import State
 from controller.learning.hierarchy import Hierarchy
 from controller.learning.transitions import Transitions
 
@@ -96,10 +96,11 @@ class BaseAgent:
         self.h = h
         self.cams = bottom.cameras
         self.grid_n = bottom.grid_n
+        self.bottom_cfg = bottom
 
     def bottom(self, views: Views) -> State | None:
         """The bottom layer's state for these views (None: no camera sees the goal)."""
-        return bottom_state(views, self.cams, self.grid_n)
+        return self.bottom_cfg.state(views)
 
     def records(self, bottom: State | None) -> list[LayerRecord]:
         return layer_records(self.h, bottom, {})
