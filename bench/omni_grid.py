@@ -8,7 +8,8 @@ bottom layer's learner and settings), and runs its greedy policy from the seeded
 facing-away starts of ``strata evaluate`` (same ``--seed``, ``--max-s``).
 
     python bench/omni_grid.py --log S23/explore0.mcap --starts 12 --seed 7 --max-s 45 \\
-        --variant "" --variant omni_grid=polar --variant omni_grid=polar,omni_sectors=12
+        --variant "" --variant omni_grid=polar --variant omni_grid=polar,omni_sectors=12 \\
+        --variant omni_grid=polar,omni_rings=0.3/0.4/0.44/0.46
 """
 
 from __future__ import annotations
@@ -85,9 +86,28 @@ def run(
                 "goal_transitions": n_goal,
                 **summarize(recs),
                 "wall_s": time.monotonic() - t0,
+                "times": [round(x.time_s, 1) if x.success else None for x in recs],
             }
         )
+        if show:
+            print(_row(rows[-1]), file=sys.stderr, flush=True)
     return rows
+
+
+def _row(r: dict[str, Any]) -> str:
+    t = r["time_mean_s"]
+    return (
+        f"{_name(r['variant']):<50} {r['states']:>6} {r['transitions']:>7} {r['goal']:>5}"
+        f" {r['goal_transitions']:>6} {r['successes']:>3}/{r['n']:<3} "
+        f"{(f'{t:.1f} s' if t is not None else '-'):>7}"
+    )
+
+
+def _lists(v: dict[str, Any]) -> dict[str, Any]:
+    """``omni_rings=0.3/0.4/0.45`` (a list; commas separate the settings) -> a list of numbers."""
+    if isinstance(v.get("omni_rings"), str):
+        v["omni_rings"] = [float(x) for x in v["omni_rings"].split("/")]
+    return v
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -102,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-q", "--quiet", action="store_true")
     a = ap.parse_args(argv)
     try:
-        variants = [parse_variant(t) for t in (a.variant or [""])]
+        variants = [_lists(parse_variant(t)) for t in (a.variant or [""])]
         rows = run(
             a.log,
             variants,
@@ -121,12 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{'variant':<50} {'states':>6} {'trans.':>7} {'goal':>5} {'->goal':>6} {'reached':>7} {'time':>7}"
     )
     for r in rows:
-        t = r["time_mean_s"]
-        print(
-            f"{_name(r['variant']):<50} {r['states']:>6} {r['transitions']:>7} {r['goal']:>5}"
-            f" {r['goal_transitions']:>6} {r['successes']:>3}/{r['n']:<3} "
-            f"{(f'{t:.1f} s' if t is not None else '-'):>7}"
-        )
+        print(_row(r))
     return 0
 
 
