@@ -30,27 +30,48 @@ WALL_TIMES_DTYPE = np.dtype(
 )
 
 
+#: a message of a ticked topic more than this many ticks from the last clock gets the
+#: latest robot time instead of its own: a hostile or corrupt sequence number must not
+#: throw the log's time axis years ahead (or past MCAP's u64)
+MAX_TICK_SKEW = 1000
+#: the latest time a log may hold, ns (well inside MCAP's u64)
+_MAX_NS = 1 << 62
+
+
 class RobotClock:
     """Robot time (ns) of a message from its topic and sequence number (see the module
-    docstring). ``on_clock`` anchors tick -> simulated ns; thread-safe."""
+    docstring). ``on_clock`` anchors tick -> simulated ns; thread-safe. A clock whose
+    simulated time is not its tick's (within ten periods), or a ticked message whose
+    sequence number is more than :data:`MAX_TICK_SKEW` ticks from the anchor, does not
+    move the time axis: the message gets the latest time so far."""
 
     def __init__(self, period_ns: int) -> None:
         self.period_ns = int(period_ns)
         self._anchor = (0, 0)  # (tick, sim ns): tick 0 is robot time 0 until a clock says
         self.latest = 0
+        self.refused = 0  # clocks and sequence numbers not believed
         self._lock = threading.Lock()
 
     def on_clock(self, tick: int, sim_time_ns: int) -> None:
+        tick, sim_ns = int(tick), int(sim_time_ns)
         with self._lock:
-            self._anchor = (int(tick), int(sim_time_ns))
+            plausible = (
+                0 <= sim_ns < _MAX_NS and abs(sim_ns - tick * self.period_ns) <= 10 * self.period_ns
+            )
+            if plausible:
+                self._anchor = (tick, sim_ns)
+            else:
+                self.refused += 1
 
     def of(self, topic: str | None, seq: int) -> int:
         with self._lock:
+            t = self.latest
             if topic in TICKED:
                 tick0, t0 = self._anchor
-                t = max(0, t0 + (int(seq) - tick0) * self.period_ns)
-            else:
-                t = self.latest
+                if abs(int(seq) - tick0) <= MAX_TICK_SKEW:
+                    t = min(_MAX_NS, max(0, t0 + (int(seq) - tick0) * self.period_ns))
+                else:
+                    self.refused += 1
             self.latest = max(self.latest, t)
             return t
 

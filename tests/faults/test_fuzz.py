@@ -146,7 +146,7 @@ def test_fuzz_every_subscriber(tmp_path: Path, figure) -> None:
     by_topic = {
         summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()
     }
-    assert by_topic["strata/r-other/wheels/command"] == sent["recorder"]["other_robot"]
+    assert by_topic.get("strata/r-other/wheels/command") == sent["recorder"]["other_robot"]
 
     # No unsafe torque, ever: every wheel state in the log is finite and within the limit.
     limit = st.cfg.hal.drive.torque_limit_nm

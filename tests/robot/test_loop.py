@@ -100,7 +100,7 @@ def test_record_explore_train_and_reach_on_the_emulated_odrive(tmp_path: Path) -
     cfg.hal.backend = "can"
     cfg.can.update(interface="virtual", emulate=True)
     rc = tmp_path / "rec-run.json"
-    rc.write_text(json.dumps(cfg))
+    rc.write_text(json.dumps(cfg.to_dict()))
     buses = mesh(["hal", "vision", "cli"])
     peers = [
         spawn_peer("vision", rc, buses["vision"], tmp_path / "rec-vision.log"),

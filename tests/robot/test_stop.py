@@ -35,7 +35,7 @@ def test_operator_stop_zeroes_the_wheels_within_a_period_until_rearmed(tmp_path:
     cfg.hal.backend = "can"
     cfg.can.update(interface="virtual", emulate=True, emulate_plant="motor")
     rc = tmp_path / "run-config.json"
-    rc.write_text(json.dumps(cfg))
+    rc.write_text(json.dumps(cfg.to_dict()))
     buses = mesh(["hal", "test"])
     hal = spawn_peer("hal", rc, buses["hal"], tmp_path / "hal.log")
     states: list[Any] = []
