@@ -18,6 +18,7 @@ def test_a_ticked_message_gets_its_ticks_time_and_others_the_latest() -> None:
 def test_hostile_sequence_numbers_and_clocks_keep_the_axis() -> None:
     c = RobotClock(P)
     c.on_clock(10, 10 * P)
+    assert c.of("clock", 10) == 10 * P
     assert c.of("wheels/command", 2**40) == 10 * P  # far from the clock: the latest
     assert c.of("wheels/command", 10 + MAX_TICK_SKEW + 1) == 10 * P
     c.on_clock(2**40, 2**62)  # a clock whose time is not its tick's
