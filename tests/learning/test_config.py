@@ -80,6 +80,6 @@ def test_built_directly_the_same_checks_run() -> None:
     assert LayerConfig(fitted_max_iter=5).fitted_max_iter == 5
     assert isinstance(LayerConfig(alpha=1).alpha, float)  # an int is taken for a float
     c = LearningConfig()
-    c.bottom_layer.gamma = 2.0  # attributes set by hand are checked by validate()
     with pytest.raises(LearningConfigError, match="gamma"):
-        c.validate()
+        c.bottom_layer.gamma = 2.0  # an attribute set by hand is checked as it is set
+    assert c.validate() is c
