@@ -126,11 +126,10 @@ def upper_from_log(path: str | Path) -> UpperLog | None:
     """The upper-layer experience of ``path``, or None if it is no upper exploration."""
     meta = run_metadata(path)
     cfg = meta.get("config") or {}
-    if not cfg:
-        raise ConfigError(f"{path}: no strata.run metadata (config): is it a Strata log?")
+    robot = recorded_config(path, cfg).robot.id  # checked: one line if unusable
     start: dict[str, Any] | None = None
     items, bad = [], 0
-    topic = messages.key(cfg["robot"]["id"], "learner/events")
+    topic = messages.key(robot, "learner/events")
     for m in iter_decoded(path, topics=[topic]):
         kind = m.message.kind
         if kind not in ("explore_start", "explore_step"):
