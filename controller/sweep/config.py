@@ -105,10 +105,9 @@ class SweepConfig(Section):
 
 
 def learning_table(over: Mapping[str, Any]) -> dict[str, Any]:
-    """A setting's ``[learning]`` table: the demo's settings with ``over`` merged on top."""
-    from controller.demo.pipeline import DEMO_LEARNING
-
-    return deep_merge(DEMO_LEARNING, over)
+    """A setting's ``[learning]`` table: ``over`` on the library's defaults, which are
+    the settings the demo runs with (docs/demo.md)."""
+    return deep_merge({}, over)
 
 
 def load_sweep(path: str | Path) -> tuple[SweepConfig, Path | None]:

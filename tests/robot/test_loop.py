@@ -137,7 +137,8 @@ def test_record_explore_train_and_reach_on_the_emulated_odrive(tmp_path: Path) -
     up = tmp_path / "explore1.mcap"
     _strata("run", *can, "--config", str(explore), "--seed", "3", "--explore", "30",
             "--level", "1", "--hierarchy", str(h0), "--record", str(up), env=env)  # fmt: skip
-    kinds = [k for k, _, _ in _events(up)]
+    # the log says first which hierarchy it loaded, then what it explored over
+    kinds = [k for k, _, _ in _events(up) if k != "hierarchy_loaded"]
     assert kinds[0] == "explore_start" and "explore_step" in kinds
     r = _strata("train", "--log", *map(str, logs), str(up), "-o", str(h1), env=env)
     assert "exploration of layer 1" in r.stderr
@@ -151,7 +152,7 @@ def test_record_explore_train_and_reach_on_the_emulated_odrive(tmp_path: Path) -
     task_log = tmp_path / "task.mcap"
     _strata("run", *can, "--config", str(task_cfg), "--explore", "10", "--task", "far_rec",
             "--hierarchy", str(h1), "--record", str(task_log), env=env)  # fmt: skip
-    ev = _events(task_log)
+    ev = [e for e in _events(task_log) if e[0] != "hierarchy_loaded"]  # what it ran with
     kinds = [k for k, _, _ in ev]
     assert kinds[0] == "task_start", kinds
     assert "reached" in kinds, ev[-1]
