@@ -129,3 +129,17 @@ def load_cfg(args: argparse.Namespace) -> StrataConfig:
 def csv(s: str) -> list[str]:
     """``"a, b,,c"`` -> ``["a", "b", "c"]``."""
     return [x.strip() for x in s.split(",") if x.strip()]
+
+
+def running_bus(cfg: StrataConfig, args: argparse.Namespace) -> Any:
+    """The bus of a running strata (``--connect`` / ``--zenoh-config``, else this
+    machine's ``strata run`` by its bus file); one line and exit 2 if there is none."""
+    from controller.doctor import endpoints
+    from hal.errors import StrataError
+
+    bus = endpoints(cfg, args.connect, args.zenoh_config)
+    if bus is None:
+        raise StrataError(
+            "no running strata found; pass --connect tcp/HOST:PORT or --zenoh-config FILE"
+        )
+    return bus

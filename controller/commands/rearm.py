@@ -8,20 +8,14 @@ import json
 import sys
 from typing import Any
 
-from controller.commands._common import bus_args, config_args, load_cfg, seconds
-from hal.errors import StrataError
+from controller.commands._common import bus_args, config_args, load_cfg, running_bus, seconds
 
 
 def cmd_rearm(args: argparse.Namespace) -> int:
     from controller.bus import Node
-    from controller.doctor import endpoints
 
     cfg = load_cfg(args)
-    bus = endpoints(cfg, args.connect, args.zenoh_config)
-    if bus is None:
-        raise StrataError(
-            "no running strata found; pass --connect tcp/HOST:PORT or --zenoh-config FILE"
-        )
+    bus = running_bus(cfg, args)
     with Node("rearm", cfg.robot.id, bus) as node:
         for reply in node.get("wheels/rearm", timeout_s=args.timeout):
             ok = getattr(reply, "ok", None)

@@ -10,20 +10,14 @@ import sys
 import time
 from typing import Any
 
-from controller.commands._common import bus_args, config_args, load_cfg
-from hal.errors import StrataError
+from controller.commands._common import bus_args, config_args, load_cfg, running_bus
 
 
 def cmd_stop(args: argparse.Namespace) -> int:
     from controller.bus import Node
-    from controller.doctor import endpoints
 
     cfg = load_cfg(args)
-    bus = endpoints(cfg, args.connect, args.zenoh_config)
-    if bus is None:
-        raise StrataError(
-            "no running strata found; pass --connect tcp/HOST:PORT or --zenoh-config FILE"
-        )
+    bus = running_bus(cfg, args)
     with Node("stop", cfg.robot.id, bus) as node:
         deadline = time.monotonic() + args.timeout
         while time.monotonic() < deadline:  # the link may still be coming up: ask again

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from controller.commands._common import bus_args, config_args, load_cfg
+from controller.commands._common import bus_args, config_args, load_cfg, running_bus
 from hal.errors import StrataError
 
 
@@ -28,7 +28,6 @@ def _store(args: argparse.Namespace, cfg: StrataConfig) -> Any:
 
 def cmd_record(args: argparse.Namespace) -> int:
     from controller.bus import Node
-    from controller.doctor import endpoints
     from controller.targets import TargetError, check_name, steady_target
     from controller.task import Features
 
@@ -41,11 +40,7 @@ def cmd_record(args: argparse.Namespace) -> int:
         )
     if not args.seconds > 0 or not args.wait > 0:
         raise StrataError("--seconds and --wait must be > 0")
-    bus = endpoints(cfg, args.connect, args.zenoh_config)
-    if bus is None:
-        raise StrataError(
-            "no running strata found; pass --connect tcp/HOST:PORT or --zenoh-config FILE"
-        )
+    bus = running_bus(cfg, args)
     frames: list[Features] = []
     pose: list[tuple[float, float, float]] = []
     first, lock = threading.Event(), threading.Lock()
