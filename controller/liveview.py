@@ -84,6 +84,8 @@ class LiveView:
         self._lock = threading.Lock()
         self.served: Counter[str] = Counter()
         self.refused: Counter[str] = Counter()
+        #: set when the first of our messages arrives (the bus is really flowing)
+        self.receiving = threading.Event()
 
     @property
     def url(self) -> str:
@@ -129,6 +131,7 @@ class LiveView:
         # never blocks: the SDK queues per client and drops a slow client's oldest
         self._channel(key, parsed[1]).log(data, log_time=t)
         self.served[parsed[1]] += 1
+        self.receiving.set()
 
     def stop(self) -> None:
         self.server.stop()

@@ -40,8 +40,24 @@ def cmd_view(args: argparse.Namespace) -> int:
             flush=True,
         )
 
+    def receiving(after_s: float | None) -> None:
+        if after_s is None:
+            msg = (
+                f"strata view: nothing from robot {robot} for {view_peer.QUIET_WARN_S:g} s; "
+                "is it running (strata doctor)?"
+            )
+        else:
+            msg = f"strata view: receiving robot {robot}'s messages ({after_s:.1f} s to join)"
+        print(msg, file=sys.stderr, flush=True)
+
     return view_peer.run(
-        cfg, bus, host=args.host, port=args.port, on_ready=ready, robot_time=robot_time
+        cfg,
+        bus,
+        host=args.host,
+        port=args.port,
+        on_ready=ready,
+        on_receiving=receiving,
+        robot_time=robot_time,
     )
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from typing import TYPE_CHECKING, Any
 
 from controller.bus import BusOptions, Node
@@ -15,7 +16,10 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_PORT", "run"]
+__all__ = ["DEFAULT_PORT", "QUIET_WARN_S", "run"]
+
+#: say so when nothing has come from the bus for this long after start (s, wall)
+QUIET_WARN_S = 10.0
 
 
 def run(
@@ -25,11 +29,15 @@ def run(
     host: str = "127.0.0.1",
     port: int = DEFAULT_PORT,
     on_ready: Any = None,
+    on_receiving: Any = None,
     robot_time: bool | None = None,
 ) -> int:
     """Serve the bus to Foxglove until SIGINT / SIGTERM. ``on_ready(url)`` is called
-    once the server listens (``strata view`` prints it). ``robot_time``: stamp in robot
-    time (default: if the config's backend is the simulator)."""
+    once the server listens (``strata view`` prints it); ``on_receiving(seconds)`` once
+    the first message arrives, or with ``None`` every :data:`QUIET_WARN_S` of silence
+    before that (joining a bus takes a few seconds; a client that connects earlier sees
+    the channels appear as they arrive). ``robot_time``: stamp in robot time (default:
+    if the config's backend is the simulator)."""
     robot = cfg.robot.id
     view = LiveView(
         robot,
@@ -48,6 +56,15 @@ def run(
             log.info("view: Foxglove WebSocket server on %s", view.url)
             if on_ready is not None:
                 on_ready(view.url)
+            t0 = time.monotonic()
+            while not node.stop.is_set():
+                if view.receiving.wait(min(QUIET_WARN_S, 0.2)):
+                    if on_receiving is not None:
+                        on_receiving(time.monotonic() - t0)
+                    break
+                if on_receiving is not None and time.monotonic() - t0 >= QUIET_WARN_S:
+                    on_receiving(None)
+                    t0 = time.monotonic()
             node.stop.wait()
             node.report.update(served=dict(view.served), refused=dict(view.refused))
     finally:

@@ -20,6 +20,7 @@ from controller import messages
 from controller.bus import Node, free_port
 from controller.liveview import LiveView
 from controller.run import PACKAGE_ROOT, mesh, peer_env
+from tests.util import wait_until
 from tests.view.foxglove_client import SUBPROTOCOL, connect_retrying, decoder, fetch
 
 WIDE, STATE = "strata/{r}/camera/wide/image", "strata/{r}/wheels/state"
@@ -109,13 +110,10 @@ def test_strata_view_joins_a_running_bus(tmp_path: Path) -> None:
         url = f"ws://127.0.0.1:{port}"
         connect_retrying(url, 60)
         topics = [WIDE.format(r="rv2"), STATE.format(r="rv2")]
-        # Known flake (about 2 runs in 5): a client that joins a view already serving a
-        # running bus sometimes gets the advertisements but no messages; a new client
-        # connection is tried before the test judges (the cause is still open).
-        for _ in range(3):
-            r = fetch(url, topics, n_each=5, timeout_s=20)
-            if all(len(r.messages.get(t, [])) >= 3 for t in topics):
-                break
+        # The view joins the bus a few seconds after its server listens (4-14 s seen at
+        # load 9-12: interpreter start, Zenoh join); the client subscribes to each
+        # channel as it is advertised, so one long window covers a slow join.
+        r = fetch(url, topics, n_each=5, timeout_s=60)
         _check_received(r, "rv2", robot_time=True)
     finally:
         if view is not None:
@@ -123,6 +121,7 @@ def test_strata_view_joins_a_running_bus(tmp_path: Path) -> None:
         err = _stop(run)
     assert view.returncode == 0, verr
     assert f"on ws://127.0.0.1:{port}" in verr
+    assert "receiving robot rv2's messages" in verr
     assert run.returncode == 130, err
 
 
@@ -227,3 +226,55 @@ def test_the_shipped_layout_names_real_topics_and_fields() -> None:
     # every panel the layout tree names is configured, and every configured one is shown
     shown = set(re.findall(r'"([A-Za-z]+![a-z]+)"', json.dumps(layout["layout"])))
     assert shown == set(panels)
+
+
+def test_a_view_on_a_silent_bus_says_so_and_then_that_it_receives(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Nothing on the bus: the view says so every QUIET_WARN_S; the first message of
+    ours: it says it is receiving, once."""
+    import threading
+
+    from controller.bus import BusOptions
+    from controller.config import load_config
+    from controller.peers import view_peer
+
+    monkeypatch.setattr(view_peer, "QUIET_WARN_S", 0.4)
+    cfg = load_config(seed=0, overrides={"robot": {"id": "rq"}})
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    said: list[float | None] = []
+    view_bus = BusOptions([ep], [], "")
+    done: list[int] = []
+    holder: dict[str, Node] = {}
+    real_node = view_peer.Node
+
+    def keep(*a: object, **k: object) -> Node:
+        holder["node"] = real_node(*a, **k)  # type: ignore[arg-type]
+        return holder["node"]
+
+    monkeypatch.setattr(view_peer, "Node", keep)
+    t = threading.Thread(
+        target=lambda: done.append(
+            view_peer.run(cfg, view_bus, port=0, on_receiving=said.append, robot_time=False)
+        )
+    )
+    t.start()
+    try:
+        assert wait_until(lambda: said.count(None) >= 2, 10)
+        assert not [s for s in said if s is not None]
+        with Node("pub", "rq", BusOptions([], [ep], "")) as pub:
+            p = pub.publisher("clock")
+            assert wait_until(
+                lambda: (
+                    (p.put(messages.Clock(tick=1, sim_time_ns=1)) or True)
+                    and any(s is not None for s in said)
+                ),
+                15,
+                poll_s=0.1,
+            )
+    finally:
+        if "node" in holder:
+            holder["node"].request_stop()
+        t.join(10)
+    assert done == [0]
+    assert len([s for s in said if s is not None]) == 1
