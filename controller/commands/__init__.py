@@ -85,7 +85,19 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="cmd", required=True)
     for name in COMMANDS:
         importlib.import_module(f"controller.commands.{name}").register(sub)
+    _name_commands(p)
     return p
+
+
+def _name_commands(parser: argparse.ArgumentParser) -> None:
+    """Give every command's parser its own name (``strata log recover``) as the
+    ``prog`` default, so :func:`main` heads an error line with the command it came
+    from, as argparse does for usage errors."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for child in action.choices.values():
+                child.set_defaults(prog=child.prog)
+                _name_commands(child)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -99,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or EXIT_OK)
     except StrataError as exc:
-        print(f"strata: error: {exc}", file=sys.stderr)
+        print(f"{getattr(args, 'prog', 'strata')}: error: {exc}", file=sys.stderr)
         return error_exit_code(exc)
     except KeyboardInterrupt:
         print("strata: interrupted", file=sys.stderr)

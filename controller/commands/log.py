@@ -16,12 +16,9 @@ from controller.commands._common import (
     EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_USAGE,
-    error_exit_code,
     positive,
     seconds_or_zero,
 )
-from controller.mcaplog.errors import LogError
-from hal.errors import StrataError
 
 
 def register(sub: Any) -> None:
@@ -142,11 +139,7 @@ def run_info(args: argparse.Namespace) -> int:
 def run_recover(args: argparse.Namespace) -> int:
     from controller.mcaplog.recover import recover
 
-    try:
-        report = recover(args.file, args.output)
-    except LogError as e:
-        print(f"strata log recover: error: {e}", file=sys.stderr)
-        return error_exit_code(e)
+    report = recover(args.file, args.output)
     print(report.summary())
     return 0
 
@@ -154,11 +147,7 @@ def run_recover(args: argparse.Namespace) -> int:
 def run_plot(args: argparse.Namespace) -> int:
     from controller.mcaplog.plot import plot_log
 
-    try:
-        files = plot_log(args.file, args.output)
-    except LogError as e:
-        print(f"strata log plot: error: {e}", file=sys.stderr)
-        return error_exit_code(e)
+    files = plot_log(args.file, args.output)
     for f in files:
         print(f)
     return 0
@@ -183,22 +172,18 @@ def run_replay(args: argparse.Namespace) -> int:
     # Ctrl-C ends the replay between two puts; the session is then closed cleanly.
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    try:
-        report = replay(
-            args.file,
-            bus,
-            rate=args.rate,
-            fast=args.fast,
-            topics=args.topics,
-            wait_s=args.wait,
-            linger_s=args.linger,
-            max_gap_s=args.max_gap,
-            progress=not args.quiet,
-            stop=stop,
-        )
-    except StrataError as e:  # a log error, or a bad --zenoh-config
-        print(f"strata log replay: error: {e}", file=sys.stderr)
-        return error_exit_code(e)
+    report = replay(  # a log error or a bad --zenoh-config: main's one error line
+        args.file,
+        bus,
+        rate=args.rate,
+        fast=args.fast,
+        topics=args.topics,
+        wait_s=args.wait,
+        linger_s=args.linger,
+        max_gap_s=args.max_gap,
+        progress=not args.quiet,
+        stop=stop,
+    )
     print(report.summary())
     return EXIT_INTERRUPTED if report.stopped else EXIT_OK
 

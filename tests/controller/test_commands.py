@@ -37,7 +37,7 @@ def test_usage_and_config_errors_exit_2(tmp_path: Path, capsys: pytest.CaptureFi
     # a StrataError from below the commands: one line, code 2, no traceback
     assert main(["train", "--log", str(tmp_path / "none.mcap"), "-o", str(tmp_path / "h")]) == 2
     err = capsys.readouterr().err.splitlines()
-    assert err[-1].startswith("strata: error: ") and "no such file" in err[-1], err
+    assert err[-1].startswith("strata train: error: ") and "no such file" in err[-1], err
     assert not any("Traceback" in line for line in err)
 
 
@@ -59,7 +59,7 @@ def test_train_on_a_log_whose_config_lacks_a_table_is_one_line(
         pass  # a real log, its run record holding that config
     assert main(["train", "--log", str(log), "-o", str(tmp_path / "h")]) == 2
     err = capsys.readouterr().err.splitlines()
-    assert err[-1].startswith("strata: error: ") and says in err[-1], err
+    assert err[-1].startswith("strata train: error: ") and says in err[-1], err
     assert not any("Traceback" in line for line in err)
 
 

@@ -97,7 +97,7 @@ def _cli(*args: str, xdg: Path, timeout: float = 60) -> subprocess.CompletedProc
 
 def _one_line_error(r: subprocess.CompletedProcess[str], match: str) -> None:
     assert r.returncode == 2, r.stderr
-    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("strata: error:")]
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("strata ") and ": error:" in ln]
     assert len(lines) == 1 and match in lines[0], r.stderr
     assert "Traceback" not in r.stderr
 

@@ -73,7 +73,9 @@ def test_unreachable_scheduler_one_line(
     )
     # --timeout 2: no hang (the bound is loose: the imports alone took 50 s under a load of 40)
     assert rc == 2 and time.monotonic() - t0 < 150
-    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("strata: error")]
+    err = [
+        ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("strata sweep: error")
+    ]
     assert len(err) == 1 and addr in err[0]
 
 
