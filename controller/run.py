@@ -8,6 +8,12 @@ stopped in data-flow order (controller, vision, recorder last, so it hears
 everything) with SIGINT, and killed only if they do not finish in time. A Ctrl-C
 (SIGINT to this process, or to the whole process group as a terminal sends it) stops
 them the same way, and the result says ``interrupted``.
+
+Several robots (``robots`` > 1, :mod:`controller.fleet`): a hal, a vision and an
+explorer per robot (``hal-r1.log`` ...), each robot with its own config file (its id
+and seeds), world and lockstep; one learner and one recorder serve them all. A robot
+whose own peer dies is stopped (its hal zeroes its wheels and exits) and the others
+run on; the run then fails (exit 1) once they are done.
 """
 
 from __future__ import annotations
@@ -31,7 +37,9 @@ from typing import Any
 
 from controller import bus as busmod
 from controller.config import StrataConfig
+from controller.fleet import check_robots, robot_config, robot_ids
 from controller.progress import Progress
+from controller.run_parts import RobotRun, steady_rate, total_rate, write_bus_file
 
 log = logging.getLogger(__name__)
 
@@ -65,8 +73,13 @@ class RunResult:
     exit_codes: dict[str, int] = field(default_factory=dict)
     #: the peers' logs; None when they were in a temporary folder, since removed
     log_dir: Path | None = None
-    #: ticks/s between the first second and the end (start-up left out); NaN if too short
+    #: ticks/s between the first second and the end (start-up left out), summed over the
+    #: robots; NaN if too short
     steady_ticks_per_s: float = float("nan")
+    #: robot id -> ticks it ran, its steady ticks/s, and why a lost robot was stopped
+    robots: dict[str, int] = field(default_factory=dict)
+    robot_ticks_per_s: dict[str, float] = field(default_factory=dict)
+    lost: dict[str, str] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -94,13 +107,16 @@ def spawn_peer(
     bus: busmod.BusOptions,
     log_path: Path,
     extra: list[str] | None = None,
+    *,
+    node: str | None = None,
 ) -> PeerProcess:
+    """Start ``strata node NODE`` (``node``, default ``name``) as the process ``name``."""
     cmd = [
         sys.executable,
         "-m",
         "controller",
         "node",
-        name,
+        node or name,
         "--run-config",
         str(run_config),
         *bus.to_args(),
@@ -133,6 +149,10 @@ def stop_peer(p: PeerProcess, timeout_s: float = 10.0) -> int:
     return p.proc.returncode
 
 
+#: peers that serve every robot of a run (one process each); the others run per robot
+SHARED = ("learner", "recorder", "view")
+
+
 def run_stack(
     cfg: StrataConfig,
     *,
@@ -143,13 +163,30 @@ def run_stack(
     progress: bool = True,
     controller_args: list[str] | None = None,
     extra_peers: dict[str, list[str]] | None = None,
+    robots: int = 1,
 ) -> RunResult:
     """Run hal + vision + ``controller`` (+ recorder when ``record``) for ``seconds``
-    of robot time. Returns when every peer has exited."""
-    robot = cfg.robot.id
+    of robot time. Returns when every peer has exited.
+
+    ``robots`` > 1: a hal and a vision (and an explorer) per robot, ids and seeds from
+    :mod:`controller.fleet`, each in its own lockstep; the learner, the recorder and
+    the extra peers serve them all. A robot whose own peer dies is stopped (its hal
+    stops its wheels and exits) and the others go on; a shared peer's death stops all.
+    """
+    check_robots(robots)
+    ids = robot_ids(robots, cfg.robot.id)
+    multi = robots > 1
     ticks = max(1, round(seconds / cfg.hal.period_s))
-    names = ["vision", controller, *(["recorder"] if record else []), *(extra_peers or {})]
-    buses = mesh(["hal", *names, "run"])
+    shared_ctl = controller in SHARED
+    shared = [
+        *([controller] if shared_ctl else []),
+        *(["recorder"] if record else []),
+        *(extra_peers or {}),
+    ]
+    own = ["vision", *([] if shared_ctl else [controller])]  # started per robot, before its hal
+    fleet = [RobotRun(r, i, own, multi) for i, r in enumerate(ids)]
+    procs = [*shared, *(k for rb in fleet for k in rb.keys.values())]
+    buses = mesh([*procs, "run"])
     # without a log, the peer logs go to a temporary folder, removed unless a peer failed
     temporary = log_dir is None and record is None
     if log_dir is None:
@@ -159,72 +196,93 @@ def run_stack(
             else Path(tempfile.mkdtemp(prefix="strata-"))
         )
     log_dir.mkdir(parents=True, exist_ok=True)
-    run_config = log_dir / "run-config.json"
-    run_config.write_text(json.dumps(cfg.to_dict(), indent=2))
-    bf = bus_file(robot)
-    try:
-        bf.parent.mkdir(parents=True, exist_ok=True)
-        bf.write_text(
-            json.dumps(
-                {
-                    "robot": robot,
-                    "endpoints": buses["run"].connect + buses["run"].listen,
-                    "pid": os.getpid(),
-                    "started": time.time(),
-                    # what the recorder and the live view stamp with (strata view reads it)
-                    "time_base": "robot" if cfg.hal.backend == "sim" else "wall",
-                }
-            )
-        )
-    except OSError:
-        log.debug("could not write %s", bf, exc_info=True)
+    for rb in fleet:
+        rb.config = log_dir / ("run-config.json" if rb.index == 0 else f"run-config-{rb.id}.json")
+        rcfg = robot_config(cfg, rb.index, rb.id) if multi else cfg
+        rb.config.write_text(json.dumps(rcfg.to_dict(), indent=2))
+    run_config = fleet[0].config
+    bus_files = [write_bus_file(bus_file(r), cfg, r, buses["run"]) for r in ids]
 
     peers: dict[str, PeerProcess] = {}
-    extra = {controller: controller_args or [], **(extra_peers or {})}
+    fleet_args = ["--robots", ",".join(ids)] if multi else []
+    extra = {controller: (controller_args or []), **(extra_peers or {})}
+    if shared_ctl:
+        extra[controller] = [*extra[controller], *fleet_args]
     if record:
-        extra["recorder"] = ["--out", str(record)]
+        extra["recorder"] = ["--out", str(record), *fleet_args]
     t0 = time.monotonic()
     codes: dict[str, int] = {}
-    watcher = busmod.Node("run", robot, buses["run"])
-    bar = Progress(ticks, "ticks", enabled=progress)
-    last: dict[str, Any] = {"tick": -1, "at": 0.0}
-    arrivals: list[tuple[int, float]] = []
-    stall = HalStall()
+    watcher = busmod.Node("run", ids[0], buses["run"])
+    bar = Progress(ticks * robots, "ticks", enabled=progress)
     early: list[str] = []  # peers that died while the hal still ran
 
-    def on_clock(msg: Any, seq: int, stamp: int) -> None:
-        last["tick"], last["at"] = int(msg.tick), time.monotonic()
-        arrivals.append((int(msg.tick), time.monotonic()))
-        bar.update(int(msg.tick) + 1)
+    def on_clock_of(rb: RobotRun) -> Any:
+        def on_clock(msg: Any, seq: int, stamp: int) -> None:
+            rb.tick, rb.at = int(msg.tick), time.monotonic()
+            rb.arrivals.append((rb.tick, rb.at))
+            bar.update(sum(x.tick + 1 for x in fleet))
+
+        return on_clock
+
+    def stop_robot(rb: RobotRun, why: str) -> None:
+        """A robot whose own peer died: its hal stops (and with it its wheels), then the
+        rest of its peers; the other robots go on."""
+        log.error(
+            "robot %s lost: %s; stopping its hal (wheels stopped), the others go on", rb.id, why
+        )
+        rb.lost = why
+        for key in [rb.keys["hal"], *(k for n, k in rb.keys.items() if n != "hal")]:
+            if key in peers and key not in codes:
+                # stopped by us: a clean exit, or the SIGINT before its handler was up
+                c = stop_peer(peers[key])
+                codes[key] = 0 if c in INTERRUPTED_CODES else c
 
     with _ctrl_c() as interrupted:
         try:
             with watcher:
-                watcher.subscribe("clock", on_clock)
-                for n in names:
+                for rb in fleet:
+                    watcher.subscribe("clock", on_clock_of(rb), robot=rb.id)
+                for n in shared:
                     if not interrupted.is_set():
                         peers[n] = spawn_peer(
                             n, run_config, buses[n], log_dir / f"{n}.log", extra.get(n)
                         )
-                if not interrupted.is_set():
-                    peers["hal"] = spawn_peer(
-                        "hal",
-                        run_config,
-                        buses["hal"],
-                        log_dir / "hal.log",
-                        ["--ticks", str(ticks), "--wait-for", ",".join(names)],
-                    )
-                while "hal" in peers and peers["hal"].proc.poll() is None:
-                    stall.check(last["tick"], last["at"], time.monotonic())
+                for rb in fleet:
+                    for n in own:
+                        k = rb.keys[n]
+                        if not interrupted.is_set():
+                            peers[k] = spawn_peer(
+                                k, rb.config, buses[k], log_dir / f"{k}.log", extra.get(n), node=n
+                            )
+                for rb in fleet:
+                    # the extra peers (the live view) are robot 0's
+                    waits = [*own, *(s for s in shared if rb.index == 0 or s in SHARED[:2])]
+                    k = rb.keys["hal"]
+                    if not interrupted.is_set():
+                        peers[k] = spawn_peer(
+                            k,
+                            rb.config,
+                            buses[k],
+                            log_dir / f"{k}.log",
+                            ["--ticks", str(ticks), "--wait-for", ",".join(waits)],
+                            node="hal",
+                        )
+                while any(_running(peers, rb.keys["hal"]) for rb in fleet):
+                    now = time.monotonic()
+                    for rb in fleet:
+                        rb.stall.check(rb.tick, rb.at, now)
                     if interrupted.wait(0.05):
                         break
+                    running = [rb for rb in fleet if _running(peers, rb.keys["hal"])]
+                    mine = {k: rb for rb in running for n, k in rb.keys.items() if n != "hal"}
                     dead = [
-                        p for p in peers.values() if p.proc.poll() is not None and p.name != "hal"
+                        p
+                        for k, p in peers.items()
+                        if p.proc.poll() is not None and (k in shared or k in mine)
                     ]
                     # a terminal's Ctrl-C reaches the peers too: one that stopped at it is
                     # no failure (the flag is set by then, or within a moment)
                     if dead and not interrupted.wait(0.2):
-                        early = [p.name for p in dead]
                         for p in dead:
                             log.error(
                                 "peer %s exited early (code %s):\n%s",
@@ -232,18 +290,27 @@ def run_stack(
                                 p.proc.returncode,
                                 p.tail(),
                             )
+                        if multi and all(p.name in mine for p in dead):
+                            for p in dead:
+                                codes[p.name] = p.proc.returncode
+                                stop_robot(mine[p.name], f"{p.name} exited ({p.proc.returncode})")
+                            continue
+                        early = [p.name for p in dead]
                         break
-                if "hal" in peers:
-                    codes["hal"] = stop_peer(peers["hal"])
+                for rb in fleet:
+                    if rb.keys["hal"] in peers:
+                        codes[rb.keys["hal"]] = stop_peer(peers[rb.keys["hal"]])
                 bar.close()
                 if not interrupted.is_set():
                     time.sleep(0.5)  # let the last messages reach the recorder
-                for n in [
-                    controller,
-                    *[x for x in names if x not in (controller, "recorder")],
+                order = [
+                    *([controller] if shared_ctl else [rb.keys[controller] for rb in fleet]),
+                    *(rb.keys["vision"] for rb in fleet),
+                    *(x for x in shared if x not in (controller, "recorder")),
                     "recorder",
-                ]:
-                    if n in peers:
+                ]
+                for n in order:
+                    if n in peers and n not in codes:
                         # the recorder may have a long log to finish: more time before a kill
                         codes[n] = stop_peer(peers[n], 30.0 if n == "recorder" else 10.0)
         finally:
@@ -251,21 +318,39 @@ def run_stack(
                 if p.proc.poll() is None:
                     p.proc.kill()
                     p.proc.wait()
-            with contextlib.suppress(OSError):
-                bf.unlink()
+            for bf in bus_files:
+                with contextlib.suppress(OSError):
+                    bf.unlink()
     stopped = interrupted.is_set()
     if stopped:
         # stopping at a Ctrl-C: a clean exit (0), or killed by it before its handler was up
         codes = {n: (0 if c in INTERRUPTED_CODES else c) for n, c in codes.items()}
         codes["run"] = 130
-    elif codes.get("hal", 0) != 0 and "hal" not in early:
-        log.error("hal exited with %s:\n%s", codes["hal"], peers["hal"].tail())
+    else:
+        for rb in fleet:
+            k = rb.keys["hal"]
+            if codes.get(k, 0) != 0 and k not in early and rb.lost is None:
+                log.error("%s exited with %s:\n%s", k, codes[k], peers[k].tail())
     wall = time.monotonic() - t0
-    res = RunResult(record, last["tick"] + 1, wall, codes, log_dir, _steady_rate(arrivals))
+    res = RunResult(
+        record,
+        sum(rb.tick + 1 for rb in fleet),
+        wall,
+        codes,
+        log_dir,
+        total_rate([steady_rate(rb.arrivals) for rb in fleet]),
+        robots={rb.id: rb.tick + 1 for rb in fleet},
+        robot_ticks_per_s={rb.id: steady_rate(rb.arrivals) for rb in fleet},
+        lost={rb.id: rb.lost for rb in fleet if rb.lost is not None},
+    )
     if temporary and (res.ok or stopped and all(c == 0 for n, c in codes.items() if n != "run")):
         shutil.rmtree(log_dir, ignore_errors=True)
         res.log_dir = None
     return res
+
+
+def _running(peers: dict[str, PeerProcess], key: str) -> bool:
+    return key in peers and peers[key].proc.poll() is None
 
 
 #: a peer's exit code when a Ctrl-C stopped it: clean, or by the signal (Python re-raises
@@ -293,40 +378,3 @@ def _ctrl_c() -> Iterator[threading.Event]:
         yield ev
     finally:
         signal.signal(signal.SIGINT, previous)
-
-
-class HalStall:
-    """Says so when the hal stops ticking (frozen by SIGSTOP, hung, starved) for
-    ``after_s`` seconds once it has begun, and when it ticks again: the run's only sign
-    of a hal that is alive but not running (the peers' watchdogs see nothing: no
-    tick, no command)."""
-
-    def __init__(self, after_s: float = 2.0) -> None:
-        self.after_s = after_s
-        self.reported = False
-        self.reports = 0
-
-    def check(self, tick: int, last_at: float, now: float) -> bool:
-        """True while stalled; logs once per stall and once on recovery."""
-        stalled = tick >= 0 and now - last_at > self.after_s
-        if stalled and not self.reported:
-            log.error(
-                "hal has not ticked for %.1f s (last tick %d): frozen (SIGSTOP?) or hung",
-                now - last_at,
-                tick,
-            )
-            self.reported = True
-            self.reports += 1
-        elif not stalled and self.reported:
-            log.warning("hal ticking again (tick %d)", tick)
-            self.reported = False
-        return stalled
-
-
-def _steady_rate(arrivals: list[tuple[int, float]], skip_s: float = 1.0) -> float:
-    if len(arrivals) < 2:
-        return float("nan")
-    t_start = arrivals[0][1] + skip_s
-    steady = [a for a in arrivals if a[1] >= t_start] or arrivals
-    (k0, t0), (k1, t1) = steady[0], arrivals[-1]
-    return (k1 - k0) / (t1 - t0) if t1 > t0 else float("nan")

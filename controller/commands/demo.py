@@ -18,6 +18,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         budget=args.budget,
         config_file=args.config,
         progress=not args.quiet,
+        robots=args.robots,
     )
     print(f"report: {res.report}")
     return 0 if res.complete else 1
@@ -43,5 +44,13 @@ def register(sub: Any) -> None:
         + "; ".join(f"{name}: {b.plan()}" for name, b in BUDGETS.items()),
     )
     d.add_argument("--config", help="a TOML file merged over the default configuration")
+    d.add_argument(
+        "--robots",
+        type=int,
+        default=1,
+        metavar="N",
+        help="simulated robots sharing each exploration phase's robot time, their experience "
+        "pooled by one learner (default 1; at most 2 per usable core; docs/multi-robot.md)",
+    )
     d.add_argument("-q", "--quiet", action="store_true", help="no progress output")
     d.set_defaults(func=cmd_demo)

@@ -26,6 +26,15 @@ def learner_options(args: argparse.Namespace) -> Any:
     )
 
 
+def robots_of(args: argparse.Namespace, cfg: Any) -> list[str]:
+    """``--robots r0,r1,...`` (the learner and the recorder serving several robots), or
+    the config's one robot."""
+    ids = [r.strip() for r in (args.robots or "").split(",") if r.strip()]
+    if len(set(ids)) != len(ids):
+        raise StrataError(f"--robots names a robot twice: {args.robots}")
+    return ids or [str(cfg.robot.id)]
+
+
 def cmd_node(args: argparse.Namespace) -> int:
     from controller.bus import bus_from_args
 
@@ -47,13 +56,13 @@ def cmd_node(args: argparse.Namespace) -> int:
     if args.name == "learner":
         from controller.peers import learner_peer
 
-        return learner_peer.run(cfg, bus, learner_options(args))
+        return learner_peer.run(cfg, bus, learner_options(args), robots=robots_of(args, cfg))
     if args.name == "recorder":
         from controller.peers import recorder_peer
 
         if not args.out:
             raise StrataError("the recorder needs --out FILE.mcap")
-        return recorder_peer.run(cfg, bus, out=args.out)
+        return recorder_peer.run(cfg, bus, out=args.out, robots=robots_of(args, cfg))
     if args.name == "view":
         from controller.peers import view_peer
 
@@ -131,6 +140,11 @@ def register(sub: Any) -> None:
         "--wait-for", help="hal: comma-separated peers to wait for before the first tick"
     )
     n.add_argument("--out", help="recorder: the MCAP file to write")
+    n.add_argument(
+        "--robots",
+        metavar="R0,R1,...",
+        help="learner, recorder: serve these robots (comma-separated ids; default the config's)",
+    )
     from controller.commands.view import view_arguments
 
     view_arguments(n, prefix="view-")

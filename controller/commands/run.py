@@ -59,13 +59,25 @@ def run_config(args: argparse.Namespace) -> StrataConfig:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
+    from controller.fleet import check_robots, robot_ids
     from controller.run import run_stack
 
+    check_robots(args.robots)
     cfg = run_config(args)
+    if args.robots > 1 and cfg.hal.backend != "sim":
+        raise StrataError(
+            "--robots N > 1 runs simulated robots (--backend sim); several real robots on one "
+            "CAN bus are several hal processes, one per robot id (docs/deploy.md)"
+        )
+    if args.robots > 1 and args.task is not None:
+        raise StrataError("--task runs one robot; --robots N > 1 explores (random or --level L)")
     record = Path(args.record) if args.record else None
+    ids = robot_ids(args.robots, cfg.robot.id)
     print(
-        f"strata run: backend {cfg.hal.backend}, seed {cfg.seed}, robot {cfg.robot.id}, "
-        f"{args.explore:g} s of robot time"
+        f"strata run: backend {cfg.hal.backend}, seed {cfg.seed}, "
+        + (f"robot {cfg.robot.id}, " if args.robots == 1 else f"robots {', '.join(ids)}, ")
+        + f"{args.explore:g} s of robot time"
+        + (" each" if args.robots > 1 else "")
         + (f", config {args.config}" if args.config else ", default config"),
         file=sys.stderr,
     )
@@ -86,6 +98,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         controller=controller,
         controller_args=cargs,
         extra_peers=extra,
+        robots=args.robots,
     )
     if res.interrupted:  # Ctrl-C: run_stack stopped every peer, the recorder last
         done = ""
@@ -103,6 +116,11 @@ def cmd_run(args: argparse.Namespace) -> int:
         + (f"; peer logs in {res.log_dir}" if res.log_dir else ""),
         file=sys.stderr,
     )
+    if args.robots > 1:
+        for r, n in res.robots.items():
+            rate = res.robot_ticks_per_s.get(r, float("nan"))
+            lost = f"; lost: {res.lost[r]}" if r in res.lost else ""
+            print(f"  {r}: {n} ticks ({rate:.0f} ticks/s once running){lost}", file=sys.stderr)
     if record:
         print(f"log: {record}")
     if not res.ok:
@@ -160,6 +178,15 @@ def register(sub: Any) -> None:
         help="--task: stop when no camera sees the goal this long, s of robot time (default 5)",
     )
     r.add_argument("--record", metavar="FILE.mcap", help="log every message to this MCAP file")
+    r.add_argument(
+        "--robots",
+        type=int,
+        default=1,
+        metavar="N",
+        help="simulated robots r0 .. r(N-1), each its own world, seed and lockstep (default 1: "
+        "the config's robot); the learner and the recorder serve them all; at most "
+        "2 per usable core (docs/multi-robot.md)",
+    )
     r.add_argument(
         "--can-interface",
         help="python-can interface for --backend can (default from config: socketcan; "

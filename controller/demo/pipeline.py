@@ -16,6 +16,11 @@ processes on loopback (:func:`controller.run.run_stack`), each with its own MCAP
 
 Then the report (:mod:`controller.demo.report`) is made from the logs. Every seed is
 derived from ``--seed``: phase k runs its world and its learner with ``seed * 100 + k``.
+
+``robots`` N > 1 (``strata demo --robots N``): each exploration phase runs N robots
+for 1/N of its robot time each (the same total experience), their transitions pooled
+by the one learner (:mod:`controller.fleet` for their ids and seeds: robot 0 runs the
+phase's own seed); the builds and the task run one robot.
 """
 
 from __future__ import annotations
@@ -36,6 +41,7 @@ import numpy as np
 
 from controller.config import StrataConfig, load_config, load_toml, merge_config
 from controller.demo.budget import BUDGETS, Budget
+from controller.fleet import check_robots
 from controller.learning import load
 from controller.run import run_stack
 from controller.sim import SimSession
@@ -70,6 +76,7 @@ class PhaseRecord:
     log: str
     ok: bool
     note: str = ""
+    robots: int = 1  # robots that shared the phase's robot time (each ran robot_s / robots)
 
 
 @dataclass
@@ -173,8 +180,11 @@ def run_demo(
     overrides: Mapping[str, Any] | None = None,
     progress: bool = True,
     report: bool = True,
+    robots: int = 1,
 ) -> DemoResult:
-    """Run the whole experiment into ``out``; returns what happened (and the report's path)."""
+    """Run the whole experiment into ``out``; returns what happened (and the report's
+    path). ``robots``: robots sharing each exploration phase's robot time."""
+    check_robots(robots)
     if isinstance(budget, str) and budget not in BUDGETS:
         raise ConfigError(f"unknown budget {budget!r}; known: {', '.join(BUDGETS)}")
     b = BUDGETS[budget] if isinstance(budget, str) else budget
@@ -186,7 +196,11 @@ def run_demo(
         hier.unlink()  # from scratch: never build on a previous run's layers
     phases: list[PhaseRecord] = []
     t_all = time.monotonic()
-    _say(f"strata demo: seed {seed}, budget {b.name}, out {outd}", progress)
+    _say(
+        f"strata demo: seed {seed}, budget {b.name}, out {outd}"
+        + (f", {robots} robots exploring" if robots > 1 else ""),
+        progress,
+    )
     _say(f"planned: {b.plan()}", progress)
 
     # 1. targets, as the vision reads them at each target pose
@@ -224,28 +238,32 @@ def run_demo(
     def said(result: str) -> None:
         _say(f"{done[0]}: {result}; total {time.monotonic() - t_all:.0f} s wall", progress)
 
-    def phase(name: str, what: str, seconds: float, args: list[str]) -> PhaseRecord:
+    def phase(name: str, what: str, seconds: float, args: list[str], n: int = 1) -> PhaseRecord:
         """One phase: a line saying what it does, a tick bar where ticks are the work
-        (not in a build: its work is before the first tick), a line when done."""
+        (not in a build: its work is before the first tick), a line when done. ``n``
+        robots share its ``seconds`` of robot time."""
         k[0] += 1
         pcfg = copy.deepcopy(cfg)
         pcfg.seed = pcfg.learning.seed = seed * 100 + k[0]
         rec = outd / f"{name}.mcap"
         logs = outd / "logs" / name
         building = name.startswith("build")
-        ticks = round(seconds / cfg.hal.period_s)
+        ticks = round(seconds / n / cfg.hal.period_s)
+        each = f", {n} robots x {seconds / n:g} s ({ticks} ticks each)" if n > 1 else ""
         _say(
-            f"[{name}] {what}" + ("" if building else f", {seconds:g} s ({ticks} ticks)"), progress
+            f"[{name}] {what}" + ("" if building else each or f", {seconds:g} s ({ticks} ticks)"),
+            progress,
         )
         with _Tail(logs / "learner.log", progress):
             res = run_stack(
                 pcfg,
-                seconds=seconds,
+                seconds=seconds / n,
                 record=rec,
                 controller="learner",
                 controller_args=args,
                 log_dir=logs,
                 progress=progress and not building,
+                robots=n,
             )
         pr = PhaseRecord(
             name,
@@ -255,6 +273,7 @@ def run_demo(
             res.ticks / max(res.wall_s, 1e-9),
             str(rec.relative_to(outd)),
             res.ok,
+            robots=n,
         )
         phases.append(pr)
         if building:  # a build's few ticks at zero torque are not its work: no tick rate
@@ -281,6 +300,7 @@ def run_demo(
         "random torques, the bottom layer's experience",
         b.explore(0),
         ["--mode", "explore", "--level", "0", "--data-out", str(outd / "data0.npz"), *common],
+        robots,
     )
     said(f"{_transitions(outd / 'data0.npz')} transitions")
     counts: list[int] = []
@@ -324,6 +344,7 @@ def run_demo(
                 str(outd / f"data{level}.npz"),
                 *common,
             ],
+            robots,
         )
         n_tr = _transitions(outd / f"data{level}.npz")
         said(f"{n_tr} transitions" + ("" if n_tr else ": none, so the climb stops here"))
@@ -360,6 +381,7 @@ def run_demo(
     )
     meta = {
         "seed": seed,
+        **({"robots": robots} if robots > 1 else {}),
         "budget": asdict(b),
         "config": cfg.to_dict(),
         "phases": [asdict(p) for p in phases],

@@ -15,12 +15,17 @@ from controller.learning.transitions import Transitions
 from hal.errors import ConfigError
 
 
-def save_transitions(tr: Transitions, path: str | Path) -> Path:
+def save_transitions(
+    tr: Transitions, path: str | Path, extra: dict[str, np.ndarray] | None = None
+) -> Path:
     """Write ``tr`` to ``path`` via a temporary file and a rename (a crash leaves the
-    previous file or none, never half of one); returns the path."""
+    previous file or none, never half of one); returns the path. ``extra``: arrays
+    kept beside the fields (a pool of several robots' transitions: ``robot``, each
+    transition's robot index), which :func:`load_transitions` does not read."""
     p = Path(path)
     tmp = p.with_name(p.name + ".tmp.npz")
-    np.savez(tmp, **{f: getattr(tr, f) for f in Transitions.FIELDS})
+    arrays = {f: getattr(tr, f) for f in Transitions.FIELDS} | (extra or {})
+    np.savez(tmp, **arrays)
     tmp.replace(p)
     return p
 

@@ -34,6 +34,7 @@ from controller.learning.agents import (
 from controller.learning.agents.base import Step, Views
 from controller.learning.transition_store import load_transitions
 from controller.learning.transitions import Transitions
+from controller.peers.fleet_parts import publisher_for
 from controller.targets import default_targets_path
 from controller.task import DEFAULT_TOL, Features, Target, load_targets, reached
 from hal.errors import ConfigError
@@ -137,13 +138,15 @@ def make_agent(
 
 
 class Outbox:
-    """The learner's publishers: commands, activations and events. ``last_tick()``:
-    the tick an event of no step of its own is stamped with."""
+    """The learner's publishers of one robot (default the node's): commands,
+    activations and events. ``last_tick()``: the tick an event of no step of its own is
+    stamped with."""
 
-    def __init__(self, node: Node, last_tick: Callable[[], int]) -> None:
-        self.cmd = node.publisher("wheels/command")
-        self.act = node.publisher("learner/activations")
-        self.ev = node.publisher("learner/events")
+    def __init__(self, node: Node, last_tick: Callable[[], int], robot: str | None = None) -> None:
+        robot = robot or node.robot  # a learner serving several robots: one Outbox each
+        self.cmd = publisher_for(node, robot, "wheels/command")
+        self.act = publisher_for(node, robot, "learner/activations")
+        self.ev = publisher_for(node, robot, "learner/events")
         self.last_tick = last_tick
 
     def command(self, tick: int, left: float, right: float, source: str) -> None:

@@ -38,11 +38,15 @@ from controller.config import StrataConfig
 from controller.mcaplog.reader import WALL_TIMES_NAME
 from controller.mcaplog.timebase import RobotClock, WallTable, time_record
 from controller.mcaplog.writer import TIME_METADATA_NAME, LogWriter
+from controller.peers.fleet_parts import ROBOTS_METADATA_NAME, announce_for
 
 log = logging.getLogger(__name__)
 
 
-def run(cfg: StrataConfig, bus: BusOptions, *, out: str) -> int:
+def run(cfg: StrataConfig, bus: BusOptions, *, out: str, robots: list[str] | None = None) -> int:
+    """Record until SIGINT / SIGTERM. ``robots``: the run's robots (default the config's
+    one), each on its own robot clock (their worlds tick apart); their messages are
+    "ours", any other robot's "other_robot"."""
     path = Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
     node = Node("recorder", cfg.robot.id, bus)
@@ -53,7 +57,9 @@ def run(cfg: StrataConfig, bus: BusOptions, *, out: str) -> int:
     # that is no Strata topic), "no_envelope" (no or malformed envelope: kept anyway)
     heard: Counter[str] = Counter()
     robot_time = cfg.hal.backend == "sim"
-    clock = RobotClock(round(float(cfg.hal.period_s) * 1e9))
+    fleet = list(robots or [str(cfg.robot.id)])
+    clocks = {r: RobotClock(round(float(cfg.hal.period_s) * 1e9)) for r in fleet}
+    clock = clocks[fleet[0]]
     walls = WallTable()
     with LogWriter(
         path, config=cfg, seed=cfg.seed, time_base="robot" if robot_time else "wall"
@@ -86,7 +92,7 @@ def run(cfg: StrataConfig, bus: BusOptions, *, out: str) -> int:
                     "foreign"
                     if parsed is None
                     else "ours"
-                    if parsed[0] == node.robot
+                    if parsed[0] in clocks
                     else "other_robot"
                 )
                 try:
@@ -102,21 +108,23 @@ def run(cfg: StrataConfig, bus: BusOptions, *, out: str) -> int:
                 if not robot_time:
                     writer.write(ch, data, log_time_ns=now, publish_time_ns=stamp, sequence=seq32)
                     return
-                topic = parsed[1] if parsed and parsed[0] == node.robot else None
+                rc = clocks.get(parsed[0]) if parsed else None
+                topic = parsed[1] if parsed and rc is not None else None
+                rc = rc or clock  # another robot's or a foreign key: robot 0's latest time
                 if topic == "clock":
                     try:
                         c = messages.decode("clock", data)
-                        clock.on_clock(int(c.tick), int(c.sim_time_ns))
+                        rc.on_clock(int(c.tick), int(c.sim_time_ns))
                     except messages.MessageError:
                         pass  # kept as bytes; the ticks go on from the last good clock
-                t = clock.of(topic, seq)
+                t = rc.of(topic, seq)
                 if writer.write(ch, data, log_time_ns=t, publish_time_ns=t, sequence=seq32):
                     walls.add(ch, seq32, now, stamp)
 
             node.subscribe_raw("strata/**", on_sample)
-            node.announce()
-            log.info("recorder: writing %s (%s time)", path, "robot" if robot_time else "wall")
-            node.stop.wait()
+            with announce_for(node, fleet):
+                log.info("recorder: writing %s (%s time)", path, "robot" if robot_time else "wall")
+                node.stop.wait()
             # the Counter itself: the report is written when the session has closed
             node.report.update(heard=heard, channels=len(channels), out=str(path))
         # the session is closed: nothing more arrives; both clocks' spans, then the file ends
@@ -124,7 +132,11 @@ def run(cfg: StrataConfig, bus: BusOptions, *, out: str) -> int:
             writer.add_attachment(
                 WALL_TIMES_NAME, "application/x-npy", walls.npy(), create_time_ns=time.time_ns()
             )
-        writer.add_metadata(TIME_METADATA_NAME, time_record(robot_time, clock, walls))
+        # several robots: the log's robot time runs to the furthest robot's
+        last = max(clocks.values(), key=lambda c: c.latest)
+        writer.add_metadata(TIME_METADATA_NAME, time_record(robot_time, last, walls))
+        if len(fleet) > 1:
+            writer.add_metadata(ROBOTS_METADATA_NAME, {"robots": ",".join(fleet)})
     stats = writer.stats()
     log.info(
         "recorder: %s finished; %s; heard %s",
