@@ -12,6 +12,12 @@
 
 Prints one figure per line; the last line is
 ``steps_per_s=N steps_per_s_recording=M bus_p50_ms=A bus_p99_ms=B``.
+
+3. ``--robots 1,2,3`` instead (:func:`multi_robot`): the stack with N robots (and the
+   recorder) for each N: the aggregate experience rate (every robot's ticks per wall
+   second while all of them run), its ratio to one robot's in the same run and each
+   robot's frame -> command latency; the last line ``robots=2 ticks_per_s=T
+   ratio_vs_one=R`` (the largest N if 2 is not among them).
 """
 
 from __future__ import annotations
@@ -136,11 +142,97 @@ def bus_alone(ticks: int) -> list[float]:
     return lat
 
 
+def fleet_rates(
+    rec: Path, robots: list[str], skip_s: float = 1.0
+) -> tuple[float, dict[str, list[float]]]:
+    """From a robot-time log's wall-time table: the aggregate ticks/s while every robot
+    runs (from the last robot's first clock + ``skip_s`` to the first robot's last
+    clock: start-up and a robot finishing first left out) and each robot's frame ->
+    command latencies, ms (capture to the command's arrival at the recorder)."""
+    from controller.mcaplog.reader import wall_times
+
+    walls = wall_times(rec)
+    clocks = {
+        r: sorted(t for (k, _), (t, _) in walls.items() if k == f"strata/{r}/clock") for r in robots
+    }
+    start = max(c[0] for c in clocks.values()) + skip_s * 1e9
+    end = min(c[-1] for c in clocks.values())
+    n = sum(sum(1 for t in c if start <= t <= end) for c in clocks.values())
+    rate = n / ((end - start) / 1e9) if end > start else float("nan")
+    lat: dict[str, list[float]] = {}
+    for r in robots:
+        frames = {
+            s: pt for (k, s), (_, pt) in walls.items() if k == f"strata/{r}/camera/wide/image"
+        }
+        lat[r] = [
+            (lt - frames[s]) / 1e6
+            for (k, s), (lt, _) in walls.items()
+            if k == f"strata/{r}/wheels/command" and s in frames
+        ]
+    return rate, lat
+
+
+def multi_robot(counts: list[int], ticks: int) -> None:
+    """Item 3 of the module docstring: N robots for each N in ``counts`` (and one, the
+    reference, if not among them), ``ticks`` each, with the recorder."""
+    from controller.fleet import check_robots, robot_ids
+
+    for n in counts:
+        check_robots(n)
+    rates: dict[int, float] = {}
+    for n in sorted({1, *counts}):
+        cfg = load_config(seed=0)
+        tmp = Path(tempfile.mkdtemp(prefix=f"strata-bench-{n}-"))
+        res = run_stack(
+            cfg,
+            seconds=ticks * cfg.hal.period_s,
+            record=tmp / "bench.mcap",
+            progress=False,
+            log_dir=tmp / "logs",
+            robots=n,
+        )
+        if not res.ok:
+            raise SystemExit(f"{n} robots failed: {res.exit_codes}; logs in {tmp / 'logs'}")
+        ids = robot_ids(n)
+        rates[n], lat = fleet_rates(tmp / "bench.mcap", ids)
+        ratio = rates[n] / rates[1]
+        print(
+            f"{n} robot(s), {ticks} ticks each, with the recorder: {rates[n]:.1f} ticks/s "
+            f"aggregate, {ratio:.2f}x one robot"
+        )
+        for r in ids:
+            print(
+                f"  {r}: frame -> command p50 {pct(lat[r], 50):.2f} ms, "
+                f"p99 {pct(lat[r], 99):.2f} ms ({len(lat[r])} ticks)"
+            )
+    last = 2 if 2 in counts else max(counts)
+    print(f"robots={last} ticks_per_s={rates[last]:.1f} ratio_vs_one={rates[last] / rates[1]:.2f}")
+
+
+def robot_counts(text: str) -> list[int]:
+    try:
+        counts = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a list of robot counts") from None
+    if not counts or min(counts) < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: robot counts are whole numbers >= 1")
+    return counts
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description="pipeline steps/s and bus latency")
     ap.add_argument("--ticks", type=int, default=1500)
     ap.add_argument("--no-record", action="store_true", help="skip the run with the recorder")
+    ap.add_argument(
+        "--robots",
+        type=robot_counts,
+        metavar="N,M,...",
+        help="instead: the stack with N robots for each N (multi_robot), --ticks per robot",
+    )
     args = ap.parse_args()
+    if args.robots:
+        multi_robot(args.robots, args.ticks)
+        return
     rate, _, _ = stack(args.ticks, record=False)
     print(f"pipeline (hal+vision+explorer, processes): {rate:.1f} steps/s")
     rate_rec = float("nan")
