@@ -269,8 +269,9 @@ def run_stack(
                         )
                 while any(_running(peers, rb.keys["hal"]) for rb in fleet):
                     now = time.monotonic()
-                    for rb in fleet:
-                        rb.stall.check(rb.tick, rb.at, now)
+                    for rb in fleet:  # a robot done (its hal exited) is no stall
+                        if _running(peers, rb.keys["hal"]):
+                            rb.stall.check(rb.tick, rb.at, now)
                     if interrupted.wait(0.05):
                         break
                     running = [rb for rb in fleet if _running(peers, rb.keys["hal"])]
