@@ -222,10 +222,14 @@ def test_how_many_robots_a_machine_holds() -> None:
             check_robots(n, cores=2)
 
 
-@pytest.mark.parametrize("n", ["0", "-2", "1000"])
-def test_bad_robot_counts_are_one_error_line(n: str, tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    ("command", "n"),
+    [("run", "0"), ("run", "-2"), ("run", "1000"), ("demo", "0"), ("demo", "1000")],
+)
+def test_bad_robot_counts_are_one_error_line(command: str, n: str, tmp_path: Path) -> None:
+    extra = ["--explore", "1"] if command == "run" else ["--out", str(tmp_path / "demo")]
     p = subprocess.run(
-        [sys.executable, "-m", "controller", "run", "--robots", n, "--explore", "1"],
+        [sys.executable, "-m", "controller", command, "--robots", n, *extra],
         capture_output=True,
         text=True,
         env=peer_env(),
@@ -235,6 +239,7 @@ def test_bad_robot_counts_are_one_error_line(n: str, tmp_path: Path) -> None:
     assert p.returncode == 2, p.stderr
     lines = [x for x in p.stderr.splitlines() if x.strip()]
     assert len(lines) == 1 and "error:" in lines[0] and "--robots" in lines[0], p.stderr
+    assert not (tmp_path / "demo").exists()  # refused before anything ran
 
 
 def test_pool_is_in_robot_order_whatever_the_arrival() -> None:

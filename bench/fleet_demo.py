@@ -1,0 +1,146 @@
+"""``strata demo --robots N`` against one robot for the same total robot time.
+
+    python bench/fleet_demo.py [--budget small] [--seeds 0,1] [--robots 2] [--out DIR]
+    python bench/fleet_demo.py --layer0 [--budget small] [--seeds 0,1,2,3] [--robots 2]
+
+Whole demos (default): for each seed the demo with one robot, then with N (each
+exploration's robot time split over the N robots), one after the other; per pair the
+wall time of the exploration phases both ran (the same robot time) and of the whole demo, their ratio, the module
+counts per layer and whether the task reached its target. ``--from DIR`` reads the
+``DIR/s<seed>-n<robots>`` runs of an earlier call instead of running them.
+
+``--layer0``: only the bottom layer's exploration (``explore0``: one robot for the
+budget's time vs N robots for 1/N of it each, the demo's seeds and settings) and its
+build, done here from the pooled ``data0.npz``: per seed the wall time, transitions,
+distinct bottom states the transitions start from and layer 0's module count. Faster,
+and the layer every other one rests on.
+
+The last line is ``robots=N explore_wall_ratio=R modules_ratio=M reached=A/B`` (means
+over the seeds: N robots over one; the task reached with N robots of the seeds;
+``--layer0``: layer 0's modules). The machine is shared: say its load (``uptime``) with
+the figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from controller.config import learning_config  # noqa: E402
+from controller.demo.pipeline import BUDGETS, demo_config, run_demo  # noqa: E402
+from controller.learning import Hierarchy  # noqa: E402
+from controller.learning.transition_store import load_transitions  # noqa: E402
+from controller.run import run_stack  # noqa: E402
+
+
+def whole(out: Path, seed: int, budget: str, robots: int, run: bool) -> dict[str, Any]:
+    d = out / f"s{seed}-n{robots}"
+    if run:
+        t0 = time.monotonic()
+        run_demo(d, seed=seed, budget=budget, progress=False, robots=robots)
+        print(f"  seed {seed}, {robots} robot(s): {time.monotonic() - t0:.0f} s wall", flush=True)
+    meta = json.loads((d / "run.json").read_text())
+    rep = json.loads((d / "report.json").read_text())
+    phases = meta["phases"]
+    task = rep.get("task") or {}
+    return {
+        "explore": {p["name"]: p["wall_s"] for p in phases if p["name"].startswith("explore")},
+        "wall_s": float(meta["wall_s"]),
+        "counts": rep["modules_per_layer"],
+        "reached": bool(task.get("reached")),
+    }
+
+
+def layer0(out: Path, seed: int, budget: str, robots: int) -> dict[str, Any]:
+    """explore0 as the demo runs it (phase 1's seed), then layer 0 built here."""
+    b = BUDGETS[budget]
+    d = out / f"layer0-s{seed}-n{robots}"
+    cfg = demo_config(seed, b)
+    cfg.seed = cfg.learning.seed = seed * 100 + 1
+    t0 = time.monotonic()
+    args = ["--mode", "explore", "--level", "0", "--data-out", str(d / "data0.npz")]
+    res = run_stack(
+        cfg,
+        seconds=b.explore(0) / robots,
+        record=None,
+        controller="learner",
+        controller_args=[*args, "--vision-timeout", "6"],
+        log_dir=d / "logs",
+        progress=False,
+        robots=robots,
+    )
+    wall = time.monotonic() - t0
+    if not res.ok:
+        raise SystemExit(f"explore0 failed: {res.exit_codes}; logs in {d / 'logs'}")
+    tr = load_transitions(d / "data0.npz")
+    h = Hierarchy(learning_config(cfg, seed=seed * 100 + 2))  # build0's seed in the demo
+    rep = h.build_layer(0, tr, max_passes=b.max_passes)
+    nearest = tr.s_idx[np.arange(len(tr)), np.argmax(tr.s_w, 1)]
+    row = {
+        "explore_wall_s": wall,
+        "transitions": len(tr),
+        "states": int(len(np.unique(nearest))),
+        "counts": [rep.n_modules],
+    }
+    print(f"  seed {seed}, {robots} robot(s): {json.dumps(row)}", flush=True)
+    return row
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--budget", choices=list(BUDGETS), default="small")
+    ap.add_argument("--seeds", default="0,1", help="comma-separated seeds (default 0,1)")
+    ap.add_argument("--robots", type=int, default=2)
+    ap.add_argument("--out", help="keep the runs here (default: a temporary directory)")
+    ap.add_argument("--from", dest="from_dir", help="read the runs of an earlier call")
+    ap.add_argument("--layer0", action="store_true", help="explore0 and layer 0 only")
+    a = ap.parse_args()
+    seeds = [int(s) for s in a.seeds.split(",") if s.strip()]
+    out = Path(a.from_dir or a.out or tempfile.mkdtemp(prefix="strata-bench-fleet-"))
+    rows: list[tuple[int, dict[str, Any], dict[str, Any]]] = []
+    for seed in seeds:
+        if a.layer0:
+            one, many = (layer0(out, seed, a.budget, n) for n in (1, a.robots))
+        else:
+            one, many = (whole(out, seed, a.budget, n, not a.from_dir) for n in (1, a.robots))
+            # the same robot time: the exploration phases both ran (a run that builds
+            # another layer explores once more)
+            both = [k for k in one["explore"] if k in many["explore"]]
+            one["explore_wall_s"] = sum(one["explore"][k] for k in both)
+            many["explore_wall_s"] = sum(many["explore"][k] for k in both)
+        rows.append((seed, one, many))
+    print(
+        f"| seed | explore wall s, 1 / {a.robots} robots | ratio | modules, 1 robot | "
+        f"modules, {a.robots} robots | task reached, 1 / {a.robots} |"
+    )
+    print("|---|---|---|---|---|---|")
+    for seed, one, many in rows:
+        reach = f"{one.get('reached', '-')} / {many.get('reached', '-')}"
+        print(
+            f"| {seed} | {one['explore_wall_s']:.1f} / {many['explore_wall_s']:.1f} | "
+            f"{many['explore_wall_s'] / one['explore_wall_s']:.2f} | "
+            f"{' / '.join(map(str, one['counts']))} | {' / '.join(map(str, many['counts']))} | "
+            f"{reach} |"
+        )
+    wall_ratio = statistics.fmean(m["explore_wall_s"] / o["explore_wall_s"] for _, o, m in rows)
+    mod_ratio = statistics.fmean(m["counts"][0] / o["counts"][0] for _, o, m in rows)
+    reached = sum(1 for _, _, m in rows if m.get("reached"))
+    print(
+        f"robots={a.robots} explore_wall_ratio={wall_ratio:.2f} modules_ratio={mod_ratio:.2f} "
+        f"reached={reached if not a.layer0 else '-'}/{len(rows)}"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
