@@ -73,9 +73,34 @@ class BusOptions:
         return args
 
 
-def zenoh_config(bus: BusOptions) -> zenoh.Config:
+#: Zenoh's per-link cap on the default bus, puts per second per key (see flood_caps):
+#: >= 10x the fastest lockstep tick measured (164 ticks/s, docs/security.md "Floods").
+DEFAULT_FLOOD_CAP_HZ = 2000.0
+
+
+def flood_cap_hz(bus: BusOptions) -> float:
+    """The per-link cap a peer on ``bus`` applies: ``STRATA_FLOOD_CAP_HZ`` if set (0:
+    off), else :data:`DEFAULT_FLOOD_CAP_HZ` on the default bus and 0 with a config file
+    (the file's own ``downsampling`` holds, as in deploy/security)."""
+    raw = os.environ.get("STRATA_FLOOD_CAP_HZ", "").strip()
+    if not raw:
+        return 0.0 if bus.config_file else DEFAULT_FLOOD_CAP_HZ
+    try:
+        hz = float(raw)
+    except ValueError:
+        raise ConfigError(
+            f"STRATA_FLOOD_CAP_HZ={raw!r}: expected puts per second, 0 for off"
+        ) from None
+    if not (hz >= 0 and hz < float("inf")):
+        raise ConfigError(f"STRATA_FLOOD_CAP_HZ={raw!r}: expected a finite number >= 0")
+    return hz
+
+
+def zenoh_config(bus: BusOptions, robot: str = "*", capped: tuple[str, ...] = ()) -> zenoh.Config:
     """The Zenoh config of a peer: the user's json5 file if given, else the default
-    loopback peer; ``listen`` / ``connect`` endpoints are added to either."""
+    loopback peer; ``listen`` / ``connect`` endpoints are added to either, and the
+    flood cap of :func:`flood_cap_hz` on ``robot``'s ``capped`` topics (``*``: every
+    robot's), the inputs this peer acts on (:data:`FLOOD_CAPPED`)."""
     if bus.config_file:
         path = Path(bus.config_file)
         if not path.is_file():
@@ -93,9 +118,9 @@ def zenoh_config(bus: BusOptions) -> zenoh.Config:
             "connect/retry",
             '{"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 1.5}',
         )
-    cap = os.environ.get("STRATA_FLOOD_CAP_HZ", "")
-    if cap:
-        cfg.insert_json5("downsampling", json.dumps(flood_caps(float(cap))))
+    cap = flood_cap_hz(bus)
+    if cap > 0 and capped:
+        cfg.insert_json5("downsampling", json.dumps(flood_caps(cap, robot, capped)))
     if bus.listen:
         cfg.insert_json5("listen/endpoints", json.dumps(bus.listen))
     if bus.connect:
@@ -103,14 +128,34 @@ def zenoh_config(bus: BusOptions) -> zenoh.Config:
     return cfg
 
 
-def flood_caps(hz: float) -> list[dict[str, Any]]:
-    """Zenoh's per-link ``downsampling`` of the inputs peers act on, at most ``hz`` per
-    second per key and link, dropped in Rust before Python sees them (opt-in,
-    ``STRATA_FLOOD_CAP_HZ``): a flood from one peer then costs its link ``hz``
-    callbacks a second. Off by default: its drops are not counted, and it also drops a
-    legitimate burst from one link (docs/security.md, "Floods")."""
-    keys = ("wheels/command", "vision/goal", "camera/wide/image", "camera/omni/image")
-    rules = [{"key_expr": f"strata/*/{t}", "freq": hz} for t in keys]
+#: by peer name, the inputs it acts on, which a flood from one link must not drown (as
+#: the shipped deploy/security configs cap them). The others (recorder, view, doctor,
+#: a test's probe) are not capped: they take every sample, a replay at full speed too.
+FLOOD_CAPPED: dict[str, tuple[str, ...]] = {
+    "hal": ("wheels/command",),
+    "vision": ("camera/wide/image", "camera/omni/image"),
+    "explorer": ("vision/goal",),
+    "learner": ("vision/goal",),
+}
+ALL_CAPPED = ("wheels/command", "vision/goal", "camera/wide/image", "camera/omni/image")
+
+
+def flood_caps(
+    hz: float, robot: str = "*", topics: tuple[str, ...] = ALL_CAPPED
+) -> list[dict[str, Any]]:
+    """Zenoh's per-link ``downsampling`` of the inputs peers act on: on each link, a put
+    on one of these keys less than ``1 / hz`` s after the last one let through is
+    dropped in Rust, before Python sees it, so a flood from one peer costs its link at
+    most ``hz`` callbacks a second per key. One rule per key: Zenoh keeps one clock
+    per rule, so ``robot`` names the keys exactly (``*``, one clock for all robots).
+
+    Lossless for the lockstep: a peer puts on one of these keys once per tick, and the
+    next put on it waits for a whole round trip (the hal's step and render, vision,
+    the controller), many times ``1 / hz``. Zenoh does not count what it drops here
+    (this build has no ``stats`` feature); :meth:`Node.subscribe` counts it from the
+    sender's sample numbers (``capped``) where the sender numbers them, as every
+    Strata publisher does (docs/security.md, "Floods")."""
+    rules = [{"key_expr": f"strata/{robot}/{t}", "freq": hz} for t in topics]
     return [{"flows": ["ingress"], "messages": ["put"], "rules": rules}]
 
 
@@ -153,6 +198,37 @@ def _has_unknown_fields(msg: Message) -> bool:
     return False
 
 
+class SourceGaps:
+    """Per sender, the puts it numbered (Zenoh's source info: publisher id, sample
+    number) that never reached this subscriber: what Zenoh's flood cap on the link
+    dropped, or the sender's own queue. Counted in order: a number at or below the
+    last one seen is not a gap (a duplicate). A gap is counted at most ``MAX_GAP``
+    (a sender could claim any number); at most ``MAX_SOURCES`` senders are followed
+    (the oldest forgotten first), so a flood of made-up ids costs no memory."""
+
+    MAX_SOURCES = 256
+    MAX_GAP = 1_000_000
+
+    def __init__(self) -> None:
+        self._last: dict[str, int] = {}
+
+    def missed(self, sample: zenoh.Sample) -> int:
+        si = sample.source_info
+        if si is None:
+            return 0
+        src, sn = repr(si.source_id), int(si.source_sn)
+        last = self._last.get(src)
+        if last is None:
+            if len(self._last) >= self.MAX_SOURCES:
+                self._last.pop(next(iter(self._last)), None)
+            self._last[src] = sn
+            return 0
+        if sn <= last:
+            return 0
+        self._last[src] = sn
+        return min(sn - last - 1, self.MAX_GAP)
+
+
 class Publisher:
     """A declared publisher that stamps each put with the envelope."""
 
@@ -167,6 +243,9 @@ class Publisher:
         )
         self._seq = 0
         self.count = 0
+        # Zenoh's source info: this publisher's id and a number per put, so a
+        # subscriber counts the puts of ours it never got (Node.subscribe, ``capped``).
+        self._id = pub.id
 
     def put(
         self, payload: bytes | Any, *, seq: int | None = None, stamp_ns: int | None = None
@@ -184,7 +263,7 @@ class Publisher:
             att = self._keys.sign(self.key_expr, seq, stamp, self._tag, data)
         else:
             att = messages.pack_envelope(seq, stamp, self._tag)
-        self._pub.put(data, attachment=att)
+        self._pub.put(data, attachment=att, source_info=zenoh.SourceInfo(self._id, self.count))
         self.count += 1
         return seq
 
@@ -205,6 +284,10 @@ class Node:
         self.robot = robot
         self.bus = bus
         self.keys = signing.load_keys(bus.key_file)
+        #: the inputs Zenoh caps per link for this peer, and at how many puts/s (0: none
+        #: from us; a config file's own ``downsampling`` holds): flood_caps
+        self.flood_capped = FLOOD_CAPPED.get(name, ())
+        self.flood_cap_hz = flood_cap_hz(bus) if self.flood_capped else 0.0
         self.stop = threading.Event()
         self.drops: Counter[tuple[str, str]] = Counter()  # (topic, reason) -> count
         self.received: Counter[str] = Counter()
@@ -217,7 +300,7 @@ class Node:
 
     # -- life cycle ---------------------------------------------------------------------
     def open(self) -> Node:
-        self._session = zenoh.open(zenoh_config(self.bus))
+        self._session = zenoh.open(zenoh_config(self.bus, self.robot, self.flood_capped))
         log.info(
             "%s: zenoh session %s open (listen %s, connect %s)",
             self.name,
@@ -267,6 +350,7 @@ class Node:
             "robot": self.robot,
             "received": received,
             "drops": self.drop_summary(),
+            "flood_cap_hz": self.flood_cap_hz,
             **self.report,
         }
 
@@ -321,7 +405,9 @@ class Node:
         (``*`` allowed: one subscription, one callback thread, so the topics it covers
         arrive in the order they were published).
 
-        Refused, counted in :attr:`drops` by reason, cheapest check first: a sample on
+        First, the puts of this sample's sender that never came (Zenoh's flood cap on
+        the link dropped them: :class:`SourceGaps`) are counted ``missed``. Then
+        refused, counted in :attr:`drops` by reason, cheapest check first: a sample on
         any key but this robot's exact one (``wrong_key``: a put on ``strata/**`` or
         ``strata/*/wheels/command`` reaches a subscriber too), no or a malformed
         envelope, another message type's tag (``wrong_type``), a stamp older than
@@ -334,9 +420,12 @@ class Node:
         wildcard = "*" in topic
         exact = messages.key(robot, topic)
         keys = self.keys
+        gaps = SourceGaps()
 
         def _on_sample(sample: zenoh.Sample) -> None:
             try:
+                if missed := gaps.missed(sample):
+                    self.drop(topic, "missed", f"{missed} numbered puts never came", missed)
                 key_expr = str(sample.key_expr)
                 actual = topic
                 if wildcard:  # one subscription for several topics keeps their order
@@ -448,15 +537,15 @@ class Node:
             att = self.keys.sign_query(key_expr, data, time.time_ns())
         return list(self.session.get(key_expr, payload=data, attachment=att, timeout=timeout_s))
 
-    def drop(self, topic: str, reason: str, detail: str = "") -> None:
-        """Count a message on ``topic`` dropped for ``reason`` (a short tag: it keys the
-        exit report); ``detail`` goes to the log only. Peers call this for what they
-        refuse themselves (a stale command, an unpaired frame), as the subscriber does
-        for what it cannot decode."""
+    def drop(self, topic: str, reason: str, detail: str = "", count: int = 1) -> None:
+        """Count ``count`` messages on ``topic`` dropped for ``reason`` (a short tag: it
+        keys the exit report); ``detail`` goes to the log only. Peers call this for what
+        they refuse themselves (a stale command, an unpaired frame), as the subscriber
+        does for what it cannot decode."""
         with self._lock:
-            self.drops[(topic, reason)] += 1
-            n = self.drops[(topic, reason)]
-        if n == 1 or n % 1000 == 0:  # say it once, then now and then, never flood
+            before = self.drops[(topic, reason)]
+            self.drops[(topic, reason)] = n = before + count
+        if before == 0 or n // 1000 > before // 1000:  # once, then now and then
             log.warning(
                 "%s: dropped a message on %s (%s: %s); %d so far",
                 self.name,

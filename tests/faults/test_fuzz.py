@@ -50,7 +50,10 @@ def _drops(report: dict, prefix: str = "") -> Counter[str]:
 
 
 @pytest.mark.slow
-def test_fuzz_every_subscriber(tmp_path: Path, figure) -> None:
+def test_fuzz_every_subscriber(tmp_path: Path, figure, monkeypatch: pytest.MonkeyPatch) -> None:
+    # Zenoh's flood cap (controller/bus.py flood_caps) would thin out the puts this
+    # test makes back to back from one link; it tests the checks behind it.
+    monkeypatch.setenv("STRATA_FLOOD_CAP_HZ", "0")
     st = FaultStack(tmp_path, TICKS).start()
     try:
         st.wait_tick(20)

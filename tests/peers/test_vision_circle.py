@@ -56,8 +56,11 @@ def test_a_vision_key_of_its_own_is_refused(tmp_path: Path) -> None:
 
 
 def test_the_vision_peer_on_the_robot_ignores_the_goal_colour_outside_the_mirror(
-    tmp_path: Path,
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
+    # Zenoh's flood cap (controller/bus.py flood_caps) would thin out the puts this
+    # test makes back to back from one link; it tests the checks behind it.
+    monkeypatch.setenv("STRATA_FLOOD_CAP_HZ", "0")
     cfg = load_config(ROBOT_TOML)
     buses = mesh(["vision", "cam"])
     run_config = tmp_path / "run-config.json"

@@ -28,7 +28,12 @@ from controller.run import mesh, spawn_peer, stop_peer
 TICKS = 40
 
 
-def test_hostile_sequence_numbers_do_not_lose_real_ticks(tmp_path: Path, figure) -> None:
+def test_hostile_sequence_numbers_do_not_lose_real_ticks(
+    tmp_path: Path, figure, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Zenoh's flood cap (controller/bus.py flood_caps) would thin out the puts this
+    # test makes back to back from one link; it tests the checks behind it.
+    monkeypatch.setenv("STRATA_FLOOD_CAP_HZ", "0")
     cfg = load_config(seed=0)
     buses = mesh(["vision", "cam"])
     run_config = tmp_path / "run-config.json"

@@ -16,6 +16,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 from controller import messages as m
 from controller.bus import BusOptions, Node, free_port, loopback_endpoint, parse_exit_reports
 from controller.run import peer_env
@@ -26,7 +28,12 @@ GOOD, BAD = 0.25, 1.0
 WILD = ("strata/**", "strata/*/wheels/command", "strata/r0/**", "strata/r0/wheels/*", "**")
 
 
-def test_wrong_keys_old_stamps_and_other_types_are_dropped(tmp_path: Path) -> None:
+def test_wrong_keys_old_stamps_and_other_types_are_dropped(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Zenoh's flood cap (controller/bus.py flood_caps) would thin out the puts this
+    # test makes back to back from one link; it tests the checks behind it.
+    monkeypatch.setenv("STRATA_FLOOD_CAP_HZ", "0")
     hal_end, probe_end = (loopback_endpoint(free_port()) for _ in range(2))
     log = tmp_path / "hal.log"
     with log.open("wb") as fh:

@@ -106,7 +106,9 @@ def test_mtls_common_names_drive_the_acl(certs: Path) -> None:
         for name, s in (("rogue", rogue), *good.items()):
             for _ in range(5):
                 s.put(cmd, name.encode())
-                time.sleep(0.002)  # the shipped hal caps one link at 2000 commands/s
+                # the shipped hal caps one link at 2000 commands/s; under load puts 2 ms
+                # apart can leave in one batch and arrive together (seen at load 9)
+                time.sleep(0.02)
             s.put(goal, name.encode())
         assert wait_until(lambda: got[(cmd, b"controller")] == 5 and got[(goal, b"vision")] == 1)
         time.sleep(0.3)  # the rogue's puts, had it a link, would be in by now
