@@ -26,6 +26,7 @@ from controller.bus import (
     loopback_endpoint,
     zenoh_config,
 )
+from controller.config import load_config
 from tests.faults.stack import FaultStack
 from tests.util import wait_until
 
@@ -60,7 +61,11 @@ def _sum(drops: dict[str, int], topic: str) -> int:
 def test_a_flood_into_the_hal_and_the_explorer_is_counted_and_the_lockstep_goes_on(
     tmp_path: Path,
 ) -> None:
-    st = FaultStack(tmp_path, TICKS, record=False).start()
+    cfg = load_config(seed=0)
+    # Not timed: a load stall (another session's) must not pass for a lost command, so
+    # the hal waits long for each (a lost one still shows in ticks_without_command).
+    cfg.hal.lockstep_timeout_s = 5.0
+    st = FaultStack(tmp_path, TICKS, record=False, cfg=cfg).start()
     try:
         st.wait_tick(30)
         # 1. stale commands into the hal, numbered (as a Strata publisher numbers them)
