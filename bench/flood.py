@@ -63,6 +63,7 @@ else:
 pub = s.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP)
 pid = pub.id
 time.sleep(1.0)
+print("flooding", flush=True)
 n, t0 = 0, time.monotonic()
 stale = m.encode(m.WheelCommand(tick=0, left=1.0, right=1.0, source="flood"))
 while not stop.is_set():
@@ -130,10 +131,11 @@ def flood(
         env=env,
         text=True,
     )
-    time.sleep(2.0)  # connected and flooding
+    assert p.stdout is not None
+    p.stdout.readline()  # "flooding" (it may take seconds to start under load)
+    time.sleep(0.5)
     r = rate(st, window_s)
     p.terminate()
-    assert p.stdout is not None
     out = p.stdout.read()
     cores = _reap(p, t0)
     stats = json.loads(out.strip().splitlines()[-1])
