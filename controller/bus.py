@@ -153,7 +153,7 @@ def flood_caps(
     next put on it waits for a whole round trip (the hal's step and render, vision,
     the controller), many times ``1 / hz``. Zenoh does not count what it drops here
     (this build has no ``stats`` feature); :meth:`Node.subscribe` counts it from the
-    sender's sample numbers (``capped``) where the sender numbers them, as every
+    sender's sample numbers (``missed``) where the sender numbers them, as every
     Strata publisher does (docs/security.md, "Floods")."""
     rules = [{"key_expr": f"strata/{robot}/{t}", "freq": hz} for t in topics]
     return [{"flows": ["ingress"], "messages": ["put"], "rules": rules}]
@@ -244,7 +244,7 @@ class Publisher:
         self._seq = 0
         self.count = 0
         # Zenoh's source info: this publisher's id and a number per put, so a
-        # subscriber counts the puts of ours it never got (Node.subscribe, ``capped``).
+        # subscriber counts the puts of ours it never got (Node.subscribe, ``missed``).
         self._id = pub.id
 
     def put(
@@ -423,9 +423,13 @@ class Node:
         gaps = SourceGaps()
 
         def _on_sample(sample: zenoh.Sample) -> None:
+            try:  # counting what never came must not cost what came
+                missed = gaps.missed(sample)
+            except Exception:
+                missed = 0
+            if missed:
+                self.drop(topic, "missed", f"{missed} numbered puts never came", missed)
             try:
-                if missed := gaps.missed(sample):
-                    self.drop(topic, "missed", f"{missed} numbered puts never came", missed)
                 key_expr = str(sample.key_expr)
                 actual = topic
                 if wildcard:  # one subscription for several topics keeps their order
