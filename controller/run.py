@@ -137,6 +137,10 @@ def mesh(names: list[str]) -> dict[str, busmod.BusOptions]:
     return {n: busmod.BusOptions([ends[n]], [e for m, e in ends.items() if m != n]) for n in names}
 
 
+#: seconds after SIGINT before a peer is killed, where 10 s is not enough on a loaded machine
+STOP_GRACE_S = {"recorder": 30.0, "learner": 60.0}
+
+
 def stop_peer(p: PeerProcess, timeout_s: float = 10.0) -> int:
     if p.proc.poll() is None:
         p.proc.send_signal(signal.SIGINT)
@@ -312,8 +316,9 @@ def run_stack(
                 ]
                 for n in order:
                     if n in peers and n not in codes:
-                        # the recorder may have a long log to finish: more time before a kill
-                        codes[n] = stop_peer(peers[n], 30.0 if n == "recorder" else 10.0)
+                        # the recorder may have a long log to finish, the learner its
+                        # transitions to write (seen over 10 s at load 28): more time
+                        codes[n] = stop_peer(peers[n], STOP_GRACE_S.get(n, 10.0))
         finally:
             for p in peers.values():
                 if p.proc.poll() is None:
