@@ -4,19 +4,26 @@
    recorder), each its own process on loopback: steady-state ticks/s measured from
    the clock messages (the first second is left out), and from the log the frame ->
    command latency (image capture time to the command's arrival at the recorder).
+   The backend alone (bench/sim_step.py's measurement: advance + both camera reads,
+   in this process) is timed right before and right after the pipeline run, so the
+   ratio pipeline / backend alone compares figures of the same load. ``--trace``
+   also prints where a tick's time goes, stage by stage, from the peers' monotonic
+   marks (controller/peers/ticktrace.py).
 2. The bus alone: one process publishes two image-sized payloads (the two cameras)
    per tick, another answers each pair with a command; frame -> command latency
    p50 / p99 with no rendering and no vision, the cost of the Zenoh hops themselves.
 
-    python bench/pipeline.py [--ticks 1500] [--no-record]
+    python bench/pipeline.py [--ticks 1500] [--no-record] [--trace]
 
 Prints one figure per line; the last line is
-``steps_per_s=N steps_per_s_recording=M bus_p50_ms=A bus_p99_ms=B``.
+``steps_per_s=N backend_steps_per_s=K ratio=R steps_per_s_recording=M bus_p50_ms=A
+bus_p99_ms=B``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -31,26 +38,37 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from controller import messages  # noqa: E402
 from controller.bus import Node  # noqa: E402
 from controller.config import load_config  # noqa: E402
+from controller.peers import ticktrace  # noqa: E402
 from controller.run import PACKAGE_ROOT, mesh, peer_env, run_stack  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sim_step import backend_alone  # noqa: E402
 
 
 def pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(xs), q)) if xs else float("nan")
 
 
-def stack(ticks: int, record: bool) -> tuple[float, list[float], list[float]]:
-    """(steady ticks/s, frame->command latencies ms, vision process ms)."""
+def stack(
+    ticks: int, record: bool, trace: Path | None = None
+) -> tuple[float, list[float], list[float]]:
+    """(steady ticks/s, frame->command latencies ms, vision process ms); ``trace``: the
+    peers write their tick marks there."""
     cfg = load_config(seed=0)
     tmp = Path(tempfile.mkdtemp(prefix="strata-bench-"))
     rec = tmp / "bench.mcap" if record else None
-    # Clock arrival times, taken by a watcher of our own in this process.
-    res = run_stack(
-        cfg,
-        seconds=ticks * cfg.hal.period_s,
-        record=rec,
-        progress=False,
-        log_dir=tmp / "logs",
-    )
+    if trace is not None:
+        os.environ[ticktrace.ENV] = str(trace)
+    try:
+        res = run_stack(
+            cfg,
+            seconds=ticks * cfg.hal.period_s,
+            record=rec,
+            progress=False,
+            log_dir=tmp / "logs",
+        )
+    finally:
+        os.environ.pop(ticktrace.ENV, None)
     if not res.ok:
         raise SystemExit(f"pipeline failed: {res.exit_codes}; logs in {tmp / 'logs'}")
     lat: list[float] = []
@@ -136,13 +154,44 @@ def bus_alone(ticks: int) -> list[float]:
     return lat
 
 
+def print_trace(directory: Path) -> None:
+    """Where a tick's time goes: each stage's median and mean (us), from the marks."""
+    tr = ticktrace.load_traces(directory)
+    print(f"where a tick's time goes ({len(tr)} ticks traced, the first 100 left out):")
+    print(f"  {'stage':52s} {'median us':>10s} {'mean us':>10s}")
+    rows = ticktrace.breakdown(tr, ticktrace.CRITICAL_PATH)
+    for label, med, mean, _n in rows:
+        print(f"  {label:52s} {med:10.1f} {mean:10.1f}")
+    total_med = sum(r[1] for r in rows)
+    total_mean = sum(r[2] for r in rows)
+    print(f"  {'sum (the tick)':52s} {total_med:10.1f} {total_mean:10.1f}")
+    print("  beside the critical path:")
+    for label, med, mean, _n in ticktrace.breakdown(tr, ticktrace.BESIDE):
+        print(f"  {label:52s} {med:10.1f} {mean:10.1f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description="pipeline steps/s and bus latency")
     ap.add_argument("--ticks", type=int, default=1500)
     ap.add_argument("--no-record", action="store_true", help="skip the run with the recorder")
+    ap.add_argument("--trace", action="store_true", help="print where a tick's time goes")
     args = ap.parse_args()
-    rate, _, _ = stack(args.ticks, record=False)
+    cfg = load_config(seed=0)
+    n_alone = min(args.ticks, 600)
+    before = backend_alone(cfg, n_alone)
+    trace_dir = Path(tempfile.mkdtemp(prefix="strata-trace-")) if args.trace else None
+    rate, _, _ = stack(args.ticks, record=False, trace=trace_dir)
+    after = backend_alone(cfg, n_alone)
+    alone = 2.0 / (before.total_s + after.total_s)  # ticks/s over both measurements
+    ratio = rate / alone
     print(f"pipeline (hal+vision+explorer, processes): {rate:.1f} steps/s")
+    print(
+        f"backend alone (advance + both cameras, this process, before and after): "
+        f"{alone:.1f} steps/s ({before.steps_per_s:.1f} before, {after.steps_per_s:.1f} after)"
+    )
+    print(f"pipeline / backend alone: {ratio:.3f}")
+    if trace_dir is not None:
+        print_trace(trace_dir)
     rate_rec = float("nan")
     if not args.no_record:
         rate_rec, lat, proc = stack(args.ticks, record=True)
@@ -158,7 +207,8 @@ def main() -> None:
         f"p99 {pct(bus, 99):.3f} ms over {len(bus)} ticks"
     )
     print(
-        f"steps_per_s={rate:.1f} steps_per_s_recording={rate_rec:.1f} "
+        f"steps_per_s={rate:.1f} backend_steps_per_s={alone:.1f} ratio={ratio:.3f} "
+        f"steps_per_s_recording={rate_rec:.1f} "
         f"bus_p50_ms={pct(bus, 50):.3f} bus_p99_ms={pct(bus, 99):.3f}"
     )
 

@@ -12,7 +12,9 @@ import argparse
 import math
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -20,6 +22,58 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from controller.config import load_config  # noqa: E402
 from sim_backend.hardware import SimHardware  # noqa: E402
+
+
+@dataclass
+class StepCost:
+    """Seconds per tick (wall) of each part, and CPU seconds per tick of the whole."""
+
+    ticks: int
+    physics_s: float
+    wide_s: float
+    omni_s: float
+    cpu_s: float
+
+    @property
+    def total_s(self) -> float:
+        return self.physics_s + self.wide_s + self.omni_s
+
+    @property
+    def steps_per_s(self) -> float:
+        """The backend alone: ticks per wall second of advance + both camera reads."""
+        return 1.0 / self.total_s
+
+
+def measure(hw: SimHardware, ticks: int, seed: int = 0) -> StepCost:
+    """Time ``ticks`` ticks of a connected ``hw`` as the hal peer drives it (apply a
+    torque, advance, read both cameras), random torques held 30 ticks."""
+    rng = np.random.default_rng(seed)
+    t_phys = t_wide = t_omni = 0.0
+    torque = (0.0, 0.0)
+    cpu0 = time.process_time()
+    for i in range(ticks):
+        if i % 30 == 0:  # random motion, torques held a second
+            torque = tuple(float(x) for x in rng.uniform(-0.6, 0.6, 2))
+        hw.drive.apply(*torque)
+        t0 = time.perf_counter()
+        hw.advance()
+        t1 = time.perf_counter()
+        hw.cameras["wide"].read()
+        t2 = time.perf_counter()
+        hw.cameras["omni"].read()
+        t3 = time.perf_counter()
+        t_phys += t1 - t0
+        t_wide += t2 - t1
+        t_omni += t3 - t2
+    n = max(1, ticks)
+    return StepCost(ticks, t_phys / n, t_wide / n, t_omni / n, (time.process_time() - cpu0) / n)
+
+
+def backend_alone(cfg: Any, ticks: int) -> StepCost:
+    """:func:`measure` on a fresh :class:`SimHardware` of ``cfg`` (seed 0)."""
+    hw = SimHardware(cfg, seed=0)
+    with hw:
+        return measure(hw, ticks)
 
 
 def main() -> None:
@@ -30,7 +84,6 @@ def main() -> None:
     args = ap.parse_args()
     cfg = load_config(overrides={"sim": {"world": args.world}})
     hw = SimHardware(cfg, seed=0)
-    rng = np.random.default_rng(0)
     with hw:
         w = hw.world
         m = w.camera_models()
@@ -38,29 +91,10 @@ def main() -> None:
             f"wide {m['wide'].width}x{m['wide'].height}, omni {m['omni'].width}x{m['omni'].height} "
             f"from {w._omni.n} views of {w._omni.view_w}x{w._omni.view_h}"
         )
-        t_phys = t_wide = t_omni = 0.0
-        torque = (0.0, 0.0)
-        cpu0 = time.process_time()
-        for i in range(args.ticks):
-            if i % 30 == 0:  # random motion, torques held a second
-                torque = tuple(float(x) for x in rng.uniform(-0.6, 0.6, 2))
-            hw.drive.apply(*torque)
-            t0 = time.perf_counter()
-            hw.advance()
-            t1 = time.perf_counter()
-            hw.cameras["wide"].read()
-            t2 = time.perf_counter()
-            hw.cameras["omni"].read()
-            t3 = time.perf_counter()
-            t_phys += t1 - t0
-            t_wide += t2 - t1
-            t_omni += t3 - t2
-        n = args.ticks
-        cpu = time.process_time() - cpu0
-        total = t_phys + t_wide + t_omni
-        print(f"physics      {1e3 * t_phys / n:6.2f} ms/tick")
-        print(f"wide render  {1e3 * t_wide / n:6.2f} ms/tick")
-        print(f"omni render  {1e3 * t_omni / n:6.2f} ms/tick (views + remap)")
+        c = measure(hw, args.ticks)
+        print(f"physics      {1e3 * c.physics_s:6.2f} ms/tick")
+        print(f"wide render  {1e3 * c.wide_s:6.2f} ms/tick")
+        print(f"omni render  {1e3 * c.omni_s:6.2f} ms/tick (views + remap)")
         t0 = time.perf_counter()
         atlas = w._render_omni_views()[0]
         t_views = time.perf_counter() - t0
@@ -72,8 +106,8 @@ def main() -> None:
             f"(views {1e3 * t_views:.2f} ms)"
         )
         print(
-            f"backend alone {n / total:7.1f} steps/s ({1e3 * total / n:.2f} ms/tick wall, "
-            f"{1e3 * cpu / n:.2f} ms/tick CPU: on a shared machine CPU is the steadier figure)"
+            f"backend alone {c.steps_per_s:7.1f} steps/s ({1e3 * c.total_s:.2f} ms/tick wall, "
+            f"{1e3 * c.cpu_s:.2f} ms/tick CPU: on a shared machine CPU is the steadier figure)"
         )
         if args.truth:
             t0 = time.perf_counter()

@@ -316,6 +316,7 @@ class Node:
         *,
         robot: str | None = None,
         max_age_s: float | None = None,
+        trace: Any = None,
     ) -> None:
         """Call ``handler(msg, seq, stamp_ns)`` for every valid payload on ``topic``
         (``*`` allowed: one subscription, one callback thread, so the topics it covers
@@ -328,14 +329,17 @@ class Node:
         ``max_age_s`` (``old_stamp``), a missing or bad signature where this peer
         verifies the topic (:mod:`controller.signing`), an undecodable payload or one
         failing its checks; also any exception in the handler. The subscriber keeps
-        running.
+        running. ``trace`` (a :class:`~controller.peers.ticktrace.TickTrace`): its
+        ``<topic>.arrive`` mark of each sample, taken before any check.
         """
         robot = robot or self.robot
+        tracing = trace is not None and trace.on
         wildcard = "*" in topic
         exact = messages.key(robot, topic)
         keys = self.keys
 
         def _on_sample(sample: zenoh.Sample) -> None:
+            t_in = time.monotonic_ns() if tracing else 0
             try:
                 key_expr = str(sample.key_expr)
                 actual = topic
@@ -349,6 +353,8 @@ class Node:
                 att = sample.attachment
                 env = messages.parse_envelope(None if att is None else att.to_bytes())
                 seq, stamp = env.seq, env.stamp_ns
+                if tracing:
+                    trace.mark(seq, f"{actual}.arrive", t_in)
                 want = messages.type_tag(messages.TOPICS[actual])
                 if env.tag is not None and env.tag != want:
                     raise MessageError("wrong_type", f"{key_expr}: another message type's tag")

@@ -14,6 +14,7 @@ from controller.bus import BusOptions, Node
 from controller.config import StrataConfig
 from controller.learning.agents import RandomHold
 from controller.peers.lockstep import OncePerTick
+from controller.peers.ticktrace import TickTrace
 
 __all__ = ["run"]
 
@@ -28,6 +29,7 @@ def run(cfg: StrataConfig, bus: BusOptions) -> int:
     with node:
         pub = node.publisher("wheels/command")
         once = OncePerTick()
+        trace = TickTrace("explorer")
 
         def on_vision(msg: Any, seq: int, stamp_ns: int) -> None:
             if (why := once.admit(int(msg.tick))) is not None:
@@ -42,10 +44,12 @@ def run(cfg: StrataConfig, bus: BusOptions) -> int:
                 seq=int(msg.tick),
                 stamp_ns=now,
             )
+            trace.mark(int(msg.tick), "put")
 
-        node.subscribe("vision/goal", on_vision)
+        node.subscribe("vision/goal", on_vision, trace=trace)
         node.announce()
         node.stop.wait()
         node.report["commands"] = pub.count
+        trace.close()
         log.info("explorer: %d commands; drops %s", pub.count, node.drop_summary())
     return 0

@@ -13,6 +13,7 @@ from typing import Any
 from controller import messages
 from controller.bus import Node
 from controller.peers.lockstep import LockstepGate
+from controller.peers.ticktrace import TickTrace
 from hal.errors import DriveError
 from hal.hardware import SimControls
 
@@ -67,8 +68,11 @@ class TickPublisher:
     """Publishes tick k: each camera's frame, wheel state, the ground truth (simulator
     only) and the clock, every one with sequence number k."""
 
-    def __init__(self, node: Node, hw: Any, torque_limit_nm: float) -> None:
+    def __init__(
+        self, node: Node, hw: Any, torque_limit_nm: float, trace: TickTrace | None = None
+    ) -> None:
         self.hw = hw
+        self.trace = trace or TickTrace("hal", "")
         self.limit = torque_limit_nm
         self.period_ns = round(hw.period_s * 1e9)
         self.images = {name: node.publisher(f"camera/{name}/image") for name in hw.cameras}
@@ -77,14 +81,16 @@ class TickPublisher:
         self.clock = node.publisher("clock")
 
     def publish(self, k: int) -> None:
-        hw, drive = self.hw, self.hw.drive
+        hw, drive, trace = self.hw, self.hw.drive, self.trace
         for name, cam in hw.cameras.items():
             frame = cam.read()
+            trace.mark(k, f"{name}.rendered")
             self.images[name].put(
                 messages.image_message(frame.image, frame.stamp_ns, name),
                 seq=k,
                 stamp_ns=frame.stamp_ns,
             )
+            trace.mark(k, f"{name}.put")
         now = time.time_ns()
         st = drive.state()
         msg = state_message(k, st, self.limit, drive.command_age_s)
@@ -100,6 +106,7 @@ class TickPublisher:
             lockstep=hw.lockstep,
         )
         self.clock.put(clock, seq=k, stamp_ns=now)
+        trace.mark(k, "published")
 
 
 class PlaceQueue:
@@ -167,20 +174,25 @@ def run_ticks(
     drive's timeout action runs), advance. Returns (commands applied in lockstep,
     ticks without a command)."""
     applied = waits_timed_out = 0
+    trace = out.trace
     while not stop.is_set() and (ticks is None or hw.tick < ticks):
+        trace.mark(hw.tick, "begin")
         if places:
             places.run()
         slot.begin(hw.tick)
         out.publish(hw.tick)
         if hw.lockstep:
             cmd = slot.wait(timeout_s, stop)
+            trace.mark(hw.tick, "woke")
             if cmd is not None:
                 drive.apply(cmd)
                 applied += 1
             else:
                 waits_timed_out += 1
                 hw.drive.expire_command()  # no command this tick: the timeout action runs
+        trace.mark(hw.tick, "applied")
         hw.advance()
+        trace.mark(hw.tick - 1, "stepped")
     return applied, waits_timed_out
 
 

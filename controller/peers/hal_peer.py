@@ -21,6 +21,7 @@ from controller.bus import BusOptions, Node
 from controller.config import StrataConfig
 from controller.peers.hal_io import GuardedDrive, PlaceQueue, TickPublisher, run_ticks
 from controller.peers.lockstep import LockstepGate, WallClockGate
+from controller.peers.ticktrace import TickTrace
 from hal.registry import open_hardware
 
 log = logging.getLogger(__name__)
@@ -38,14 +39,16 @@ def run(
     node = Node("hal", cfg.robot.id, bus)
     node.install_signal_handlers()
     slot = LockstepGate()
+    trace = TickTrace("hal")
     with node, hw:
         assert hw.drive is not None
         drive = GuardedDrive(node, hw.drive)
-        out, places = TickPublisher(node, hw, drive.limit), PlaceQueue(hw)
+        out, places = TickPublisher(node, hw, drive.limit, trace), PlaceQueue(hw)
         gate = WallClockGate(math.ceil(hw.drive.config.command_timeout_s / hw.period_s))
 
         def on_command(cmd: Any, seq: int, stamp_ns: int) -> None:
             if hw.lockstep:
+                trace.mark(int(cmd.tick), "offer")
                 verdict = slot.offer(int(cmd.tick), cmd)
                 if verdict is not None:
                     node.drop("wheels/command", *verdict)
@@ -56,7 +59,10 @@ def run(
 
         # A command older than the drive's timeout is one its watchdog already stopped.
         node.subscribe(
-            "wheels/command", on_command, max_age_s=float(hw.drive.config.command_timeout_s)
+            "wheels/command",
+            on_command,
+            max_age_s=float(hw.drive.config.command_timeout_s),
+            trace=trace,
         )
         if bus.config_file and not node.keys.verifies("wheels/command"):
             log.warning(
@@ -93,6 +99,7 @@ def run(
             wall_s=round(elapsed, 3),
             drive=hw.drive.stats,
         )
+        trace.close()
         rate = hw.tick / max(elapsed, 1e-9)
         log.info(
             "hal: %d ticks in %.1f s (%.1f ticks/s); %d ticks without a command; drops %s",

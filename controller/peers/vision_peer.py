@@ -13,6 +13,7 @@ from controller import messages
 from controller.bus import BusOptions, Node
 from controller.config import StrataConfig
 from controller.peers.lockstep import OncePerTick
+from controller.peers.ticktrace import TickTrace
 from controller.vision.circle import mirror_circles
 from controller.vision.pairing import FramePairer
 from controller.vision.segment import BlobResult, Segmenter
@@ -31,6 +32,7 @@ def run(cfg: StrataConfig, bus: BusOptions) -> int:
     node = Node("vision", cfg.robot.id, bus)
     node.install_signal_handlers()
     pairer = FramePairer(messages.CAMERAS, on_drop=node.drop)
+    trace = TickTrace("vision")
     with node:
         pub = node.publisher("vision/goal")
         once = OncePerTick()
@@ -38,6 +40,7 @@ def run(cfg: StrataConfig, bus: BusOptions) -> int:
         def on_image(msg: Any, seq: int, stamp_ns: int) -> None:
             if msg.frame_id not in messages.CAMERAS:
                 raise messages.MessageError("unknown_camera", f"frame_id {msg.frame_id!r}")
+            trace.mark(seq, f"{msg.frame_id}.decoded")
             frames = pairer.add(msg.frame_id, seq, (msg, stamp_ns))
             if frames is None:
                 return
@@ -51,13 +54,16 @@ def run(cfg: StrataConfig, bus: BusOptions) -> int:
                 _fill(getattr(out, f"goal_{cam}"), goal)
                 _fill(getattr(out, f"ball_{cam}"), ball)
             out.process_ms = (time.perf_counter() - t) * 1e3
+            trace.mark(seq, "segmented")
             pub.put(out, seq=seq, stamp_ns=out.stamp_ns)
+            trace.mark(seq, "put")
 
         # One subscription for both cameras: their images arrive in publication order
         # (two subscriptions run on two threads and can drift apart under load).
-        node.subscribe("camera/*/image", on_image)
+        node.subscribe("camera/*/image", on_image, trace=trace)
         node.announce()
         node.stop.wait()
         node.report.update(published=pub.count, pending_max=pairer.pending_max)
+        trace.close()
         log.info("vision: %d ticks processed; drops %s", pub.count, node.drop_summary())
     return 0
