@@ -29,7 +29,9 @@ class HalConfig(Section):
     ODrive CANSimple motor drivers). period_s: the control period, s.
     lockstep_timeout_s: sim: a tick with no command after this long (wall, s) runs the
     command-timeout action and advances. ready_timeout_s: sim: how long the hal peer
-    waits for its subscribers before the first tick, s."""
+    waits for its subscribers before the first tick, s. speculate: sim: step and render
+    the next tick on a guess of the command while it is on its way, kept only when
+    right (controller.peers.speculation: the same bits either way)."""
 
     WHERE = "hal"
 
@@ -37,6 +39,7 @@ class HalConfig(Section):
     period_s: float = setting(0.0333333333333, gt=0)
     lockstep_timeout_s: float = setting(0.15, gt=0)
     ready_timeout_s: float = setting(30.0, gt=0)
+    speculate: bool = setting(False)
     drive: DriveConfig = setting(default_factory=DriveConfig)
 
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
+from typing import Any
 
 from hal.drive import DriveConfig, WheelDrive, WheelSample
 from sim_backend.world import SimWorld
@@ -42,3 +44,18 @@ class SimDrive(WheelDrive):
 
     def _engage(self, on: bool) -> None:
         self.world.set_wheels_engaged(on)
+
+    #: the base class's state a command, a timeout, a fault or a rearm changes
+    #: (tests/sim_backend/test_snapshot.py checks that nothing else changes)
+    STATE = ("_health", "_fault", "_engaged", "_last_command", "_applied", "_stats")
+
+    def save_state(self) -> dict[str, Any]:
+        """The drive's state now (not the world's: :meth:`SimWorld.save_state`)."""
+        with self._lock:
+            return {a: copy.copy(getattr(self, a)) for a in self.STATE}
+
+    def restore_state(self, state: dict[str, Any]) -> None:
+        """Back to ``state`` (:meth:`save_state`)."""
+        with self._lock:
+            for a, v in state.items():
+                setattr(self, a, copy.copy(v))

@@ -52,9 +52,31 @@ class SimHardware(Hardware):
 
     def advance(self) -> None:
         """Check the command timeout, then step the world by one control period."""
+        self.step_world()
+        self.tick += 1
+
+    def step_world(self) -> None:
+        """:meth:`advance` without counting the tick (a speculative step: the hal
+        counts it once the tick's command confirmed it)."""
         self.drive.poll()
         self.world.step(self.period_s)
-        self.tick += 1
+
+    def save_state(self) -> Any:
+        """Everything a tick changes: world, drive, the cameras' frame counters and the
+        tick; :meth:`restore_state` goes back to it, :meth:`discard_state` frees it."""
+        cams = {name: cam._seq for name, cam in self.cameras.items()}
+        return self.world.save_state(), self.drive.save_state(), cams, self.tick
+
+    def restore_state(self, state: Any) -> None:
+        world, drive, cams, tick = state
+        self.world.restore_state(world)
+        self.drive.restore_state(drive)
+        for name, seq in cams.items():
+            self.cameras[name]._seq = seq
+        self.tick = tick
+
+    def discard_state(self, state: Any) -> None:
+        self.world.discard_state(state[0])
 
     def place_robot(self, x: float, y: float, yaw: float) -> None:
         """Put the robot at rest at world (x, y) metres, heading ``yaw`` radians."""

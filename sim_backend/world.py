@@ -533,6 +533,30 @@ class SimWorld:
         self._client().restoreState(stateId=self._start_state)
         self._cmd, self._engaged = (0.0, 0.0), False
 
+    #: the Python side of the world's state a step or a command changes
+    _PY_STATE = ("_cmd", "_engaged", "_time_ns", "_substep_s")
+
+    @_locked
+    def save_state(self) -> tuple[int, tuple[Any, ...]]:
+        """The whole world's state now (PyBullet's, contacts and all, and the commanded
+        torques and the clock), for :meth:`restore_state`; free it with
+        :meth:`discard_state`. A restore followed by the same calls gives the same
+        bits as if nothing had happened in between (tests/sim_backend/test_snapshot.py)."""
+        return self._client().saveState(), tuple(getattr(self, a) for a in self._PY_STATE)
+
+    @_locked
+    def restore_state(self, state: tuple[int, tuple[Any, ...]]) -> None:
+        """Back to ``state`` (:meth:`save_state`); it stays valid until discarded."""
+        sid, py = state
+        self._client().restoreState(stateId=sid)
+        for a, v in zip(self._PY_STATE, py, strict=True):
+            setattr(self, a, v)
+
+    @_locked
+    def discard_state(self, state: tuple[int, tuple[Any, ...]]) -> None:
+        """Free a :meth:`save_state`."""
+        self._client().removeState(state[0])
+
     @_locked
     def place_ball(self, x: float, y: float) -> None:
         """Put the ball at rest on the floor at world (x, y) metres."""

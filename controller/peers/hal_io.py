@@ -13,6 +13,7 @@ from typing import Any
 from controller import messages
 from controller.bus import Node
 from controller.peers.lockstep import LockstepGate
+from controller.peers.speculation import Speculator
 from controller.peers.ticktrace import TickTrace
 from hal.errors import DriveError
 from hal.hardware import SimControls
@@ -31,6 +32,29 @@ class GuardedDrive:
         self.drive = drive
         self.limit = float(drive.config.torque_limit_nm)
         self._lock = threading.Lock()
+        #: the operator's stops and rearms, in order ("stop" / "rearm"): a speculating
+        #: hal (controller.peers.speculation) does those that came during a guess again
+        self.op_log: list[str] = []
+
+    @property
+    def lock(self) -> threading.Lock:
+        """Held by a speculating hal while it steps and renders a guess."""
+        return self._lock
+
+    @property
+    def ops(self) -> int:
+        """How many stops and rearms so far."""
+        return len(self.op_log)
+
+    def redo(self, op: str) -> None:
+        """Do ``op`` of :attr:`op_log` again (the lock held by the caller)."""
+        try:
+            if op == "stop":
+                self.drive.fault(OPERATOR_STOP)
+            else:
+                self.drive.rearm()
+        except Exception:  # as the first time: reported then, the peer runs on
+            log.debug("hal: redoing %s failed", op, exc_info=True)
 
     def apply(self, cmd: Any) -> None:
         """Apply a ``wheels/command`` (normalised torques, times the limit in N m); a
@@ -45,6 +69,7 @@ class GuardedDrive:
         """``strata rearm``: clear the drive's faults without restarting anything."""
         drive = self.drive
         with self._lock:
+            self.op_log.append("rearm")
             try:
                 drive.rearm()
                 error = ""
@@ -58,6 +83,7 @@ class GuardedDrive:
         """``strata stop``: zero torque now, from the bus thread (not at the next tick),
         and torque refused until ``strata rearm`` (the drive's fault state)."""
         with self._lock:
+            self.op_log.append("stop")
             self.drive.fault(OPERATOR_STOP)
         reply = {"health": self.drive.health.value, "fault": self.drive.fault_reason, "tick": tick}
         log.warning("hal: operator stop at tick %d", tick)
@@ -80,10 +106,12 @@ class TickPublisher:
         self.pose = node.publisher("sim/pose")
         self.clock = node.publisher("clock")
 
-    def publish(self, k: int) -> None:
+    def publish(self, k: int, frames: dict[str, Any] | None = None) -> None:
+        """Publish tick ``k``; ``frames`` (camera -> frame): already read (a confirmed
+        speculation), else each camera is read now."""
         hw, drive, trace = self.hw, self.hw.drive, self.trace
         for name, cam in hw.cameras.items():
-            frame = cam.read()
+            frame = cam.read() if frames is None else frames[name]
             trace.mark(k, f"{name}.rendered")
             self.images[name].put(
                 messages.image_message(frame.image, frame.stamp_ns, name),
@@ -168,22 +196,42 @@ def run_ticks(
     ticks: int | None,
     timeout_s: float,
     stop: threading.Event,
+    spec: Speculator | None = None,
 ) -> tuple[int, int]:
     """Tick until ``stop`` (or ``ticks`` ticks): place requests, publish the tick, in
     lockstep wait up to ``timeout_s`` (wall) for its command and apply it (none: the
-    drive's timeout action runs), advance. Returns (commands applied in lockstep,
+    drive's timeout action runs), advance. With ``spec`` (lockstep only) the next tick
+    is stepped and rendered on a guess while the command is on its way
+    (:mod:`controller.peers.speculation`). Returns (commands applied in lockstep,
     ticks without a command)."""
     applied = waits_timed_out = 0
     trace = out.trace
+    frames: dict[str, Any] | None = None
     while not stop.is_set() and (ticks is None or hw.tick < ticks):
         trace.mark(hw.tick, "begin")
         if places:
             places.run()
+            frames = None  # the world moved: the guess's frames are not this tick's
+            if spec is not None:
+                spec.invalidate()
         slot.begin(hw.tick)
-        out.publish(hw.tick)
+        out.publish(hw.tick, frames)
+        frames = None
         if hw.lockstep:
-            cmd = slot.wait(timeout_s, stop)
-            trace.mark(hw.tick, "woke")
+            if spec is not None and spec.ready():
+                got = spec.tick(slot, timeout_s, stop)
+                trace.mark(hw.tick - got.hit, "woke")
+                if got.hit:
+                    frames = got.frames
+                    applied += 1
+                    trace.mark(hw.tick - 1, "hit")
+                    continue
+                cmd = got.command
+            else:
+                cmd = slot.wait(timeout_s, stop)
+                trace.mark(hw.tick, "woke")
+            if spec is not None:
+                spec.done_without(cmd)
             if cmd is not None:
                 drive.apply(cmd)
                 applied += 1

@@ -21,6 +21,7 @@ from controller.bus import BusOptions, Node
 from controller.config import StrataConfig
 from controller.peers.hal_io import GuardedDrive, PlaceQueue, TickPublisher, run_ticks
 from controller.peers.lockstep import LockstepGate, WallClockGate
+from controller.peers.speculation import Speculator
 from controller.peers.ticktrace import TickTrace
 from hal.registry import open_hardware
 
@@ -86,11 +87,30 @@ def run(
         n = ticks if ticks is not None else "unlimited"
         mode = "lockstep" if hw.lockstep else "wall clock"
         log.info("hal: running %s ticks of %.1f ms (%s)", n, hw.period_s * 1e3, mode)
+        spec = Speculator(hw, drive) if hal_cfg.speculate and hw.lockstep else None
         t0 = time.monotonic()
-        applied, waits_timed_out = run_ticks(
-            hw, drive, slot, out, places, ticks, float(hal_cfg.lockstep_timeout_s), node.stop
-        )
+        try:
+            applied, waits_timed_out = run_ticks(
+                hw,
+                drive,
+                slot,
+                out,
+                places,
+                ticks,
+                float(hal_cfg.lockstep_timeout_s),
+                node.stop,
+                spec,
+            )
+        finally:
+            if spec is not None:
+                spec.close()
         elapsed = time.monotonic() - t0
+        if spec is not None:
+            node.report["speculation"] = {
+                "hits": spec.hits,
+                "misses": spec.misses,
+                "replayed": spec.replayed,
+            }
         hw.drive.stop()
         node.report.update(
             ticks=hw.tick,
