@@ -50,11 +50,12 @@ def pct(xs: list[float], q: float) -> float:
 
 
 def stack(
-    ticks: int, record: bool, trace: Path | None = None
+    ticks: int, record: bool, trace: Path | None = None, speculate: bool = False
 ) -> tuple[float, list[float], list[float]]:
     """(steady ticks/s, frame->command latencies ms, vision process ms); ``trace``: the
-    peers write their tick marks there."""
+    peers write their tick marks there; ``speculate``: ``[hal] speculate = true``."""
     cfg = load_config(seed=0)
+    cfg.hal.speculate = speculate
     tmp = Path(tempfile.mkdtemp(prefix="strata-bench-"))
     rec = tmp / "bench.mcap" if record else None
     if trace is not None:
@@ -154,20 +155,42 @@ def bus_alone(ticks: int) -> list[float]:
     return lat
 
 
-def print_trace(directory: Path) -> None:
-    """Where a tick's time goes: each stage's median and mean (us), from the marks."""
+def print_trace(directory: Path, speculating: bool = False) -> float:
+    """Where a tick's time goes: each stage's median and mean (us), from the marks.
+    Returns the backend's share of the tick in the same run (median render + physics
+    over the median tick, both in the hal process: a figure a loaded machine skews
+    less than two separate runs)."""
     tr = ticktrace.load_traces(directory)
-    print(f"where a tick's time goes ({len(tr)} ticks traced, the first 100 left out):")
-    print(f"  {'stage':52s} {'median us':>10s} {'mean us':>10s}")
-    rows = ticktrace.breakdown(tr, ticktrace.CRITICAL_PATH)
-    for label, med, mean, _n in rows:
-        print(f"  {label:52s} {med:10.1f} {mean:10.1f}")
-    total_med = sum(r[1] for r in rows)
-    total_mean = sum(r[2] for r in rows)
-    print(f"  {'sum (the tick)':52s} {total_med:10.1f} {total_mean:10.1f}")
-    print("  beside the critical path:")
-    for label, med, mean, _n in ticktrace.breakdown(tr, ticktrace.BESIDE):
-        print(f"  {label:52s} {med:10.1f} {mean:10.1f}")
+    skip = "the first 100 left out"
+    if speculating:
+        print(f"a speculating hal's tick ({len(tr)} ticks traced, {skip}):")
+        rows = ticktrace.breakdown(tr, ticktrace.SPECULATING)
+        for label, med, mean, _n in rows:
+            print(f"  {label:52s} {med:10.1f} {mean:10.1f}")
+        by = {r[0]: r[1] for r in rows}
+        backend = by["hal: apply guess + physics"] + by["hal: render both cameras"]
+        tick = by["the tick"]
+    else:
+        print(f"where a tick's time goes ({len(tr)} ticks traced, {skip}):")
+        print(f"  {'stage':52s} {'median us':>10s} {'mean us':>10s}")
+        rows = ticktrace.breakdown(tr, ticktrace.CRITICAL_PATH)
+        for label, med, mean, _n in rows:
+            print(f"  {label:52s} {med:10.1f} {mean:10.1f}")
+        total_med = sum(r[1] for r in rows)
+        total_mean = sum(r[2] for r in rows)
+        print(f"  {'sum (the tick)':52s} {total_med:10.1f} {total_mean:10.1f}")
+        print("  beside the critical path:")
+        for label, med, mean, _n in ticktrace.breakdown(tr, ticktrace.BESIDE):
+            print(f"  {label:52s} {med:10.1f} {mean:10.1f}")
+        by = {r[0]: r[1] for r in rows}
+        backend = by["hal: render wide"] + by["hal: render omni"] + by["hal: physics"]
+        tick = ticktrace.breakdown(tr, [("tick", "hal.begin", "hal.begin+1")])[0][1]
+    share = backend / tick
+    print(
+        f"  backend's share of the tick in this run (hal's median render + physics "
+        f"{backend / 1e3:.2f} ms / median tick {tick / 1e3:.2f} ms): {share:.3f}"
+    )
+    return share
 
 
 def main() -> None:
@@ -175,6 +198,11 @@ def main() -> None:
     ap.add_argument("--ticks", type=int, default=1500)
     ap.add_argument("--no-record", action="store_true", help="skip the run with the recorder")
     ap.add_argument("--trace", action="store_true", help="print where a tick's time goes")
+    ap.add_argument(
+        "--speculate",
+        action="store_true",
+        help="also run the pipeline with [hal] speculate = true (same bits, see README)",
+    )
     args = ap.parse_args()
     cfg = load_config(seed=0)
     n_alone = min(args.ticks, 600)
@@ -192,6 +220,19 @@ def main() -> None:
     print(f"pipeline / backend alone: {ratio:.3f}")
     if trace_dir is not None:
         print_trace(trace_dir)
+    rate_spec = ratio_spec = float("nan")
+    if args.speculate:
+        spec_dir = Path(tempfile.mkdtemp(prefix="strata-trace-")) if args.trace else None
+        rate_spec, _, _ = stack(args.ticks, record=False, trace=spec_dir, speculate=True)
+        again = backend_alone(cfg, n_alone)
+        alone_spec = 2.0 / (after.total_s + again.total_s)
+        ratio_spec = rate_spec / alone_spec
+        print(
+            f"pipeline with [hal] speculate: {rate_spec:.1f} steps/s; backend alone "
+            f"{alone_spec:.1f} steps/s (before and after); ratio {ratio_spec:.3f}"
+        )
+        if spec_dir is not None:
+            print_trace(spec_dir, speculating=True)
     rate_rec = float("nan")
     if not args.no_record:
         rate_rec, lat, proc = stack(args.ticks, record=True)
@@ -208,6 +249,7 @@ def main() -> None:
     )
     print(
         f"steps_per_s={rate:.1f} backend_steps_per_s={alone:.1f} ratio={ratio:.3f} "
+        f"steps_per_s_speculating={rate_spec:.1f} ratio_speculating={ratio_spec:.3f} "
         f"steps_per_s_recording={rate_rec:.1f} "
         f"bus_p50_ms={pct(bus, 50):.3f} bus_p99_ms={pct(bus, 99):.3f}"
     )

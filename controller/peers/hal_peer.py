@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import math
+import sys
 import time
 from typing import Any
 
@@ -87,7 +88,11 @@ def run(
         n = ticks if ticks is not None else "unlimited"
         mode = "lockstep" if hw.lockstep else "wall clock"
         log.info("hal: running %s ticks of %.1f ms (%s)", n, hw.period_s * 1e3, mode)
-        spec = Speculator(hw, drive) if hal_cfg.speculate and hw.lockstep else None
+        spec = Speculator(hw, drive, trace=trace) if hal_cfg.speculate and hw.lockstep else None
+        if spec is not None:
+            # a command that refutes the guess runs its callback within 0.5 ms, not
+            # after the 5 ms default switch interval (PyBullet holds the GIL)
+            sys.setswitchinterval(0.0005)
         t0 = time.monotonic()
         try:
             applied, waits_timed_out = run_ticks(
@@ -109,6 +114,7 @@ def run(
             node.report["speculation"] = {
                 "hits": spec.hits,
                 "misses": spec.misses,
+                "aborted": spec.aborted,
                 "replayed": spec.replayed,
             }
         hw.drive.stop()

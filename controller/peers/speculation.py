@@ -17,16 +17,23 @@ Only a lockstep (simulated) hal speculates: its state is a simulator's.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass
 from typing import Any
 
+from controller.peers.ticktrace import TickTrace
 from hal.drive import DriveHealth
 from hal.errors import DriveError
 
 #: ticks between two checkpoints (a miss replays half of it on average)
 CHECKPOINT_EVERY = 8
+#: guess only while at least this share of the recent ticks' commands repeated the
+#: one before (a miss costs about three ticks' gain: below this, guessing loses)...
+REPEAT_SHARE = 0.8
+#: ... the share an exponential average over about this many ticks
+REPEAT_WINDOW = 16
 
 
 @dataclass
@@ -48,8 +55,11 @@ class Speculator:
     most one tick), its ``ops`` count the operator's stops and rearms.
     """
 
-    def __init__(self, hw: Any, drive: Any, every: int = CHECKPOINT_EVERY) -> None:
+    def __init__(
+        self, hw: Any, drive: Any, every: int = CHECKPOINT_EVERY, trace: Any = None
+    ) -> None:
         self.hw = hw
+        self.trace = trace if trace is not None else TickTrace("hal", "")
         self.drive = drive
         self.every = max(1, int(every))
         self._checkpoint: Any = None
@@ -58,12 +68,19 @@ class Speculator:
         #: confirmed since the checkpoint
         self._journal: list[tuple[float, float] | None] = []
         self.guess: tuple[float, float] | None = None
-        self.hits = self.misses = self.replayed = 0
+        #: how often the command repeated the one before, lately (0..1)
+        self.repeat_share = 1.0
+        self.hits = self.misses = self.replayed = self.aborted = 0
 
     # -- the hal loop's calls ----------------------------------------------------------
     def ready(self) -> bool:
-        """Worth a guess: a command to guess from and a drive that takes it."""
-        return self.guess is not None and self.drive.drive.health is DriveHealth.READY
+        """Worth a guess: a command to guess from, one that has lately been repeated
+        (:data:`REPEAT_SHARE`) and a drive that takes it."""
+        return (
+            self.guess is not None
+            and self.repeat_share >= REPEAT_SHARE
+            and self.drive.drive.health is DriveHealth.READY
+        )
 
     def invalidate(self) -> None:
         """The world changed outside a tick (``sim/place``): a new checkpoint is due."""
@@ -71,9 +88,15 @@ class Speculator:
 
     def done_without(self, command: Any) -> None:
         """Tick k was done without a guess (``command`` applied, or None: expired)."""
+        got = None if command is None else (command.left, command.right)
         if self._checkpoint is not None:
-            self._journal.append(None if command is None else (command.left, command.right))
-        self.guess = None if command is None else (command.left, command.right)
+            self._journal.append(got)
+        self._count(got is not None and got == self.guess)
+        finite = got is not None and all(math.isfinite(v) for v in got)
+        self.guess = got if finite else None
+
+    def _count(self, repeated: bool) -> None:
+        self.repeat_share += (float(repeated) - self.repeat_share) / REPEAT_WINDOW
 
     def tick(self, slot: Any, timeout_s: float, stop: threading.Event) -> Outcome:
         """Step and render tick k+1 on :attr:`guess`, then wait (``slot``, up to
@@ -89,18 +112,31 @@ class Speculator:
                 or gd.ops != self._ops_at_checkpoint
             ):
                 self._new_checkpoint()
-            ops = gd.ops
+            ops, k = gd.ops, hw.tick
+            self.trace.mark(k, "spec.saved")
+            frames: dict[str, Any] = {}
             try:
                 gd.drive.apply(self.guess[0] * gd.limit, self.guess[1] * gd.limit)
                 hw.step_world()
-                frames = {name: cam.read() for name, cam in hw.cameras.items()}
+                self.trace.mark(k, "spec.stepped")
+                for name, cam in hw.cameras.items():
+                    if self._refuted(slot):  # the command came, another: stop guessing
+                        break
+                    frames[name] = cam.read()
+                self.trace.mark(k, "spec.rendered")
             except DriveError:
+                frames = {}
+            if len(frames) < len(hw.cameras):
+                self.aborted += 1
+                self._count(False)
                 self._rewind(seqs)
-                return Outcome(False, slot.wait(timeout_s, stop))
+                return Outcome(False, slot.wait(max(0.0, deadline - time.monotonic()), stop))
         # the lockstep timeout counts from the tick's publication, as without a guess
         cmd = slot.wait(max(0.0, deadline - time.monotonic()), stop)
         with gd.lock:
-            if cmd is not None and (cmd.left, cmd.right) == self.guess and gd.ops == ops:
+            hit = cmd is not None and (cmd.left, cmd.right) == self.guess
+            self._count(hit)
+            if hit and gd.ops == ops:
                 hw.tick += 1
                 self._journal.append(self.guess)
                 self.hits += 1
@@ -113,6 +149,11 @@ class Speculator:
 
     def close(self) -> None:
         self._drop_checkpoint()
+
+    def _refuted(self, slot: Any) -> bool:
+        """The tick's command is in (from the bus thread) and is not the guess."""
+        cmd = slot.command
+        return cmd is not None and (cmd.left, cmd.right) != self.guess
 
     # -- internals ---------------------------------------------------------------------
     def _new_checkpoint(self) -> None:

@@ -91,6 +91,22 @@ BESIDE: list[tuple[str, str, str]] = [
 ]
 
 
+#: a speculating hal's tick (controller.peers.speculation): publication, then the
+#: guess of the next tick (checkpoint, step, render) and the wait for the command
+SPECULATING: list[tuple[str, str, str]] = [
+    ("hal: put wide (frames rendered on the guess)", "hal.begin", "hal.wide.put"),
+    ("hal: put omni", "hal.wide.put", "hal.omni.put"),
+    ("hal: state, pose, clock puts", "hal.omni.put", "hal.published"),
+    ("hal: checkpoint (every 8th tick)", "hal.published", "hal.spec.saved"),
+    ("hal: apply guess + physics", "hal.spec.saved", "hal.spec.stepped"),
+    ("hal: render both cameras", "hal.spec.stepped", "hal.spec.rendered"),
+    ("hal: wait for the command after the guess", "hal.spec.rendered", "hal.woke"),
+    ("hal: to the next tick", "hal.woke", "hal.begin+1"),
+    ("the tick", "hal.begin", "hal.begin+1"),
+    ("beside: published -> command at the hal", "hal.published", "hal.wheels/command.arrive"),
+]
+
+
 def _span(tr: dict[int, dict[str, int]], k: int, a: str, b: str) -> float | None:
     t = tr.get(k, {})
     if b.endswith("+1"):

@@ -24,15 +24,18 @@ from controller.peers.lockstep import LockstepGate
 from controller.peers.speculation import Speculator
 from sim_backend.hardware import SimHardware
 
-TICKS = 120
+TICKS = 160
 
 
 class _Pub:
-    def __init__(self, sink: list, topic: str) -> None:
-        self.sink, self.topic = sink, topic
+    def __init__(self, sink: list, topic: str, node: _Node) -> None:
+        self.sink, self.topic, self.node = sink, topic, node
 
     def put(self, msg: Any, *, seq: int, stamp_ns: int) -> None:
         self.sink.append((self.topic, seq, msg))
+        if self.topic == "clock" and self.node.slot is not None and seq % 3 == 0:
+            # a quick controller: the command is in before the hal guesses (abort early)
+            self.node.slot.answer(seq)
 
 
 class _Node:
@@ -41,9 +44,10 @@ class _Node:
     def __init__(self) -> None:
         self.puts: list[tuple[str, int, Any]] = []
         self.drops: list[tuple[str, str]] = []
+        self.slot: _Script | None = None
 
     def publisher(self, topic: str) -> _Pub:
-        return _Pub(self.puts, topic)
+        return _Pub(self.puts, topic, self)
 
     def drop(self, topic: str, reason: str, detail: str = "") -> None:
         self.drops.append((topic, reason))
@@ -70,8 +74,8 @@ def _command(k: int) -> Any:
     if k == 57:
         left = math.nan  # refused by the drive, counted
     else:
-        left = [0.5, -0.3, 0.8, 0.2][(k // 11) % 4]
-    return messages.WheelCommand(tick=k, left=left, right=0.4 if (k // 17) % 2 else -0.1)
+        left = [0.5, -0.3, 0.8, 0.2][(k // 23) % 4]
+    return messages.WheelCommand(tick=k, left=left, right=0.4 if (k // 37) % 2 else -0.1)
 
 
 class _Script(LockstepGate):
@@ -82,10 +86,13 @@ class _Script(LockstepGate):
         super().__init__()
         self.drive, self.places = drive, places
 
-    def wait(self, timeout_s: float, stop: threading.Event) -> Any:
-        k = self.tick
+    def answer(self, k: int) -> None:
         if self.command is None and (c := _command(k)) is not None:
             self.offer(k, c)
+
+    def wait(self, timeout_s: float, stop: threading.Event) -> Any:
+        k = self.tick
+        self.answer(k)
         if k == 40:
             self.drive.on_stop(_Query(), k)
         if k == 46:
@@ -102,7 +109,7 @@ def _run(speculate: bool) -> tuple[list, list, Any]:
         drive = GuardedDrive(node, hw.drive)  # type: ignore[arg-type]
         out = TickPublisher(node, hw, drive.limit)  # type: ignore[arg-type]
         places = PlaceQueue(hw)
-        slot = _Script(drive, places)
+        slot = node.slot = _Script(drive, places)
         spec = Speculator(hw, drive) if speculate else None
         run_ticks(hw, drive, slot, out, places, TICKS, 0.01, threading.Event(), spec)
         if spec is not None:
@@ -123,7 +130,8 @@ def _comparable(topic: str, msg: Any) -> Any:
 def test_speculation_publishes_the_same_as_without() -> None:
     plain, plain_drops, _ = _run(False)
     spec, spec_drops, s = _run(True)
-    assert s.hits > 60 and s.misses >= 8 and s.replayed > 0  # both paths, many times
+    # every path, several times: kept, undone after the wait, undone early
+    assert s.hits > 40 and s.misses >= 5 and s.aborted >= 2 and s.replayed > 0, vars(s)
     assert len(spec) == len(plain) == TICKS * 5
     for (t1, k1, m1), (t2, k2, m2) in zip(plain, spec, strict=True):
         assert (t1, k1) == (t2, k2)
