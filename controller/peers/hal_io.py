@@ -90,12 +90,84 @@ class GuardedDrive:
         query.reply(query.key_expr, json.dumps(reply))
 
 
+class PutThread:
+    """The hal's puts, done in order by one thread of their own, so the tick loop goes
+    on to the next render (or the next guess) meanwhile: PyBullet keeps the GIL while
+    it renders, a put gives it up while Zenoh sends. At most one tick's puts are in
+    flight (:meth:`drain` before the next tick's), so a blocked link still holds the
+    loop back, as a put in the loop would. A put that fails stops the hal: the next
+    :meth:`submit` raises it. ``inline``: no thread, each put done in :meth:`submit`
+    (a hal that only waits after publishing gains nothing from the thread)."""
+
+    def __init__(self, inline: bool = False) -> None:
+        self.inline = inline
+        self._jobs: list[tuple[Any, tuple[Any, ...]]] = []
+        self._cond = threading.Condition()
+        self._pending = 0
+        self._closed = False
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="hal-puts", daemon=True)
+        if not inline:
+            self._thread.start()
+
+    def submit(self, fn: Any, *args: Any) -> None:
+        if self.inline:
+            fn(*args)
+            return
+        if self.error is not None:
+            raise RuntimeError(f"hal: a put failed: {self.error!r}") from self.error
+        with self._cond:
+            self._jobs.append((fn, args))
+            self._pending += 1
+            self._cond.notify_all()
+
+    def drain(self, timeout_s: float | None = None) -> None:
+        """Wait until every submitted put is done."""
+        if self.inline:
+            return
+        with self._cond:
+            self._cond.wait_for(lambda: self._pending == 0, timeout=timeout_s)
+
+    def close(self) -> None:
+        """Do what is queued, then end the thread."""
+        if self.inline:
+            return
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+        self._thread.join(timeout=10.0)
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: bool(self._jobs) or self._closed)
+                if not self._jobs:
+                    return
+                fn, args = self._jobs.pop(0)
+            try:
+                fn(*args)
+            except BaseException as exc:  # raised again by the loop's next submit
+                if self.error is None:
+                    self.error = exc
+                    log.exception("hal: a put failed")
+            with self._cond:
+                self._pending -= 1
+                self._cond.notify_all()
+
+
 class TickPublisher:
     """Publishes tick k: each camera's frame, wheel state, the ground truth (simulator
-    only) and the clock, every one with sequence number k."""
+    only) and the clock, every one with sequence number k. What is published is read
+    in the calling thread (the world is not thread-safe); encoding and putting is the
+    :class:`PutThread`'s, in the same order (``threaded``; else in the calling thread)."""
 
     def __init__(
-        self, node: Node, hw: Any, torque_limit_nm: float, trace: TickTrace | None = None
+        self,
+        node: Node,
+        hw: Any,
+        torque_limit_nm: float,
+        trace: TickTrace | None = None,
+        threaded: bool = False,
     ) -> None:
         self.hw = hw
         self.trace = trace or TickTrace("hal", "")
@@ -105,27 +177,28 @@ class TickPublisher:
         self.state = node.publisher("wheels/state")
         self.pose = node.publisher("sim/pose")
         self.clock = node.publisher("clock")
+        self.puts = PutThread(inline=not threaded)
+
+    def close(self) -> None:
+        """Finish the queued puts (before the node closes)."""
+        self.puts.close()
 
     def publish(self, k: int, frames: dict[str, Any] | None = None) -> None:
         """Publish tick ``k``; ``frames`` (camera -> frame): already read (a confirmed
         speculation), else each camera is read now."""
-        hw, drive, trace = self.hw, self.hw.drive, self.trace
+        hw, drive, trace, puts = self.hw, self.hw.drive, self.trace, self.puts
+        puts.drain()
         for name, cam in hw.cameras.items():
             frame = cam.read() if frames is None else frames[name]
             trace.mark(k, f"{name}.rendered")
-            self.images[name].put(
-                messages.image_message(frame.image, frame.stamp_ns, name),
-                seq=k,
-                stamp_ns=frame.stamp_ns,
-            )
-            trace.mark(k, f"{name}.put")
+            puts.submit(self._put_image, k, name, frame)
         now = time.time_ns()
         st = drive.state()
         msg = state_message(k, st, self.limit, drive.command_age_s)
-        self.state.put(msg, seq=k, stamp_ns=st.stamp_ns)
+        puts.submit(self._put, self.state, msg, k, st.stamp_ns)
         gt = hw.ground_truth()
         if gt is not None:
-            self.pose.put(pose_message(k, hw.sim_time_ns, gt), seq=k, stamp_ns=now)
+            puts.submit(self._put, self.pose, pose_message(k, hw.sim_time_ns, gt), k, now)
         clock = messages.Clock(
             tick=k,
             sim_time_ns=hw.sim_time_ns,
@@ -133,8 +206,18 @@ class TickPublisher:
             stamp_ns=now,
             lockstep=hw.lockstep,
         )
-        self.clock.put(clock, seq=k, stamp_ns=now)
-        trace.mark(k, "published")
+        puts.submit(self._put, self.clock, clock, k, now)
+        puts.submit(trace.mark, k, "published")
+        trace.mark(k, "queued")
+
+    def _put_image(self, k: int, name: str, frame: Any) -> None:
+        msg = messages.image_message(frame.image, frame.stamp_ns, name)
+        self.images[name].put(msg, seq=k, stamp_ns=frame.stamp_ns)
+        self.trace.mark(k, f"{name}.put")
+
+    @staticmethod
+    def _put(pub: Any, msg: Any, k: int, stamp_ns: int) -> None:
+        pub.put(msg, seq=k, stamp_ns=stamp_ns)
 
 
 class PlaceQueue:

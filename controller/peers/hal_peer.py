@@ -45,7 +45,11 @@ def run(
     with node, hw:
         assert hw.drive is not None
         drive = GuardedDrive(node, hw.drive)
-        out, places = TickPublisher(node, hw, drive.limit, trace), PlaceQueue(hw)
+        speculate = bool(hal_cfg.speculate and hw.lockstep)
+        # a speculating hal steps and renders right after publishing: its puts go on
+        # in a thread of their own meanwhile
+        out = TickPublisher(node, hw, drive.limit, trace, threaded=speculate)
+        places = PlaceQueue(hw)
         gate = WallClockGate(math.ceil(hw.drive.config.command_timeout_s / hw.period_s))
 
         def on_command(cmd: Any, seq: int, stamp_ns: int) -> None:
@@ -88,11 +92,10 @@ def run(
         n = ticks if ticks is not None else "unlimited"
         mode = "lockstep" if hw.lockstep else "wall clock"
         log.info("hal: running %s ticks of %.1f ms (%s)", n, hw.period_s * 1e3, mode)
-        spec = Speculator(hw, drive, trace=trace) if hal_cfg.speculate and hw.lockstep else None
-        if spec is not None:
-            # a command that refutes the guess runs its callback within 0.5 ms, not
-            # after the 5 ms default switch interval (PyBullet holds the GIL)
-            sys.setswitchinterval(0.0005)
+        spec = Speculator(hw, drive, trace=trace) if speculate else None
+        # PyBullet holds the GIL while it steps and renders: the put thread, and a
+        # command that refutes a guess, get in within 0.5 ms, not the default 5 ms
+        sys.setswitchinterval(0.0005)
         t0 = time.monotonic()
         try:
             applied, waits_timed_out = run_ticks(
@@ -107,6 +110,7 @@ def run(
                 spec,
             )
         finally:
+            out.close()
             if spec is not None:
                 spec.close()
         elapsed = time.monotonic() - t0

@@ -90,20 +90,19 @@ BESIDE: list[tuple[str, str, str]] = [
     ),
 ]
 
-
-#: a speculating hal's tick (controller.peers.speculation): publication, then the
-#: guess of the next tick (checkpoint, step, render) and the wait for the command
+#: a speculating hal's tick (controller.peers.speculation): the tick's frames (rendered
+#: on the guess) and state handed to the put thread, then the guess of the next tick
+#: (checkpoint, step, render) and the wait for the command; the puts run beside
 SPECULATING: list[tuple[str, str, str]] = [
-    ("hal: put wide (frames rendered on the guess)", "hal.begin", "hal.wide.put"),
-    ("hal: put omni", "hal.wide.put", "hal.omni.put"),
-    ("hal: state, pose, clock puts", "hal.omni.put", "hal.published"),
-    ("hal: checkpoint (every 8th tick)", "hal.published", "hal.spec.saved"),
+    ("hal: read state + pose, queue the puts", "hal.begin", "hal.queued"),
+    ("hal: checkpoint (every 8th tick)", "hal.queued", "hal.spec.saved"),
     ("hal: apply guess + physics", "hal.spec.saved", "hal.spec.stepped"),
     ("hal: render both cameras", "hal.spec.stepped", "hal.spec.rendered"),
     ("hal: wait for the command after the guess", "hal.spec.rendered", "hal.woke"),
     ("hal: to the next tick", "hal.woke", "hal.begin+1"),
     ("the tick", "hal.begin", "hal.begin+1"),
-    ("beside: published -> command at the hal", "hal.published", "hal.wheels/command.arrive"),
+    ("beside: the put thread's puts, tick start -> done", "hal.begin", "hal.published"),
+    ("beside: puts done -> command at the hal", "hal.published", "hal.wheels/command.arrive"),
 ]
 
 

@@ -107,11 +107,12 @@ def _run(speculate: bool) -> tuple[list, list, Any]:
     node = _Node()
     with hw:
         drive = GuardedDrive(node, hw.drive)  # type: ignore[arg-type]
-        out = TickPublisher(node, hw, drive.limit)  # type: ignore[arg-type]
+        out = TickPublisher(node, hw, drive.limit, threaded=speculate)  # type: ignore[arg-type]
         places = PlaceQueue(hw)
         slot = node.slot = _Script(drive, places)
         spec = Speculator(hw, drive) if speculate else None
         run_ticks(hw, drive, slot, out, places, TICKS, 0.01, threading.Event(), spec)
+        out.close()
         if spec is not None:
             spec.close()
     return node.puts, node.drops, spec
