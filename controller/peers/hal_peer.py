@@ -64,12 +64,14 @@ def run(
                 node.drop("wheels/command", reason, f"tick {cmd.tick} at tick {hw.tick}")
 
         # A command older than the drive's timeout is one its watchdog already stopped.
-        node.subscribe(
-            "wheels/command",
-            on_command,
-            max_age_s=float(hw.drive.config.command_timeout_s),
-            trace=trace,
-        )
+        # In lockstep the world waits for the command (its watchdog runs on sim time)
+        # as long as lockstep_timeout_s: a command as old as that answers the tick still
+        # open (the gate takes no other), so a peer starved on a loaded machine does not
+        # make the run differ; a replay from an earlier run is older still.
+        max_age_s = float(hw.drive.config.command_timeout_s)
+        if hw.lockstep:
+            max_age_s = max(max_age_s, float(hal_cfg.lockstep_timeout_s))
+        node.subscribe("wheels/command", on_command, max_age_s=max_age_s, trace=trace)
         if bus.config_file and not node.keys.verifies("wheels/command"):
             log.warning(
                 "hal: a secured bus (%s) but no key file (STRATA_KEY_FILE): wheel commands "
