@@ -13,11 +13,13 @@
    per tick, another answers each pair with a command; frame -> command latency
    p50 / p99 with no rendering and no vision, the cost of the Zenoh hops themselves.
 
-    python bench/pipeline.py [--ticks 1500] [--no-record] [--trace]
+    python bench/pipeline.py [--ticks 1500] [--no-record] [--trace] [--plain]
 
-Prints one figure per line; the last line is
-``steps_per_s=N backend_steps_per_s=K ratio=R steps_per_s_recording=M bus_p50_ms=A
-bus_p99_ms=B``.
+``--plain`` also runs the pipeline with ``[hal] speculate = false`` (the serial tick)
+for the comparison. Prints one figure per line; the last line is
+``steps_per_s=N backend_steps_per_s=K ratio=R share_in_run=S plain_steps_per_s=P
+plain_ratio=Q plain_share_in_run=T steps_per_s_recording=M bus_p50_ms=A
+bus_p99_ms=B`` (NaN for what was not run).
 """
 
 from __future__ import annotations
@@ -50,12 +52,14 @@ def pct(xs: list[float], q: float) -> float:
 
 
 def stack(
-    ticks: int, record: bool, trace: Path | None = None, speculate: bool = False
+    ticks: int, record: bool, trace: Path | None = None, speculate: bool | None = None
 ) -> tuple[float, list[float], list[float]]:
     """(steady ticks/s, frame->command latencies ms, vision process ms); ``trace``: the
-    peers write their tick marks there; ``speculate``: ``[hal] speculate = true``."""
+    peers write their tick marks there; ``speculate``: ``[hal] speculate`` (None: the
+    default's)."""
     cfg = load_config(seed=0)
-    cfg.hal.speculate = speculate
+    if speculate is not None:
+        cfg.hal.speculate = speculate
     tmp = Path(tempfile.mkdtemp(prefix="strata-bench-"))
     rec = tmp / "bench.mcap" if record else None
     if trace is not None:
@@ -199,12 +203,13 @@ def main() -> None:
     ap.add_argument("--no-record", action="store_true", help="skip the run with the recorder")
     ap.add_argument("--trace", action="store_true", help="print where a tick's time goes")
     ap.add_argument(
-        "--speculate",
+        "--plain",
         action="store_true",
-        help="also run the pipeline with [hal] speculate = true (same bits, see README)",
+        help="also run the pipeline with [hal] speculate = false (the serial tick)",
     )
     args = ap.parse_args()
     cfg = load_config(seed=0)
+    spec = bool(cfg.hal.speculate)
     n_alone = min(args.ticks, 600)
     before = backend_alone(cfg, n_alone)
     trace_dir = Path(tempfile.mkdtemp(prefix="strata-trace-")) if args.trace else None
@@ -212,27 +217,29 @@ def main() -> None:
     after = backend_alone(cfg, n_alone)
     alone = 2.0 / (before.total_s + after.total_s)  # ticks/s over both measurements
     ratio = rate / alone
-    print(f"pipeline (hal+vision+explorer, processes): {rate:.1f} steps/s")
+    mode = "speculating" if spec else "plain"
+    print(f"pipeline (hal+vision+explorer, processes, {mode}): {rate:.1f} steps/s")
     print(
         f"backend alone (advance + both cameras, this process, before and after): "
         f"{alone:.1f} steps/s ({before.steps_per_s:.1f} before, {after.steps_per_s:.1f} after)"
     )
     print(f"pipeline / backend alone: {ratio:.3f}")
+    share = float("nan")
     if trace_dir is not None:
-        print_trace(trace_dir)
-    rate_spec = ratio_spec = float("nan")
-    if args.speculate:
-        spec_dir = Path(tempfile.mkdtemp(prefix="strata-trace-")) if args.trace else None
-        rate_spec, _, _ = stack(args.ticks, record=False, trace=spec_dir, speculate=True)
+        share = print_trace(trace_dir, speculating=spec)
+    rate_plain = ratio_plain = share_plain = float("nan")
+    if args.plain and spec:
+        plain_dir = Path(tempfile.mkdtemp(prefix="strata-trace-")) if args.trace else None
+        rate_plain, _, _ = stack(args.ticks, record=False, trace=plain_dir, speculate=False)
         again = backend_alone(cfg, n_alone)
-        alone_spec = 2.0 / (after.total_s + again.total_s)
-        ratio_spec = rate_spec / alone_spec
+        alone_plain = 2.0 / (after.total_s + again.total_s)
+        ratio_plain = rate_plain / alone_plain
         print(
-            f"pipeline with [hal] speculate: {rate_spec:.1f} steps/s; backend alone "
-            f"{alone_spec:.1f} steps/s (before and after); ratio {ratio_spec:.3f}"
+            f"pipeline with [hal] speculate = false: {rate_plain:.1f} steps/s; backend "
+            f"alone {alone_plain:.1f} steps/s (before and after); ratio {ratio_plain:.3f}"
         )
-        if spec_dir is not None:
-            print_trace(spec_dir, speculating=True)
+        if plain_dir is not None:
+            share_plain = print_trace(plain_dir)
     rate_rec = float("nan")
     if not args.no_record:
         rate_rec, lat, proc = stack(args.ticks, record=True)
@@ -249,7 +256,8 @@ def main() -> None:
     )
     print(
         f"steps_per_s={rate:.1f} backend_steps_per_s={alone:.1f} ratio={ratio:.3f} "
-        f"steps_per_s_speculating={rate_spec:.1f} ratio_speculating={ratio_spec:.3f} "
+        f"share_in_run={share:.3f} plain_steps_per_s={rate_plain:.1f} "
+        f"plain_ratio={ratio_plain:.3f} plain_share_in_run={share_plain:.3f} "
         f"steps_per_s_recording={rate_rec:.1f} "
         f"bus_p50_ms={pct(bus, 50):.3f} bus_p99_ms={pct(bus, 99):.3f}"
     )
