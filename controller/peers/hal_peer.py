@@ -22,7 +22,7 @@ from controller.bus import BusOptions, Node
 from controller.config import StrataConfig
 from controller.peers.hal_io import GuardedDrive, PlaceQueue, TickPublisher, run_ticks
 from controller.peers.lockstep import LockstepGate, WallClockGate
-from controller.peers.speculation import Speculator
+from controller.peers.speculation import Speculator, can_speculate
 from controller.peers.ticktrace import TickTrace
 from hal.registry import open_hardware
 
@@ -45,7 +45,7 @@ def run(
     with node, hw:
         assert hw.drive is not None
         drive = GuardedDrive(node, hw.drive)
-        speculate = bool(hal_cfg.speculate and hw.lockstep)
+        speculate = bool(hal_cfg.speculate) and can_speculate(hw)
         # a speculating hal steps and renders right after publishing: its puts go on
         # in a thread of their own meanwhile
         out = TickPublisher(node, hw, drive.limit, trace, threaded=speculate)

@@ -12,7 +12,7 @@ that came while a guess was out is done again after going back, as if it had com
 before the command; a tick after one, or after a ``sim/place``, starts a new
 checkpoint (the replay holds commands only).
 
-Only a lockstep (simulated) hal speculates: its state is a simulator's.
+Only a simulated hal speculates (:func:`can_speculate`): its state is a simulator's.
 """
 
 from __future__ import annotations
@@ -34,6 +34,17 @@ CHECKPOINT_EVERY = 8
 REPEAT_SHARE = 0.8
 #: ... the share an exponential average over about this many ticks
 REPEAT_WINDOW = 16
+
+
+#: what a hardware bundle needs for guesses (sim_backend.hardware.SimHardware has it;
+#: a CAN bus to an emulated ODrive on the simulator is lockstep, but its drive's state
+#: lives in the emulator, which has no checkpoint)
+NEEDS = ("save_state", "restore_state", "discard_state", "step_world")
+
+
+def can_speculate(hw: Any) -> bool:
+    """True if ``hw`` is lockstep and can be checkpointed (:data:`NEEDS`)."""
+    return bool(hw.lockstep) and all(callable(getattr(hw, m, None)) for m in NEEDS)
 
 
 @dataclass

@@ -140,3 +140,12 @@ def test_speculation_publishes_the_same_as_without() -> None:
     # refused: the NaN command and the commands of ticks 41..45 (stopped until the rearm)
     assert plain_drops == spec_drops
     assert len(plain_drops) >= 6 and set(plain_drops) == {("wheels/command", "drive_refused")}
+
+
+def test_only_a_checkpointable_lockstep_hal_speculates() -> None:
+    from controller.peers.speculation import can_speculate
+    from tests.fakes import FakeSim
+
+    assert can_speculate(SimHardware(load_config(seed=0), seed=0))
+    # lockstep, but nothing to go back with (as a CAN bus to the emulated ODrive)
+    assert not can_speculate(FakeSim())
