@@ -28,14 +28,11 @@ TICKS = 160
 
 
 class _Pub:
-    def __init__(self, sink: list, topic: str, node: _Node) -> None:
-        self.sink, self.topic, self.node = sink, topic, node
+    def __init__(self, sink: list, topic: str) -> None:
+        self.sink, self.topic = sink, topic
 
     def put(self, msg: Any, *, seq: int, stamp_ns: int) -> None:
         self.sink.append((self.topic, seq, msg))
-        if self.topic == "clock" and self.node.slot is not None and seq % 3 == 0:
-            # a quick controller: the command is in before the hal guesses (abort early)
-            self.node.slot.answer(seq)
 
 
 class _Node:
@@ -44,10 +41,9 @@ class _Node:
     def __init__(self) -> None:
         self.puts: list[tuple[str, int, Any]] = []
         self.drops: list[tuple[str, str]] = []
-        self.slot: _Script | None = None
 
     def publisher(self, topic: str) -> _Pub:
-        return _Pub(self.puts, topic, self)
+        return _Pub(self.puts, topic)
 
     def drop(self, topic: str, reason: str, detail: str = "") -> None:
         self.drops.append((topic, reason))
@@ -86,6 +82,11 @@ class _Script(LockstepGate):
         super().__init__()
         self.drive, self.places = drive, places
 
+    def begin(self, tick: int) -> None:
+        super().begin(tick)
+        if tick % 3 == 0:  # a quick controller: in before the hal guesses (undone early)
+            self.answer(tick)
+
     def answer(self, k: int) -> None:
         if self.command is None and (c := _command(k)) is not None:
             self.offer(k, c)
@@ -109,7 +110,7 @@ def _run(speculate: bool) -> tuple[list, list, Any]:
         drive = GuardedDrive(node, hw.drive)  # type: ignore[arg-type]
         out = TickPublisher(node, hw, drive.limit, threaded=speculate)  # type: ignore[arg-type]
         places = PlaceQueue(hw)
-        slot = node.slot = _Script(drive, places)
+        slot = _Script(drive, places)
         spec = Speculator(hw, drive) if speculate else None
         run_ticks(hw, drive, slot, out, places, TICKS, 0.01, threading.Event(), spec)
         out.close()
