@@ -95,9 +95,10 @@ def run(
         mode = "lockstep" if hw.lockstep else "wall clock"
         log.info("hal: running %s ticks of %.1f ms (%s)", n, hw.period_s * 1e3, mode)
         spec = Speculator(hw, drive, trace=trace) if speculate else None
-        # PyBullet holds the GIL while it steps and renders: the put thread, and a
-        # command that refutes a guess, get in within 0.5 ms, not the default 5 ms
-        sys.setswitchinterval(0.0005)
+        if spec is not None:
+            # PyBullet holds the GIL while it steps and renders: the put thread, and a
+            # command that refutes a guess, get in within 0.5 ms, not the default 5 ms
+            sys.setswitchinterval(0.0005)
         t0 = time.monotonic()
         try:
             applied, waits_timed_out = run_ticks(
