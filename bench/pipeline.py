@@ -13,13 +13,13 @@
    per tick, another answers each pair with a command; frame -> command latency
    p50 / p99 with no rendering and no vision, the cost of the Zenoh hops themselves.
 
-    python bench/pipeline.py [--ticks 1500] [--no-record] [--trace] [--plain]
+    python bench/pipeline.py [--ticks 1500] [--no-record] [--trace] [--compare]
 
-``--plain`` also runs the pipeline with ``[hal] speculate = false`` (the serial tick)
-for the comparison. Prints one figure per line; the last line is
-``steps_per_s=N backend_steps_per_s=K ratio=R share_in_run=S plain_steps_per_s=P
-plain_ratio=Q plain_share_in_run=T steps_per_s_recording=M bus_p50_ms=A
-bus_p99_ms=B`` (NaN for what was not run).
+The first run is the default config's; ``--compare`` also runs the pipeline with the
+other ``[hal] speculate`` setting (speculating if the default is the serial tick).
+Prints one figure per line; the last line is ``steps_per_s=N backend_steps_per_s=K
+ratio=R share_in_run=S other_steps_per_s=P other_ratio=Q other_share_in_run=T
+steps_per_s_recording=M bus_p50_ms=A bus_p99_ms=B`` (NaN for what was not run).
 """
 
 from __future__ import annotations
@@ -203,9 +203,9 @@ def main() -> None:
     ap.add_argument("--no-record", action="store_true", help="skip the run with the recorder")
     ap.add_argument("--trace", action="store_true", help="print where a tick's time goes")
     ap.add_argument(
-        "--plain",
+        "--compare",
         action="store_true",
-        help="also run the pipeline with [hal] speculate = false (the serial tick)",
+        help="also run the pipeline with the other [hal] speculate setting",
     )
     args = ap.parse_args()
     cfg = load_config(seed=0)
@@ -227,19 +227,20 @@ def main() -> None:
     share = float("nan")
     if trace_dir is not None:
         share = print_trace(trace_dir, speculating=spec)
-    rate_plain = ratio_plain = share_plain = float("nan")
-    if args.plain and spec:
-        plain_dir = Path(tempfile.mkdtemp(prefix="strata-trace-")) if args.trace else None
-        rate_plain, _, _ = stack(args.ticks, record=False, trace=plain_dir, speculate=False)
+    rate_other = ratio_other = share_other = float("nan")
+    if args.compare:
+        other_dir = Path(tempfile.mkdtemp(prefix="strata-trace-")) if args.trace else None
+        rate_other, _, _ = stack(args.ticks, record=False, trace=other_dir, speculate=not spec)
         again = backend_alone(cfg, n_alone)
-        alone_plain = 2.0 / (after.total_s + again.total_s)
-        ratio_plain = rate_plain / alone_plain
+        alone_other = 2.0 / (after.total_s + again.total_s)
+        ratio_other = rate_other / alone_other
         print(
-            f"pipeline with [hal] speculate = false: {rate_plain:.1f} steps/s; backend "
-            f"alone {alone_plain:.1f} steps/s (before and after); ratio {ratio_plain:.3f}"
+            f"pipeline with [hal] speculate = {str(not spec).lower()}: {rate_other:.1f} "
+            f"steps/s; backend alone {alone_other:.1f} steps/s (before and after); "
+            f"ratio {ratio_other:.3f}"
         )
-        if plain_dir is not None:
-            share_plain = print_trace(plain_dir)
+        if other_dir is not None:
+            share_other = print_trace(other_dir, speculating=not spec)
     rate_rec = float("nan")
     if not args.no_record:
         rate_rec, lat, proc = stack(args.ticks, record=True)
@@ -256,8 +257,8 @@ def main() -> None:
     )
     print(
         f"steps_per_s={rate:.1f} backend_steps_per_s={alone:.1f} ratio={ratio:.3f} "
-        f"share_in_run={share:.3f} plain_steps_per_s={rate_plain:.1f} "
-        f"plain_ratio={ratio_plain:.3f} plain_share_in_run={share_plain:.3f} "
+        f"share_in_run={share:.3f} other_steps_per_s={rate_other:.1f} "
+        f"other_ratio={ratio_other:.3f} other_share_in_run={share_other:.3f} "
         f"steps_per_s_recording={rate_rec:.1f} "
         f"bus_p50_ms={pct(bus, 50):.3f} bus_p99_ms={pct(bus, 99):.3f}"
     )

@@ -39,7 +39,7 @@ class HalConfig(Section):
     period_s: float = setting(0.0333333333333, gt=0)
     lockstep_timeout_s: float = setting(0.15, gt=0)
     ready_timeout_s: float = setting(30.0, gt=0)
-    speculate: bool = setting(True)
+    speculate: bool = setting(False)
     drive: DriveConfig = setting(default_factory=DriveConfig)
 
 
