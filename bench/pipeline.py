@@ -4,14 +4,22 @@
    recorder), each its own process on loopback: steady-state ticks/s measured from
    the clock messages (the first second is left out), and from the log the frame ->
    command latency (image capture time to the command's arrival at the recorder).
+   The backend alone (bench/sim_step.py's measurement: advance + both camera reads,
+   in this process) is timed right before and right after the pipeline run, so the
+   ratio pipeline / backend alone compares figures of the same load. ``--trace``
+   also prints where a tick's time goes, stage by stage, from the peers' monotonic
+   marks (controller/peers/ticktrace.py).
 2. The bus alone: one process publishes two image-sized payloads (the two cameras)
    per tick, another answers each pair with a command; frame -> command latency
    p50 / p99 with no rendering and no vision, the cost of the Zenoh hops themselves.
 
-    python bench/pipeline.py [--ticks 1500] [--no-record]
+    python bench/pipeline.py [--ticks 1500] [--no-record] [--trace] [--compare]
 
-Prints one figure per line; the last line is
-``steps_per_s=N steps_per_s_recording=M bus_p50_ms=A bus_p99_ms=B``.
+The first run is the default config's; ``--compare`` also runs the pipeline with the
+other ``[hal] speculate`` setting (speculating if the default is the serial tick).
+Prints one figure per line; the last line is ``steps_per_s=N backend_steps_per_s=K
+ratio=R share_in_run=S other_steps_per_s=P other_ratio=Q other_share_in_run=T
+steps_per_s_recording=M bus_p50_ms=A bus_p99_ms=B`` (NaN for what was not run).
 
 3. ``--robots 1,2,3`` instead (:func:`multi_robot`): the stack with N robots (and the
    recorder) for each N: the aggregate experience rate (every robot's ticks per wall
@@ -23,6 +31,7 @@ Prints one figure per line; the last line is
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -37,26 +46,40 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from controller import messages  # noqa: E402
 from controller.bus import Node  # noqa: E402
 from controller.config import load_config  # noqa: E402
+from controller.peers import ticktrace  # noqa: E402
 from controller.run import PACKAGE_ROOT, mesh, peer_env, run_stack  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from sim_step import backend_alone  # noqa: E402
 
 
 def pct(xs: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(xs), q)) if xs else float("nan")
 
 
-def stack(ticks: int, record: bool) -> tuple[float, list[float], list[float]]:
-    """(steady ticks/s, frame->command latencies ms, vision process ms)."""
+def stack(
+    ticks: int, record: bool, trace: Path | None = None, speculate: bool | None = None
+) -> tuple[float, list[float], list[float]]:
+    """(steady ticks/s, frame->command latencies ms, vision process ms); ``trace``: the
+    peers write their tick marks there; ``speculate``: ``[hal] speculate`` (None: the
+    default's)."""
     cfg = load_config(seed=0)
+    if speculate is not None:
+        cfg.hal.speculate = speculate
     tmp = Path(tempfile.mkdtemp(prefix="strata-bench-"))
     rec = tmp / "bench.mcap" if record else None
-    # Clock arrival times, taken by a watcher of our own in this process.
-    res = run_stack(
-        cfg,
-        seconds=ticks * cfg.hal.period_s,
-        record=rec,
-        progress=False,
-        log_dir=tmp / "logs",
-    )
+    if trace is not None:
+        os.environ[ticktrace.ENV] = str(trace)
+    try:
+        res = run_stack(
+            cfg,
+            seconds=ticks * cfg.hal.period_s,
+            record=rec,
+            progress=False,
+            log_dir=tmp / "logs",
+        )
+    finally:
+        os.environ.pop(ticktrace.ENV, None)
     if not res.ok:
         raise SystemExit(f"pipeline failed: {res.exit_codes}; logs in {tmp / 'logs'}")
     lat: list[float] = []
@@ -219,6 +242,44 @@ def robot_counts(text: str) -> list[int]:
     return counts
 
 
+def print_trace(directory: Path, speculating: bool = False) -> float:
+    """Where a tick's time goes: each stage's median and mean (us), from the marks.
+    Returns the backend's share of the tick in the same run (median render + physics
+    over the median tick, both in the hal process: a figure a loaded machine skews
+    less than two separate runs)."""
+    tr = ticktrace.load_traces(directory)
+    skip = "the first 100 left out"
+    if speculating:
+        print(f"a speculating hal's tick ({len(tr)} ticks traced, {skip}):")
+        rows = ticktrace.breakdown(tr, ticktrace.SPECULATING)
+        for label, med, mean, _n in rows:
+            print(f"  {label:52s} {med:10.1f} {mean:10.1f}")
+        by = {r[0]: r[1] for r in rows}
+        backend = by["hal: apply guess + physics"] + by["hal: render both cameras"]
+        tick = by["the tick"]
+    else:
+        print(f"where a tick's time goes ({len(tr)} ticks traced, {skip}):")
+        print(f"  {'stage':52s} {'median us':>10s} {'mean us':>10s}")
+        rows = ticktrace.breakdown(tr, ticktrace.CRITICAL_PATH)
+        for label, med, mean, _n in rows:
+            print(f"  {label:52s} {med:10.1f} {mean:10.1f}")
+        total_med = sum(r[1] for r in rows)
+        total_mean = sum(r[2] for r in rows)
+        print(f"  {'sum (the tick)':52s} {total_med:10.1f} {total_mean:10.1f}")
+        print("  beside the critical path:")
+        for label, med, mean, _n in ticktrace.breakdown(tr, ticktrace.BESIDE):
+            print(f"  {label:52s} {med:10.1f} {mean:10.1f}")
+        by = {r[0]: r[1] for r in rows}
+        backend = by["hal: render wide"] + by["hal: render omni"] + by["hal: physics"]
+        tick = ticktrace.breakdown(tr, [("tick", "hal.begin", "hal.begin+1")])[0][1]
+    share = backend / tick
+    print(
+        f"  backend's share of the tick in this run (hal's median render + physics "
+        f"{backend / 1e3:.2f} ms / median tick {tick / 1e3:.2f} ms): {share:.3f}"
+    )
+    return share
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description="pipeline steps/s and bus latency")
     ap.add_argument("--ticks", type=int, default=1500)
@@ -229,12 +290,49 @@ def main() -> None:
         metavar="N,M,...",
         help="instead: the stack with N robots for each N (multi_robot), --ticks per robot",
     )
+    ap.add_argument("--trace", action="store_true", help="print where a tick's time goes")
+    ap.add_argument(
+        "--compare",
+        action="store_true",
+        help="also run the pipeline with the other [hal] speculate setting",
+    )
     args = ap.parse_args()
     if args.robots:
         multi_robot(args.robots, args.ticks)
         return
-    rate, _, _ = stack(args.ticks, record=False)
-    print(f"pipeline (hal+vision+explorer, processes): {rate:.1f} steps/s")
+    cfg = load_config(seed=0)
+    spec = bool(cfg.hal.speculate)
+    n_alone = min(args.ticks, 600)
+    before = backend_alone(cfg, n_alone)
+    trace_dir = Path(tempfile.mkdtemp(prefix="strata-trace-")) if args.trace else None
+    rate, _, _ = stack(args.ticks, record=False, trace=trace_dir)
+    after = backend_alone(cfg, n_alone)
+    alone = 2.0 / (before.total_s + after.total_s)  # ticks/s over both measurements
+    ratio = rate / alone
+    mode = "speculating" if spec else "plain"
+    print(f"pipeline (hal+vision+explorer, processes, {mode}): {rate:.1f} steps/s")
+    print(
+        f"backend alone (advance + both cameras, this process, before and after): "
+        f"{alone:.1f} steps/s ({before.steps_per_s:.1f} before, {after.steps_per_s:.1f} after)"
+    )
+    print(f"pipeline / backend alone: {ratio:.3f}")
+    share = float("nan")
+    if trace_dir is not None:
+        share = print_trace(trace_dir, speculating=spec)
+    rate_other = ratio_other = share_other = float("nan")
+    if args.compare:
+        other_dir = Path(tempfile.mkdtemp(prefix="strata-trace-")) if args.trace else None
+        rate_other, _, _ = stack(args.ticks, record=False, trace=other_dir, speculate=not spec)
+        again = backend_alone(cfg, n_alone)
+        alone_other = 2.0 / (after.total_s + again.total_s)
+        ratio_other = rate_other / alone_other
+        print(
+            f"pipeline with [hal] speculate = {str(not spec).lower()}: {rate_other:.1f} "
+            f"steps/s; backend alone {alone_other:.1f} steps/s (before and after); "
+            f"ratio {ratio_other:.3f}"
+        )
+        if other_dir is not None:
+            share_other = print_trace(other_dir, speculating=not spec)
     rate_rec = float("nan")
     if not args.no_record:
         rate_rec, lat, proc = stack(args.ticks, record=True)
@@ -250,7 +348,10 @@ def main() -> None:
         f"p99 {pct(bus, 99):.3f} ms over {len(bus)} ticks"
     )
     print(
-        f"steps_per_s={rate:.1f} steps_per_s_recording={rate_rec:.1f} "
+        f"steps_per_s={rate:.1f} backend_steps_per_s={alone:.1f} ratio={ratio:.3f} "
+        f"share_in_run={share:.3f} other_steps_per_s={rate_other:.1f} "
+        f"other_ratio={ratio_other:.3f} other_share_in_run={share_other:.3f} "
+        f"steps_per_s_recording={rate_rec:.1f} "
         f"bus_p50_ms={pct(bus, 50):.3f} bus_p99_ms={pct(bus, 99):.3f}"
     )
 
