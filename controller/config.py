@@ -96,18 +96,28 @@ class VisionConfig(Section):
 
 @dataclass
 class ExplorerConfig(Section):
-    """Random torques are held for a random duration in [hold_min_s, hold_max_s], s."""
+    """Random torques are held for a random duration in [hold_min_s, hold_max_s], s.
+    The bottom layer's directed pass (``refine``, :class:`~controller.learning.agents.BottomRefiner`)
+    adds ``refine_bonus / sqrt(1 + n)`` to the Q of an action tried n times from the
+    node and holds its choice for a uniform [hold_min_s, refine_hold_max_s] s."""
 
     WHERE = "explorer"
 
     hold_min_s: float = setting(0.3, gt=0)
     hold_max_s: float = setting(3.0, gt=0)
+    refine_bonus: float = setting(0.1, ge=0.0, le=100.0)
+    refine_hold_max_s: float = setting(6.0, gt=0.0, le=1e6)
 
     def check(self, where: str) -> None:
         if self.hold_max_s < self.hold_min_s:
             raise ConfigError(
                 f"{where}.hold_max_s must be >= {where}.hold_min_s ({self.hold_min_s}), "
                 f"got {self.hold_max_s!r}"
+            )
+        if self.refine_hold_max_s < self.hold_min_s:
+            raise ConfigError(
+                f"{where}.refine_hold_max_s must be >= {where}.hold_min_s ({self.hold_min_s}), "
+                f"got {self.refine_hold_max_s!r}"
             )
 
 

@@ -6,16 +6,21 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from controller.commands._common import seed
+from controller.commands._common import seconds_or_zero, seed
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from controller.demo.pipeline import run_demo
+    import dataclasses
 
+    from controller.demo.pipeline import BUDGETS, run_demo
+
+    budget = BUDGETS[args.budget]
+    if args.refine_s:
+        budget = dataclasses.replace(budget, refine_s=list(args.refine_s))
     res = run_demo(
         args.out,
         seed=args.seed,
-        budget=args.budget,
+        budget=budget,
         config_file=args.config,
         progress=not args.quiet,
     )
@@ -41,6 +46,14 @@ def register(sub: Any) -> None:
         default="default",
         help="robot time per phase (default: default; its wall time <= 10 min on 2 cores): "
         + "; ".join(f"{name}: {b.plan()}" for name, b in BUDGETS.items()),
+    )
+    d.add_argument(
+        "--refine-s",
+        type=seconds_or_zero,
+        nargs="+",
+        metavar="S",
+        help="after layer 0 is built, a directed pass of S robot s each (its modules at random, "
+        "then layer 0 rebuilt: docs/evaluation.md 'Every seed'); default none",
     )
     d.add_argument("--config", help="a TOML file merged over the default configuration")
     d.add_argument("-q", "--quiet", action="store_true", help="no progress output")

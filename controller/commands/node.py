@@ -67,7 +67,10 @@ def learner_arguments(p: argparse.ArgumentParser) -> None:
 
     g = p.add_argument_group("learner")
     g.add_argument(
-        "--mode", choices=MODES, default="explore", help="learner: explore, task or build"
+        "--mode",
+        choices=MODES,
+        default="explore",
+        help="learner: explore, refine (layer 0 built: its modules at random, more bottom data), task or build",
     )
     g.add_argument(
         "--level",
@@ -108,7 +111,7 @@ def learner_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--explore-seed",
         type=int,
-        help="learner explore --level >= 1: the seed the modules to run are drawn with "
+        help="learner explore --level >= 1 or refine: the seed the modules to run are drawn with "
         "(default: the hierarchy's; give each run of several its own)",
     )
     g.add_argument(

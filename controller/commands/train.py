@@ -58,6 +58,7 @@ def cmd_train_sim(args: argparse.Namespace) -> int:
         max_layers=args.max_layers,
         max_passes=args.max_passes,
         progress=not args.quiet,
+        refine_minutes=[args.refine_minutes] if args.refine_minutes > 0 else [],
     )
     out = save(h, args.out)
     Path(str(out) + ".report.json").write_text(json.dumps(rep.to_dict(), indent=1))
@@ -106,6 +107,13 @@ def register(sub: Any) -> None:
         type=minutes_or_zero,
         default=15.0,
         help="robot minutes of exploration per upper layer (default 15; 0: bottom only)",
+    )
+    s.add_argument(
+        "--refine-minutes",
+        type=minutes_or_zero,
+        default=0.0,
+        help="robot minutes of directed exploration of the built bottom layer, then layer 0 "
+        "rebuilt (strata demo's refine0 phase; default 0: none)",
     )
     s.add_argument("--max-layers", type=count, help="stop after this many layers")
     s.add_argument(

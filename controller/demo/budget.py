@@ -18,6 +18,10 @@ class Budget:
     task_s: float = 90.0
     build_s: float = 1.0  # a build phase's lockstep time after the build (zero torques)
     max_passes: int = 5
+    #: robot time of each directed pass over the bottom layer once it is built (its
+    #: settled modules run at random, then layer 0 is rebuilt from all its data: issue
+    #: 12, docs/evaluation.md "Every seed"); empty: none
+    refine_s: list[float] = field(default_factory=list)
     #: learner settings over the library's defaults (which are the measured settings
     #: every budget runs with, docs/demo.md), under a user's file: none for the three
     learning: dict[str, Any] = field(default_factory=dict)
@@ -28,7 +32,8 @@ class Budget:
     def robot_s(self, n_layers: int) -> float:
         """Robot time of a run that builds ``n_layers`` layers: an exploration and a
         build phase per layer, then the task (what the phases' ``robot_s`` sum to)."""
-        return sum(self.explore(k) + self.build_s for k in range(n_layers)) + self.task_s
+        layers = sum(self.explore(k) + self.build_s for k in range(n_layers))
+        return layers + sum(r + self.build_s for r in self.refine_s) + self.task_s
 
     def plan(self) -> str:
         """The planned robot time, from the budget: the number of layers is found by the
@@ -36,9 +41,15 @@ class Budget:
         as many layers as ``explore_s`` names."""
         n = len(self.explore_s)
         per = " + ".join(f"{s / 60:g}" for s in self.explore_s)
+        refine = (
+            f", then {' + '.join(f'{s / 60:g}' for s in self.refine_s)} min of layer 0's "
+            "modules at random and layer 0 rebuilt"
+            if self.refine_s
+            else ""
+        )
         return (
             f"exploration {per} min for layers 0-{n - 1} ({self.explore_s[-1] / 60:g} min for "
-            f"each layer above), {self.build_s:g} s per build, task {self.task_s / 60:g} min: "
+            f"each layer above){refine}, {self.build_s:g} s per build, task {self.task_s / 60:g} min: "
             f"{self.robot_s(n) / 60:.1f} min of robot time for {n} layers"
         )
 

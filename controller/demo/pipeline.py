@@ -164,6 +164,43 @@ def demo_config(
     return cfg
 
 
+def _refine(
+    phase: Any,
+    said: Any,
+    b: Budget,
+    outd: Path,
+    common: list[str],
+    counts: list[int],
+    seed: int,
+) -> list[int]:
+    """The budget's directed passes over the built bottom layer: each runs its settled
+    modules at random (``--mode refine``) and rebuilds layer 0 from all the bottom data
+    so far (``data0r.npz``); returns the modules per layer after the last. Pass p draws
+    its modules with seed ``seed * 100 + 50 + p``."""
+    for p, seconds in enumerate(b.refine_s):
+        if seconds <= 0 or counts[0] < 2:  # a single module has no others to run
+            break
+        tag = "" if p == 0 else f"_{p + 1}"
+        pseed = seed * 100 + 50 + p
+        data = outd / "data0r.npz"
+        phase(
+            f"refine0{tag}",
+            "layer 0's modules run at random, more bottom experience",
+            seconds,
+            ["--mode", "refine", "--data-out", str(data), "--explore-seed", str(pseed), *common],
+        )
+        said(f"{_transitions(data)} bottom transitions in all")
+        phase(
+            f"build0r{tag}",
+            f"building layer 0 from {data.name}",
+            b.build_s,
+            ["--mode", "build", "--build-level", "0", "--build-data", str(data), *common],
+        )
+        counts = [L.n_modules for L in load(outd / "hierarchy.npz").layers]
+        said(f"modules per layer {counts}")
+    return counts
+
+
 def run_demo(
     out: str | Path,
     *,
@@ -305,6 +342,8 @@ def run_demo(
         h = load(hier)
         counts = [L.n_modules for L in h.layers]
         said(f"modules per layer {counts}")
+        if level == 0:
+            counts = _refine(phase, said, b, outd, common, counts, seed)
         if counts[-1] <= 1:
             complete = counts[-1] == 1
             break

@@ -171,6 +171,10 @@ def summarize(out: str | Path) -> dict[str, Any]:
         if not pr["name"].startswith("build"):
             continue
         evs = read_events(outd / pr["log"])
+        rebuilt = {e["layer"] for e in evs if e["kind"] == "layer_built"}
+        for lv in rebuilt:  # a layer built again (layer 0 after its refine pass) starts anew
+            replayed.pop(lv, None)
+            kinds.pop(lv, None)
         for e in evs:
             lv = e["layer"]
             if e["kind"] in ("add", "move", "delete"):

@@ -23,6 +23,7 @@ from controller.learning import Hierarchy, LearningConfig, load, save
 from controller.learning.agents import (
     Agent,
     AgentEvent,
+    BottomRefiner,
     Idle,
     LayerExplorer,
     LayerRecord,
@@ -43,7 +44,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-MODES = ("explore", "task", "build")
+MODES = ("explore", "refine", "task", "build")
 
 
 def parse_pose(text: str) -> tuple[float, float, float]:
@@ -117,6 +118,18 @@ def make_agent(
         ex = cfg.explorer
         hold = RandomHold(lcfg.seed, period_s, ex.hold_min_s, ex.hold_max_s)
         return RandomExplorer(h, lcfg.bottom, hold, period_s), None
+    if opts.mode == "refine":  # layer 0's modules at random: more bottom experience
+        ex = cfg.explorer
+        agent = BottomRefiner(
+            h,
+            lcfg.bottom,
+            period_s,
+            opts.explore_seed,
+            ex.refine_bonus,
+            ex.refine_hold_max_s,
+            ex.hold_min_s,
+        )
+        return agent, None
     if opts.mode == "explore":
         ex = LayerExplorer(h, lcfg.bottom, int(opts.level), period_s, opts.explore_seed)
         return ex, None

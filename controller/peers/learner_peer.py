@@ -37,7 +37,7 @@ log = logging.getLogger(__name__)
 class LearnerOptions:
     """What the learner does (the ``strata node learner`` flags of the same names)."""
 
-    mode: str = "explore"  # explore, task or build (learner_parts.MODES)
+    mode: str = "explore"  # explore, refine, task or build (learner_parts.MODES)
     level: int = 0  # explore: the layer to gather experience for (0: random torques)
     hierarchy: str | None = None  # the hierarchy file (.npz) to load and save
     data_out: str | None = None  # explore: write the gathered transitions here (.npz)
@@ -49,7 +49,7 @@ class LearnerOptions:
     start: str | None = None  # task: start pose x,y,yaw (m, m, rad), placed via sim/place
     wait_recorder: bool = False  # wait (up to 10 s) for the recorder before publishing
     vision_timeout: float = 1.0  # no vision for this long (s, wall): zero torques
-    explore_seed: int | None = None  # explore --level >= 1: draw modules with this seed
+    explore_seed: int | None = None  # explore --level >= 1, refine: draw modules with this seed
     goal_lost_s: float = 5.0  # task: no camera sees the goal this long (s, robot): stop (0: never)
 
 

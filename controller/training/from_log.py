@@ -33,7 +33,7 @@ from hal.errors import ConfigError
 log = logging.getLogger(__name__)
 
 #: command sources that are random exploration of the bottom layer
-EXPLORATION_SOURCES = ("explorer", "explore0")
+EXPLORATION_SOURCES = ("explorer", "explore0", "refine0")
 
 
 @dataclass

@@ -29,7 +29,7 @@ from controller.learning import (
     LearningConfig,
     bottom_transitions,
 )
-from controller.learning.agents import RandomHold
+from controller.learning.agents import BottomRefiner, RandomHold
 from controller.learning.errors import LearningError
 from controller.progress import Progress
 from controller.sim import SimSession, run_episode
@@ -93,6 +93,10 @@ def random_frames(
     return frames
 
 
+def _torques(step: Any) -> tuple[float, float]:
+    return float(step.left), float(step.right)
+
+
 def _every(bar: Progress | None, n: int, ticks: int = 300) -> Callable[[int], None] | None:
     """A progress callback for ``run_episode``: the bar every ``ticks`` ticks and at the end."""
     if bar is None:
@@ -115,6 +119,7 @@ def train_sim(
     max_layers: int | None = None,
     max_passes: int = 3,
     progress: bool = False,
+    refine_minutes: Sequence[float] = (),
 ) -> tuple[Hierarchy, TrainReport]:
     """Explore and learn a whole hierarchy on the simulator.
 
@@ -125,7 +130,10 @@ def train_sim(
     ``upper.max_layers``); ``max_passes``: self-distribution passes over each layer's
     data (each added or moved module is refitted from all of it, so this bounds the
     cost; the report says whether the layer settled). Returns the hierarchy and what
-    happened per layer.
+    happened per layer. ``refine_minutes``: after the bottom layer is built, one directed
+    pass per value (:class:`~controller.learning.agents.BottomRefiner`: its settled
+    modules run at random for that many robot minutes) and layer 0 rebuilt from all
+    its data, as ``strata demo`` does (docs/evaluation.md "Every seed").
     """
     if bottom_minutes <= 0:
         raise ConfigError(f"bottom exploration must be > 0 minutes, got {bottom_minutes!r}")
@@ -162,6 +170,44 @@ def train_sim(
                 time.monotonic() - tb,
             )
         )
+        for p, minutes in enumerate(refine_minutes):
+            if minutes <= 0 or h.layers[0].n_modules < 2:
+                break
+            ex = cfg.explorer
+            agent = BottomRefiner(
+                h,
+                bc,
+                dt,
+                seed * 100 + 50 + p,
+                ex.refine_bonus,
+                ex.refine_hold_max_s,
+                ex.hold_min_s,
+            )
+            m = round(minutes * 60.0 / dt)
+            bar = Progress(m, "ticks", label=f"layer 0 refinement {p + 1} ", enabled=progress)
+            run_episode(
+                sim,
+                lambda feats, k, ag=agent: _torques(ag.act(k, feats.views())),
+                max_ticks=m,
+                on_tick=_every(bar, m),
+            )
+            bar.close()
+            _, tr = agent.finish()
+            assert tr is not None
+            n += m
+            tb = time.monotonic()
+            br = _build(h, 0, tr, max_passes, seed, progress)
+            rep.layers[0] = LayerTrainReport(
+                0,
+                n * dt,
+                len(tr),
+                br.n_modules,
+                br.settled,
+                br.passes,
+                list(br.counts),
+                {},
+                time.monotonic() - tb,
+            )
         log.info(
             "layer 0: %d modules from %d transitions (%.0f s of motion)",
             br.n_modules,

@@ -29,6 +29,7 @@ TINY = Budget(
     build_s=0.3,
     max_passes=1,
     learning={"bottom": {"grid_n": 5}},
+    refine_s=[8.0],
 )
 
 
@@ -55,9 +56,11 @@ def test_module_counts_in_the_report_are_those_the_logged_events_make(demo: dict
     out, rep = demo["out"], demo["report"]
     counts: Counter[int] = Counter()
     for p in demo["run"]["phases"]:
-        if p["name"].startswith("build"):
+        if p["name"].startswith("build"):  # a layer built again (build0r) starts from none
+            built: Counter[int] = Counter()
             for e in _messages(out / p["log"], "/learner/events"):
-                counts[e.layer] += {"add": 1, "delete": -1}.get(e.kind, 0)
+                built[e.layer] += {"add": 1, "delete": -1}.get(e.kind, 0)
+            counts.update({lv: n - counts[lv] for lv, n in built.items()})
     from_log = [counts[lv] for lv in sorted(counts)]
     assert rep["modules_per_layer"] == from_log
     h = load(out / "hierarchy.npz")
@@ -161,8 +164,9 @@ def test_console_one_start_and_one_done_line_per_phase(demo: dict[str, Any]) -> 
         start, end = lines.index(mine[0]), lines.index(mine[1])
         between = lines[start + 1 : end]
         if name.startswith("build"):
-            level = int(name.removeprefix("build"))
-            assert mine[0] == f"[{name}] building layer {level} from data{level}.npz"
+            level = int(name.removeprefix("build").removesuffix("r"))
+            data = f"data{level}r.npz" if name.endswith("r") else f"data{level}.npz"
+            assert mine[0] == f"[{name}] building layer {level} from {data}"
             # no tick bar and no rate: a build's work is before its first tick
             assert not any("ticks" in ln or "/s" in ln for ln in between), between
             assert f"    building layer {level} from " in between[0]
@@ -231,3 +235,22 @@ def test_task_log_holds_the_loaded_hierarchy_and_plots_its_goals(
     drawn = [t.get_text() for ax in fig.axes[:2] for t in ax.texts]
     assert sorted(int(x) for x in drawn) == sorted(int(x) for x in h.layers[0].ids)
     assert all(len(ax.get_images()) == 1 for ax in fig.axes[:2])  # the task's frames behind
+
+
+def test_the_bottom_layer_is_rebuilt_from_its_directed_pass_before_layer_1(
+    demo: dict[str, Any],
+) -> None:
+    """``refine_s``: layer 0's modules run at random (``refine0``, commands tagged so), then
+    layer 0 is rebuilt from the random and the directed data together (``build0r``)."""
+    import numpy as np
+
+    out = demo["out"]
+    names = [p["name"] for p in demo["run"]["phases"]]
+    assert names[1:5] == ["explore0", "build0", "refine0", "build0r"]
+    with np.load(out / "data0.npz") as a, np.load(out / "data0r.npz") as b:
+        n0, n_all = a["dt"].shape[0], b["dt"].shape[0]
+        assert np.array_equal(a["dt"], b["dt"][:n0])  # the random data first, then the new
+    assert n_all > n0
+    sources = {m.source for m in _messages(out / "refine0.mcap", "/wheels/command")}
+    assert sources == {"refine0"}
+    assert demo["report"]["n_transitions"][0] == n_all  # layer 0 as rebuilt

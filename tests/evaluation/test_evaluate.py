@@ -63,6 +63,23 @@ def test_train_sim_gives_a_loadable_hierarchy_with_its_data(tiny):
     assert rep.layers[0].transitions < 0.75 * 60 * 30
 
 
+def test_train_sim_refine_adds_directed_bottom_data_and_rebuilds_layer_0():
+    """``refine_minutes``: after the random motion the built bottom layer's modules run
+    (:class:`BottomRefiner`), and layer 0 is rebuilt from the random and the new data."""
+    cfg = load_config(None, seed=3)
+    lc = learning_config(cfg)
+    lc.bottom_layer.fitted_max_iter = 30
+    h0, r0 = train_sim(cfg, bottom_minutes=0.5, upper_minutes=0, lcfg=lc, max_passes=1)
+    h, rep = train_sim(
+        cfg, bottom_minutes=0.5, upper_minutes=0, lcfg=lc, max_passes=1, refine_minutes=[0.25]
+    )
+    assert len(rep.layers) == 1 and rep.layers[0].explore_s == pytest.approx(45.0)
+    n0 = r0.layers[0].transitions
+    assert len(h.data[0]) == rep.layers[0].transitions > n0  # the random data, then more
+    assert np.array_equal(h.data[0].dt[:n0], h0.data[0].dt)
+    assert h.layers[0].n_modules == rep.layers[0].modules >= 1
+
+
 def test_json_and_table_agree_with_the_per_start_results(evaluated):
     serial, _, out = evaluated
     doc = json.loads((out / "evaluation.json").read_text())

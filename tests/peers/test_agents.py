@@ -22,6 +22,7 @@ from controller.learning import (
     bottom_transitions,
 )
 from controller.learning.agents import (
+    BottomRefiner,
     Idle,
     LayerExplorer,
     RandomExplorer,
@@ -30,6 +31,8 @@ from controller.learning.agents import (
     TaskAgent,
     build_layer,
 )
+from controller.learning.contrib import REP_TORQUES, State
+from controller.learning.layer import Layer
 from controller.learning.transition_store import load_transitions, save_transitions
 from controller.run import PACKAGE_ROOT
 from hal.errors import ConfigError
@@ -118,6 +121,48 @@ def test_layer_explorer_runs_lower_modules_and_gathers_upper_transitions(built, 
     figures, tr = agent.finish()
     assert figures["transitions"] == len(tr) > 0
     assert sum(figures["outcomes"].values()) >= len(tr)
+
+
+def test_bottom_refiner_holds_one_action_per_node_tries_the_untried_and_adds_to_the_data(
+    built, lcfg
+) -> None:
+    h, _ = built
+    with pytest.raises(LearningError, match="layer 0 built"):
+        BottomRefiner(Hierarchy(lcfg), lcfg.bottom, PERIOD)
+    agent, toy = BottomRefiner(h, lcfg.bottom, PERIOD, seed=3), Toy()
+    before = agent.counts.copy()
+    assert before.sum() == len(h.data[0])  # every stored transition counted once
+    reps = {tuple(r) for r in REP_TORQUES.tolist()}
+    runs: list[int] = []
+    last = None
+    for k in range(900):
+        st = agent.act(k, toy.views())
+        toy.move(st)
+        assert st.source == "refine0"
+        assert (st.left, st.right) in reps  # one representative action, not a blend
+        if (st.left, st.right) == last:
+            runs[-1] += 1
+        else:
+            runs.append(1)
+        last = (st.left, st.right)
+    # held for at least hold_min_s (0.3 s: 9 ticks) each, whatever the nodes do (a run
+    # may be longer: the same action drawn twice)
+    assert min(runs[:-1]) >= 9 and max(runs) > 30
+    assert agent.counts.sum() > before.sum()  # its choices are counted
+    figures, tr = agent.finish()
+    assert tr is not None and figures["transitions_before"] == len(h.data[0])
+    assert len(tr) == len(h.data[0]) + figures["transitions"] and figures["transitions"] > 0
+    assert figures["frames"] == 900 and sum(figures["outcomes"].values()) > 0
+    # the bonus: at a node whose actions' Q are equal, the least-tried action is chosen
+    node = int(np.flatnonzero(agent.counts.sum(axis=1) > 0)[0])
+    flat = BottomRefiner(h, lcfg.bottom, PERIOD, seed=3, bonus=1.0)
+    flat.h = Hierarchy(lcfg)
+    flat.h.layers = [Layer(h.n_bottom_states, h.n_bottom_actions, lcfg.layer(0))]
+    flat.h.layers[0].add_module(0)
+    flat.counts[node] = 5.0
+    flat.counts[node, 7] = 0.0
+    assert flat._choose(0, State(np.array([node]), np.array([1.0]), (node,))) == 7
+    assert flat.counts[node, 7] == 1.0
 
 
 def test_task_waits_for_its_start_runs_the_strategy_and_stops_once_reached(built, lcfg) -> None:

@@ -8,6 +8,8 @@ process. Numpy only, like the rest of :mod:`controller.learning`.
 
 - :class:`RandomExplorer` (``explore --level 0``): :class:`RandomHold` torques, the
   frames kept and cut into bottom-layer transitions at the end.
+- :class:`BottomRefiner` (``refine``): random settled bottom modules run their greedy
+  policies once layer 0 is built; the frames kept and cut into more bottom transitions.
 - :class:`LayerExplorer` (``explore --level L``, L >= 1): random settled modules of
   layer L-1 run down to the torques; the upper transitions are kept.
 - :class:`TaskAgent` (``task``): the strategy of paper 2.2.5 towards a target state,
@@ -20,12 +22,19 @@ before any of them runs.
 
 from controller.learning.agents.base import Agent, AgentEvent, LayerRecord, Step, layer_records
 from controller.learning.agents.build import LayerBuild, build_layer
-from controller.learning.agents.explore import Idle, LayerExplorer, RandomExplorer, RandomHold
+from controller.learning.agents.explore import (
+    BottomRefiner,
+    Idle,
+    LayerExplorer,
+    RandomExplorer,
+    RandomHold,
+)
 from controller.learning.agents.task import TaskAgent
 
 __all__ = [
     "Agent",
     "AgentEvent",
+    "BottomRefiner",
     "Idle",
     "LayerBuild",
     "LayerExplorer",

@@ -9,7 +9,7 @@ import numpy as np
 
 from controller.learning.agents.base import AgentEvent, BaseAgent, Step, Views, layer_records
 from controller.learning.config import BottomConfig
-from controller.learning.contrib import State
+from controller.learning.contrib import REP_TORQUES, State
 from controller.learning.errors import LearningError
 from controller.learning.hierarchy import Hierarchy
 from controller.learning.transitions import FeatureFrame, Transitions, bottom_transitions
@@ -65,6 +65,104 @@ class RandomExplorer(BaseAgent):
         tr = bottom_transitions(self.frames, self.bottom_cfg)
         visible = sum(1 for f in self.frames if any(v is not None for v in f.views.values()))
         return {"frames": len(self.frames), "transitions": len(tr), "visible": visible}, tr
+
+
+class BottomRefiner(BaseAgent):
+    """``refine``: directed exploration of the bottom layer after it is built (issue 12,
+    docs/evaluation.md "Every seed").
+
+    :class:`~controller.learning.Explorer` over layer 0 runs random settled bottom
+    modules one after another, as an upper layer's exploration does. The action is one
+    representative action (not the greedy blend), chosen by the running module's Q
+    where the hold starts plus a bonus for actions the data has tried little from that
+    node, ``bonus / sqrt(1 + n(node, action))`` (n: the stored transitions that start
+    there with that main action, and the choices made here; between modules the bonus
+    alone), and held for a uniform [``hold_min_s``, ``hold_max_s``] s whatever the nodes
+    and modules do meanwhile, as the random explorer holds its torques. Where the random
+    motion left the actions' values a coin toss set by a handful of transitions (the far
+    goal straight ahead: every action's Q within 0.02, one transition of full forward),
+    the little-tried action is driven for seconds (a turn's momentum first carries the
+    goal off the node, so holding until the node changes drives nowhere) and its outcome
+    becomes data. Every frame is kept, as :class:`RandomExplorer` keeps them;
+    :meth:`finish` returns the layer's stored transitions and the new ones, the data the
+    layer is rebuilt from.
+    """
+
+    def __init__(
+        self,
+        h: Hierarchy,
+        bottom: BottomConfig,
+        period_s: float,
+        seed: int | None = None,
+        bonus: float = 0.1,
+        hold_max_s: float = 6.0,
+        hold_min_s: float = 0.3,
+    ) -> None:
+        if not h.layers:
+            raise LearningError("refine needs layer 0 built (build it first)")
+        super().__init__(h, bottom)
+        self.period_s = period_s
+        self.bonus = float(bonus)
+        if not 0 < hold_min_s <= hold_max_s:
+            raise ValueError(f"need 0 < hold_min_s <= hold_max_s, got {hold_min_s}, {hold_max_s}")
+        self.hold_min_s, self.hold_max_s = float(hold_min_s), float(hold_max_s)
+        # seeded like the explorer (None: from the hierarchy's seed): the same run again
+        self.rng = np.random.default_rng((h.cfg.seed + 1000 if seed is None else seed) + 1)
+        self.explorer = h.explorer(1, seed)
+        self.frames: list[FeatureFrame] = []
+        L = h.layers[0]
+        self.counts = np.zeros((L.n_states, L.n_actions))
+        if h.data and len(h.data[0]):
+            tr = h.data[0]
+            rows = np.arange(len(tr))
+            node = tr.s_idx[rows, tr.s_w.argmax(axis=1)]
+            act = tr.a_idx[rows, tr.a_w.argmax(axis=1)]
+            np.add.at(self.counts, (node, act), 1.0)
+        self._held: tuple[tuple[int, ...], int | None, int] | None = None  # key, module, action
+        self._held_s = 0.0
+
+    def act(self, tick: int, views: Views) -> Step:
+        bottom = self.bottom(views)
+        st = self.explorer.step(bottom, self.period_s)
+        left, right = st.torques
+        m = st.lower_index
+        if bottom is not None:
+            # the choice holds while the node lasts, whichever module runs (a module
+            # that stalls on a long straight drive must not cut the drive short)
+            held = self._held
+            self._held_s -= self.period_s
+            if held is None or self._held_s <= 0:
+                held = (bottom.key, m, self._choose(m, bottom))
+                self._held = held
+                self._held_s = float(self.rng.uniform(self.hold_min_s, self.hold_max_s))
+            left, right = (float(x) for x in REP_TORQUES[held[2]])
+        else:
+            self._held = None
+        self.frames.append(FeatureFrame(views, (left, right), self.period_s))
+        active = {0: (m, -1)} if m is not None else {}
+        return Step(left, right, "refine0", layer_records(self.h, bottom, active))
+
+    def _choose(self, m: int | None, s: State) -> int:
+        """Module ``m``'s action at ``s``: Q plus the bonus for actions little tried here
+        (between modules, ``m`` None: the bonus alone, the least tried)."""
+        L = self.h.layers[0]
+        q = s.w @ L.Q[m, s.idx, :] if m is not None else np.zeros(L.n_actions)
+        node = int(s.idx[np.argmax(s.w)])
+        score = q + self.bonus / np.sqrt(1.0 + self.counts[node])
+        a = int(np.argmax(score))
+        self.counts[node, a] += 1.0
+        return a
+
+    def finish(self) -> tuple[dict[str, Any], Transitions | None]:
+        new = bottom_transitions(self.frames, self.bottom_cfg)
+        old = self.h.data[0] if self.h.data else Transitions.empty()
+        figures = {
+            "frames": len(self.frames),
+            "transitions": len(new),
+            "transitions_before": len(old),
+            "outcomes": dict(self.explorer.outcomes),
+        }
+        return figures, old.concat(new)
 
 
 class LayerExplorer(BaseAgent):
