@@ -29,6 +29,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from controller.config import learning_config, load_config
@@ -45,12 +47,14 @@ from controller.evaluation.runner import (
 from controller.field import load_field
 from controller.learning import Hierarchy, load
 from controller.learning.agents import BottomRefiner
+from controller.learning.contrib import REP_TORQUES
 from controller.learning.transition_store import load_transitions, save_transitions
 from controller.learning.transitions import FeatureFrame, bottom_transitions
 from controller.sim import SimSession, run_episode
 from controller.training.simulator import random_frames
 
 BONUS = [0.1]
+FORWARD = int(np.flatnonzero((REP_TORQUES == 1.0).all(axis=1))[0])
 
 
 def extra_frames(
@@ -71,6 +75,31 @@ def extra_frames(
         return agent.frames
 
 
+def far_node(h: Hierarchy, flat: Any, tr: Any) -> dict[str, Any]:
+    """At the flat module's far straight-ahead node (the top row of its goal's omni
+    column: the goal 3.3-9 m ahead): its Q per action, full forward's margin over the
+    best other action, and the transitions that start there (nearest node), with full
+    forward as their main action, and of those the ones that end at the goal."""
+    n = h.cfg.bottom.grid_n
+    omni0 = h.cfg.bottom.cameras.index("omni") * n * n
+    if flat.goal < omni0:
+        return {"node": None}
+    far = omni0 + (flat.goal - omni0) % n
+    q = flat.layer.Q[0, far]
+    rows = np.arange(len(tr))
+    start = tr.s_idx[rows, tr.s_w.argmax(axis=1)] == far
+    fwd = start & (tr.a_idx[rows, tr.a_w.argmax(axis=1)] == FORWARD)
+    hit = tr.reached(np.array([flat.goal]))[:, 0]
+    return {
+        "node": int(far),
+        "q": [round(float(x), 3) for x in q],
+        "forward_margin": round(float(q[FORWARD] - np.delete(q, FORWARD).max()), 3),
+        "from_far": int(start.sum()),
+        "forward": int(fwd.sum()),
+        "forward_to_goal": int((fwd & hit).sum()),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--hierarchy")
@@ -81,13 +110,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--extra-seed", type=int, default=99)
     ap.add_argument("--rebuild", action="store_true", help="rebuild layer 0, run bottom-only too")
     ap.add_argument("--max-passes", type=int, default=3)
-    ap.add_argument("--starts", type=int, default=12)
+    ap.add_argument("--starts", type=int, default=12, help="0: the far node's figures only")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--max-s", type=float, default=45.0)
     ap.add_argument("--target", default="front")
     ap.add_argument("--json")
     ap.add_argument(
-        "--extra-npz", help="save the extra transitions here (or load them if it exists)"
+        "--extra-npz",
+        help="save the extra transitions here (or load them if it exists; A.npz,B.npz,...: "
+        "load those, pooled)",
     )
     ap.add_argument("--bonus", type=float, default=0.1, help="directed: the count bonus")
     a = ap.parse_args(argv)
@@ -108,8 +139,11 @@ def main(argv: list[str] | None = None) -> int:
     tr0 = h.data[0]
     tr = tr0
     if a.kind != "none" and a.extra > 0:
-        if a.extra_npz and Path(a.extra_npz).exists():
-            tx = load_transitions(a.extra_npz)
+        files = a.extra_npz.split(",") if a.extra_npz else []
+        if files and all(Path(f).exists() for f in files):  # several: pooled in that order
+            tx = load_transitions(files[0])
+            for f in files[1:]:
+                tx = tx.concat(load_transitions(f))
         else:
             fr = extra_frames(cfg, h, a.kind, a.extra, a.extra_seed)
             tx = bottom_transitions(fr, h.cfg.bottom)
@@ -118,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
         tr = tr0.concat(tx)
     t_data = time.monotonic() - t0
     geo = load_field(cfg)
-    pts = make_starts(a.starts, a.seed, geo.size, geo.goal_xy)
+    pts = make_starts(a.starts, a.seed, geo.size, geo.goal_xy) if a.starts else []
     out: dict[str, Any] = {
         "args": vars(a),
         "transitions": [len(tr0), len(tr)],
@@ -136,6 +170,11 @@ def main(argv: list[str] | None = None) -> int:
         ts = target_state(h2, r.target(a.target))
         flat = flat_for(h2, ts, h2.cfg.layer(0), tr)
         out["flat_goal"] = flat.goal
+        out["far"] = far_node(h2, flat, tr)
+        print(f"far straight-ahead node: {out['far']}", flush=True)
+        if a.starts == 0:
+            print(json.dumps(out, default=float))
+            return 0
         strategies = ["flat", "bottom"] if a.rebuild else ["flat"]
         for s in strategies:
             recs = []

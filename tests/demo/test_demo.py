@@ -58,9 +58,11 @@ def test_module_counts_in_the_report_are_those_the_logged_events_make(demo: dict
     for p in demo["run"]["phases"]:
         if p["name"].startswith("build"):  # a layer built again (build0r) starts from none
             built: Counter[int] = Counter()
-            for e in _messages(out / p["log"], "/learner/events"):
+            events = _messages(out / p["log"], "/learner/events")
+            for e in events:
                 built[e.layer] += {"add": 1, "delete": -1}.get(e.kind, 0)
-            counts.update({lv: n - counts[lv] for lv, n in built.items()})
+            for lv in {e.layer for e in events if e.kind == "layer_built"}:
+                counts[lv] = built[lv]
     from_log = [counts[lv] for lv in sorted(counts)]
     assert rep["modules_per_layer"] == from_log
     h = load(out / "hierarchy.npz")
@@ -208,7 +210,7 @@ def test_build_summaries_name_their_layer(demo: dict[str, Any]) -> None:
     for p in demo["run"]["phases"]:
         if not p["name"].startswith("build"):
             continue
-        level = int(p["name"].removeprefix("build"))
+        level = int(p["name"].removeprefix("build").removesuffix("r"))  # build0r: layer 0
         events = _messages(demo["out"] / p["log"], "/learner/events")
         built = [json.loads(e.detail_json) for e in events if e.kind == "layer_built"]
         end = [json.loads(e.detail_json) for e in events if e.kind == "phase_end"]
