@@ -1,23 +1,28 @@
 """Does a pass of directed exploration after the random one fix a seed's bottom layer? (issue 12)
 
-A measurement for docs/evaluation.md ("Every seed"). From a hierarchy's bottom layer
-(a demo's ``hierarchy.npz``, its transitions and layer 0; or ``--minutes`` of
-in-process random motion, built here), it gathers ``--extra`` minutes of more
-experience of one ``--kind``:
+A measurement for docs/evaluation.md ("A directed pass over the bottom layer"). From a
+hierarchy's bottom layer (a demo's ``hierarchy.npz``: its transitions and layer 0; or
+``--minutes`` of in-process random motion, built here), it gathers ``--extra`` minutes
+of more experience of one ``--kind`` from the world's start:
 
 - ``random``: more of the explorer's uniform random torques (the control: as much
   more motion, not directed);
-- ``directed``: :class:`controller.learning.Explorer` over the bottom layer: random
-  settled bottom modules each run their greedy policy (with random interludes), so a
-  wrongly preferred action at an aliased state is taken and its outcome recorded;
+- ``directed``: :class:`~controller.learning.agents.BottomRefiner` (``strata demo
+  --refine-s``'s pass): random settled bottom modules run, each hold one representative
+  action by Q plus ``--bonus`` / sqrt(1 + tries from that node), held 0.3-6 s;
+- ``none``: the stored data alone;
 
-then refits the flat module for ``--target`` (and with ``--rebuild`` rebuilds the bottom
-layer by self-distribution) on the old and the new transitions together, and runs it
-from ``strata evaluate``'s seeded far, facing-away starts (the same ``--seed``,
-``--max-s``: the same starts).
+(``--extra-npz F``: saved there, or loaded if it exists; ``A.npz,B.npz``: those pooled),
+then refits the flat module for ``--target`` (with ``--rebuild`` the bottom layer too,
+by self-distribution, and runs bottom-only as well) on the old and the new transitions
+together, prints the far straight-ahead node's figures (the flat module's Q there, full
+forward's margin over the best other action, the transitions from there, with forward,
+and those ending at the goal) and runs it from ``strata evaluate``'s seeded far,
+facing-away starts (the same ``--seed``, ``--max-s``: the same starts; ``--starts 0``:
+the figures alone).
 
-    python bench/refine.py --hierarchy S23/hierarchy.npz --kind directed --extra 4 \\
-        --starts 12 --seed 7 --max-s 45
+    python bench/refine.py --hierarchy S23/hierarchy.npz --kind directed --bonus 0.1 \
+        --extra 6 --rebuild --extra-npz D6.npz --starts 12 --seed 7 --max-s 45
 """
 
 from __future__ import annotations
