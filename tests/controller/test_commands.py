@@ -194,6 +194,8 @@ def test_version_help_and_one_line_usage_errors(tmp_path: Path) -> None:
         ["demo", "--seed", "x"],
         ["evaluate", "--hierarchy", "h.npz", "--starts", "0"],
         ["train-sim", "--minutes", "0", "-o", "h.npz"],
+        ["train-sim", "--refine-minutes", "-1", "-o", "h.npz"],
+        ["demo", "--refine-s", "abc"],
         ["log", "replay", "f.mcap", "--rate", "0"],
         ["node", "hal", "--ticks", "0"],
     ):
