@@ -10,7 +10,7 @@ key); :meth:`StrataConfig.from_dict` builds it back from that.
 The tables: ``robot``, ``bus``, ``vision`` and ``explorer`` here; ``hal`` (and
 ``hal.drive``) in :mod:`hal.config`; ``can`` in :mod:`hal.can.config`; ``sim`` (and the
 world file) in :mod:`sim_backend.config`; ``learning`` in
-:mod:`controller.learning.config`.
+:mod:`controller.learning.config`; ``task`` in :mod:`controller.task`.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from controller.learning.config import LearningConfig
+from controller.task import TaskConfig
 from hal.can.config import CanConfig
 from hal.coerce import Section, deep_merge, setting, to_plain
 from hal.config import HalConfig
@@ -126,6 +127,7 @@ class StrataConfig(Section):
     vision: VisionConfig = setting(default_factory=VisionConfig)
     explorer: ExplorerConfig = setting(default_factory=ExplorerConfig)
     learning: LearningConfig = setting(default_factory=LearningConfig)
+    task: TaskConfig = setting(default_factory=TaskConfig)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None, where: str | None = None) -> StrataConfig:

@@ -18,16 +18,42 @@ import json
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from controller.messages import CAMERAS
-from controller.vision.segment import BlobResult
+from hal.coerce import Section, setting
 from hal.errors import ConfigError
+
+if TYPE_CHECKING:  # the config (TaskConfig) loads without OpenCV
+    from controller.vision.segment import BlobResult
 
 #: half a cell of the 9 x 9 grid over [0, 1]
 DEFAULT_TOL = 1.0 / 16
+
+
+@dataclass
+class TaskConfig(Section):
+    """The task's success (the ``[task]`` table; :mod:`controller.hold`).
+
+    hold_s: a target counts as reached when the robot has stayed within its tolerance
+        this long, s of robot time, without a break (0: one observation, the old test).
+    hold: what drives after the first reach: "servo" (a visual servo on the target's
+        features), "coast" (zero torque) or "strategy" (the strategy goes on).
+    commit_s: an upper layer's choice keeps control until the lower module it
+        activated is at its goal, at most this long, s (0: every step decides afresh;
+        :class:`controller.learning.TaskStrategy`'s ``commit_steps``).
+    """
+
+    WHERE = "task"
+
+    hold_s: float = setting(2.0, ge=0.0, le=600.0)
+    hold: str = setting("servo", choices=("servo", "coast", "strategy"))
+    commit_s: float = setting(0.0, ge=0.0, le=600.0)
+
+    def commit_steps(self, period_s: float) -> int:
+        return round(self.commit_s / period_s)
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,15 @@ import logging
 import sys
 from typing import Any
 
-from controller.commands._common import config_args, count, csv, load_cfg, positive, seconds
+from controller.commands._common import (
+    config_args,
+    count,
+    csv,
+    load_cfg,
+    positive,
+    seconds,
+    seconds_or_zero,
+)
 from hal.errors import ConfigError
 
 
@@ -33,6 +41,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         other_strategies=csv(args.other_strategies),
         workers=args.workers,
         progress=not args.quiet,
+        hold_s=args.hold_s,
     )
     paths = write_outputs(doc, args.out, figures=not args.no_figures)
     print(table_markdown(doc))
@@ -76,6 +85,12 @@ def register(sub: Any) -> None:
     e.add_argument("--out", default="evaluation", help="output directory (default ./evaluation)")
     e.add_argument(
         "--max-s", type=seconds, default=60.0, help="robot seconds per episode (default 60)"
+    )
+    e.add_argument(
+        "--hold-s",
+        type=seconds_or_zero,
+        help="a success is the target reached and held this long, robot s (default: the "
+        "config's task.hold_s, 2; 0: one observation, the old test, always shown beside it)",
     )
     e.add_argument(
         "--theta-q", type=float, help="the strategy's theta_Q (default: the hierarchy's)"

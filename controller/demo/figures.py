@@ -241,10 +241,13 @@ def fig_path(
     start: list[float],
     reached_tick: int | None,
     path: Path,
+    held: int | None = None,
 ) -> Any:
     """The task's whole path on the field (``geo``: the run's world; None: without the
-    field), coloured by the layer the strategy chose at each step, with its start, the
-    point the target was reached and its end. Returns the figure."""
+    field), to the end of the phase, coloured by the layer the strategy chose at each
+    step (black: the hold law, after the reach), with its start, the point the target
+    was first reached, where the hold completed (``held``) and its end. Returns the
+    figure."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(9.5, 5.6))
     if geo is not None:
@@ -255,13 +258,21 @@ def fig_path(
     st, ch = np.asarray(task["ticks"]), np.asarray(task["chosen"])
     pos = np.searchsorted(st, np.asarray(ticks), side="right") - 1
     level = np.where(pos >= 0, ch[np.clip(pos, 0, None)] if ch.size else -1, -1)
-    names = {-1: "before the first step"}
+    modes = task.get("mode_at", {})
+    level = np.array(
+        [
+            -2 if modes.get(k) == "task:hold" else int(lv)
+            for k, lv in zip(ticks, level, strict=True)
+        ],
+        dtype=np.int64,
+    )
+    names = {-1: "before the first step", -2: "hold law (after the reach)"}
     for lv in sorted(set(level.tolist())) if len(pts) else []:
         # each run of one level drawn with its neighbour point, so the path has no gaps
         sel = level == lv
         seg = np.flatnonzero(sel)
         runs = np.split(seg, np.flatnonzero(np.diff(seg) > 1) + 1)
-        colour = "0.5" if lv < 0 else f"C{lv}"
+        colour = "k" if lv == -2 else "0.5" if lv < 0 else f"C{lv}"
         for i, r in enumerate(runs):
             r2 = np.append(r, r[-1] + 1) if r[-1] + 1 < len(pts) else r
             ax.plot(
@@ -295,6 +306,10 @@ def fig_path(
             zorder=6,
             label=f"target reached (tick {reached_tick})",
         )
+    if held is not None and held in task["poses"]:
+        hx, hy, _ = task["poses"][held]
+        ax.plot([hx], [hy], "s", ms=8, mfc="none", mec="m", mew=1.5, zorder=6,
+                label=f"reached and held (tick {held})")  # fmt: skip
     if len(pts):
         ax.plot(pts[-1, 0], pts[-1, 1], "kX", ms=9, zorder=6, label="end of the phase")
     poses = [(tg["name"], tg["pose"]) for tg in targets if tg.get("pose")]

@@ -350,8 +350,19 @@ def run_demo(
     )
     from controller.demo.report import read_events
 
-    reached = [e for e in read_events(outd / "task.mcap") if e["kind"] == "reached"]
-    said(f"target reached at tick {reached[0]['tick']}" if reached else "target not reached")
+    evs = read_events(outd / "task.mcap")
+    reached = [e for e in evs if e["kind"] == "reached"]
+    held = [e for e in evs if e["kind"] == "held"]
+    said(
+        (f"target reached at tick {reached[0]['tick']}" if reached else "target not reached")
+        + (
+            f", held {held[0]['detail']['hold_s']:g} s at tick {held[0]['tick']}"
+            if held
+            else f", not held {cfg.task.hold_s:g} s"
+            if reached
+            else ""
+        )
+    )
     robot_s = sum(p.robot_s for p in phases)
     _say(
         f"robot time run: {robot_s / 60:.1f} min, {len(counts)} layers "

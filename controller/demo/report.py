@@ -114,6 +114,7 @@ def read_task(path: str | Path) -> dict[str, Any]:
             r = m.message.robot
             poses[int(m.message.tick)] = (float(r.x), float(r.y), float(r.yaw))
     acts.sort(key=lambda a: a.tick)
+    mode_at = {int(a.tick): a.mode for a in acts}
     steps = [a for a in acts if a.mode.startswith("task:L")]
     n_layers = max((len(a.layers) for a in steps), default=0)
     ticks = np.array([int(a.tick) for a in steps], dtype=np.int64)
@@ -144,6 +145,7 @@ def read_task(path: str | Path) -> dict[str, Any]:
         "events": events,
         "poses": poses,
         "modes": [a.mode for a in acts],
+        "mode_at": mode_at,
     }
 
 
@@ -222,29 +224,57 @@ def summarize(out: str | Path) -> dict[str, Any]:
             t["chosen"].size and max_level > 0 and (t["chosen"][first_max:] < max_level).any()
         )
         at_node = next((e for e in t["events"] if e["kind"] == "at_target_node"), None)
+        held = next((e for e in t["events"] if e["kind"] == "held"), None)
         task_start = next((e for e in t["events"] if e["kind"] == "task_start"), None)
-        end_tick = reached["tick"] if reached else max(t["poses"], default=0)
+        # the whole phase, the hold after the reach included
+        end_tick = max(t["poses"], default=0)
         end_pose = t["poses"].get(end_tick)
+        reach_pose = t["poses"].get(reached["tick"]) if reached else None
         tgt = next(
             (x for x in json.loads((outd / "targets.json").read_text()) if x["name"] == "front"),
             None,
         )
-        dist = (
-            math.hypot(end_pose[0] - tgt["pose"][0], end_pose[1] - tgt["pose"][1])
-            if end_pose is not None and tgt and tgt.get("pose")
-            else None
-        )
+        tp = tgt.get("pose") if tgt else None
+        goal = run.get("goal_xy")
+
+        def from_target(p: Any) -> float | None:
+            return math.hypot(p[0] - tp[0], p[1] - tp[1]) if p is not None and tp else None
+
+        def goal_error(p: Any) -> float | None:
+            if p is None or not tp or not goal:
+                return None
+            return abs(
+                math.hypot(p[0] - goal[0], p[1] - goal[1])
+                - math.hypot(tp[0] - goal[0], tp[1] - goal[1])
+            )
+
+        hold_ticks = sum(1 for k, m in t["mode_at"].items() if m == "task:hold" and k >= start_tick)
         first_q = [float(L["q"][0]) if L["q"].size else math.nan for L in t["layers"]]
+        seconds_per_level = {
+            str(lv): round(int((t["chosen"] == lv).sum()) * period, 3)
+            for lv in sorted(set(t["chosen"].tolist()))
+        }
+        seconds_per_level["hold"] = round(hold_ticks * period, 3)
         summary["task"] = {
             "at_target_node_s": (at_node["tick"] - start_tick) * period if at_node else None,
             "end_pose": list(end_pose) if end_pose is not None else None,
-            "end_distance_to_target_pose_m": dist,
+            "end_distance_to_target_pose_m": from_target(end_pose),
+            "reach_pose": list(reach_pose) if reach_pose is not None else None,
+            "reach_distance_to_target_pose_m": from_target(reach_pose),
+            "end_goal_distance_error_m": goal_error(end_pose),
             "theta_q": task_start["detail"]["theta_q"] if task_start else None,
             "candidate_q_at_start": first_q,
             "start_pose": run["task_start"],
             "start_tick": int(start_tick),
             "reached": reached is not None,
             "time_s": (reached["tick"] - start_tick) * period if reached else None,
+            "held": held is not None,
+            # a log from before holding existed: the one-tick test was the whole task
+            "hold_s": held["detail"]["hold_s"]
+            if held
+            else float(run["config"].get("task", {}).get("hold_s", 0.0)),
+            "held_at_s": (held["tick"] - start_tick) * period if held else None,
+            "end_s": (end_tick - start_tick) * period,
             "steps": int(t["ticks"].size),
             "max_level": max_level,
             "climbed": max_level > 0,
@@ -256,6 +286,8 @@ def summarize(out: str | Path) -> dict[str, Any]:
             "ticks_per_level": {
                 str(lv): int((t["chosen"] == lv).sum()) for lv in sorted(set(t["chosen"].tolist()))
             },
+            "seconds_per_level": seconds_per_level,
+            "layer_switches": max(len(segs) - 1, 0),
         }
     summary["phases"] = run["phases"]
     summary["wall_s"] = run["wall_s"]
@@ -312,6 +344,7 @@ def make_report(out: str | Path) -> Path:
             run["task_start"],
             reached,
             outd / "demo_path.png",
+            held=next((e["tick"] for e in task["events"] if e["kind"] == "held"), None),
         )
     md = outd / "report.md"
     md.write_text(_markdown(summ, run, builds))
@@ -367,25 +400,40 @@ def _markdown(s: dict[str, Any], run: dict[str, Any], builds: list[dict[str, Any
             '## The task (paper 3.2): start far from the goal facing away, target "front"',
             "",
             f"- start pose (x, y, yaw): {', '.join(f'{v:.2f}' for v in t['start_pose'])}",
-            f"- reached (every camera within half a grid cell of the target state, "
-            f"`controller.task.reached`): **{t['reached']}**"
-            + (f" in {t['time_s']:.1f} s" if t["reached"] else " within the phase"),
+            f"- reached and held {t['hold_s']:g} s (every camera within half a grid cell of "
+            f"the target state without a break, `controller.hold`): **{t.get('held')}**"
+            + (f", the hold complete at {t['held_at_s']:.1f} s" if t.get("held") else ""),
+            f"- reached on one tick (the old test, `controller.task.reached`): **{t['reached']}**"
+            + (f" in {t['time_s']:.1f} s" if t["reached"] else " within the phase")
+            + (
+                f", {t['reach_distance_to_target_pose_m']:.2f} m from the target pose then"
+                if t.get("reach_distance_to_target_pose_m") is not None
+                else ""
+            ),
             "- the strategy's own test (a nearest node in common with the target state) first held at "
             + (
                 f"{t['at_target_node_s']:.1f} s" if t["at_target_node_s"] is not None else "no time"
             ),
-            "- robot at the end: "
+            f"- robot at the end of the phase ({t.get('end_s', 0):.1f} s): "
             + (", ".join(f"{v:.2f}" for v in t["end_pose"]) if t["end_pose"] else "?")
             + (
                 f", {t['end_distance_to_target_pose_m']:.2f} m from the target pose"
                 if t["end_distance_to_target_pose_m"] is not None
+                else ""
+            )
+            + (
+                f"; its distance from the goal's centre {t['end_goal_distance_error_m']:.2f} m "
+                "off the target pose's (ground truth)"
+                if t.get("end_goal_distance_error_m") is not None
                 else ""
             ),
             f"- each layer's candidate max Q at the start (theta_Q {t['theta_q']}): "
             + ", ".join(f"L{lv} {q:.3f}" for lv, q in enumerate(t["candidate_q_at_start"])),
             f"- highest layer used: **{t['max_level']}**; climbed above the bottom: **{t['climbed']}**; "
             f"came back down: **{t['came_down']}**; last layer used: {t['final_level']}",
-            f"- control steps per chosen layer: {t['ticks_per_level']}",
+            f"- control steps per chosen layer: {t['ticks_per_level']}; seconds each layer "
+            f"held control (hold: the hold law after the reach): {t.get('seconds_per_level')}; "
+            f"layer switches: {t.get('layer_switches')}",
             "",
             "Chosen layer over time (start s, end s, layer):",
             "",

@@ -40,7 +40,7 @@ MAIN_TARGET = "front"
 #: a target pose keeps this far from the walls (the robot's half-width and some)
 TARGET_MARGIN_M = 0.3
 FORMAT = "strata-evaluation"
-VERSION = 1
+VERSION = 2  # 2: success is reached and held; the one-tick test beside it
 
 
 def evaluate(
@@ -58,13 +58,16 @@ def evaluate(
     workers: int = 1,
     tol: float = DEFAULT_TOL,
     progress: bool = False,
+    hold_s: float | None = None,
 ) -> dict[str, Any]:
     """Run the evaluation and return the ``evaluation.json`` document.
 
     ``targets``: names or ``NAME=D:LAT[:DYAW_DEG]`` specs (:func:`controller.task.target_offsets`).
     ``strategies`` (default all of layered, bottom, flat) run on the main target
     ("front"), ``other_strategies`` (default layered only: the same hierarchy, no
-    relearning) on the others. The same ``seed`` gives the same
+    relearning) on the others. ``hold_s``: a success is the target reached and held
+    this long (robot s; None: the config's ``task.hold_s``; 0: the one-tick test; the
+    one-tick figure is reported beside it either way). The same ``seed`` gives the same
     starts and, the episodes being deterministic, the same document (but ``wall_s``).
     """
     from controller.learning import load
@@ -101,6 +104,9 @@ def evaluate(
                 f"target {t!r} at ({x:.2f}, {y:.2f}) m is not inside the "
                 f"{field_lw[0]:g} x {field_lw[1]:g} m field (kept {TARGET_MARGIN_M} m from the walls)"
             )
+    hold_s = cfg.task.hold_s if hold_s is None else float(hold_s)
+    if not 0.0 <= hold_s < max_s:
+        raise ConfigError(f"--hold-s must be in [0, --max-s {max_s:g}) s, got {hold_s!r}")
     pts = make_starts(starts, seed, field_lw, goal_xy, min_distance_m)
     plan: list[tuple[str, str]] = []
     for t in targets:
@@ -118,6 +124,7 @@ def evaluate(
         tol=tol,
         workers=workers,
         on_done=bar.update,
+        hold_s=hold_s,
     )
     bar.close()
     wall = time.monotonic() - t0
@@ -153,6 +160,8 @@ def evaluate(
             "min_distance_m": min_distance_m,
             "theta_q": h.cfg.strategy.theta_q if theta_q is None else theta_q,
             "tol": tol,
+            "hold_s": hold_s,
+            "hold": cfg.task.hold,
             "main_target": MAIN_TARGET,
             "targets": targets,
             "strategies": strategies,

@@ -22,32 +22,55 @@ def _fmt_s(v: float | None) -> str:
     return "-" if v is None else f"{v:.1f}"
 
 
+def _fmt_m(v: float | None) -> str:
+    return "-" if v is None else f"{v:.2f}"
+
+
 def table_markdown(doc: dict[str, Any]) -> str:
-    """The result table: one row per (target, strategy); rates from the per-start results."""
+    """The result table: one row per (target, strategy); rates from the per-start
+    results. Success is reached and held (``hold_s``); the old one-tick rate beside it."""
     s = doc["settings"]
+    hold_s = s.get("hold_s", 0.0)
     lines = [
         f"Starts: {s['starts']} far, facing-away starts (>= {s['min_distance_m']:g} m from the goal), "
         f"seed {s['seed']}, at most {s['max_s']:g} s each; theta_Q {s['theta_q']:g}; "
-        f"hierarchy {doc['hierarchy']['module_counts']} modules per layer.",
+        f"hierarchy {doc['hierarchy']['module_counts']} modules per layer. Success: reached "
+        f"and held {hold_s:g} s (hold law `{s.get('hold', '-')}`); one tick: the old test, "
+        "one observation within the tolerance.",
         "",
-        "| target | strategy | reached | success rate (Wilson 95 % interval) | mean time (s) "
-        "| median time (s) |",
-        "|---|---|---|---|---|---|",
+        "| target | strategy | held | reached and held (Wilson 95 %) | one tick (Wilson 95 %) "
+        "| time to reach, median (s) | time held, median (s) | goal distance error, median / max (m) "
+        "| control per layer, mean (s) | layer switches, median |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in doc["runs"]:
+        lt = run.get("level_time_mean_s") or {}
         lines.append(
             f"| {run['target']} | {LABELS.get(run['strategy'], run['strategy'])} | "
             f"{run['successes']}/{run['n']} | {rate_text(run['successes'], run['n'])} | "
-            f"{_fmt_s(run['time_mean_s'])} | {_fmt_s(run['time_median_s'])} |"
+            f"{rate_text(run.get('reached', run['successes']), run['n'])} | "
+            f"{_fmt_s(run['time_median_s'])} | {_fmt_s(run.get('held_s_median'))} | "
+            f"{_fmt_m(run.get('goal_distance_error_median_m'))} / "
+            f"{_fmt_m(run.get('goal_distance_error_max_m'))} | "
+            + (", ".join(f"{'L' + k if k.isdigit() else k} {v:.1f}" for k, v in lt.items()) or "-")
+            + f" | {run.get('switches_median', '-')} |"
         )
+    lines += [
+        "",
+        "Goal distance error: at the end of each held episode, |the robot's distance from the "
+        "goal's centre - the target pose's| (ground truth); time held: the longest unbroken "
+        "span within the tolerance of the episodes that reached (the episode ends once it "
+        "reaches hold_s).",
+    ]
     pairs = paired(doc)
     if pairs:
         lines += [
             "",
-            "Layered against bottom layer only, start by start (time over the starts both reached):",
+            "Layered against bottom layer only, start by start (time to the end of the hold "
+            "over the starts both held):",
             "",
-            "| target | both reached | layered faster | slower | same | mean difference (s) "
-            "| only layered reached | only bottom only |",
+            "| target | both held | layered faster | slower | same | mean difference (s) "
+            "| only layered held | only bottom only |",
             "|---|---|---|---|---|---|---|---|",
         ]
         for t, p in pairs.items():
@@ -174,6 +197,76 @@ def fig_paths(doc: dict[str, Any]) -> Any | None:
     return fig
 
 
+def layer_colour(level: int) -> str:
+    """The colour of a layer in control in every path figure (hold law: black)."""
+    return "k" if level == -2 else "0.6" if level < 0 else f"C{level}"
+
+
+def layer_name(level: int) -> str:
+    return "hold law" if level == -2 else "no decision" if level < 0 else f"layer {level}"
+
+
+def path_levels(res: dict[str, Any], period_s: float, every: int) -> list[int]:
+    """The mode in control (layer, -1 none, -2 hold law) at each kept path point."""
+    sp = res.get("level_spans") or []
+    out = []
+    for i in range(len(res["path"])):
+        t = min(i * every, max(res["ticks"], 0)) * period_s
+        lv = next((int(m) for a, b, m in sp if a - 1e-9 <= t < b - 1e-9), sp[-1][2] if sp else -1)
+        out.append(int(lv))
+    return out
+
+
+def fig_layers(doc: dict[str, Any]) -> Any | None:
+    """The main target's first six layered episodes on the field, each path coloured by
+    the layer in control (black: the hold law after the reach), to the episode's end."""
+    from matplotlib.figure import Figure
+
+    from controller.evaluation.runner import PATH_EVERY
+
+    w = doc["world"]
+    geo = FieldGeometry(*w["field_m"], w["goal_width_m"], tuple(w["goal_xy"]))
+    runs = [r for r in doc["runs"] if r["target"] == doc["settings"]["main_target"]]
+    if not runs:
+        return None
+    period = float(doc["settings"].get("period_s", 1 / 30))
+    fig = Figure(figsize=(4.4 * len(runs), 4.2), layout="constrained")
+    axes = fig.subplots(1, len(runs), squeeze=False)
+    seen: dict[int, Any] = {}
+    for ax, run in zip(axes[0], runs, strict=True):
+        draw_field(ax, geo, goal_lw=5.0, labels=False)
+        for res in run["results"][:6]:
+            xy = np.asarray(res["path"], dtype=float).reshape(-1, 2)
+            if not len(xy):
+                continue
+            lv = path_levels(res, period, PATH_EVERY)
+            for k in range(len(xy) - 1):
+                (ln,) = ax.plot(
+                    xy[k : k + 2, 0], xy[k : k + 2, 1], lw=1.4, color=layer_colour(lv[k])
+                )
+                seen.setdefault(lv[k], ln)
+            ax.plot(xy[0, 0], xy[0, 1], "o", color="g", ms=4)
+            ax.plot(xy[-1, 0], xy[-1, 1], "x", color="k" if res["success"] else "r", ms=6)
+        tp = doc["targets"][run["target"]]["pose"]
+        ax.plot(tp[0], tp[1], "r*", ms=10)
+        ax.set_xlabel("x (m), towards the goal")
+        ax.set_ylabel("y (m)")
+        ax.set_title(
+            f"{LABELS.get(run['strategy'], run['strategy'])}: {run['successes']}/{run['n']} "
+            "held\n(o start, x end: black held, red not)",
+            fontsize=8,
+        )
+    keys = sorted(seen, key=lambda v: (v < 0, v))
+    fig.legend(
+        [seen[k] for k in keys],
+        [layer_name(k) for k in keys],
+        loc="outside lower center",
+        ncols=min(len(keys), 6),
+        fontsize=8,
+    )
+    return fig
+
+
 def fig_times(doc: dict[str, Any]) -> Any:
     """Time to target of the successes per (target, strategy), horizontal boxes."""
     from matplotlib.figure import Figure
@@ -248,8 +341,9 @@ def fig_distance(doc: dict[str, Any]) -> Any | None:
 
 
 def write_figures(doc: dict[str, Any], out: Path, prefix: str = "eval_") -> list[Path]:
-    """Success bars, paths of a few runs on the field, time distributions, success vs
-    distance (PNG, Agg): ``fig_success``, ``fig_paths``, ``fig_times``, ``fig_distance``."""
+    """Success bars, paths of a few runs on the field (and coloured by the layer in
+    control), time distributions, success vs distance (PNG, Agg): ``fig_success``,
+    ``fig_paths``, ``fig_layers``, ``fig_times``, ``fig_distance``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -257,6 +351,7 @@ def write_figures(doc: dict[str, Any], out: Path, prefix: str = "eval_") -> list
     for name, make in (
         ("success", fig_success),
         ("paths", fig_paths),
+        ("layers", fig_layers),
         ("times", fig_times),
         ("distance", fig_distance),
     ):

@@ -32,13 +32,14 @@ from typing import Any
 import numpy as np
 
 from controller.config import StrataConfig
+from controller.hold import HoldLaw
 from controller.learning import FlatQ, Hierarchy, TaskStrategy, load
 from controller.learning.config import LayerConfig
 from controller.learning.contrib import State
 from controller.learning.errors import LearningError
 from controller.learning.transitions import Transitions
 from controller.sim import SimSession, run_episode
-from controller.task import DEFAULT_TOL, Features, Target, far_start
+from controller.task import DEFAULT_TOL, Features, Target, far_start, reached
 from hal.errors import ConfigError
 
 log = logging.getLogger(__name__)
@@ -46,6 +47,8 @@ log = logging.getLogger(__name__)
 STRATEGIES = ("layered", "bottom", "flat")
 #: keep every PATH_EVERY-th tick's (x, y) of a path (for the figures)
 PATH_EVERY = 5
+#: the per-tick mode of a tick the hold law drove (others: the layer chosen, -1: none)
+HOLD = -2
 
 
 @dataclass(frozen=True)
@@ -67,20 +70,54 @@ class EpisodeRecord:
     index: int
     start: tuple[float, float, float]
     distance_m: float  # from the start to the goal's centre
-    success: bool
-    time_s: float
+    success: bool  # reached and held (hold_s; 0: the one-tick test)
+    time_s: float  # the episode's length: to the end of the hold, or max_s
     ticks: int
     max_level: int  # the highest layer that had an active module during the episode (-1: none)
     level_ticks: list[int] = field(
         default_factory=list
     )  # ticks on which each layer was the chosen one
     path: list[tuple[float, float]] = field(default_factory=list)  # every PATH_EVERY-th tick, m
+    reached: bool = False  # the old one-tick test held at some observation
+    reach_time_s: float | None = None  # its first observation, s
+    held_s: float = 0.0  # the longest unbroken span within the tolerance, s
+    hold_ticks: int = 0  # ticks the hold law drove
+    # the robot's distance from the goal's centre at the end (ground truth) and the
+    # target pose's: the cameras see the goal's centroid, so this is what they resolve
+    end_goal_distance_m: float = math.nan
+    target_goal_distance_m: float = math.nan
+    end_target_distance_m: float = math.nan  # from the target pose itself
+    # who drove, in order: [first s, last s, layer] runs (-1: no decision, -2: hold law)
+    level_spans: list[list[float]] = field(default_factory=list)
+    switches: int = 0  # changes of the chosen layer (the hold law's ticks left out)
 
     def to_dict(self) -> dict[str, Any]:
         d = dict(self.__dict__)
         d["start"] = list(self.start)
         d["path"] = [[round(x, 3), round(y, 3)] for x, y in self.path]
         return d
+
+    def level_time_s(self) -> dict[str, float]:
+        """Seconds each layer held control ("hold": the hold law, "none": no decision)."""
+        out: dict[str, float] = {}
+        for a, b, lv in self.level_spans:
+            key = "hold" if lv == HOLD else "none" if lv < 0 else str(int(lv))
+            out[key] = out.get(key, 0.0) + (b - a)
+        return out
+
+
+def spans(modes: list[int], period_s: float) -> tuple[list[list[float]], int]:
+    """Runs of one mode as [first s, end s, mode] (end: the tick after the run's last),
+    and how often the chosen layer changed (hold-law ticks skipped)."""
+    out: list[list[float]] = []
+    for k, m in enumerate(modes):
+        if out and out[-1][2] == m:
+            out[-1][1] = (k + 1) * period_s
+        else:
+            out.append([k * period_s, (k + 1) * period_s, m])
+    levels = [m for m in modes if m != HOLD]
+    switches = sum(1 for a, b in zip(levels, levels[1:], strict=False) if a != b)
+    return [[round(a, 4), round(b, 4), int(m)] for a, b, m in out], switches
 
 
 def target_state(h: Hierarchy, target: Target) -> State:
@@ -119,16 +156,25 @@ class _StrategyPolicy:
     """A SimSession policy around a :class:`TaskStrategy`, remembering the layers it used."""
 
     def __init__(
-        self, h: Hierarchy, ts: State, max_level: int | None, theta_q: float | None
+        self,
+        h: Hierarchy,
+        ts: State,
+        max_level: int | None,
+        theta_q: float | None,
+        commit_steps: int = 0,
     ) -> None:
         self.h = h
-        self.s = TaskStrategy(h, ts, theta_q=theta_q, max_level=max_level)
+        self.s = TaskStrategy(
+            h, ts, theta_q=theta_q, max_level=max_level, commit_steps=commit_steps
+        )
         self.level_ticks = [0] * len(h.layers)
         self.max_level = -1
+        self.last_level = -1  # the layer chosen at the last call (-1: none)
 
     def __call__(self, feats: Features, tick: int) -> tuple[float, float]:
         b = self.h.cfg.bottom
         d = self.s.decide(b.state(feats.views()))
+        self.last_level = -1 if d.chosen_level is None else d.chosen_level
         if d.chosen_level is not None:
             self.level_ticks[d.chosen_level] += 1
         active = [lv for lv, mid in enumerate(d.active()) if mid is not None]
@@ -142,15 +188,49 @@ class _FlatPolicy:
         self.h, self.flat = h, flat
         self.level_ticks = [0]
         self.max_level = -1
+        self.last_level = -1
 
     def __call__(self, feats: Features, tick: int) -> tuple[float, float]:
         b = self.h.cfg.bottom
         s = b.state(feats.views())
+        self.last_level = -1 if s is None else 0
         if s is None:  # nothing seen: the flat learner has no state, so no torque
             return 0.0, 0.0
         self.level_ticks[0] += 1
         self.max_level = 0
         return self.flat.torques(s)
+
+
+class _Holding:
+    """A policy that, from the first observation within the target's tolerance on,
+    lets the hold law drive (:class:`controller.hold.HoldLaw`), the wrapped policy
+    where the law cannot (a re-approach). ``modes``: per tick, the layer the wrapped
+    policy chose (-1: none) or :data:`HOLD`."""
+
+    def __init__(
+        self,
+        inner: _StrategyPolicy | _FlatPolicy,
+        target: Target,
+        tol: float,
+        period_s: float,
+        kind: str,
+    ) -> None:
+        self.inner, self.target, self.tol = inner, target, tol
+        self.law = HoldLaw(target.features, period_s, kind, tol)
+        self.reached = False
+        self.modes: list[int] = []
+
+    def __call__(self, feats: Features, tick: int) -> tuple[float, float]:
+        if not self.reached and reached(feats, self.target.features, self.tol):
+            self.reached = True
+        if self.reached:
+            t = self.law.torques(feats)
+            if t is not None:
+                self.modes.append(HOLD)
+                return t
+        t = self.inner(feats, tick)
+        self.modes.append(self.inner.last_level)
+        return t
 
 
 class EpisodeRunner:
@@ -164,9 +244,13 @@ class EpisodeRunner:
         max_s: float,
         theta_q: float | None = None,
         tol: float = DEFAULT_TOL,
+        hold_s: float | None = None,
+        hold: str | None = None,
     ) -> None:
         self.h = load(hierarchy) if not isinstance(hierarchy, Hierarchy) else hierarchy
         self.cfg, self.max_s, self.theta_q, self.tol = cfg, float(max_s), theta_q, float(tol)
+        self.hold_s = cfg.task.hold_s if hold_s is None else float(hold_s)
+        self.hold = cfg.task.hold if hold is None else hold
         self.sim = SimSession(cfg)
         self._targets: dict[str, Target] = {}
         self._flat: dict[str, FlatQ] = {}
@@ -185,10 +269,11 @@ class EpisodeRunner:
 
     def policy(self, target: str, strategy: str) -> _StrategyPolicy | _FlatPolicy:
         ts = target_state(self.h, self.target(target))
+        commit = self.cfg.task.commit_steps(self.sim.period_s)
         if strategy == "layered":
-            return _StrategyPolicy(self.h, ts, None, self.theta_q)
+            return _StrategyPolicy(self.h, ts, None, self.theta_q, commit)
         if strategy == "bottom":
-            return _StrategyPolicy(self.h, ts, 0, self.theta_q)
+            return _StrategyPolicy(self.h, ts, 0, self.theta_q, commit)
         if strategy == "flat":
             if target not in self._flat:
                 self._flat[target] = flat_for(self.h, ts)
@@ -198,19 +283,25 @@ class EpisodeRunner:
     def run(self, job: Job, policy: _StrategyPolicy | _FlatPolicy | None = None) -> EpisodeRecord:
         """One episode of ``job`` (with ``policy`` instead of the job's strategy's, if given)."""
         pol = policy or self.policy(job.target, job.strategy)
+        tg = self.target(job.target)
+        drive = _Holding(pol, tg, self.tol, self.sim.period_s, self.hold)
         try:
             res = run_episode(
                 self.sim,
-                pol,
+                drive,
                 max_ticks=round(self.max_s / self.sim.period_s),
-                target=self.target(job.target),
+                target=tg,
                 tol=self.tol,
                 start=job.start,
                 track_path=True,
+                hold_s=self.hold_s,
             )
         except LearningError as exc:
             raise ConfigError(f"episode {job}: the learner failed: {exc}") from None
         gx, gy = self.sim.goal_xy()
+        ex, ey, _ = self.sim.pose()
+        tp = tg.pose or (math.nan, math.nan, math.nan)
+        lspans, switches = spans(drive.modes, self.sim.period_s)
         return EpisodeRecord(
             job.target,
             job.strategy,
@@ -223,6 +314,15 @@ class EpisodeRunner:
             pol.max_level,
             list(pol.level_ticks),
             res.path[::PATH_EVERY] + res.path[-1:],
+            reached=res.reached,
+            reach_time_s=res.reach_time_s,
+            held_s=res.held_s,
+            hold_ticks=drive.modes.count(HOLD),
+            end_goal_distance_m=math.hypot(ex - gx, ey - gy),
+            target_goal_distance_m=math.hypot(tp[0] - gx, tp[1] - gy),
+            end_target_distance_m=math.hypot(ex - tp[0], ey - tp[1]),
+            level_spans=lspans,
+            switches=switches,
         )
 
 
@@ -247,11 +347,18 @@ _worker: EpisodeRunner | None = None
 
 
 def _init_worker(
-    cfg: StrataConfig, hierarchy: str, max_s: float, theta_q: float | None, tol: float
+    cfg: StrataConfig,
+    hierarchy: str,
+    max_s: float,
+    theta_q: float | None,
+    tol: float,
+    hold_s: float | None,
 ) -> None:
     global _worker
     logging.getLogger("controller.learning.layer").setLevel(logging.ERROR)
-    _worker = EpisodeRunner(cfg, hierarchy, max_s=max_s, theta_q=theta_q, tol=tol).__enter__()
+    _worker = EpisodeRunner(
+        cfg, hierarchy, max_s=max_s, theta_q=theta_q, tol=tol, hold_s=hold_s
+    ).__enter__()
 
 
 def _work(job: Job) -> EpisodeRecord:
@@ -269,11 +376,13 @@ def run_jobs(
     tol: float = DEFAULT_TOL,
     workers: int = 1,
     on_done: Callable[[int], None] | None = None,
+    hold_s: float | None = None,
 ) -> list[EpisodeRecord]:
     """Run ``jobs``; results in the order of ``jobs`` whatever ``workers`` is.
 
     ``workers`` > 1 runs that many processes, each with its own SimSession and its own
     copy of the hierarchy. ``on_done(k)`` is called after each finished episode.
+    ``hold_s``: the hold a success needs (None: the config's ``task.hold_s``).
     """
     out: list[EpisodeRecord] = []
 
@@ -284,28 +393,51 @@ def run_jobs(
                 on_done(len(out))
 
     if workers <= 1:
-        with EpisodeRunner(cfg, hierarchy, max_s=max_s, theta_q=theta_q, tol=tol) as runner:
+        with EpisodeRunner(
+            cfg, hierarchy, max_s=max_s, theta_q=theta_q, tol=tol, hold_s=hold_s
+        ) as runner:
             consume(runner.run(j) for j in jobs)
         return out
     # spawn: each worker starts its own PyBullet instead of inheriting this process's state
     ctx = mp.get_context("spawn")
-    with ctx.Pool(workers, _init_worker, (cfg, str(hierarchy), max_s, theta_q, tol)) as pool:
+    init = (cfg, str(hierarchy), max_s, theta_q, tol, hold_s)
+    with ctx.Pool(workers, _init_worker, init) as pool:
         consume(pool.imap(_work, jobs, chunksize=1))
     return out
 
 
 def summarize(records: list[EpisodeRecord]) -> dict[str, Any]:
-    """Success rate with its Wilson 95 % interval (fractions) and time to target (over
-    successes) of one group of episodes."""
+    """Of one group of episodes: the success rate (reached and held) with its Wilson 95 %
+    interval (fractions), the old one-tick rate (``reached``) beside it, time to reach
+    (over the successes: its first observation within the tolerance) and to the end of
+    the hold, time held, each layer's share of control, and the end distance from the
+    goal's centre against the target's (over the successes)."""
     from controller.evaluation.stats import wilson
 
-    ok = [r.time_s for r in records if r.success]
+    ok = [r for r in records if r.success]
+    reach = [r for r in records if r.reached]
     n = len(records)
+    rt = [r.reach_time_s for r in ok if r.reach_time_s is not None]
+    dd = [abs(r.end_goal_distance_m - r.target_goal_distance_m) for r in ok]
+    lt: dict[str, float] = {}
+    for r in records:
+        for k, v in r.level_time_s().items():
+            lt[k] = lt.get(k, 0.0) + v / n
     return {
         "n": n,
         "successes": len(ok),
         "success_rate": len(ok) / n if n else math.nan,
         "success_ci95": list(wilson(len(ok), n)),
-        "time_mean_s": statistics.fmean(ok) if ok else None,
-        "time_median_s": statistics.median(ok) if ok else None,
+        "reached": len(reach),
+        "reached_rate": len(reach) / n if n else math.nan,
+        "reached_ci95": list(wilson(len(reach), n)),
+        "time_mean_s": statistics.fmean(rt) if rt else None,
+        "time_median_s": statistics.median(rt) if rt else None,
+        "held_time_median_s": statistics.median([r.time_s for r in ok]) if ok else None,
+        "held_s_median": statistics.median([r.held_s for r in reach]) if reach else None,
+        "goal_distance_error_median_m": statistics.median(dd) if dd else None,
+        "goal_distance_error_max_m": max(dd) if dd else None,
+        "within_0_3_m": sum(d <= 0.3 for d in dd),
+        "level_time_mean_s": {k: round(v, 3) for k, v in sorted(lt.items())},
+        "switches_median": statistics.median([r.switches for r in records]) if records else None,
     }

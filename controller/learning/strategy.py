@@ -96,6 +96,14 @@ class TaskStrategy:
 
     ``max_level`` limits the climb (0: a bottom-only strategy, which runs module_g^0
     whatever its Q, as the baseline of the climb).
+
+    ``commit_steps`` > 0: an upper layer's choice is an SMDP action, as when the layer
+    explored. When layer L >= 1 is chosen, the layer L-1 module it activates keeps
+    control until that module is at its goal, its state is unknown, the bottom layer's
+    candidate can reach the target, or ``commit_steps`` steps have passed. Without it
+    (0) every step decides afresh, and the upper layers' states, which change as the
+    robot turns, hand control between layers every few steps (docs/evaluation.md,
+    "The climb").
     """
 
     def __init__(
@@ -105,6 +113,7 @@ class TaskStrategy:
         *,
         theta_q: float | None = None,
         max_level: int | None = None,
+        commit_steps: int = 0,
     ) -> None:
         if not hierarchy.layers or hierarchy.layers[0].n_modules == 0:
             raise LearningError("the task strategy needs a hierarchy with a bottom layer")
@@ -120,6 +129,9 @@ class TaskStrategy:
         self.max_level = hierarchy.top if max_level is None else min(int(max_level), hierarchy.top)
         # The candidates depend only on the target and the hierarchy: compute them once.
         self.require_progress = hierarchy.cfg.strategy.require_progress
+        self.commit_steps = int(commit_steps)
+        # the committed upper choice: (layer L, its module, the layer L-1 module, steps left)
+        self._commit: tuple[int, int, int, int] | None = None
         self._committed = [False] * (self.max_level + 1)
         self._ceiling = (
             self.max_level
@@ -273,6 +285,9 @@ class TaskStrategy:
             # has delivered us to its goal, the layers above are not asked again.
             self._ceiling = min(self._ceiling, chosen if stop_at is None else max(stop_at - 1, 0))
         m = self.candidates[chosen]
+        committed = self._committed_action(chosen, layers, bottom)
+        if committed is not None:
+            return committed
         if chosen == 0 and self.finishers and states[0] is not None:
             # At some of the target's nodes but not all: the module of one still missing
             # (the one with the highest max Q here) finishes the approach.
@@ -285,8 +300,44 @@ class TaskStrategy:
                     f"goals: module {int(h.layers[0].ids[m])} finishes"
                 )
         a, chain = h.act(chosen, m, bottom)
+        if self.commit_steps > 0 and chosen >= 1 and len(chain) >= 2:
+            self._commit = (chosen, chain[0][1], chain[1][1], self.commit_steps - 1)
         for lv, m in chain:
             layers[lv].active_index = m
             layers[lv].active_id = int(h.layers[lv].ids[m])
         torques = torques_from_weights(a) if len(a) == N_ACTIONS else (0.0, 0.0)
         return Decision(torques, a, chosen, layers, reason, self.at_target(bottom))
+
+    def _committed_action(
+        self, fresh: int, layers: list[LayerDecision], bottom: State | None
+    ) -> Decision | None:
+        """The committed upper choice's step (see ``commit_steps``), or None (released)."""
+        if self._commit is None:
+            return None
+        lv, m_up, m_low, left = self._commit
+        h = self.h
+        states = h.states(bottom, lv)
+        below = states[lv - 1]
+        done = (
+            left <= 0
+            or below is None
+            or int(h.layers[lv - 1].goals[m_low]) in below.at
+            or (fresh == 0 and layers[0].can)
+        )
+        if done:
+            self._commit = None
+            return None
+        self._commit = (lv, m_up, m_low, left - 1)
+        a, chain = h.act(lv - 1, m_low, bottom)
+        for ld in layers[lv:]:
+            ld.active_index = ld.active_id = None
+        layers[lv].active_index, layers[lv].active_id = m_up, int(h.layers[lv].ids[m_up])
+        for k, m in chain:
+            layers[k].active_index = m
+            layers[k].active_id = int(h.layers[k].ids[m])
+        torques = torques_from_weights(a) if len(a) == N_ACTIONS else (0.0, 0.0)
+        reason = (
+            f"layer {lv}'s choice committed: its layer {lv - 1} module "
+            f"{int(h.layers[lv - 1].ids[m_low])} runs until at its goal ({left} steps left)"
+        )
+        return Decision(torques, a, lv, layers, reason, self.at_target(bottom))

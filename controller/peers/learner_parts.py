@@ -131,7 +131,25 @@ def make_agent(
         # judged on the target state itself, as strata evaluate does
         return reached(Features(views["wide"], views["omni"]), t.features, DEFAULT_TOL)
 
-    agent = TaskAgent(h, lcfg.bottom, period_s, st, t.name, judge, DEFAULT_TOL)
+    from controller.hold import HoldLaw
+
+    law = HoldLaw(t.features, period_s, cfg.task.hold, DEFAULT_TOL)
+
+    def hold(views: dict[str, Any]) -> tuple[float, float] | None:
+        return law.torques(Features(views["wide"], views["omni"]))
+
+    agent = TaskAgent(
+        h,
+        lcfg.bottom,
+        period_s,
+        st,
+        t.name,
+        judge,
+        DEFAULT_TOL,
+        hold=hold,
+        hold_ticks=round(cfg.task.hold_s / period_s),
+        commit_steps=cfg.task.commit_steps(period_s),
+    )
     detail = {"target": t.to_dict(), **agent.start_detail(), "start": opts.start}
     return agent, AgentEvent("task_start", -1, detail, layer=h.top)
 

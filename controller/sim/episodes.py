@@ -18,6 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from controller.hold import HoldJudge
 from controller.sim.session import Observation, SimSession
 from controller.task import DEFAULT_TOL, Features, Target, reached
 
@@ -27,7 +28,11 @@ Policy = Callable[[Features, int], tuple[float, float]]
 
 @dataclass
 class EpisodeResult:
-    """What an episode did: reached or not, after how long (robot s, ticks)."""
+    """What an episode did: reached and held or not, after how long (robot s, ticks).
+
+    ``success``: reached and held (``hold_s``; with 0 the one-tick test); ``reached``:
+    the one-tick test held at some observation, first at ``reach_time_s``; ``held_s``:
+    the longest unbroken span within the tolerance."""
 
     success: bool
     time_s: float
@@ -35,6 +40,9 @@ class EpisodeResult:
     start: tuple[float, float, float] | None  # x, y (m), yaw (rad); None: where it was
     path: list[tuple[float, float]] = field(default_factory=list)  # (x, y) m, one per observation
     info: list[Any] = field(default_factory=list)  # what ``keep()`` returned per tick
+    reached: bool = False
+    reach_time_s: float | None = None
+    held_s: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -42,6 +50,9 @@ class EpisodeResult:
             "time_s": self.time_s,
             "ticks": self.ticks,
             "start": None if self.start is None else list(self.start),
+            "reached": self.reached,
+            "reach_time_s": self.reach_time_s,
+            "held_s": self.held_s,
         }
 
 
@@ -51,7 +62,9 @@ class Episode:
 
     ``start``: place the robot there first (the world restored to its start state).
     ``target``: :attr:`done` tells, after each observation, whether it is reached
-    (within ``tol``). ``track_path``: keep the robot's (x, y) at every observation.
+    (within ``tol``) and held for ``hold_s`` (robot s; 0: reached on one observation);
+    :attr:`judge` keeps the first reach and the hold. ``track_path``: keep the robot's
+    (x, y) at every observation.
     """
 
     def __init__(
@@ -62,8 +75,11 @@ class Episode:
         tol: float = DEFAULT_TOL,
         start: tuple[float, float, float] | None = None,
         track_path: bool = False,
+        hold_s: float = 0.0,
     ) -> None:
         self.session, self.target, self.tol, self.track_path = session, target, tol, track_path
+        self.judge = HoldJudge.for_seconds(hold_s, session.period_s)
+        self.in_tolerance = False  # the last observation's one-tick verdict
         if start is not None:
             session.place(*start)
         self.ticks = 0
@@ -78,7 +94,9 @@ class Episode:
             x, y, _ = self.session.pose()
             self.path.append((x, y))
         if self.target is not None:
-            self.done = reached(self.last.features, self.target.features, self.tol)
+            self.in_tolerance = reached(self.last.features, self.target.features, self.tol)
+            self.judge.update(self.ticks, self.in_tolerance)
+            self.done = self.judge.held
         return self.last
 
     def step(self, left: float, right: float) -> None:
@@ -99,10 +117,13 @@ def run_episode(
     track_path: bool = False,
     keep: Callable[[], Any] | None = None,
     on_tick: Callable[[int], None] | None = None,
+    hold_s: float = 0.0,
 ) -> EpisodeResult:
     """Run ``policy`` for at most ``max_ticks`` control periods.
 
-    With a ``target`` the episode ends on the observation that reaches it, and the
+    With a ``target`` the episode ends on the observation that reaches it (with
+    ``hold_s`` > 0: that completes an unbroken ``hold_s`` within its tolerance, the
+    policy driving on after the first reach), and the
     state after the last tick is observed and judged too (``max_ticks + 1``
     observations at most); without one it runs exactly ``max_ticks`` ticks of observe,
     act, advance (no observation after the last). ``keep()`` is called after each
@@ -115,6 +136,7 @@ def run_episode(
         tol=DEFAULT_TOL if tol is None else tol,
         start=start,
         track_path=track_path,
+        hold_s=hold_s,
     )
     res = EpisodeResult(False, 0.0, 0, start)
     k = 0
@@ -133,4 +155,7 @@ def run_episode(
             on_tick(k)
         k += 1
     res.ticks, res.time_s, res.path = k, k * session.period_s, ep.path
+    j = ep.judge
+    res.reached, res.held_s = j.reached, j.best_ticks * session.period_s
+    res.reach_time_s = None if j.first_reach is None else j.first_reach * session.period_s
     return res

@@ -5,8 +5,12 @@ Observation ``"features"`` (default): float32 [visible_w, u_w, v_w, visible_o, u
 v_o], the goal as the vision peer reports it (u, v in [0, 1], zero where not seen).
 Observation ``"image"``: ``{"wide": H x W x 3 uint8, "omni": ...}``. Action:
 normalised wheel torques (left, right) in [-1, 1]^2. Reward 1 on the step that
-reaches the target state (then terminated), else 0; truncated after ``max_s`` of
-robot time. Episodes start far from the goal facing away from it (paper 3.2), from
+completes *reached and held*: the target state's tolerance kept without a break for
+``hold_s`` of robot time (default the config's ``task.hold_s``, 2 s; 0: the first
+observation within it, the old one-tick test), then terminated; else 0; truncated
+after ``max_s`` of robot time. ``info`` says ``in_tolerance`` (this observation's
+one-tick test), ``reached_s`` (the first such observation, None before) and
+``held_s`` (the longest unbroken span so far). Episodes start far from the goal facing away from it (paper 3.2), from
 the ``reset`` seed, or at ``options["pose"] = (x, y, yaw)``.
 
     env = gymnasium.make("Strata/Nav-v0")      # or StrataNavEnv(...)
@@ -39,6 +43,7 @@ class StrataNavEnv(gym.Env):
         max_s: float = 60.0,
         tol: float = DEFAULT_TOL,
         render_mode: str | None = None,
+        hold_s: float | None = None,
     ) -> None:
         if obs not in ("features", "image"):
             raise ValueError(f"obs must be 'features' or 'image', got {obs!r}")
@@ -52,6 +57,9 @@ class StrataNavEnv(gym.Env):
             float(tol),
             render_mode,
         )
+        self.hold_s = self.cfg.task.hold_s if hold_s is None else float(hold_s)
+        if not self.hold_s >= 0.0:  # (an episode shorter than hold_s never succeeds)
+            raise ValueError(f"hold_s must be >= 0 s, got {hold_s!r}")
         self.sim = SimSession(self.cfg).__enter__()
         self.target = target if isinstance(target, Target) else self.sim.record_target(target)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -79,15 +87,25 @@ class StrataNavEnv(gym.Env):
 
     def _info(self) -> dict[str, Any]:
         x, y, yaw = self.sim.pose()
-        ticks = self._ep.ticks if self._ep is not None else 0
-        return {"pose": (x, y, yaw), "time_s": ticks * self.sim.period_s}
+        ep, p = self._ep, self.sim.period_s
+        ticks = ep.ticks if ep is not None else 0
+        first = ep.judge.first_reach if ep is not None else None
+        return {
+            "pose": (x, y, yaw),
+            "time_s": ticks * p,
+            "in_tolerance": bool(ep is not None and ep.in_tolerance),
+            "reached_s": None if first is None else first * p,
+            "held_s": ep.judge.best_ticks * p if ep is not None else 0.0,
+        }
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         pose = (options or {}).get("pose")
         if pose is None:
             pose = far_start(self.np_random, *self._field, goal_xy=self.sim.goal_xy())
-        self._ep = Episode(self.sim, target=self.target, tol=self.tol, start=pose)
+        self._ep = Episode(
+            self.sim, target=self.target, tol=self.tol, start=pose, hold_s=self.hold_s
+        )
         return self._observe(), self._info()
 
     def step(self, action: Any):

@@ -17,7 +17,9 @@ from controller.evaluation.stats import wilson
 from controller.learning import Layer, load, save
 from controller.training.simulator import learning_config, train_sim
 
-pytestmark = pytest.mark.timeout(120)
+# 240: the episodes now run on through the hold (2 s), and the fixture times out at 120 s
+# under a load of 12 (measured); quiet, the module takes ~90 s
+pytestmark = pytest.mark.timeout(240)
 
 
 @pytest.fixture(scope="module")
@@ -93,8 +95,22 @@ def test_json_and_table_agree_with_the_per_start_results(evaluated):
         assert run["success_rate"] == pytest.approx(len(ok) / 2)
         # the same starts for every strategy
         assert [r["start"] for r in run["results"]] == doc["starts_poses"]
+        # the one-tick figure beside the held one: every held episode had reached
+        assert run["reached"] == sum(r["reached"] for r in run["results"]) >= run["successes"]
+        assert run["reached_ci95"] == pytest.approx(list(wilson(run["reached"], 2)))
         for r in run["results"]:
             assert r["success"] or r["time_s"] == pytest.approx(4.0, abs=0.04)
+            if r["success"]:  # held 2 s (the config's task.hold_s) after the first reach
+                assert r["reached"] and r["held_s"] == pytest.approx(2.0)
+                assert r["time_s"] >= r["reach_time_s"] + 2.0 - 1e-6  # (a break restarts it)
+            # who drove, tick by tick, to the episode's end (the hold included)
+            sp = r["level_spans"]
+            assert sp[0][0] == 0.0 and sp[-1][1] == pytest.approx(r["time_s"], abs=0.04)
+            assert all(a[1] == pytest.approx(b[0]) for a, b in zip(sp, sp[1:], strict=False))
+            hold = sum(b - a for a, b, lv in sp if lv == -2)
+            assert hold == pytest.approx(r["hold_ticks"] * doc["settings"]["period_s"], abs=1e-3)
+            assert r["reached"] or r["hold_ticks"] == 0  # the hold law only after a reach
+            assert np.isfinite(r["end_goal_distance_m"]) and r["target_goal_distance_m"] > 0
             d = np.hypot(
                 r["start"][0] - doc["world"]["goal_xy"][0],
                 r["start"][1] - doc["world"]["goal_xy"][1],
@@ -123,7 +139,14 @@ def test_json_and_table_agree_with_the_per_start_results(evaluated):
         "side=1.5:0.6",
     ):  # the start-by-start table: targets with both strategies
         assert re.search(rf"^\| {re.escape(t)} \| \d+ \| \d+ \| \d+ \| \d+ \|", table, re.M), table
-    for name in ("eval_success.png", "eval_paths.png", "eval_times.png", "eval_distance.png"):
+    assert "one tick (Wilson 95 %)" in table and "control per layer" in table
+    for name in (
+        "eval_success.png",
+        "eval_paths.png",
+        "eval_layers.png",
+        "eval_times.png",
+        "eval_distance.png",
+    ):
         assert (out / name).stat().st_size > 1000
 
 
@@ -200,13 +223,31 @@ def test_flat_learns_from_the_bottom_layers_transitions(tiny):
     assert not np.allclose(half.Q, flat.layer.Q)  # the data matters: the check above can fail
 
 
-def test_an_episode_started_at_the_target_succeeds_at_once(tiny):
+def test_an_episode_started_at_the_target_is_reached_at_once_and_held(tiny):
     cfg, path, _ = tiny
-    with EpisodeRunner(cfg, path, max_s=2.0) as runner:
+    with EpisodeRunner(cfg, path, max_s=2.0, hold_s=0.0) as runner:
         pose = runner.target("left").pose
         for strategy in ("layered", "bottom", "flat"):
             rec = runner.run(Job("left", strategy, 0, pose))
-            assert rec.success and rec.ticks == 0 and rec.time_s == 0.0
+            assert rec.success and rec.ticks == 0 and rec.time_s == 0.0  # the one-tick test
+    with EpisodeRunner(cfg, path, max_s=4.0) as runner:  # the config's hold, 2 s
+        rec = runner.run(Job("left", "layered", 0, pose))
+        assert rec.reached and rec.reach_time_s == 0.0
+        # the hold law keeps it there: 60 ticks within the tolerance, then the episode ends
+        assert rec.success and rec.ticks == 60 and rec.held_s == pytest.approx(2.0)
+        assert rec.hold_ticks == 60 and rec.level_spans == [[0.0, 2.0, -2]]
+        assert rec.end_target_distance_m < 0.1
+
+
+def test_the_hold_judge_wants_an_unbroken_span():
+    from controller.hold import HoldJudge
+
+    j = HoldJudge(3)
+    verdicts = [False, True, True, False, True, True, True, True]
+    done = [j.update(k, v) for k, v in enumerate(verdicts)]
+    assert j.first_reach == 1 and j.runs == 2
+    assert done == [False] * 7 + [True] and j.held_tick == 7 and j.best_ticks == 3
+    assert HoldJudge(0).update(5, True)  # hold 0: the one-tick test
 
 
 def test_cli_bad_hierarchy_file_is_a_clear_error(tmp_path, capsys):

@@ -120,7 +120,7 @@ def test_layer_explorer_runs_lower_modules_and_gathers_upper_transitions(built, 
     assert sum(figures["outcomes"].values()) >= len(tr)
 
 
-def test_task_waits_for_its_start_runs_the_strategy_and_stops_once_reached(built, lcfg) -> None:
+def test_task_waits_for_its_start_runs_the_strategy_and_coasts_once_reached(built, lcfg) -> None:
     h, _ = built
     target = Toy()
     target.u, target.v = 0.3, 0.7
@@ -129,7 +129,7 @@ def test_task_waits_for_its_start_runs_the_strategy_and_stops_once_reached(built
 
     def judge(views: dict[str, Any]) -> bool:
         judged.append(views)
-        return len(judged) == 40  # "reached" on the 40th judged tick
+        return len(judged) == 40  # "reached" on the 40th judged tick only
 
     agent = TaskAgent(h, lcfg.bottom, PERIOD, st0, "spot", judge, 0.0625)
     assert set(agent.start_detail()) == {"candidates", "candidate_ids", "target_g", "theta_q"}
@@ -143,7 +143,7 @@ def test_task_waits_for_its_start_runs_the_strategy_and_stops_once_reached(built
         st = agent.act(k, toy.views())
         toy.move(st)
         events += st.events
-        if st.source == "task:reached":
+        if st.source == "task:hold":
             break
         assert st.source.startswith("task:L")
         # the bottom layer's record names the module the strategy aims at there
@@ -151,11 +151,42 @@ def test_task_waits_for_its_start_runs_the_strategy_and_stops_once_reached(built
     reached = [e for e in events if e.kind == "reached"]
     assert len(reached) == 1 and reached[0].tick == 44
     assert reached[0].detail == {"tick": 44, "time_s": 39 * PERIOD, "target": "spot", "tol": 0.0625}
-    after = agent.act(45, toy.views())
-    assert (after.left, after.right, after.source) == (0.0, 0.0, "task:reached")
-    assert len(judged) == 40  # not judged again once reached
+    # hold_ticks 0: held on the reach itself (the old one-tick test)
+    assert [e.tick for e in events if e.kind == "held"] == [44]
+    after = agent.act(45, toy.views())  # no hold law: zero torques (coast)
+    assert (after.left, after.right, after.source) == (0.0, 0.0, "task:hold")
+    assert len(judged) == 41  # still judged after the reach (the hold is judged too)
     figures, tr = agent.finish()
     assert tr is None and figures["start_tick"] == 5 and figures["reached_tick"] == 44
+    assert figures["held_tick"] == 44 and figures["hold_breaks"] == 1
+
+
+def test_task_holds_with_its_law_and_judges_an_unbroken_hold(built, lcfg) -> None:
+    h, _ = built
+    st0 = bottom_state(Toy().views(), lcfg.bottom.cameras, lcfg.bottom.grid_n)
+    verdicts = iter([False, True, True, False, True, True, True, True, True] + [True] * 20)
+    laws: list[Any] = []
+
+    def law(views: dict[str, Any]) -> tuple[float, float] | None:
+        laws.append(views)
+        return None if len(laws) == 1 else (0.1, -0.1)  # first: the strategy drives
+
+    agent = TaskAgent(
+        h, lcfg.bottom, PERIOD, st0, "spot", lambda v: next(verdicts), 0.0625,
+        hold=law, hold_ticks=4,
+    )  # fmt: skip
+    agent.placed(0)
+    steps = [agent.act(k, Toy().views()) for k in range(9)]
+    sources = [s.source for s in steps]
+    assert sources[0].startswith("task:L")  # before the reach: the strategy
+    assert sources[1].startswith("task:L")  # the law said None: the strategy re-approaches
+    assert sources[2:] == ["task:hold"] * 7 and (steps[2].left, steps[2].right) == (0.1, -0.1)
+    kinds = [(e.kind, e.tick) for s in steps for e in s.events if e.kind in ("reached", "held")]
+    # in tolerance at 1-2, out at 3, back from 4: held once 4..8 spans 4 ticks
+    assert kinds == [("reached", 1), ("held", 8)]
+    held = next(e for s in steps for e in s.events if e.kind == "held")
+    assert held.detail["breaks"] == 1 and held.detail["reached_s"] == PERIOD
+    assert agent.finish()[0]["best_held_s"] == 4 * PERIOD
 
 
 def test_idle_reports_activations_and_never_moves(built, lcfg) -> None:
