@@ -227,3 +227,38 @@ def test_build_layer_reports_progress_through_each_pass() -> None:
     ends = [c for c in calls if c[1] == c[2]]
     assert [c[0] for c in ends] == list(range(rep.passes))
     assert ends[-1][3] == rep.n_modules == h.layers[0].n_modules
+
+
+def test_a_committed_upper_choice_keeps_its_lower_module_until_at_its_goal(built) -> None:
+    h, world, _ = built
+    pairs = far_pairs(h, world)
+    ok, committed_runs = 0, 0
+    for start, target in pairs:
+        strat = TaskStrategy(h, world.state_of(world.xy(target)), commit_steps=40)
+        decisions = []
+
+        def policy(s, strat=strat, decisions=decisions):
+            d = strat.decide(s)
+            decisions.append((s, d))
+            return d.action
+
+        reached, _ = world.rollout(policy, start, target, 3 * LENGTH)
+        ok += reached
+        # while a choice is committed, the layer below it runs one module, not at its goal
+        run: list[int] = []
+        for s, d in decisions:
+            if "committed" in d.reason:
+                lv = d.chosen_level
+                m = d.active()[lv - 1]
+                run.append(m)
+                assert d.active()[lv] is not None
+                low = h.layers[lv - 1]
+                idx = int(np.flatnonzero(low.ids == m)[0])
+                assert int(low.goals[idx]) not in h.states(s, lv)[lv - 1].at
+            elif run:
+                assert len(set(run)) == 1, run
+                committed_runs += 1
+                run = []
+    # commitment keeps the strategy working on the corridor, and it did commit
+    assert ok >= 0.9 * len(pairs), f"reached {ok}/{len(pairs)} with commitment"
+    assert committed_runs >= 1

@@ -159,11 +159,17 @@ def test_record_explore_train_and_reach_on_the_emulated_odrive(tmp_path: Path) -
     assert "goal_lost" not in kinds
     reached = next(d for k, _, d in ev if k == "reached")
     assert reached["tick"] > 0 and reached["target"] == "far_rec"  # not there at the start
+    # reached and held (task.hold_s, 2 s): the hold law drives from the first reach on,
+    # the strategy only where the servo cannot (a re-approach)
+    assert "held" in kinds, ev[-1]
+    held = next(d for k, _, d in ev if k == "held")
+    assert held["hold_s"] == 2.0 and held["tick"] >= reached["tick"] + 60
     sources = [
         m.message.source
         for m in iter_decoded(task_log, topics=["strata/r0/wheels/command"])
         if int(m.message.tick) > reached["tick"]
     ]
-    assert sources and set(sources) == {"task:reached"}  # zero torques from then on
+    assert sources and "task:hold" in sources
+    assert set(sources) <= {"task:hold"} | {f"task:L{lv}" for lv in range(len(h.layers))}
     times["task"] = time.monotonic() - t0
-    print(f"loop: {json.dumps({k: round(v) for k, v in times.items()})} s; reached {reached}")
+    print(f"loop: {json.dumps({k: round(v) for k, v in times.items()})} s; reached {reached}; held {held}")
