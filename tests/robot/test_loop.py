@@ -172,4 +172,6 @@ def test_record_explore_train_and_reach_on_the_emulated_odrive(tmp_path: Path) -
     assert sources and "task:hold" in sources
     assert set(sources) <= {"task:hold"} | {f"task:L{lv}" for lv in range(len(h.layers))}
     times["task"] = time.monotonic() - t0
-    print(f"loop: {json.dumps({k: round(v) for k, v in times.items()})} s; reached {reached}; held {held}")
+    print(
+        f"loop: {json.dumps({k: round(v) for k, v in times.items()})} s; reached {reached}; held {held}"
+    )
