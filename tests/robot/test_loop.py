@@ -163,7 +163,7 @@ def test_record_explore_train_and_reach_on_the_emulated_odrive(tmp_path: Path) -
     # the strategy only where the servo cannot (a re-approach)
     assert "held" in kinds, ev[-1]
     held = next(d for k, _, d in ev if k == "held")
-    assert held["hold_s"] == 2.0 and held["tick"] >= reached["tick"] + 60
+    assert held["hold_s"] == pytest.approx(2.0) and held["tick"] >= reached["tick"] + 60
     sources = [
         m.message.source
         for m in iter_decoded(task_log, topics=["strata/r0/wheels/command"])

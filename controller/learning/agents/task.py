@@ -126,7 +126,7 @@ class TaskAgent(BaseAgent):
                 "time_s": t_s,
                 "target": self.name,
                 "reached_s": (self.reached_tick - (self.start_tick or 0)) * self.period_s,
-                "hold_s": self.hold_ticks * self.period_s,
+                "hold_s": round(self.hold_ticks * self.period_s, 6),
                 "breaks": self.hold_breaks,
             }
             events.append(AgentEvent("held", tick, detail))
