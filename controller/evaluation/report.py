@@ -39,7 +39,8 @@ def table_markdown(doc: dict[str, Any]) -> str:
         "one observation within the tolerance.",
         "",
         "| target | strategy | held | reached and held (Wilson 95 %) | one tick (Wilson 95 %) "
-        "| time to reach, median (s) | time held, median (s) | goal distance error, median / max (m) "
+        "| time to reach, median (s) | time held, median (s) | goal distance error, median / max (m), "
+        "held within 0.3 m "
         "| control per layer, mean (s) | layer switches, median |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
@@ -51,7 +52,8 @@ def table_markdown(doc: dict[str, Any]) -> str:
             f"{rate_text(run.get('reached', run['successes']), run['n'])} | "
             f"{_fmt_s(run['time_median_s'])} | {_fmt_s(run.get('held_s_median'))} | "
             f"{_fmt_m(run.get('goal_distance_error_median_m'))} / "
-            f"{_fmt_m(run.get('goal_distance_error_max_m'))} | "
+            f"{_fmt_m(run.get('goal_distance_error_max_m'))}, "
+            f"{run.get('within_0_3_m', '-')}/{run['successes']} | "
             + (", ".join(f"{'L' + k if k.isdigit() else k} {v:.1f}" for k, v in lt.items()) or "-")
             + f" | {run.get('switches_median', '-')} |"
         )

@@ -110,6 +110,17 @@ def test_task_numbers_come_from_the_task_log(demo: dict[str, Any]) -> None:
         if v.tick >= t["start_tick"] and at_target(Features.from_message(v), target.features)
     )
     assert (hits[0] if hits else None) == (reached[0].tick if reached else None)
+    # reached and held: the held tick ends the first unbroken run of hold_s within the
+    # tolerance, in the logged vision; the report's end is the phase's last pose
+    held = [e for e in events if e.kind == "held"]
+    assert t["held"] == bool(held)
+    hold_ticks = round(demo["run"]["config"]["task"]["hold_s"] / period)
+    hit = set(hits)
+    first_held = next((k for k in hits if all(k - j in hit for j in range(hold_ticks + 1))), None)
+    assert first_held == (held[0].tick if held else None)
+    last = max(poses)
+    assert t["end_pose"] == pytest.approx([poses[last].x, poses[last].y, poses[last].yaw])
+    assert t["end_s"] == pytest.approx((last - t["start_tick"]) * period)
     # chosen layer per step: the highest layer with an active module
     acts = [a for a in _messages(log, "/learner/activations") if a.mode.startswith("task:L")]
     assert len(acts) == t["steps"] > 0

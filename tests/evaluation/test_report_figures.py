@@ -142,3 +142,30 @@ def test_table_gives_every_rate_its_interval() -> None:
     assert "| front | layered | 3/4 | 75 % (30-95) |" in md
     assert "| front | bottom layer only | 1/4 | 25 % (5-70) |" in md
     assert np.isfinite(wilson(3, 4)[0])
+
+
+def test_layer_paths_are_coloured_by_the_layer_in_control_and_black_for_the_hold() -> None:
+    from matplotlib.colors import to_rgba
+
+    from controller.evaluation.report import fig_layers, path_levels
+
+    doc = _doc({"layered": [True]})
+    doc["settings"]["period_s"] = 0.1
+    res = doc["runs"][0]["results"][0]
+    # path points every 5 ticks (0.5 s): layer 1 for 0-0.5 s, layer 0 to 1.0 s, the hold after
+    res["path"] = [*res["path"], [3.3, 0.1]]
+    res.update(ticks=17, level_spans=[[0.0, 0.5, 1], [0.5, 1.0, 0], [1.0, 1.7, -2]])
+    assert path_levels(res, 0.1, 5) == [1, 0, -2, -2]
+    fig = fig_layers(doc)
+    ax = fig.axes[0]
+    segs = [
+        ln
+        for ln in ax.get_lines()
+        if ln.get_marker() in ("None", "", None) and len(ln.get_xdata()) == 2
+    ]
+    colours = [to_rgba(ln.get_color()) for ln in segs if ln.get_linewidth() == 1.4]
+    # segment k drawn in point k's layer, the hold law's in black
+    assert colours == [to_rgba("C1"), to_rgba("C0"), to_rgba("k")]
+    legend = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert legend == ["layer 0", "layer 1", "hold law"]
+    assert ax.get_xlabel() == "x (m), towards the goal"
