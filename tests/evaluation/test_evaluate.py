@@ -275,6 +275,16 @@ def test_cli_bad_hierarchy_file_is_a_clear_error(tmp_path, capsys):
     assert "used twice" in capsys.readouterr().err
     assert main(["evaluate", "--hierarchy", str(bad), "--other-strategies", "greedy"]) == 2
     assert "--other-strategies: unknown strategy 'greedy'" in capsys.readouterr().err
+    assert main(["evaluate", "--hierarchy", str(bad), "--hold-s", "-1"]) == 2
+    assert "a duration >= 0" in capsys.readouterr().err
+
+
+def test_a_hold_as_long_as_the_episode_is_a_clear_error(tiny, capsys):
+    cfg, path, _ = tiny
+    with pytest.raises(ConfigError, match=r"--hold-s must be in \[0, --max-s 5\)"):
+        evaluate(cfg, path, starts=1, targets=["front"], max_s=5.0, hold_s=5.0)
+    assert main(["evaluate", "--hierarchy", str(path), "--max-s", "1", "--out", "x"]) == 2
+    assert "--hold-s must be in [0, --max-s 1) s, got 2.0" in capsys.readouterr().err
 
 
 def test_a_target_outside_the_field_is_a_clear_error(tiny):
