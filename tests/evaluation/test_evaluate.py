@@ -275,8 +275,9 @@ def test_cli_bad_hierarchy_file_is_a_clear_error(tmp_path, capsys):
     assert "used twice" in capsys.readouterr().err
     assert main(["evaluate", "--hierarchy", str(bad), "--other-strategies", "greedy"]) == 2
     assert "--other-strategies: unknown strategy 'greedy'" in capsys.readouterr().err
-    assert main(["evaluate", "--hierarchy", str(bad), "--hold-s", "-1"]) == 2
-    assert "a duration >= 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # argparse's own usage error
+        main(["evaluate", "--hierarchy", str(bad), "--hold-s", "-1"])
+    assert exc.value.code == 2 and "a duration >= 0" in capsys.readouterr().err
 
 
 def test_a_hold_as_long_as_the_episode_is_a_clear_error(tiny, capsys):
