@@ -50,7 +50,7 @@ class TaskConfig(Section):
 
     hold_s: float = setting(2.0, ge=0.0, le=600.0)
     hold: str = setting("servo", choices=("servo", "coast", "strategy"))
-    commit_s: float = setting(0.0, ge=0.0, le=600.0)
+    commit_s: float = setting(1.0, ge=0.0, le=600.0)
 
     def commit_steps(self, period_s: float) -> int:
         return round(self.commit_s / period_s)
