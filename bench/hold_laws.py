@@ -72,7 +72,7 @@ def main() -> int:
             rows = []
             for start in starts:
                 strat = TaskStrategy(h, ts)
-                servo = HoldLaw(tg.features, period, "servo", DEFAULT_TOL, near=math.inf)
+                servo = HoldLaw(tg.features, period, "servo", DEFAULT_TOL)
                 judge = HoldJudge.for_seconds(a.hold_s, period)
                 sim.place(*start)
                 after, inside, tick = 0, 0, 0

@@ -16,9 +16,11 @@ After the first reach a :class:`HoldLaw` drives (``[task] hold``):
   in ``strata evaluate``, the demo, the distributed task and on the robot. The signs
   are the cameras' mounting: turning left moves the goal to larger u in both images,
   driving towards it to larger v (measured at every named target pose, docs/
-  evaluation.md "Holding the target"). Where the goal is not seen by a camera that
-  sees it at the target, or the error exceeds ``near`` (4 grid half-cells), the
-  strategy drives again (a re-approach) until the servo can take over.
+  evaluation.md "Holding the target"). The servo uses every camera that sees the goal
+  now and at the target; only where none does (or, if given, an error exceeds
+  ``near``) the strategy drives again (a re-approach). No distance gate by default: a
+  reach while turning fast (the CAN loop's test) took the robot past a 4-half-cell
+  gate in 3 ticks, and the strategy then drove it away; the servo alone turns back.
 - ``coast``: zero torque (what the task did before holding existed);
 - ``strategy``: the strategy goes on as if the target were not reached.
 
@@ -62,22 +64,20 @@ class HoldLaw:
         if kind not in HOLD_LAWS:
             raise ValueError(f"unknown hold law {kind!r}; known: {', '.join(HOLD_LAWS)}")
         self.target, self.period_s, self.kind, self.tol = target, float(period_s), kind, tol
-        self.near = 4 * tol if near is None else float(near)
+        self.near = math.inf if near is None else float(near)
         self._prev: tuple[float, float] | None = None
 
     def error(self, now: Features) -> tuple[float, float, float] | None:
-        """(u error, weighted v error, largest |error| of any camera), or None where a
-        camera that sees the goal at the target does not see it now."""
+        """(u error, weighted v error, largest |error| of any camera) over the cameras
+        that see the goal now and at the target, or None where none does."""
         eu = ev = worst = 0.0
         n = 0
         for a, b, wv in (
             (now.wide, self.target.wide, 1.0),
             (now.omni, self.target.omni, OMNI_V_WEIGHT),
         ):
-            if b is None:
+            if a is None or b is None:
                 continue
-            if a is None:
-                return None
             du, dv = a[0] - b[0], a[1] - b[1]
             eu, ev, n = eu + du, ev + wv * dv, n + 1
             worst = max(worst, abs(du), abs(dv))
