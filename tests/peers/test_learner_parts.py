@@ -30,7 +30,7 @@ def test_each_mode_gets_its_agent_and_a_bad_request_is_refused(setup, tmp_path: 
     agent, start = parts.make_agent(cfg, lcfg, h, LearnerOptions())
     assert isinstance(agent, RandomExplorer) and start is None
     assert isinstance(parts.make_agent(cfg, lcfg, h, LearnerOptions(mode="build"))[0], Idle)
-    with pytest.raises(ConfigError, match="explore, task, build"):
+    with pytest.raises(ConfigError, match="explore, refine, task, build"):
         parts.make_agent(cfg, lcfg, h, LearnerOptions(mode="dance"))
     with pytest.raises(LearningError, match="needs layers 0..1"):
         parts.make_agent(cfg, lcfg, h, LearnerOptions(level=2))
