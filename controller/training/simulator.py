@@ -157,19 +157,7 @@ def train_sim(
         tr = bottom_transitions(frames, bc)
         tb = time.monotonic()
         br = _build(h, 0, tr, max_passes, seed, progress)
-        rep.layers.append(
-            LayerTrainReport(
-                0,
-                n * dt,
-                len(tr),
-                br.n_modules,
-                br.settled,
-                br.passes,
-                list(br.counts),
-                {},
-                time.monotonic() - tb,
-            )
-        )
+        rep.layers.append(_layer0_report(n * dt, len(tr), br, time.monotonic() - tb))
         for p, minutes in enumerate(refine_minutes):
             if minutes <= 0 or h.layers[0].n_modules < 2:
                 break
@@ -197,17 +185,7 @@ def train_sim(
             n += m
             tb = time.monotonic()
             br = _build(h, 0, tr, max_passes, seed, progress)
-            rep.layers[0] = LayerTrainReport(
-                0,
-                n * dt,
-                len(tr),
-                br.n_modules,
-                br.settled,
-                br.passes,
-                list(br.counts),
-                {},
-                time.monotonic() - tb,
-            )
+            rep.layers[0] = _layer0_report(n * dt, len(tr), br, time.monotonic() - tb)
         log.info(
             "layer 0: %d modules from %d transitions (%.0f s of motion)",
             br.n_modules,
@@ -264,6 +242,13 @@ def train_sim(
             )
     rep.wall_s = time.monotonic() - t0
     return h, rep
+
+
+def _layer0_report(motion_s: float, n_tr: int, br: Any, build_s: float) -> LayerTrainReport:
+    """The bottom layer's line of the report, from its build's result."""
+    return LayerTrainReport(
+        0, motion_s, n_tr, br.n_modules, br.settled, br.passes, list(br.counts), {}, build_s
+    )
 
 
 def _build(h: Hierarchy, level: int, tr: Any, max_passes: int, seed: int, progress: bool) -> Any:
