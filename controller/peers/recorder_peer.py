@@ -127,6 +127,14 @@ def run(cfg: StrataConfig, bus: BusOptions, *, out: str, robots: list[str] | Non
                 node.stop.wait()
             # the Counter itself: the report is written when the session has closed
             node.report.update(heard=heard, channels=len(channels), out=str(path))
+            # clocks and sequence numbers the robot clocks did not believe (hostile or
+            # far off: their messages were logged at the last good time)
+            refused = {r: c.refused for r, c in clocks.items() if c.refused}
+            node.report["clock_refused"] = refused
+            if refused:
+                log.warning(
+                    "recorder: robot clock refused %s (logged at the last good time)", refused
+                )
         # the session is closed: nothing more arrives; both clocks' spans, then the file ends
         if robot_time:
             writer.add_attachment(

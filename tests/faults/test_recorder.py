@@ -75,6 +75,7 @@ def test_killed_recorder_the_run_goes_on_and_the_log_recovers(tmp_path: Path, fi
     nticks = [m.tick for _, _, m in new["clock"]]
     assert nticks == list(range(nticks[0], ticks)), (nticks[:3], nticks[-3:])
     assert st.report("recorder")["heard"].get("no_envelope", 0) == 0
+    assert st.report("recorder")["clock_refused"] == {}  # a real run: every clock believed
     figure(
         f"SIGKILL recorder at tick {kill_tick}: {after_kill - kill_tick} ticks in the next 0.3 s, "
         f"all {ticks} ticks ran, {hal['ticks_without_command']} without a command; "
