@@ -73,18 +73,21 @@ class BusOptions:
         return args
 
 
-#: Zenoh's per-link cap on the default bus, puts per second per key (see flood_caps):
-#: >= 10x the fastest lockstep tick measured (164 ticks/s, docs/security.md "Floods").
+#: Zenoh's per-link cap, puts per second per key (see flood_caps), when turned on with
+#: ``STRATA_FLOOD_CAP_HZ``: >= 10x the fastest lockstep tick measured (164 ticks/s).
+#: Off by default: Zenoh drops any put that comes within 1/cap of the last one on the
+#: link, and legitimate puts bunch after a stall (a 500/s command stream lost one, a
+#: 30 Hz replay two frames, in CI at load), docs/security.md "Floods".
 DEFAULT_FLOOD_CAP_HZ = 2000.0
 
 
 def flood_cap_hz(bus: BusOptions) -> float:
     """The per-link cap a peer on ``bus`` applies: ``STRATA_FLOOD_CAP_HZ`` if set (0:
-    off), else :data:`DEFAULT_FLOOD_CAP_HZ` on the default bus and 0 with a config file
-    (the file's own ``downsampling`` holds, as in deploy/security)."""
+    off; :data:`DEFAULT_FLOOD_CAP_HZ` is the suggested rate), else none (with a config
+    file its own ``downsampling`` holds, as in deploy/security)."""
     raw = os.environ.get("STRATA_FLOOD_CAP_HZ", "").strip()
     if not raw:
-        return 0.0 if bus.config_file else DEFAULT_FLOOD_CAP_HZ
+        return 0.0
     try:
         hz = float(raw)
     except ValueError:

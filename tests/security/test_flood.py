@@ -1,7 +1,7 @@
 """A flood from one peer on the default bus: counted, and the lockstep goes on.
 
 Real peers (``strata node`` hal, vision and explorer on loopback, a PyBullet world)
-and a real flooding Zenoh session in the test. Zenoh's per-link cap (on by default,
+and a real flooding Zenoh session in the test. Zenoh's per-link cap (opt-in, turned on here,
 controller/bus.py ``flood_caps``) drops most of a flood in Rust; the hal counts those
 from the flooder's sample numbers (``missed``) and what reaches Python by reason, so
 every put of a numbered flood is accounted for, exactly. Not timed: the assertions
@@ -14,6 +14,7 @@ import json
 import time
 from pathlib import Path
 
+import pytest
 import zenoh
 
 from controller import messages as m
@@ -56,6 +57,20 @@ def _burst(pub: zenoh.Publisher, payload: bytes, att: bytes, n: int, numbered: b
 
 def _sum(drops: dict[str, int], topic: str) -> int:
     return sum(v for k, v in drops.items() if k.rpartition(":")[0] == topic)
+
+
+@pytest.fixture(autouse=True)
+def _cap_on(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The cap is opt-in: these tests turn it on at the suggested rate (the peers they
+    start inherit the environment)."""
+    monkeypatch.setenv("STRATA_FLOOD_CAP_HZ", str(DEFAULT_FLOOD_CAP_HZ))
+
+
+def test_the_cap_is_off_unless_asked_for(monkeypatch: pytest.MonkeyPatch) -> None:
+    from controller.bus import BusOptions, flood_cap_hz
+
+    monkeypatch.delenv("STRATA_FLOOD_CAP_HZ")
+    assert flood_cap_hz(BusOptions([], [], "")) == 0.0
 
 
 def test_a_flood_into_the_hal_and_the_explorer_is_counted_and_the_lockstep_goes_on(
