@@ -22,12 +22,10 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bench.refit import _name, parse_variant
+from bench.refit import _name, parse_variant, run_flat
 from controller.config import ConfigError, learning_config, load_config
 from controller.evaluation.runner import (
     EpisodeRunner,
-    Job,
-    _FlatPolicy,
     flat_for,
     make_starts,
     summarize,
@@ -38,7 +36,6 @@ from controller.learning import Hierarchy
 from controller.learning.config import LearningConfig
 from controller.learning.errors import LearningError
 from controller.learning.transitions import bottom_transitions
-from controller.progress import Progress
 from controller.training.from_log import frames_from_log
 
 
@@ -71,12 +68,7 @@ def run(
             ts = target_state(h, r.target(target))
             flat = flat_for(h, ts, lcfg.layer(0), tr)
             n_goal = int(tr.reached([flat.goal]).sum())
-            prog = Progress(len(pts), "episodes", label=f"{_name(v)}: ", enabled=show)
-            recs = []
-            for k, p in enumerate(pts):
-                recs.append(r.run(Job(target, "flat", k, p), _FlatPolicy(h, flat)))
-                prog.update(k + 1)
-            prog.close()
+            recs = run_flat(r, h, flat, target, pts, f"{_name(v)}: ", show)
         rows.append(
             {
                 "variant": v,

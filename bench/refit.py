@@ -107,6 +107,25 @@ def value_shape(flat: FlatQ, tr: Transitions, omni: range) -> dict[str, float]:
     }
 
 
+def run_flat(
+    r: EpisodeRunner,
+    h: Hierarchy,
+    flat: FlatQ,
+    target: str,
+    pts: list[Any],
+    label: str,
+    show: bool,
+) -> list[Any]:
+    """The flat module's greedy policy from every start, with a progress line."""
+    prog = Progress(len(pts), "episodes", label=label, enabled=show)
+    recs = []
+    for k, p in enumerate(pts):
+        recs.append(r.run(Job(target, "flat", k, p), _FlatPolicy(h, flat)))
+        prog.update(k + 1)
+    prog.close()
+    return recs
+
+
 def omni_block(h: Hierarchy) -> range:
     """The omni camera's bottom-layer state indices (ConfigError if it has none)."""
     cams, n = tuple(h.cfg.bottom.cameras), h.cfg.bottom.grid_n
@@ -177,12 +196,7 @@ def refit(
             except LearningError as exc:
                 raise ConfigError(f"variant {v}: the learner failed: {exc}") from None
             fit = flat.fit
-            prog = Progress(len(pts), "episodes", label=f"{_name(v)}: ", enabled=show)
-            recs = []
-            for k, p in enumerate(pts):
-                recs.append(r.run(Job(target, "flat", k, p), _FlatPolicy(h, flat)))
-                prog.update(k + 1)
-            prog.close()
+            recs = run_flat(r, h, flat, target, pts, f"{_name(v)}: ", show)
             out["variants"].append(
                 {
                     "variant": v,
