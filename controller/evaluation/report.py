@@ -158,6 +158,19 @@ def fig_success(doc: dict[str, Any]) -> Any:
     return fig
 
 
+def _target_axes(ax: Any, doc: dict[str, Any], run: dict[str, Any], star: str, key: str) -> None:
+    """A path figure's target star, axis labels and title (successes are held ones)."""
+    tp = doc["targets"][run["target"]]["pose"]
+    ax.plot(tp[0], tp[1], star, ms=10)
+    ax.set_xlabel("x (m), towards the goal")
+    ax.set_ylabel("y (m)")
+    ax.set_title(
+        f"{LABELS.get(run['strategy'], run['strategy'])}: {run['successes']}/{run['n']} "
+        f"held\n({key})",
+        fontsize=8,
+    )
+
+
 def fig_paths(doc: dict[str, Any]) -> Any | None:
     """The first six episodes' paths per strategy on the main target (dotted: failed)."""
     from matplotlib.figure import Figure
@@ -187,15 +200,7 @@ def fig_paths(doc: dict[str, Any]) -> Any | None:
                 color=f"C{k}",
                 head_width=0.12,
             )
-        tp = doc["targets"][run["target"]]["pose"]
-        ax.plot(tp[0], tp[1], "k*", ms=10)
-        ax.set_xlabel("x (m), towards the goal")
-        ax.set_ylabel("y (m)")
-        ax.set_title(
-            f"{LABELS.get(run['strategy'], run['strategy'])}: {run['successes']}/{run['n']} "
-            f"reached\n(o start, x end, dotted: failed, star: target)",
-            fontsize=8,
-        )
+        _target_axes(ax, doc, run, "k*", "o start, x end, dotted: failed, star: target")
     return fig
 
 
@@ -249,15 +254,7 @@ def fig_layers(doc: dict[str, Any]) -> Any | None:
                 seen.setdefault(lv[k], ln)
             ax.plot(xy[0, 0], xy[0, 1], "o", color="g", ms=4)
             ax.plot(xy[-1, 0], xy[-1, 1], "x", color="k" if res["success"] else "r", ms=6)
-        tp = doc["targets"][run["target"]]["pose"]
-        ax.plot(tp[0], tp[1], "r*", ms=10)
-        ax.set_xlabel("x (m), towards the goal")
-        ax.set_ylabel("y (m)")
-        ax.set_title(
-            f"{LABELS.get(run['strategy'], run['strategy'])}: {run['successes']}/{run['n']} "
-            "held\n(o start, x end: black held, red not)",
-            fontsize=8,
-        )
+        _target_axes(ax, doc, run, "r*", "o start, x end: black held, red not")
     keys = sorted(seen, key=lambda v: (v < 0, v))
     fig.legend(
         [seen[k] for k in keys],
