@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from controller.config import StrataConfig
-from controller.evaluation.report import table_markdown, write_figures, write_json
+from controller.evaluation.report import table_markdown, unvisited_line, write_figures, write_json
 from controller.evaluation.runner import (
     STRATEGIES,
     Job,
@@ -113,6 +113,15 @@ def evaluate(
         for s in strategies if t == MAIN_TARGET else other_strategies:
             plan.append((t, s))
     jobs = [Job(t, s, k, p) for t, s in plan for k, p in enumerate(pts)]
+    from controller.sim import SimSession
+
+    with SimSession(cfg) as sim:
+        tg = {t: sim.record_target(t).to_dict() for t in targets}
+    nodes = {t: target_nodes(h, tg[t]) for t in targets}
+    for t in targets:
+        line = unvisited_line(t, nodes[t])
+        if line:
+            log.warning("%s", line)
     bar = Progress(len(jobs), "episodes", label="evaluate ", enabled=progress)
     t0 = time.monotonic()
     recs = run_jobs(
@@ -128,11 +137,6 @@ def evaluate(
     )
     bar.close()
     wall = time.monotonic() - t0
-    from controller.sim import SimSession
-
-    with SimSession(cfg) as sim:
-        tg = {t: sim.record_target(t).to_dict() for t in targets}
-    nodes = {t: target_nodes(h, tg[t]) for t in targets}
     runs = []
     for t, s in plan:
         group = [r for r in recs if r.target == t and r.strategy == s]
@@ -195,18 +199,34 @@ def target_nodes(h: Any, target: dict[str, Any]) -> dict[str, Any]:
     flat learner's goal node."""
     from controller.evaluation.runner import target_state
     from controller.learning import FlatQ, TaskStrategy, Transitions
+    from controller.learning.contrib import node_steps
     from controller.task import Target
 
     ts = target_state(h, Target.from_dict(target))
     data = h.data[0] if h.data else Transitions.empty()
     counts = FlatQ.goal_counts(ts, data).tolist()
     cand = TaskStrategy(h, ts).candidates
-    return {
+    visits = data.visits()
+    seen = visits.get(tuple(ts.at), 0)
+    out: dict[str, Any] = {
         "nodes": list(ts.at),
         "transitions_ending_at": dict(zip([str(n) for n in ts.at], counts, strict=True)),
+        # the pair itself (both cameras' nodes together): what "visited" means
+        "visited_transitions": seen,
         "candidate_goals": [int(h.layers[lv].goals[c]) for lv, c in enumerate(cand)],
         "flat_goal": FlatQ.best_goal(ts, data) if len(data) else None,
     }
+    if not seen:
+        b = h.cfg.bottom
+        near = [
+            (node_steps(ts.at, at, b.cameras, b.grid_n, b.polar()), -k, at)
+            for at, k in visits.items()
+        ]
+        near = [x for x in near if x[0] < float("inf")]
+        if near:
+            d, k, at = min(near)
+            out["nearest_visited"] = {"nodes": list(at), "transitions": -k, "steps": round(d, 2)}
+    return out
 
 
 def write_outputs(doc: dict[str, Any], out: str | Path, figures: bool = True) -> list[Path]:

@@ -26,6 +26,24 @@ def _fmt_m(v: float | None) -> str:
     return "-" if v is None else f"{v:.2f}"
 
 
+def unvisited_line(name: str, info: dict[str, Any]) -> str | None:
+    """One line for a target whose state the exploration never saw (None if it did)."""
+    if info.get("visited_transitions", 1):
+        return None
+    near = info.get("nearest_visited")
+    where = (
+        f"the nearest visited state is nodes {near['nodes']} ({near['transitions']} "
+        f"transitions end there, {near['steps']:g} grid step{'' if near['steps'] == 1 else 's'} away)"
+        if near
+        else "no visited state sees the goal in the same cameras"
+    )
+    return (
+        f"target {name!r} (nodes {info['nodes']}): the exploration never visited this state "
+        f"(no bottom transition ends with these nodes together); {where}. Its rates are of "
+        "a state the hierarchy has no data for: record a target there, or explore more."
+    )
+
+
 def table_markdown(doc: dict[str, Any]) -> str:
     """The result table: one row per (target, strategy); rates from the per-start
     results. Success is reached and held (``hold_s``); the old one-tick rate beside it."""
@@ -57,6 +75,8 @@ def table_markdown(doc: dict[str, Any]) -> str:
             + (", ".join(f"{'L' + k if k.isdigit() else k} {v:.1f}" for k, v in lt.items()) or "-")
             + f" | {run.get('switches_median', '-')} |"
         )
+    unvisited = [unvisited_line(t, info) for t, info in doc.get("target_nodes", {}).items()]
+    lines += ["", *(f"**Not visited:** {u}" for u in unvisited if u)] if any(unvisited) else []
     lines += [
         "",
         "Goal distance error: at the end of each held episode, |the robot's distance from the "

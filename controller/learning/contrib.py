@@ -201,6 +201,40 @@ def block_sizes(cameras: Iterable[str], n: int = 9, omni: PolarGrid | None = Non
     return [omni.size if omni is not None and c == "omni" else n * n for c in cameras]
 
 
+def node_steps(
+    a: Iterable[int],
+    b: Iterable[int],
+    cameras: Iterable[str] = ("wide", "omni"),
+    n: int = 9,
+    omni: PolarGrid | None = None,
+) -> float:
+    """How far apart two bottom states' nodes (:attr:`State.at`, one per camera) lie, in
+    grid steps: per camera the Euclidean distance of (row, column) on the square grid,
+    (ring, sector) on a polar one (sectors wrap round), summed; infinite unless both see
+    the goal in the same cameras."""
+    cams = tuple(cameras)
+    sizes = block_sizes(cams, n, omni)
+    starts = np.cumsum([0, *sizes])
+
+    def split(at: Iterable[int]) -> dict[int, int]:
+        return {int(np.searchsorted(starts, i, side="right")) - 1: int(i) for i in at}
+
+    sa, sb = split(a), split(b)
+    if sa.keys() != sb.keys():
+        return math.inf
+    total = 0.0
+    for c, i in sa.items():
+        li, lj = i - int(starts[c]), sb[c] - int(starts[c])
+        polar = omni is not None and cams[c] == "omni"
+        width = omni.sectors if polar and omni is not None else n
+        (r1, c1), (r2, c2) = divmod(li, width), divmod(lj, width)
+        dc = abs(c1 - c2)
+        if polar:
+            dc = min(dc, width - dc)
+        total += math.hypot(r1 - r2, dc)
+    return total
+
+
 def torque_weights(left: float, right: float) -> tuple[np.ndarray, np.ndarray]:
     """Bilinear weights of a normalised torque pair in [-1,1]^2 over the 3 x 3 action grid."""
     if not (math.isfinite(left) and math.isfinite(right)):

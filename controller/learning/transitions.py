@@ -109,6 +109,15 @@ class Transitions:
     def subset(self, sel: np.ndarray | slice) -> Transitions:
         return Transitions(*(getattr(self, f)[sel] for f in self.FIELDS))
 
+    def visits(self) -> dict[tuple[int, ...], int]:
+        """How many transitions end at each representative state s' is at (one nearest
+        node per camera that saw the goal, as :attr:`State.at`): what the exploration
+        saw, and how often."""
+        rows, counts = np.unique(self.s2_at, axis=0, return_counts=True)
+        return {
+            tuple(int(x) for x in r if x >= 0): int(c) for r, c in zip(rows, counts, strict=True)
+        }
+
     def reached(self, goals: np.ndarray) -> np.ndarray:
         """(N, M) bool: transition n ends at module m's goal (reward 1, terminal)."""
         hit: np.ndarray = (self.s2_at[:, :, None] == np.asarray(goals)[None, None, :]).any(axis=1)

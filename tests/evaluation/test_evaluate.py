@@ -104,7 +104,19 @@ def test_json_and_table_agree_with_the_per_start_results(evaluated):
         counts = nodes["transitions_ending_at"]
         assert counts[str(nodes["flat_goal"])] == max(counts.values()), t
         assert len(nodes["candidate_goals"]) == len(doc["hierarchy"]["module_counts"])
+    # visited: transitions ending with the target's nodes together, counted here afresh
+    data = load(doc["hierarchy"]["path"]).data[0]
     table = (out / "evaluation.md").read_text()
+    for t, nodes in doc["target_nodes"].items():
+        pairs = [sorted(int(x) for x in row if x >= 0) for row in data.s2_at]
+        assert nodes["visited_transitions"] == pairs.count(sorted(nodes["nodes"])), t
+        assert (f"**Not visited:** target {t!r}" in table) == (nodes["visited_transitions"] == 0)
+        if nodes["visited_transitions"] == 0:
+            near = nodes.get("nearest_visited")
+            if near is None:  # no visited state sees the goal in as many cameras
+                assert all(len(p) != len(nodes["nodes"]) for p in pairs), t
+            else:
+                assert pairs.count(sorted(near["nodes"])) == near["transitions"] > 0
     for run in doc["runs"]:
         assert len(run["results"]) == 2
         ok = [r for r in run["results"] if r["success"]]
@@ -445,3 +457,29 @@ def test_value_shape_counts_the_omni_nodes_transitions_start_from():
         "v_max": 0.5,
         "spin_share": 0.5,
     }
+
+
+def test_visits_and_node_steps_tell_the_nearest_visited_state():
+    from controller.evaluation.report import unvisited_line
+    from controller.learning.contrib import State, node_steps
+    from controller.learning.transitions import Transitions
+
+    a = (np.array([0]), np.array([1.0]))
+
+    def st(*at):
+        return State(np.array(at), np.full(len(at), 1.0 / len(at)), tuple(at))
+
+    tr = Transitions.from_list([(st(1), a, st(10, 90), 0.1)] * 3 + [(st(1), a, st(12), 0.1)])
+    assert tr.visits() == {(10, 90): 3, (12,): 1}
+    # wide 10 = row 1 col 1, omni 90 = local 9 = row 1 col 0; wide 12 = row 1 col 3
+    assert node_steps((10, 90), (12, 90)) == 2.0
+    assert node_steps((10, 90), (10, 100)) == pytest.approx(np.hypot(1, 1))
+    assert node_steps((10, 90), (12,)) == float("inf")  # not the same cameras
+    info = {
+        "nodes": [12, 90],
+        "visited_transitions": 0,
+        "nearest_visited": {"nodes": [10, 90], "transitions": 3, "steps": 2.0},
+    }
+    line = unvisited_line("x", info)
+    assert "never visited" in line and "[10, 90] (3 transitions" in line and "2 grid steps" in line
+    assert unvisited_line("x", {**info, "visited_transitions": 1}) is None
