@@ -97,7 +97,8 @@ class VisionConfig(Section):
 
 @dataclass
 class ExplorerConfig(Section):
-    """Random torques are held for a random duration in [hold_min_s, hold_max_s], s.
+    """Random torques (``torques``: uniform in [-1, 1]^2, or ``grid``: one of the nine
+    representative actions) are held for a random duration in [hold_min_s, hold_max_s], s.
     The bottom layer's directed pass (``refine``, :class:`~controller.learning.agents.BottomRefiner`)
     adds ``refine_bonus / sqrt(1 + n)`` to the Q of an action tried n times from the
     node and holds its choice for a uniform [hold_min_s, refine_hold_max_s] s."""
@@ -106,6 +107,7 @@ class ExplorerConfig(Section):
 
     hold_min_s: float = setting(0.3, gt=0)
     hold_max_s: float = setting(3.0, gt=0)
+    torques: str = setting("uniform", choices=("uniform", "grid"))
     refine_bonus: float = setting(0.1, ge=0.0, le=100.0)
     refine_hold_max_s: float = setting(6.0, gt=0.0, le=1e6)
 

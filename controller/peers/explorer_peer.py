@@ -23,7 +23,7 @@ log = logging.getLogger(__name__)
 
 def run(cfg: StrataConfig, bus: BusOptions) -> int:
     ex = cfg.explorer
-    policy = RandomHold(cfg.seed, cfg.hal.period_s, ex.hold_min_s, ex.hold_max_s)
+    policy = RandomHold(cfg.seed, cfg.hal.period_s, ex.hold_min_s, ex.hold_max_s, ex.torques)
     node = Node("explorer", cfg.robot.id, bus)
     node.install_signal_handlers()
     with node:

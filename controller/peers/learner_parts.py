@@ -117,7 +117,7 @@ def make_agent(
     period_s = float(cfg.hal.period_s)
     if opts.mode == "explore" and opts.level == 0:
         ex = cfg.explorer
-        hold = RandomHold(lcfg.seed, period_s, ex.hold_min_s, ex.hold_max_s)
+        hold = RandomHold(lcfg.seed, period_s, ex.hold_min_s, ex.hold_max_s, ex.torques)
         return RandomExplorer(h, lcfg.bottom, hold, period_s), None
     if opts.mode == "refine":  # layer 0's modules at random: more bottom experience
         ex = cfg.explorer

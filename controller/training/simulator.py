@@ -81,7 +81,7 @@ def random_frames(
     """``n`` ticks of the explorer peer's random motion (``RandomHold``), in process:
     the bottom layer's per-frame stream, as the learner peer would collect it."""
     ex = cfg.explorer
-    walk = RandomHold(seed, sim.period_s, ex.hold_min_s, ex.hold_max_s)
+    walk = RandomHold(seed, sim.period_s, ex.hold_min_s, ex.hold_max_s, ex.torques)
     frames: list[FeatureFrame] = []
 
     def policy(feats: Features, k: int) -> tuple[float, float]:

@@ -90,6 +90,17 @@ def test_random_explorer_holds_seeded_torques_and_keeps_its_frames(lcfg) -> None
     assert len(tr) > 0
 
 
+def test_random_hold_on_the_grid_draws_only_the_nine_representative_actions() -> None:
+    grid = RandomHold(4, PERIOD, 0.3, 3.0, torques="grid")
+    acts = [grid.act(k) for k in range(3000)]
+    assert set(acts) <= {(float(a), float(b)) for a in (-1, 0, 1) for b in (-1, 0, 1)}
+    assert len(set(acts)) == 9  # every one of them, in 3000 ticks of 0.3-3 s holds
+    uniform = [RandomHold(4, PERIOD, 0.3, 3.0).act(k) for k in range(300)]
+    assert len(set(uniform) & set(acts)) == 0  # the default draws off the grid
+    with pytest.raises(ValueError, match="torques"):
+        RandomHold(4, PERIOD, 0.3, 3.0, torques="normal")
+
+
 def test_build_reports_every_change_then_a_summary(built) -> None:
     h, b = built
     kinds = [e.kind for e in b.events]

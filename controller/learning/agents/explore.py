@@ -16,12 +16,24 @@ from controller.learning.transitions import FeatureFrame, Transitions, bottom_tr
 
 
 class RandomHold:
-    """Uniform torques in [-1, 1]^2, each held for a uniform [min, max] seconds (the
-    paper's "moved at random"). Seeded: the same seed gives the same torques."""
+    """Random torques, each held for a uniform [min, max] seconds (the paper's "moved
+    at random"): ``torques="uniform"`` draws them uniform in [-1, 1]^2, ``"grid"`` one of
+    the nine representative actions (ALGORITHM.md 2) with equal chance. Seeded: the
+    same seed gives the same torques."""
 
-    def __init__(self, seed: int, period_s: float, hold_min_s: float, hold_max_s: float) -> None:
+    def __init__(
+        self,
+        seed: int,
+        period_s: float,
+        hold_min_s: float,
+        hold_max_s: float,
+        torques: str = "uniform",
+    ) -> None:
         if not 0 < hold_min_s <= hold_max_s:
             raise ValueError(f"need 0 < hold_min_s <= hold_max_s, got {hold_min_s}, {hold_max_s}")
+        if torques not in ("uniform", "grid"):
+            raise ValueError(f"torques must be 'uniform' or 'grid', got {torques!r}")
+        self.torques = torques
         self.rng = np.random.default_rng(seed)
         self.period_s = period_s
         self.hold = (hold_min_s, hold_max_s)
@@ -35,7 +47,10 @@ class RandomHold:
         # replayed or hostile, or a restarted hal) must not pin this action for ever:
         # draw again, as at the end of a hold. Ticks that count up never do this.
         if tick >= self.until_tick or self.until_tick - tick > self._max_hold_ticks:
-            left, right = self.rng.uniform(-1.0, 1.0, size=2)
+            if self.torques == "grid":
+                left, right = REP_TORQUES[self.rng.integers(len(REP_TORQUES))]
+            else:
+                left, right = self.rng.uniform(-1.0, 1.0, size=2)
             self.action = (float(left), float(right))
             ticks = max(1, round(self.rng.uniform(*self.hold) / self.period_s))
             self.until_tick = tick + ticks
