@@ -550,6 +550,23 @@ class Node:
             att = self.keys.sign_query(key_expr, data, time.time_ns())
         return list(self.session.get(key_expr, payload=data, attachment=att, timeout=timeout_s))
 
+    def ask(
+        self, topic: str, timeout_s: float, payload: str | bytes = b""
+    ) -> dict[str, Any] | None:
+        """The first answer to a query on ``topic`` (:meth:`get`), decoded from JSON; the
+        query is asked again each second until ``timeout_s``, since a link that is still
+        coming up loses it. None: nobody answered."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            for reply in self.get(topic, payload, timeout_s=min(1.0, max(0.1, left))):
+                ok = getattr(reply, "ok", None)
+                if ok is not None:
+                    answer: dict[str, Any] = json.loads(ok.payload.to_bytes())
+                    return answer
+
     def drop(self, topic: str, reason: str, detail: str = "", count: int = 1) -> None:
         """Count ``count`` messages on ``topic`` dropped for ``reason`` (a short tag: it
         keys the exit report); ``detail`` goes to the log only. Peers call this for what

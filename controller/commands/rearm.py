@@ -4,7 +4,6 @@ fixing their cause; nothing restarts)."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from typing import Any
 
@@ -17,11 +16,8 @@ def cmd_rearm(args: argparse.Namespace) -> int:
     cfg = load_cfg(args)
     bus = running_bus(cfg, args)
     with Node("rearm", cfg.robot.id, bus) as node:
-        for reply in node.get("wheels/rearm", timeout_s=args.timeout):
-            ok = getattr(reply, "ok", None)
-            if ok is None:
-                continue
-            answer = json.loads(ok.payload.to_bytes())
+        answer = node.ask("wheels/rearm", args.timeout)
+        if answer is not None:
             print(
                 f"drive: {answer.get('health', 'unknown')}"
                 + (f", fault: {answer['fault']}" if answer.get("fault") else "")

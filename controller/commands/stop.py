@@ -5,9 +5,7 @@ drive goes to its fault state with the reason "operator stop", shown on wheels/s
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-import time
 from typing import Any
 
 from controller.commands._common import bus_args, config_args, load_cfg, running_bus
@@ -19,19 +17,14 @@ def cmd_stop(args: argparse.Namespace) -> int:
     cfg = load_cfg(args)
     bus = running_bus(cfg, args)
     with Node("stop", cfg.robot.id, bus) as node:
-        deadline = time.monotonic() + args.timeout
-        while time.monotonic() < deadline:  # the link may still be coming up: ask again
-            left = max(0.1, deadline - time.monotonic())
-            for reply in node.session.get(node.key("wheels/stop"), timeout=min(1.0, left)):
-                ok = getattr(reply, "ok", None)
-                if ok is None:
-                    continue
-                ans = json.loads(ok.payload.to_bytes())
-                print(
-                    f"wheels stopped at tick {ans.get('tick')}: drive {ans.get('health')}; "
-                    "strata rearm to drive again"
-                )
-                return 0
+        ans = node.ask("wheels/stop", args.timeout)
+        if ans is not None:
+            print(
+                f"wheels stopped at tick {ans.get('tick')}: drive {ans.get('health')}; "
+                "strata rearm to drive again"
+                + (f" (hal peer: {ans['error']})" if ans.get("error") else "")
+            )
+            return 0 if not ans.get("error") else 1
     print(
         f"no hal peer answered on {node.key('wheels/stop')} within {args.timeout:g} s: "
         "THE WHEELS MAY STILL MOVE (use the robot's power switch)",
