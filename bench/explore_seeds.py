@@ -1,7 +1,8 @@
 """Which random motion gives a working bottom layer whatever the training seed? (issue 12 item 0)
 
 For every exploration variant (``--variant`` = ``[explorer]`` KEY=V,... over the
-defaults; ``""`` the defaults) and every training seed (``--seeds``), it runs
+defaults, or any dotted key such as ``learning.bottom.omni_range=9``; ``""`` the
+defaults) and every training seed (``--seeds``), it runs
 ``--minutes`` of the explorer's random motion in process (``random_frames``: the
 explorer peer's ``RandomHold``, the learner's own cut), builds layer 0 by
 self-distribution as ``strata demo`` does, and runs bottom-only (and ``flat``, the
@@ -42,8 +43,10 @@ from controller.training.simulator import random_frames
 
 
 def variant_overrides(text: str) -> dict[str, Any]:
-    """``"hold_max_s=6,torques=grid"`` -> ``{"explorer": {...}}`` (values as TOML)."""
-    items = [f"explorer.{kv.strip()}" for kv in text.split(",") if kv.strip()]
+    """``"hold_max_s=6,torques=grid"`` -> ``{"explorer": {...}}`` (values as TOML); a
+    dotted key is taken whole (``learning.bottom.omni_range=9``)."""
+    kvs = [kv.strip() for kv in text.split(",") if kv.strip()]
+    items = [kv if "." in kv.partition("=")[0] else f"explorer.{kv}" for kv in kvs]
     return parse_overrides(items) if items else {}
 
 

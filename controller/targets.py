@@ -137,7 +137,9 @@ def steady_target(
             )
         med = np.median(uv, axis=0)
         feats[cam] = (float(med[0]), float(med[1]))
-    target = Target(check_name(name), Features(feats["wide"], feats["omni"]), pose)
+    areas = [f.omni_area for f in frames if f.omni_area is not None]
+    area = float(np.median(areas)) if feats["omni"] is not None and areas else None
+    target = Target(check_name(name), Features(feats["wide"], feats["omni"], area), pose)
     return Recording(target, n, spread, seconds)
 
 

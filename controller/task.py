@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from controller.learning.contrib import AREA_KEY
 from controller.messages import CAMERAS
 from hal.coerce import Section, setting
 from hal.errors import ConfigError
@@ -58,13 +59,21 @@ class TaskConfig(Section):
 
 @dataclass(frozen=True)
 class Features:
-    """The goal as the cameras see it: camera -> (u, v), or None where not visible."""
+    """The goal as the cameras see it: camera -> (u, v), or None where not visible;
+    ``omni_area``: the goal's area in the omni image, px, where the omni camera sees it
+    (None in records made before it was kept)."""
 
     wide: tuple[float, float] | None
     omni: tuple[float, float] | None
+    omni_area: float | None = None
 
     def views(self) -> dict[str, tuple[float, float] | None]:
-        return {"wide": self.wide, "omni": self.omni}
+        """camera -> (u, v) or None; with the omni area, also ``contrib.AREA_KEY`` ->
+        (area px, 0) (what the bottom layer's range block reads, if it has one)."""
+        out = {"wide": self.wide, "omni": self.omni}
+        if self.omni is not None and self.omni_area is not None:
+            out[AREA_KEY] = (float(self.omni_area), 0.0)
+        return out
 
     @property
     def visible(self) -> bool:
@@ -73,14 +82,20 @@ class Features:
     @classmethod
     def from_blobs(cls, wide: BlobResult, omni: BlobResult) -> Features:
         return cls(
-            (wide.u, wide.v) if wide.visible else None, (omni.u, omni.v) if omni.visible else None
+            (wide.u, wide.v) if wide.visible else None,
+            (omni.u, omni.v) if omni.visible else None,
+            float(omni.area_px) if omni.visible else None,
         )
 
     @classmethod
     def from_message(cls, msg: Any) -> Features:
         """From a ``strata.VisionGoal`` message."""
         w, o = msg.goal_wide, msg.goal_omni
-        return cls((w.u, w.v) if w.visible else None, (o.u, o.v) if o.visible else None)
+        return cls(
+            (w.u, w.v) if w.visible else None,
+            (o.u, o.v) if o.visible else None,
+            float(o.area_px) if o.visible else None,
+        )
 
     def as_vector(self) -> np.ndarray:
         """[visible_w, u_w, v_w, visible_o, u_o, v_o] (u, v = 0 where not visible)."""
@@ -105,7 +120,11 @@ class Target:
     def from_dict(cls, d: dict[str, Any]) -> Target:
         try:
             f = d["features"]
-            feats = Features(*(tuple(f[c]) if f.get(c) is not None else None for c in CAMERAS))
+            area = f.get("omni_area")
+            feats = Features(
+                *(tuple(f[c]) if f.get(c) is not None else None for c in CAMERAS),  # type: ignore[arg-type]
+                omni_area=float(area) if area is not None else None,
+            )
             pose = tuple(d["pose"]) if d.get("pose") is not None else None
             return cls(str(d["name"]), feats, pose)  # type: ignore[arg-type]
         except (KeyError, TypeError, ValueError) as exc:

@@ -214,12 +214,12 @@ def target_nodes(h: Any, target: dict[str, Any]) -> dict[str, Any]:
         # the pair itself (both cameras' nodes together): what "visited" means
         "visited_transitions": seen,
         "candidate_goals": [int(h.layers[lv].goals[c]) for lv, c in enumerate(cand)],
-        "flat_goal": FlatQ.best_goal(ts, data) if len(data) else None,
+        "flat_goal": FlatQ.best_goal(ts, data, h.n_bottom_goal_states) if len(data) else None,
     }
     if not seen:
         b = h.cfg.bottom
         near = [
-            (node_steps(ts.at, at, b.cameras, b.grid_n, b.polar()), -k, at)
+            (node_steps(ts.at, at, b.cameras, b.grid_n, b.polar(), b.area()), -k, at)
             for at, k in visits.items()
         ]
         near = [x for x in near if x[0] < float("inf")]

@@ -146,7 +146,7 @@ def flat_for(
         h.n_bottom_states,
         h.n_bottom_actions,
         lc or h.cfg.layer(0),
-        goal=FlatQ.best_goal(ts, tr),
+        goal=FlatQ.best_goal(ts, tr, h.n_bottom_goal_states),
     )
     flat.learn(tr)
     return flat

@@ -19,7 +19,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from controller.learning.contrib import PolarGrid, State, block_sizes, bottom_state
+from controller.learning.contrib import PolarGrid, RangeGrid, State, block_sizes, bottom_state
 from controller.learning.errors import LearningConfigError
 from hal.coerce import Section, setting
 
@@ -136,6 +136,20 @@ class BottomConfig(Section):
         check=_increasing,
     )
 
+    # a range block over the omni goal's apparent area (contrib.RangeGrid): 0 nodes,
+    # none (the default); its area bounds, px, far and near (measured facing the goal:
+    # 82 px at 7-8 m, 455 at 3 m, 3602 at 0.5 m)
+    omni_range: int = setting(0, ge=0, le=64, check=lambda v: None if v != 1 else "0 or >= 2")
+    omni_range_px: tuple[float, float] = setting(
+        (70.0, 3600.0), gt=0.0, lengths=(2,), check=_increasing
+    )
+
+    def area(self) -> RangeGrid | None:
+        """The range block, or None (``omni_range = 0``)."""
+        if not self.omni_range:
+            return None
+        return RangeGrid(self.omni_range, *self.omni_range_px)
+
     def polar(self) -> PolarGrid | None:
         """The omni camera's polar grid, or None for the square one."""
         if self.omni_grid != "polar":
@@ -145,11 +159,11 @@ class BottomConfig(Section):
     @property
     def n_states(self) -> int:
         """How many bottom-layer states (every camera's block)."""
-        return sum(block_sizes(self.cameras, self.grid_n, self.polar()))
+        return sum(block_sizes(self.cameras, self.grid_n, self.polar(), self.area()))
 
     def state(self, views: Mapping[str, tuple[float, float] | None]) -> State | None:
         """:func:`bottom_state` with these settings: the one mapping every caller uses."""
-        return bottom_state(views, self.cameras, self.grid_n, self.polar())
+        return bottom_state(views, self.cameras, self.grid_n, self.polar(), self.area())
 
 
 @dataclass

@@ -155,11 +155,49 @@ class PolarGrid:
         return k * self.sectors + j
 
 
+#: the key of a views mapping that carries the omni goal's apparent area: (area px, 0)
+AREA_KEY = "omni_area"
+
+
+@dataclass(frozen=True)
+class RangeGrid:
+    """A block of ``nodes`` range nodes over the omni goal's apparent area (px), evenly
+    spaced in log area from ``lo_px`` to ``hi_px``: the omni centroid's radius barely
+    moves beyond 3 m (0.44 at 3.5 m, 0.46 at 7 m) but the goal's area falls from 455 px
+    at 3 m to 82 px at 7 m (docs/evaluation.md, "A range block"). 1-D bilinear weights;
+    an area outside the bounds counts as the end node."""
+
+    nodes: int
+    lo_px: float
+    hi_px: float
+
+    def __post_init__(self) -> None:
+        if self.nodes < 2 or not 0 < self.lo_px < self.hi_px:
+            raise LearningError(
+                f"a range block needs >= 2 nodes and 0 < lo < hi px, got {self.nodes}, "
+                f"{self.lo_px}, {self.hi_px}"
+            )
+
+    def position(self, area_px: float) -> float:
+        """In [0, 1]: 0 at ``lo_px`` (far), 1 at ``hi_px`` (near)."""
+        a = max(float(area_px), 1e-9)
+        return (math.log(a) - math.log(self.lo_px)) / (math.log(self.hi_px) - math.log(self.lo_px))
+
+    def weights(self, area_px: float) -> tuple[np.ndarray, np.ndarray]:
+        k0, f = grid_weights_1d(self.position(area_px), self.nodes)
+        return np.array([k0, k0 + 1], np.int64), np.array([1.0 - f, f])
+
+    def nearest(self, area_px: float) -> int:
+        pos = min(max(self.position(area_px), 0.0), 1.0) * (self.nodes - 1)
+        return int(math.floor(pos + 0.5 - 1e-12))
+
+
 def bottom_state(
     views: Mapping[str, tuple[float, float] | None],
     cameras: Iterable[str] = ("wide", "omni"),
     n: int = 9,
     omni: PolarGrid | None = None,
+    area: RangeGrid | None = None,
 ) -> State | None:
     """The bottom layer's state from each camera's goal centroid.
 
@@ -168,7 +206,9 @@ def bottom_state(
     scaled by 1/(number of visible cameras). None when no camera sees the goal (the
     state is unknown: no update is made from it). With ``omni`` the camera named
     "omni" has that polar grid's block instead of the ``n x n`` square one (the blocks
-    follow each other in camera order: :func:`block_sizes`).
+    follow each other in camera order: :func:`block_sizes`). With ``area`` and the omni
+    goal's area in ``views`` (key :data:`AREA_KEY`) while the omni camera sees it, a
+    range block follows the cameras' blocks, weighted as one more camera.
     """
     cams = tuple(cameras)
     idxs, ws, at = [], [], []
@@ -192,13 +232,23 @@ def bottom_state(
         at.append(base + near)
     if not idxs:
         return None
+    seen = views.get(AREA_KEY)
+    if area is not None and seen is not None and views.get("omni") is not None:
+        i, w = area.weights(float(seen[0]))
+        idxs.append(i + off)
+        ws.append(w)
+        at.append(off + area.nearest(float(seen[0])))
     k = len(idxs)
     return State(np.concatenate(idxs), np.concatenate(ws) / k, tuple(sorted(at)))
 
 
-def block_sizes(cameras: Iterable[str], n: int = 9, omni: PolarGrid | None = None) -> list[int]:
-    """Number of bottom-layer states per camera, in camera order (their sum: all of them)."""
-    return [omni.size if omni is not None and c == "omni" else n * n for c in cameras]
+def block_sizes(
+    cameras: Iterable[str], n: int = 9, omni: PolarGrid | None = None, area: RangeGrid | None = None
+) -> list[int]:
+    """Number of bottom-layer states per camera, in camera order, then the range
+    block's if there is one (their sum: all of them)."""
+    sizes = [omni.size if omni is not None and c == "omni" else n * n for c in cameras]
+    return sizes + ([area.nodes] if area is not None else [])
 
 
 def node_steps(
@@ -207,13 +257,14 @@ def node_steps(
     cameras: Iterable[str] = ("wide", "omni"),
     n: int = 9,
     omni: PolarGrid | None = None,
+    area: RangeGrid | None = None,
 ) -> float:
     """How far apart two bottom states' nodes (:attr:`State.at`, one per camera) lie, in
     grid steps: per camera the Euclidean distance of (row, column) on the square grid,
     (ring, sector) on a polar one (sectors wrap round), summed; infinite unless both see
     the goal in the same cameras."""
     cams = tuple(cameras)
-    sizes = block_sizes(cams, n, omni)
+    sizes = block_sizes(cams, n, omni, area)
     starts = np.cumsum([0, *sizes])
 
     def split(at: Iterable[int]) -> dict[int, int]:
@@ -225,6 +276,9 @@ def node_steps(
     total = 0.0
     for c, i in sa.items():
         li, lj = i - int(starts[c]), sb[c] - int(starts[c])
+        if c >= len(cams):  # the range block: one axis
+            total += abs(li - lj)
+            continue
         polar = omni is not None and cams[c] == "omni"
         width = omni.sectors if polar and omni is not None else n
         (r1, c1), (r2, c2) = divmod(li, width), divmod(lj, width)

@@ -62,7 +62,7 @@ def distribute(
     cfg = layer.cfg
     if layer.n_modules and int(layer.n_updates.min()) < cfg.min_updates:
         return None
-    keep = s.w > cfg.contribution_threshold  # (1)
+    keep = (s.w > cfg.contribution_threshold) & (s.idx < layer.n_goal_states)  # (1)
     if not keep.any():  # (2)
         return None
     nb = np.unique(s.idx[keep])

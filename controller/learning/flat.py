@@ -58,9 +58,13 @@ class FlatQ:
         )
 
     @staticmethod
-    def best_goal(target: State, tr: Transitions) -> int:
-        """The target's node that most transitions of ``tr`` end at (ties: the first)."""
-        return int(target.at[int(np.argmax(FlatQ.goal_counts(target, tr)))])
+    def best_goal(target: State, tr: Transitions, n_goal_states: int | None = None) -> int:
+        """The target's node that most transitions of ``tr`` end at (ties: the first), of
+        those below ``n_goal_states`` (the bottom layer's range block is no goal)."""
+        counts = FlatQ.goal_counts(target, tr)
+        if n_goal_states is not None:
+            counts = np.where(np.asarray(target.at) < n_goal_states, counts, -1)
+        return int(target.at[int(np.argmax(counts))])
 
     def learn(self, tr: Transitions) -> FitReport | None:
         """Learn from ``tr`` with the configured learner (fitted: from scratch over ``tr``)."""

@@ -78,6 +78,13 @@ class Hierarchy:
 
     # ---- states and acting -----------------------------------------------------------
     @property
+    def n_bottom_goal_states(self) -> int:
+        """Bottom states that may be a module's goal: the cameras' nodes, not the range
+        block's (``[learning.bottom] omni_range``)."""
+        rng = self.cfg.bottom.area()
+        return self.n_bottom_states - (rng.nodes if rng is not None else 0)
+
+    @property
     def top(self) -> int:
         return len(self.layers) - 1
 
@@ -152,7 +159,13 @@ class Hierarchy:
     # ---- building --------------------------------------------------------------------
     def new_layer(self, level: int) -> Layer:
         if level == 0:
-            return Layer(self.n_bottom_states, self.n_bottom_actions, self.cfg.layer(0), 0)
+            return Layer(
+                self.n_bottom_states,
+                self.n_bottom_actions,
+                self.cfg.layer(0),
+                0,
+                self.n_bottom_goal_states,
+            )
         n = self.layers[level - 1].n_modules
         return Layer(n, n, self.cfg.layer(level), level)
 
@@ -258,7 +271,7 @@ class Hierarchy:
             layer.fit(tr, modules)
             return
         # online: replay the stored transitions for these modules alone, in order
-        sub = Layer(layer.n_states, layer.n_actions, layer.cfg, layer.level)
+        sub = Layer(layer.n_states, layer.n_actions, layer.cfg, layer.level, layer.n_goal_states)
         sub.Q = layer.Q[modules].copy()
         sub.goals = layer.goals[modules].copy()
         sub.ids = layer.ids[modules].copy()

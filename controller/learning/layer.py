@@ -66,11 +66,19 @@ class Layer:
     """
 
     def __init__(
-        self, n_states: int, n_actions: int, cfg: LayerConfig | None = None, level: int = 0
+        self,
+        n_states: int,
+        n_actions: int,
+        cfg: LayerConfig | None = None,
+        level: int = 0,
+        n_goal_states: int | None = None,
     ) -> None:
         if n_states < 1 or n_actions < 1:
             raise LearningError(f"a layer needs states and actions, got {n_states} x {n_actions}")
         self.n_states = int(n_states)
+        #: states 0 .. n_goal_states - 1 may be a module's goal (the bottom layer's range
+        #: block, after the cameras' blocks, refines the state and is no goal)
+        self.n_goal_states = int(n_states if n_goal_states is None else n_goal_states)
         self.n_actions = int(n_actions)
         self.cfg = cfg or LayerConfig()
         self.level = int(level)

@@ -175,7 +175,7 @@ def load(path: str | Path) -> Hierarchy:
         n_actions = header_int(p, meta, "n_actions", 1, f"layers[{k}].")
         M = header_int(p, meta, "n_modules", 0, f"layers[{k}].")
         next_id = header_int(p, meta, "next_id", 0, f"layers[{k}].")
-        L = Layer(n_states, n_actions, cfg.layer(k), k)
+        L = Layer(n_states, n_actions, cfg.layer(k), k, h.n_bottom_goal_states if k == 0 else None)
         if L.cfg.max_modules < M:
             raise HierarchyFileError(
                 f"{p}: layer {k} holds {M} modules, more than its max_modules={L.cfg.max_modules}"

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from controller.learning.contrib import PolarGrid, State, bottom_state, torque_weights
+from controller.learning.contrib import PolarGrid, RangeGrid, State, bottom_state, torque_weights
 from controller.learning.errors import LearningError
 
 if TYPE_CHECKING:
@@ -208,6 +208,7 @@ def frames_to_transitions(
     cameras: Iterable[str] = ("wide", "omni"),
     grid_n: int = 9,
     omni: PolarGrid | None = None,
+    area: RangeGrid | None = None,
     mode: str = "smdp",
     max_step_s: float = 3.0,
     action_tol: float = 1e-6,
@@ -221,7 +222,7 @@ def frames_to_transitions(
             raise LearningError(f"normalised torques must lie in [-1, 1], got {f.torques!r}")
         if not (f.dt >= 0):
             raise LearningError(f"frame duration must be >= 0 s, got {f.dt!r}")
-        states.append(bottom_state(f.views, cams, grid_n, omni))
+        states.append(bottom_state(f.views, cams, grid_n, omni, area))
         actions.append(torque_weights(tl, tr))
         keys.append((tl, tr))
         dts.append(float(f.dt))
@@ -237,6 +238,7 @@ def bottom_transitions(frames: Iterable[FeatureFrame], bottom: BottomConfig) -> 
         cameras=bottom.cameras,
         grid_n=bottom.grid_n,
         omni=bottom.polar(),
+        area=bottom.area(),
         mode=bottom.cut,
         max_step_s=bottom.max_step_s,
         action_tol=bottom.action_tol,

@@ -1,0 +1,86 @@
+"""The bottom layer's range block over the omni goal's area (``[learning.bottom]
+omni_range``): known answers, no module's goal in it, and nothing changes while it is off."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from controller.learning import Hierarchy, LearningConfig, LearningError
+from controller.learning.contrib import AREA_KEY, RangeGrid, block_sizes
+from controller.learning.transitions import FeatureFrame, bottom_transitions
+from controller.task import Features, Target
+
+R = RangeGrid(5, 100.0, 1600.0)  # nodes at 100, 200, 400, 800, 1600 px (log-spaced)
+
+
+def test_nodes_are_log_spaced_and_the_ends_clamp() -> None:
+    assert [R.nearest(a) for a in (100, 200, 400, 800, 1600)] == [0, 1, 2, 3, 4]
+    assert R.nearest(10) == 0 and R.nearest(1e6) == 4
+    idx, w = R.weights(math.sqrt(200 * 400))  # half-way in log between nodes 1 and 2
+    assert list(idx) == [1, 2] and w == pytest.approx([0.5, 0.5])
+    with pytest.raises(LearningError):
+        RangeGrid(1, 1.0, 2.0)
+    with pytest.raises(LearningError):
+        RangeGrid(3, 5.0, 5.0)
+
+
+def test_the_block_follows_the_cameras_and_weighs_as_one_more_camera() -> None:
+    lc = LearningConfig()
+    lc.bottom.omni_range = 5
+    lc.bottom.omni_range_px = (100.0, 1600.0)
+    b = lc.bottom
+    assert block_sizes(b.cameras, b.grid_n, None, b.area()) == [81, 81, 5]
+    assert b.n_states == 167
+    views = Features((0.5, 0.5), (0.5, 0.06), 400.0).views()
+    assert views[AREA_KEY] == (400.0, 0.0)
+    s = b.state(views)
+    assert s is not None and s.w.sum() == pytest.approx(1.0)
+    assert 162 + 2 in s.at  # the range node, after both cameras' blocks
+    dense = s.dense(b.n_states)
+    assert dense[162:].sum() == pytest.approx(1 / 3)  # three blocks, a third each
+    # the omni camera blind: no range node (the area is the omni camera's)
+    s2 = b.state(Features((0.5, 0.5), None, 400.0).views())
+    assert s2 is not None and all(i < 81 for i in s2.at)
+    # a record without the area (made before it was kept) gets no range node either
+    s3 = b.state(Features(None, (0.5, 0.06)).views())
+    assert s3 is not None and all(i < 162 for i in s3.at)
+
+
+def test_off_by_default_the_area_changes_nothing() -> None:
+    b = LearningConfig().bottom
+    assert b.area() is None and b.n_states == 162
+    with_area = b.state(Features((0.4, 0.6), (0.5, 0.06), 400.0).views())
+    without = b.state(Features((0.4, 0.6), (0.5, 0.06)).views())
+    assert with_area is not None and without is not None
+    assert with_area.key == without.key and np.array_equal(with_area.w, without.w)
+
+
+def test_a_range_change_ends_an_smdp_step_and_no_module_aims_at_the_range_block() -> None:
+    lc = LearningConfig()
+    lc.bottom.omni_range = 5
+    lc.bottom.omni_range_px = (100.0, 1600.0)
+    # driving straight at the goal far away: the omni centroid stays on one node while
+    # the area grows; each range node crossed ends a step
+    frames = [
+        FeatureFrame(Features(None, (0.5, 0.05), 100.0 * 1.1**k).views(), (1.0, 1.0), 0.1)
+        for k in range(30)
+    ]
+    tr = bottom_transitions(frames, lc.bottom)
+    ends = {tuple(int(x) for x in row if x >= 0) for row in tr.s2_at}
+    assert len(tr) >= 4 and len(ends) >= 4  # the range nodes 0.. crossed, one omni node
+    assert len({e[0] for e in ends}) == 1
+    h = Hierarchy(lc)
+    assert h.n_bottom_goal_states == 162
+    h.build_layer(0, tr, max_passes=2, seed=0)
+    assert h.layers[0].n_modules >= 1
+    assert (h.layers[0].goals < 162).all()
+
+
+def test_a_target_keeps_its_area_through_its_record() -> None:
+    t = Target("t", Features((0.5, 0.6), (0.5, 0.2), 2055.0), (3.5, 0.0, 0.0))
+    assert Target.from_dict(t.to_dict()) == t
+    old = {"name": "t", "features": {"wide": [0.5, 0.6], "omni": [0.5, 0.2]}, "pose": None}
+    assert Target.from_dict(old).features.omni_area is None
