@@ -42,6 +42,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         workers=args.workers,
         progress=not args.quiet,
         hold_s=args.hold_s,
+        fit_missing=args.fit_missing,
     )
     paths = write_outputs(doc, args.out, figures=not args.no_figures)
     print(table_markdown(doc))
@@ -94,6 +95,13 @@ def register(sub: Any) -> None:
     )
     e.add_argument(
         "--theta-q", type=float, help="the strategy's theta_Q (default: the hierarchy's)"
+    )
+    e.add_argument(
+        "--fit-missing",
+        action="store_true",
+        help="fit a bottom module for each target node no module aims at, from the stored "
+        "transitions, to finish the approach (learning.strategy.fit_missing; default: the "
+        "hierarchy's, off)",
     )
     e.add_argument(
         "--min-distance",

@@ -59,6 +59,7 @@ def evaluate(
     tol: float = DEFAULT_TOL,
     progress: bool = False,
     hold_s: float | None = None,
+    fit_missing: bool = False,
 ) -> dict[str, Any]:
     """Run the evaluation and return the ``evaluation.json`` document.
 
@@ -134,6 +135,7 @@ def evaluate(
         workers=workers,
         on_done=bar.update,
         hold_s=hold_s,
+        fit_missing=fit_missing,
     )
     bar.close()
     wall = time.monotonic() - t0
@@ -166,6 +168,7 @@ def evaluate(
             "tol": tol,
             "hold_s": hold_s,
             "hold": cfg.task.hold,
+            "fit_missing": fit_missing or h.cfg.strategy.fit_missing,
             "main_target": MAIN_TARGET,
             "targets": targets,
             "strategies": strategies,

@@ -246,8 +246,11 @@ class EpisodeRunner:
         tol: float = DEFAULT_TOL,
         hold_s: float | None = None,
         hold: str | None = None,
+        fit_missing: bool = False,
     ) -> None:
         self.h = load(hierarchy) if not isinstance(hierarchy, Hierarchy) else hierarchy
+        if fit_missing:  # the strategy fits a module for each target node without one
+            self.h.cfg.strategy.fit_missing = True
         self.cfg, self.max_s, self.theta_q, self.tol = cfg, float(max_s), theta_q, float(tol)
         self.hold_s = cfg.task.hold_s if hold_s is None else float(hold_s)
         self.hold = cfg.task.hold if hold is None else hold
@@ -353,11 +356,18 @@ def _init_worker(
     theta_q: float | None,
     tol: float,
     hold_s: float | None,
+    fit_missing: bool = False,
 ) -> None:
     global _worker
     logging.getLogger("controller.learning.layer").setLevel(logging.ERROR)
     _worker = EpisodeRunner(
-        cfg, hierarchy, max_s=max_s, theta_q=theta_q, tol=tol, hold_s=hold_s
+        cfg,
+        hierarchy,
+        max_s=max_s,
+        theta_q=theta_q,
+        tol=tol,
+        hold_s=hold_s,
+        fit_missing=fit_missing,
     ).__enter__()
 
 
@@ -377,12 +387,15 @@ def run_jobs(
     workers: int = 1,
     on_done: Callable[[int], None] | None = None,
     hold_s: float | None = None,
+    fit_missing: bool = False,
 ) -> list[EpisodeRecord]:
     """Run ``jobs``; results in the order of ``jobs`` whatever ``workers`` is.
 
     ``workers`` > 1 runs that many processes, each with its own SimSession and its own
     copy of the hierarchy. ``on_done(k)`` is called after each finished episode.
     ``hold_s``: the hold a success needs (None: the config's ``task.hold_s``).
+    ``fit_missing``: the strategy fits modules for target nodes without one
+    (``[learning.strategy] fit_missing``, whatever the hierarchy file says).
     """
     out: list[EpisodeRecord] = []
 
@@ -394,13 +407,19 @@ def run_jobs(
 
     if workers <= 1:
         with EpisodeRunner(
-            cfg, hierarchy, max_s=max_s, theta_q=theta_q, tol=tol, hold_s=hold_s
+            cfg,
+            hierarchy,
+            max_s=max_s,
+            theta_q=theta_q,
+            tol=tol,
+            hold_s=hold_s,
+            fit_missing=fit_missing,
         ) as runner:
             consume(runner.run(j) for j in jobs)
         return out
     # spawn: each worker starts its own PyBullet instead of inheriting this process's state
     ctx = mp.get_context("spawn")
-    init = (cfg, str(hierarchy), max_s, theta_q, tol, hold_s)
+    init = (cfg, str(hierarchy), max_s, theta_q, tol, hold_s, fit_missing)
     with ctx.Pool(workers, _init_worker, init) as pool:
         consume(pool.imap(_work, jobs, chunksize=1))
     return out

@@ -201,6 +201,11 @@ class StrategyConfig(Section):
     # target > its g here). False (measured): the paper's test alone; with the progress
     # test a layer whose candidate sits at its goal ends the climb there (docs/demo.md)
     require_progress: bool = False
+    # True: a target node no bottom module aims at gets a module fitted for it from the
+    # stored bottom transitions when the task starts (the paper's closing paragraph:
+    # new behaviours learned from stored experience), and it finishes the approach
+    # once the robot is at another of the target's nodes (docs/evaluation.md)
+    fit_missing: bool = False
 
 
 @dataclass

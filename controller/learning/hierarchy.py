@@ -75,8 +75,30 @@ class Hierarchy:
         self.n_bottom_actions = int(n_bottom_actions)
         self.layers: list[Layer] = []
         self.data: list[Transitions] = []
+        self._fitted: dict[int, Layer] = {}  # target_modules' cache: goal -> its module
 
     # ---- states and acting -----------------------------------------------------------
+    def target_modules(self, target: State) -> dict[int, Layer]:
+        """goal -> a one-module bottom layer, for each of ``target``'s nodes that no
+        bottom module aims at, fitted from the stored bottom transitions with the bottom
+        layer's settings (once per goal: kept on this object, not saved). Empty without
+        stored transitions."""
+        if not self.layers or not self.data or len(self.data[0]) == 0:
+            return {}
+        L0 = self.layers[0]
+        out: dict[int, Layer] = {}
+        for g in target.at:
+            g = int(g)
+            if g >= L0.n_goal_states or g in set(int(x) for x in L0.goals):
+                continue
+            if g not in self._fitted:
+                m = Layer(L0.n_states, L0.n_actions, L0.cfg, 0, L0.n_goal_states)
+                m.add_module(g)
+                self._train(m, self.data[0], [0])
+                self._fitted[g] = m
+            out[g] = self._fitted[g]
+        return out
+
     @property
     def n_bottom_goal_states(self) -> int:
         """Bottom states that may be a module's goal: the cameras' nodes, not the range

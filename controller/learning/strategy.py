@@ -154,6 +154,9 @@ class TaskStrategy:
             cand = int(np.argmax(g0))
         self.candidates.append(cand)
         self.target_g.append(float(g0[cand]))
+        #: goal -> a module fitted now for a target node no bottom module aims at
+        self.fitted = hierarchy.target_modules(target) if hierarchy.cfg.strategy.fit_missing else {}
+        self._finishing: int | None = None  # the fitted module finishing the approach
         for lv in range(1, self.max_level + 1):
             # layer lv's target: the representative state of the candidate below
             G = hierarchy.layers[lv].rep_activations()
@@ -298,6 +301,27 @@ class TaskStrategy:
                 reason += (
                     f"; at {len(group) - len(missing)} of the target's {len(group)} module "
                     f"goals: module {int(h.layers[0].ids[m])} finishes"
+                )
+        s0 = states[0]
+        if chosen == 0 and self.fitted and s0 is not None:
+            # At one of the target's nodes, one no bottom module aims at still missing: its
+            # fitted module finishes (the one with the highest max Q here), and keeps control
+            # until at its node, while it knows the situation (max Q > 0).
+            here = set(s0.at)
+            if self._finishing is not None and (
+                self._finishing in here or self.fitted[self._finishing].max_q(s0)[0] <= 0
+            ):
+                self._finishing = None
+            missing = [g for g in self.fitted if g not in here]
+            if self._finishing is None and missing and self.at_target(bottom):
+                self._finishing = max(missing, key=lambda k: float(self.fitted[k].max_q(s0)[0]))
+            if self._finishing is not None:
+                a = self.fitted[self._finishing].greedy(s0)[0]
+                reason += (
+                    f"; node {self._finishing} of the target is missing: its fitted module finishes"
+                )
+                return Decision(
+                    torques_from_weights(a), a, 0, layers, reason, self.at_target(bottom)
                 )
         a, chain = h.act(chosen, m, bottom)
         if self.commit_steps > 0 and chosen >= 1 and len(chain) >= 2:

@@ -262,3 +262,38 @@ def test_a_committed_upper_choice_keeps_its_lower_module_until_at_its_goal(built
     # commitment keeps the strategy working on the corridor, and it did commit
     assert ok >= 0.9 * len(pairs), f"reached {ok}/{len(pairs)} with commitment"
     assert committed_runs >= 1
+
+
+def test_a_target_node_no_module_aims_at_gets_a_fitted_module_that_finishes(built) -> None:
+    """``fit_missing``: a target at a module's goal and at a node no module aims at (as a
+    target's wide node may be): once at the module's goal, a module fitted then from the
+    stored transitions for the missing node drives on to it."""
+    import copy
+
+    from controller.learning.contrib import State
+
+    h, world, _ = built
+    h = copy.deepcopy(h)
+    L0 = h.layers[0]
+    goals = set(int(g) for g in L0.goals)
+    ga = int(L0.goals[0])
+    off = next(
+        n for n in (ga + 3, ga - 3, ga + 4, ga - 4) if 0 <= n < L0.n_states and n not in goals
+    )
+    target = State(np.array([ga, off]), np.array([0.5, 0.5]), tuple(sorted((ga, off))))
+    assert TaskStrategy(h, target, max_level=0).fitted == {}  # off by default
+    h.cfg.strategy.fit_missing = True
+    strat = TaskStrategy(h, target, max_level=0)
+    assert list(strat.fitted) == [off] and strat.fitted[off].goals.tolist() == [off]
+    assert TaskStrategy(h, target, max_level=0).fitted[off] is strat.fitted[off]  # fitted once
+    # from the module's goal, the fitted module drives to the missing node
+    s, _ = world.reset(options={"node": ga})
+    reasons = []
+    for _ in range(200):
+        d = strat.decide(s)
+        reasons.append(d.reason)
+        if off in s.at:
+            break
+        s, *_ = world.step(d.action)
+    assert off in s.at, reasons[-3:]
+    assert any("fitted module finishes" in r for r in reasons)
