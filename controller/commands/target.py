@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from controller.commands._common import bus_args, config_args, load_cfg, running_bus
+from controller.messages import CAMERAS
 from hal.errors import StrataError
 
 
@@ -89,8 +90,12 @@ def cmd_record(args: argparse.Namespace) -> int:
 
 def _describe(d: dict[str, Any]) -> str:
     parts = []
-    for cam, uv in d["features"].items():
+    f = d["features"]
+    for cam in CAMERAS:
+        uv = f.get(cam)
         parts.append(f"{cam} " + ("not seen" if uv is None else f"u {uv[0]:.3f} v {uv[1]:.3f}"))
+    if f.get("omni_area") is not None:
+        parts.append(f"omni area {f['omni_area']:.0f} px")
     return ", ".join(parts)
 
 

@@ -156,7 +156,9 @@ def test_record_on_the_bus_no_vision_goal_not_seen_not_steady_then_saved(
     path = tmp_path / "strata" / "targets-r0.json"  # the documented default place
     assert r.stdout.strip() == str(path)
     (t,) = load_targets(path)
-    assert t.name == "dock" and t.features == Features((0.5, 0.3), (0.4, 0.6))
+    assert t.name == "dock" and t.features == Features(
+        (0.5, 0.3), (0.4, 0.6), 100.0
+    )  # the omni area kept
     _one_line_error(_cli(*rec, xdg=tmp_path), "already in")
     assert _cli(*rec, "--replace", xdg=tmp_path).returncode == 0
 
