@@ -144,11 +144,16 @@ class BottomConfig(Section):
         (70.0, 3600.0), gt=0.0, lengths=(2,), check=_increasing
     )
 
+    # True: the range block's nearest node is one of the state's nodes, so an SMDP step
+    # also ends where it changes (measured: 0 of 72, docs/evaluation.md); False: its
+    # weights alone refine the state
+    omni_range_cut: bool = False
+
     def area(self) -> RangeGrid | None:
         """The range block, or None (``omni_range = 0``)."""
         if not self.omni_range:
             return None
-        return RangeGrid(self.omni_range, *self.omni_range_px)
+        return RangeGrid(self.omni_range, *self.omni_range_px, cut=self.omni_range_cut)
 
     def polar(self) -> PolarGrid | None:
         """The omni camera's polar grid, or None for the square one."""

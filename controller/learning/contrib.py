@@ -170,6 +170,8 @@ class RangeGrid:
     nodes: int
     lo_px: float
     hi_px: float
+    #: True: its nearest node counts among the state's nodes (ends SMDP steps)
+    cut: bool = False
 
     def __post_init__(self) -> None:
         if self.nodes < 2 or not 0 < self.lo_px < self.hi_px:
@@ -234,10 +236,14 @@ def bottom_state(
         return None
     seen = views.get(AREA_KEY)
     if area is not None and seen is not None and views.get("omni") is not None:
+        # its weights refine the state; its nearest node is no representative state
+        # the robot is "at" (not a goal, and no end of an SMDP step: a step that drives
+        # on through the far field ends nearer, not at every range node)
         i, w = area.weights(float(seen[0]))
         idxs.append(i + off)
         ws.append(w)
-        at.append(off + area.nearest(float(seen[0])))
+        if area.cut:
+            at.append(off + area.nearest(float(seen[0])))
     k = len(idxs)
     return State(np.concatenate(idxs), np.concatenate(ws) / k, tuple(sorted(at)))
 

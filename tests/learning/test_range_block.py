@@ -38,9 +38,12 @@ def test_the_block_follows_the_cameras_and_weighs_as_one_more_camera() -> None:
     assert views[AREA_KEY] == (400.0, 0.0)
     s = b.state(views)
     assert s is not None and s.w.sum() == pytest.approx(1.0)
-    assert 162 + 2 in s.at  # the range node, after both cameras' blocks
     dense = s.dense(b.n_states)
     assert dense[162:].sum() == pytest.approx(1 / 3)  # three blocks, a third each
+    assert dense[162 + 2] == pytest.approx(1 / 3)  # on node 2 (400 px), after both cameras
+    assert all(i < 162 for i in s.at)  # its weights alone: the robot is "at" camera nodes
+    b.omni_range_cut = True
+    assert 162 + 2 in b.state(views).at  # ... unless it cuts steps too
     # the omni camera blind: no range node (the area is the omni camera's)
     s2 = b.state(Features((0.5, 0.5), None, 400.0).views())
     assert s2 is not None and all(i < 81 for i in s2.at)
@@ -58,10 +61,11 @@ def test_off_by_default_the_area_changes_nothing() -> None:
     assert with_area.key == without.key and np.array_equal(with_area.w, without.w)
 
 
-def test_a_range_change_ends_an_smdp_step_and_no_module_aims_at_the_range_block() -> None:
+def test_with_the_cut_a_range_change_ends_an_smdp_step_and_no_module_aims_at_it() -> None:
     lc = LearningConfig()
     lc.bottom.omni_range = 5
     lc.bottom.omni_range_px = (100.0, 1600.0)
+    lc.bottom.omni_range_cut = True
     # driving straight at the goal far away: the omni centroid stays on one node while
     # the area grows; each range node crossed ends a step
     frames = [
@@ -84,3 +88,18 @@ def test_a_target_keeps_its_area_through_its_record() -> None:
     assert Target.from_dict(t.to_dict()) == t
     old = {"name": "t", "features": {"wide": [0.5, 0.6], "omni": [0.5, 0.2]}, "pose": None}
     assert Target.from_dict(old).features.omni_area is None
+
+
+def test_without_the_cut_a_drive_through_the_range_is_one_step_ending_nearer() -> None:
+    lc = LearningConfig()
+    lc.bottom.omni_range = 5
+    lc.bottom.omni_range_px = (100.0, 1600.0)
+    frames = [
+        FeatureFrame(Features(None, (0.5, 0.05), 100.0 * 1.1**k).views(), (1.0, 1.0), 0.1)
+        for k in range(25)
+    ]
+    tr = bottom_transitions(frames, lc.bottom)
+    assert len(tr) == 1  # one node, one action, 2.4 s < max_step_s
+    s, s2 = tr.state(0, "s"), tr.state(0, "s2")
+    far, near = s.dense(167)[162:], s2.dense(167)[162:]
+    assert np.argmax(far) == 0 and np.argmax(near) == 3  # 100 px -> 985 px: nearer
