@@ -360,7 +360,20 @@ def _init_worker(
 ) -> None:
     global _worker
     logging.getLogger("controller.learning.layer").setLevel(logging.ERROR)
-    _worker = EpisodeRunner(
+    _worker = _runner(cfg, hierarchy, max_s, theta_q, tol, hold_s, fit_missing).__enter__()
+
+
+def _runner(
+    cfg: StrataConfig,
+    hierarchy: str | Path,
+    max_s: float,
+    theta_q: float | None,
+    tol: float,
+    hold_s: float | None,
+    fit_missing: bool,
+) -> EpisodeRunner:
+    """The one runner of :func:`run_jobs`, in this process or in a worker's."""
+    return EpisodeRunner(
         cfg,
         hierarchy,
         max_s=max_s,
@@ -368,7 +381,7 @@ def _init_worker(
         tol=tol,
         hold_s=hold_s,
         fit_missing=fit_missing,
-    ).__enter__()
+    )
 
 
 def _work(job: Job) -> EpisodeRecord:
@@ -405,21 +418,13 @@ def run_jobs(
             if on_done is not None:
                 on_done(len(out))
 
+    init = (cfg, str(hierarchy), max_s, theta_q, tol, hold_s, fit_missing)
     if workers <= 1:
-        with EpisodeRunner(
-            cfg,
-            hierarchy,
-            max_s=max_s,
-            theta_q=theta_q,
-            tol=tol,
-            hold_s=hold_s,
-            fit_missing=fit_missing,
-        ) as runner:
+        with _runner(*init) as runner:
             consume(runner.run(j) for j in jobs)
         return out
     # spawn: each worker starts its own PyBullet instead of inheriting this process's state
     ctx = mp.get_context("spawn")
-    init = (cfg, str(hierarchy), max_s, theta_q, tol, hold_s, fit_missing)
     with ctx.Pool(workers, _init_worker, init) as pool:
         consume(pool.imap(_work, jobs, chunksize=1))
     return out
