@@ -107,7 +107,7 @@ class ExplorerConfig(Section):
 
     hold_min_s: float = setting(0.3, gt=0)
     hold_max_s: float = setting(3.0, gt=0)
-    torques: str = setting("uniform", choices=("uniform", "grid"))
+    torques: str = setting("uniform", choices=("uniform", "grid", "wander"))
     refine_bonus: float = setting(0.1, ge=0.0, le=100.0)
     refine_hold_max_s: float = setting(6.0, gt=0.0, le=1e6)
 

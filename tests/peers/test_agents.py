@@ -99,6 +99,12 @@ def test_random_hold_on_the_grid_draws_only_the_nine_representative_actions() ->
     assert len(set(uniform) & set(acts)) == 0  # the default draws off the grid
     with pytest.raises(ValueError, match="torques"):
         RandomHold(4, PERIOD, 0.3, 3.0, torques="normal")
+    wander = RandomHold(4, PERIOD, 0.3, 3.0, torques="wander")
+    holds = set(wander.act(k) for k in range(20000))
+    on = [(a, b) for a, b in holds if a > 0 and b > 0 and abs(a - b) <= 0.5]
+    spots = [(a, b) for a, b in holds if a == -b]
+    back = [(a, b) for a, b in holds if a < 0 and b < 0]
+    assert len(on) > 0.55 * len(holds) and spots and back  # mostly driving on, never stuck
 
 
 def test_build_reports_every_change_then_a_summary(built) -> None:

@@ -14,12 +14,16 @@ from controller.learning.errors import LearningError
 from controller.learning.hierarchy import Hierarchy
 from controller.learning.transitions import FeatureFrame, Transitions, bottom_transitions
 
+#: how RandomHold draws its torques (``[explorer] torques``)
+TORQUE_DRAWS = ("uniform", "grid", "wander")
+
 
 class RandomHold:
     """Random torques, each held for a uniform [min, max] seconds (the paper's "moved
     at random"): ``torques="uniform"`` draws them uniform in [-1, 1]^2, ``"grid"`` one of
-    the nine representative actions (ALGORITHM.md 2) with equal chance. Seeded: the
-    same seed gives the same torques."""
+    the nine representative actions (ALGORITHM.md 2) with equal chance, ``"wander"``
+    mostly driving on with a small turn (:meth:`_wander`). Seeded: the same seed gives
+    the same torques."""
 
     def __init__(
         self,
@@ -31,8 +35,8 @@ class RandomHold:
     ) -> None:
         if not 0 < hold_min_s <= hold_max_s:
             raise ValueError(f"need 0 < hold_min_s <= hold_max_s, got {hold_min_s}, {hold_max_s}")
-        if torques not in ("uniform", "grid"):
-            raise ValueError(f"torques must be 'uniform' or 'grid', got {torques!r}")
+        if torques not in TORQUE_DRAWS:
+            raise ValueError(f"torques must be one of {', '.join(TORQUE_DRAWS)}, got {torques!r}")
         self.torques = torques
         self.rng = np.random.default_rng(seed)
         self.period_s = period_s
@@ -40,6 +44,17 @@ class RandomHold:
         self.until_tick = -1
         self.action = (0.0, 0.0)
         self._max_hold_ticks = max(1, round(hold_max_s / period_s))
+
+    def _wander(self) -> tuple[float, float]:
+        """A wheeled robot's wander: mostly on (forward speed v, a small turn w), now and
+        then a turn on the spot or a reverse, each random; no goal in it."""
+        r = self.rng.random()
+        if r < 0.25:  # turn on the spot, either way
+            t = self.rng.uniform(0.5, 1.0) * self.rng.choice((-1.0, 1.0))
+            return float(-t), float(t)
+        v = self.rng.uniform(0.4, 1.0) * (-1.0 if r < 0.35 else 1.0)
+        w = self.rng.uniform(-0.25, 0.25)
+        return float(np.clip(v - w, -1, 1)), float(np.clip(v + w, -1, 1))
 
     def act(self, tick: int) -> tuple[float, float]:
         """The normalised (left, right) torques for ``tick``."""
@@ -49,6 +64,8 @@ class RandomHold:
         if tick >= self.until_tick or self.until_tick - tick > self._max_hold_ticks:
             if self.torques == "grid":
                 left, right = REP_TORQUES[self.rng.integers(len(REP_TORQUES))]
+            elif self.torques == "wander":
+                left, right = self._wander()
             else:
                 left, right = self.rng.uniform(-1.0, 1.0, size=2)
             self.action = (float(left), float(right))
