@@ -32,10 +32,10 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from controller.config import learning_config, load_config, parse_overrides
-from controller.evaluation.runner import EpisodeRunner, Job, make_starts
+from controller.evaluation.runner import EpisodeRunner, Job, _FlatPolicy, make_starts, target_state
 from controller.evaluation.stats import rate_text
 from controller.field import load_field
-from controller.learning import Hierarchy
+from controller.learning import FlatQ, Hierarchy
 from controller.learning.transition_store import load_transitions, save_transitions
 from controller.learning.transitions import bottom_transitions
 from controller.sim import SimSession
@@ -87,7 +87,22 @@ def job(args: tuple[str, int, argparse.Namespace]) -> dict[str, Any]:
     }
     with EpisodeRunner(cfg, h, max_s=a.max_s) as r:
         for s in a.strategies.split(","):
-            recs = [r.run(Job(a.target, s, k, p)) for k, p in enumerate(starts)]
+            pol = None
+            if s == "flat" and a.flat_goal != "most":
+                # the flat learner aimed at the target's node in that camera instead of
+                # the node most transitions end at
+                ts = target_state(h, r.target(a.target))
+                cams = lcfg.bottom.cameras
+                size = lcfg.bottom.grid_n**2
+                lo = cams.index(a.flat_goal) * size
+                goal = next((n for n in ts.at if lo <= n < lo + size), None)
+                if goal is not None:
+                    flat = FlatQ(
+                        ts, h.n_bottom_states, h.n_bottom_actions, lcfg.layer(0), goal=goal
+                    )
+                    flat.learn(tr)
+                    pol = _FlatPolicy(h, flat)
+            recs = [r.run(Job(a.target, s, k, p), pol) for k, p in enumerate(starts)]
             out[s] = {
                 "held": sum(x.success for x in recs),
                 "n": len(recs),
@@ -115,6 +130,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--eval-seed", type=int, default=907)
     ap.add_argument("--target", default="front")
     ap.add_argument("--strategies", default="bottom,flat")
+    ap.add_argument(
+        "--flat-goal",
+        default="most",
+        choices=("most", "wide", "omni"),
+        help="the flat learner's goal: the target's node most transitions end at, or its "
+        "node in that camera",
+    )
     ap.add_argument("--max-s", type=float, default=45.0)
     ap.add_argument("--config", default=None)
     ap.add_argument("--workers", type=int, default=1)
