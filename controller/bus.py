@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import random
 import signal
 import socket
 import threading
@@ -40,11 +41,45 @@ from hal.errors import ConfigError
 log = logging.getLogger(__name__)
 
 
+def _ephemeral_range() -> tuple[int, int]:
+    """The kernel's range for outgoing connections' source ports (Linux), or IANA's."""
+    try:
+        lo, hi = (
+            int(x) for x in Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()
+        )
+        return lo, hi
+    except (OSError, ValueError):
+        return 49152, 65535
+
+
+#: ports handed out by free_port in this process (never twice)
+_GIVEN: set[int] = set()
+
+
 def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket() as s:
+    """A TCP port on 127.0.0.1 that was free a moment ago, below the ephemeral range:
+    a port from bind(("127.0.0.1", 0)) lies inside it, where another peer's outgoing
+    connection can take it as its source port before our listener binds (a demo phase
+    failed so: "Address already in use"). Never the same port twice in one process."""
+    lo, _hi = _ephemeral_range()
+    first, last = 20000, lo - 1
+    rng = random.Random()
+    for _ in range(200 if last > first else 0):
+        port = rng.randint(first, last)
+        if port in _GIVEN:
+            continue
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+        _GIVEN.add(port)
+        return port
+    with socket.socket() as s:  # no room below the range: the kernel's choice
         s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+        port = int(s.getsockname()[1])
+    _GIVEN.add(port)
+    return port
 
 
 def loopback_endpoint(port: int) -> str:

@@ -74,3 +74,16 @@ def test_liveliness_shows_announced_peers(node_pair: tuple[Node, Node]) -> None:
     assert wait_until(lambda: "test-b" in a.alive_peers(timeout_s=0.5), 5.0)
     assert a.wait_for_peers(["test-b"], 2.0) == set()
     assert a.wait_for_peers(["nobody"], 0.3) == {"nobody"}
+
+
+def test_free_ports_lie_below_the_ephemeral_range_and_are_never_handed_out_twice() -> None:
+    import socket
+
+    from controller import bus as busmod
+
+    lo, _ = busmod._ephemeral_range()
+    ports = [busmod.free_port() for _ in range(40)]
+    assert len(set(ports)) == 40
+    assert all(20000 <= p < lo for p in ports)  # no outgoing connection's source port
+    with socket.socket() as s:  # and each was bindable when handed out: this one still is
+        s.bind(("127.0.0.1", ports[-1]))
