@@ -189,7 +189,12 @@ class LogWriter:
             self._file, chunk_size=2**62, compression=_COMPRESSIONS[compression]
         )
         self._lock = threading.Lock()
-        self._lock_owner: int | None = None
+        # per thread: inside the writer's lock, from before its acquire to after its
+        # release, so that a signal handler running in this thread between any two
+        # bytecodes of a write (even between the acquire and the mark) defers closing
+        # instead of deadlocking on the lock its own thread holds
+        self._inside = threading.local()
+        self._after_close: Callable[[], None] | None = None
         # Re-entrant: a signal handler that closes the file can land while this thread
         # holds it (updating a counter in write()); a plain Lock deadlocked there.
         self._count_lock = threading.RLock()
@@ -346,8 +351,8 @@ class LogWriter:
         item = (channel_id, data, log_time_ns, publish_time_ns, sequence)
         if self._queue is None:
             # The lock by hand, not through _locked(): this is the hot path.
+            self._inside.on = True
             self._lock.acquire()
-            self._lock_owner = threading.get_ident()
             try:
                 if self._closing:
                     with self._count_lock:
@@ -356,12 +361,35 @@ class LogWriter:
                 self._received += 1
                 self._write_locked(*item)
             finally:
-                self._lock_owner = None
                 self._lock.release()
-            if self._close_pending and threading.current_thread() is threading.main_thread():
-                self._close_pending = False
-                self.close()
+                self._inside.on = False
+            self._close_if_pending()
             return True
+        # queued: the queue's own lock is no more reentrant than ours (a signal handler
+        # closing in this thread while put_nowait holds it would wait on it for ever)
+        self._inside.on = True
+        try:
+            ok = self._enqueue(item)
+        finally:
+            self._inside.on = False
+        self._close_if_pending()
+        return ok
+
+    def _close_if_pending(self) -> None:
+        """A close a signal handler deferred (this thread was inside the writer), now,
+        then what the signal does next (it may raise)."""
+        if self._close_pending and threading.current_thread() is threading.main_thread():
+            self._close_pending = False
+            then, self._after_close = self._after_close, None
+            try:
+                self.close()
+            except LogError as e:
+                logger.error("%s", e)
+            if then is not None:
+                then()
+
+    def _enqueue(self, item: tuple[int, bytes, int, int, int]) -> bool:
+        channel_id, data = item[0], item[1]
         n_bytes = len(data)
         with self._count_lock:
             over = self._queued_bytes + n_bytes > self._queue_max_bytes
@@ -400,7 +428,12 @@ class LogWriter:
         """
         if self._queue is not None and not self._closing:
             request = _FlushRequest()
-            self._queue.put(request)
+            self._inside.on = True  # as in write(): the queue's lock
+            try:
+                self._queue.put(request)
+            finally:
+                self._inside.on = False
+            self._close_if_pending()
             while not request.done.wait(0.05):
                 if self._thread is None or not self._thread.is_alive():
                     break
@@ -513,18 +546,16 @@ class LogWriter:
 
     @contextmanager
     def _locked(self) -> Iterator[None]:
-        # The owner is recorded so that a signal handler running in this same thread
-        # (between two bytecodes of a write) defers closing instead of deadlocking.
+        # Marked inside (self._inside) so that a signal handler running in this same
+        # thread (between two bytecodes of a write) defers closing instead of deadlocking.
+        self._inside.on = True
         self._lock.acquire()
-        self._lock_owner = threading.get_ident()
         try:
             yield
         finally:
-            self._lock_owner = None
             self._lock.release()
-        if self._close_pending and threading.current_thread() is threading.main_thread():
-            self._close_pending = False
-            self.close()
+            self._inside.on = False
+        self._close_if_pending()
 
     def _write_locked(
         self, channel_id: int, data: bytes, log_time_ns: int, publish_time_ns: int, sequence: int
@@ -606,14 +637,21 @@ class LogWriter:
             logger.error("log %s: write failed, recording stops: %s", self.path, e)
             self._failure = e
 
-    def _close_from_signal(self) -> None:
-        """Close now if this thread can, else as soon as it leaves the writer's lock."""
-        if self._closing:
-            return
-        if self._lock_owner == threading.get_ident():
+    def _close_from_signal(self, then: Callable[[], None]) -> None:
+        """Close now and run ``then`` (what the signal does next: raise, or the previous
+        handler), or, if this thread is inside the writer (its lock or the queue's, which
+        it would wait on for ever), both as soon as the write in progress is complete:
+        the message is written and counted whole, then the file finished, then ``then``."""
+        if getattr(self._inside, "on", False) and not self._closing:
             self._close_pending = True
+            self._after_close = then
             return
-        self.close()
+        if not self._closing:
+            try:
+                self.close()
+            except LogError as e:
+                logger.error("%s", e)
+        then()
 
 
 def _as_uint(value: Any, name: str, limit: int) -> int:
@@ -642,10 +680,9 @@ def install_signal_handlers(
 
     def handler(signum: int, frame: FrameType | None) -> None:
         logger.warning("signal %d: finishing log %s", signum, writer.path)
-        try:
-            writer._close_from_signal()
-        except LogError as e:
-            logger.error("%s", e)
+        writer._close_from_signal(lambda: after(signum, frame))
+
+    def after(signum: int, frame: FrameType | None) -> None:
         prev = previous.get(signum)
         if callable(prev):
             prev(signum, frame)
