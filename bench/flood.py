@@ -118,21 +118,30 @@ def spinner(st: FaultStack, window_s: float) -> tuple[float, float]:
     return r, _reap(p, t0)
 
 
-def flood(
-    st: FaultStack, mode: str, target: str, window_s: float, puts_per_s: float, numbered: bool
-) -> tuple[float, float, float]:
-    """(ticks/s, the flooder's puts/s, its cores) with one flooder connected to ``target``."""
+def start_flooder(
+    mode: str, connect: list[str], puts_per_s: float, numbered: bool
+) -> subprocess.Popen[str]:
+    """The flooder process (``FLOODER``) connected to ``connect``, once it says it floods."""
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
-    connect = json.dumps(st.buses[target].listen)
-    t0 = time.monotonic()
     p = subprocess.Popen(
-        [sys.executable, "-c", FLOODER, mode, connect, str(puts_per_s), "1" if numbered else "0"],
+        [sys.executable, "-c", FLOODER, mode, json.dumps(connect), str(puts_per_s)]
+        + ["1" if numbered else "0"],
         stdout=subprocess.PIPE,
         env=env,
         text=True,
     )
     assert p.stdout is not None
     p.stdout.readline()  # "flooding" (it may take seconds to start under load)
+    return p
+
+
+def flood(
+    st: FaultStack, mode: str, target: str, window_s: float, puts_per_s: float, numbered: bool
+) -> tuple[float, float, float]:
+    """(ticks/s, the flooder's puts/s, its cores) with one flooder connected to ``target``."""
+    t0 = time.monotonic()
+    p = start_flooder(mode, st.buses[target].listen, puts_per_s, numbered)
+    assert p.stdout is not None
     time.sleep(0.5)
     r = rate(st, window_s)
     p.terminate()

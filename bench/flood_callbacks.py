@@ -25,7 +25,6 @@ import json
 import logging
 import os
 import resource
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -34,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import zenoh  # noqa: E402
 
-from bench.flood import FLOODER  # noqa: E402
+from bench.flood import start_flooder  # noqa: E402
 from controller import messages as m  # noqa: E402
 from controller.bus import (  # noqa: E402
     DEFAULT_FLOOD_CAP_HZ,
@@ -79,19 +78,12 @@ def measure(mode: str, rate: float, window_s: float) -> dict[str, float]:
                 heard[0] += 1
 
             session.declare_subscriber(m.key("r0", "wheels/command"), count)
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     if mode in ("nothing", "cap only"):  # a subscriber, or the flooder puts nowhere
         ring = session.declare_subscriber(
             m.key("r0", "wheels/command"), zenoh.handlers.RingChannel(10**7)
         )
-    p = subprocess.Popen(
-        [sys.executable, "-c", FLOODER, "stale", json.dumps([end]), str(rate), "1"],
-        stdout=subprocess.PIPE,
-        env=env,
-        text=True,
-    )
+    p = start_flooder("stale", [end], rate, True)
     assert p.stdout is not None
-    p.stdout.readline()  # "flooding" (it may take seconds to start under load)
     time.sleep(1.0)
     c0, t0 = cpu_s(), time.monotonic()
     heard0 = heard[0]
