@@ -32,10 +32,17 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from controller.config import learning_config, load_config, parse_overrides
-from controller.evaluation.runner import EpisodeRunner, Job, _FlatPolicy, make_starts, target_state
+from controller.evaluation.runner import (
+    EpisodeRunner,
+    Job,
+    _FlatPolicy,
+    flat_for,
+    make_starts,
+    target_state,
+)
 from controller.evaluation.stats import rate_text
 from controller.field import load_field
-from controller.learning import FlatQ, Hierarchy
+from controller.learning import Hierarchy
 from controller.learning.transition_store import load_transitions, save_transitions
 from controller.learning.transitions import bottom_transitions
 from controller.sim import SimSession
@@ -97,11 +104,7 @@ def job(args: tuple[str, int, argparse.Namespace]) -> dict[str, Any]:
                 lo = cams.index(a.flat_goal) * size
                 goal = next((n for n in ts.at if lo <= n < lo + size), None)
                 if goal is not None:
-                    flat = FlatQ(
-                        ts, h.n_bottom_states, h.n_bottom_actions, lcfg.layer(0), goal=goal
-                    )
-                    flat.learn(tr)
-                    pol = _FlatPolicy(h, flat)
+                    pol = _FlatPolicy(h, flat_for(h, ts, tr=tr, goal=goal))
             recs = [r.run(Job(a.target, s, k, p), pol) for k, p in enumerate(starts)]
             out[s] = {
                 "held": sum(x.success for x in recs),

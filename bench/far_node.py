@@ -30,6 +30,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from controller.config import learning_config, load_config, parse_overrides  # noqa: E402
+from controller.evaluation.runner import flat_for  # noqa: E402
 from controller.learning import FlatQ, Hierarchy  # noqa: E402
 from controller.learning.contrib import REP_TORQUES  # noqa: E402
 from controller.learning.transition_store import load_transitions  # noqa: E402
@@ -67,14 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         t = s.record_target(a.target)
     ts = lc.bottom.state(t.features.views())
     assert ts is not None
-    flat = FlatQ(
-        ts,
-        h.n_bottom_states,
-        h.n_bottom_actions,
-        lc.layer(0),
-        goal=FlatQ.best_goal(ts, tr, h.n_bottom_goal_states),
-    )
-    flat.learn(tr)
+    flat = flat_for(h, ts, tr=tr)
     ending = dict(zip(ts.at, FlatQ.goal_counts(ts, tr).tolist(), strict=True))
     print(
         f"flat module for {a.target!r}: goal node {flat.goal} (target nodes {ts.at}; "

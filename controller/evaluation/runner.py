@@ -130,10 +130,15 @@ def target_state(h: Hierarchy, target: Target) -> State:
 
 
 def flat_for(
-    h: Hierarchy, ts: State, lc: LayerConfig | None = None, tr: Transitions | None = None
+    h: Hierarchy,
+    ts: State,
+    lc: LayerConfig | None = None,
+    tr: Transitions | None = None,
+    goal: int | None = None,
 ) -> FlatQ:
     """The flat baseline for target state ``ts``, learned from the bottom layer's transitions
-    (or ``tr``, e.g. a part of them) with the bottom layer's settings (or ``lc``)."""
+    (or ``tr``, e.g. a part of them) with the bottom layer's settings (or ``lc``), its goal
+    the target's node most of them end at (or ``goal``, one of the target's nodes)."""
     if tr is None:
         if not h.data or len(h.data[0]) == 0:
             raise ConfigError(
@@ -146,7 +151,7 @@ def flat_for(
         h.n_bottom_states,
         h.n_bottom_actions,
         lc or h.cfg.layer(0),
-        goal=FlatQ.best_goal(ts, tr, h.n_bottom_goal_states),
+        goal=FlatQ.best_goal(ts, tr, h.n_bottom_goal_states) if goal is None else goal,
     )
     flat.learn(tr)
     return flat
