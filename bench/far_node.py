@@ -11,9 +11,15 @@ top row of the goal's omni column, 3.3-9 m on this field):
   target's nodes;
 - the flat module's Q per representative action there, for omni goal areas from far
   to near (with a range block the area changes the state; without, every row is the
-  same), and which action leads.
+  same), and which action leads;
+- the flat module's Q row and greedy action at the far nodes and the goal's column
+  (``--rows``);
+- with ``--episode K``: the flat learner's episode from start K of ``--eval-seed``
+  (``bench/explore_seeds.py``'s starts), every ``--every`` ticks: the omni view, the
+  nodes and their weights, the torque and the robot's pose, then where it ended.
 
     python bench/far_node.py --npz CACHE/default-101.npz
+    python bench/far_node.py --npz CACHE/default-101.npz --episode 1
     python bench/far_node.py --npz "CACHE/learning.bottom.omni_range=9-101.npz" \\
         --set learning.bottom.omni_range=9
 """
@@ -29,11 +35,19 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from controller.config import learning_config, load_config, parse_overrides  # noqa: E402
-from controller.evaluation.runner import flat_for  # noqa: E402
+from controller.config import StrataConfig, learning_config, load_config, parse_overrides  # noqa: E402
+from controller.evaluation.runner import (  # noqa: E402
+    EpisodeRunner,
+    Job,
+    _FlatPolicy,
+    flat_for,
+    make_starts,
+)
+from controller.field import load_field  # noqa: E402
 from controller.learning import FlatQ, Hierarchy  # noqa: E402
 from controller.learning.contrib import REP_TORQUES  # noqa: E402
 from controller.learning.transition_store import load_transitions  # noqa: E402
+from controller.learning.transitions import Transitions  # noqa: E402
 from controller.sim import SimSession  # noqa: E402
 from controller.task import Features  # noqa: E402
 
@@ -47,6 +61,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], help="dotted KEY=V the data was cut with")
     ap.add_argument("--target", default="front")
     ap.add_argument("--areas", default="82,150,300,455,860")
+    ap.add_argument("--rows", default="84,85,86,93,94,95,103", help="nodes whose Q row to print")
+    ap.add_argument("--episode", type=int, default=None, help="trace the flat episode from start K")
+    ap.add_argument("--starts", type=int, default=12)
+    ap.add_argument("--eval-seed", type=int, default=907)
+    ap.add_argument("--max-s", type=float, default=45.0)
+    ap.add_argument("--every", type=int, default=15, help="ticks between trace lines")
     a = ap.parse_args(argv)
     cfg = load_config(None, overrides=parse_overrides(a.set) if a.set else None)
     lc = learning_config(cfg)
@@ -83,7 +103,51 @@ def main(argv: list[str] | None = None) -> int:
             f"omni area {area:6.0f} px: Q forward {q[FORWARD]:.3f}, best {REP_TORQUES[best]} "
             f"{q[best]:.3f}, every action {np.round(q, 3).tolist()}"
         )
+    Q = flat.layer.Q[0]
+    for n in (int(x) for x in a.rows.split(",") if x):
+        print(
+            f"node {n:3d}: greedy {REP_TORQUES[int(np.argmax(Q[n]))]}, Q per action "
+            f"{np.round(Q[n], 3).tolist()}"
+        )
+    if a.episode is not None:
+        trace(cfg, tr, flat, a)
     return 0
+
+
+def trace(cfg: StrataConfig, tr: Transitions, flat: FlatQ, a: argparse.Namespace) -> None:
+    """The flat learner's episode from start ``a.episode``, a line every ``a.every`` ticks."""
+    lc = learning_config(cfg)
+    h = Hierarchy(lc)
+    h.data = [tr]
+    geo = load_field(cfg)
+    starts = make_starts(a.starts, a.eval_seed, geo.size, geo.goal_xy)
+    start = starts[a.episode]
+    with EpisodeRunner(cfg, h, max_s=a.max_s) as r:
+
+        class Traced(_FlatPolicy):
+            def __call__(self, feats: Features, tick: int) -> tuple[float, float]:
+                t = super().__call__(feats, tick)
+                if tick % a.every == 0:
+                    st = lc.bottom.state(feats.views())
+                    omni = feats.views().get("omni")
+                    nodes = (
+                        []
+                        if st is None
+                        else list(zip(st.idx.tolist(), np.round(st.w, 2).tolist(), strict=True))
+                    )
+                    x, y, yaw = r.sim.pose()
+                    print(
+                        f"t {tick * r.sim.period_s:5.1f} s: omni "
+                        f"{None if omni is None else tuple(round(v, 2) for v in omni)}, at "
+                        f"{None if st is None else st.at}, nodes {nodes}, torque "
+                        f"({t[0]:+.2f}, {t[1]:+.2f}), pose ({x:+.2f}, {y:+.2f}, {yaw:+.2f})"
+                    )
+                return t
+
+        pol = Traced(h, flat)
+        print(f"start {a.episode}: {tuple(round(v, 2) for v in start)}")
+        rec = r.run(Job(a.target, "flat", a.episode, start), pol)
+        print(f"held {rec.success}, ended {rec.end_goal_distance_m:.2f} m from the goal's centre")
 
 
 if __name__ == "__main__":
