@@ -8,7 +8,9 @@ holds, and one layout (``deploy/foxglove/strata-layout.json``) serves both. A ke
 is not one of ours (or of another robot's topics) is counted and not served.
 
 Message times follow the recorder's (:mod:`controller.mcaplog.timebase`): robot time
-in the simulator, wall time (the envelope's stamp) on hardware.
+in the simulator, wall time (the envelope's stamp) on hardware. Robot time is each
+robot's own: a run of several robots (``strata run --robots N``) has one clock per
+robot id, as the recorder has, since robots in lockstep never wait for each other.
 
 The bus is never stalled by a viewer: a message goes into each subscribed client's
 queue of ``backlog`` messages without waiting; a client too slow to drain it loses
@@ -37,6 +39,9 @@ DEFAULT_PORT = 8765
 #: messages queued per client before its oldest are dropped (about 2 s of a 30 Hz run:
 #: 8 channels x 30 Hz x 2 s, so a hiccup is absorbed and a stalled client costs little)
 DEFAULT_BACKLOG = 512
+#: robot clocks kept at most (robot ids seen on the bus); a message of one more robot
+#: is counted as refused (``robots``), so a peer inventing ids cannot grow the view
+MAX_ROBOTS = 64
 
 
 class ViewError(StrataError):
@@ -66,7 +71,10 @@ class LiveView:
         self._fg = foxglove
         self.robot = robot
         self.robot_time = robot_time
-        self.clock = RobotClock(period_ns)
+        self.period_ns = int(period_ns)
+        #: robot id -> its clock (robot time); :attr:`clock` is ``robot``'s
+        self.clocks: dict[str, RobotClock] = {robot: RobotClock(period_ns)}
+        self.clock = self.clocks[robot]
         self.ctx = foxglove.Context()
         try:
             self.server = foxglove.start_server(
@@ -119,19 +127,33 @@ class LiveView:
             seq, stamp = 0, now
         data = sample.payload.to_bytes()
         if self.robot_time:
-            if parsed[1] == "clock" and parsed[0] == self.robot:
+            clock = self._clock(parsed[0])
+            if clock is None:
+                self.refused["robots"] += 1
+                return
+            if parsed[1] == "clock":
                 try:
                     c = messages.decode("clock", data)
-                    self.clock.on_clock(int(c.tick), int(c.sim_time_ns))
+                    clock.on_clock(int(c.tick), int(c.sim_time_ns))
                 except messages.MessageError:
                     pass
-            t = self.clock.of(parsed[1] if parsed[0] == self.robot else None, seq)
+            t = clock.of(parsed[1], seq)
         else:
             t = stamp
         # never blocks: the SDK queues per client and drops a slow client's oldest
         self._channel(key, parsed[1]).log(data, log_time=t)
         self.served[parsed[1]] += 1
         self.receiving.set()
+
+    def _clock(self, robot: str) -> RobotClock | None:
+        """``robot``'s clock, made on its first message (None past :data:`MAX_ROBOTS`)."""
+        c = self.clocks.get(robot)
+        if c is None:
+            with self._lock:
+                c = self.clocks.get(robot)
+                if c is None and len(self.clocks) < MAX_ROBOTS:
+                    c = self.clocks[robot] = RobotClock(self.period_ns)
+        return c
 
     def stop(self) -> None:
         self.server.stop()

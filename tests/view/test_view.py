@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -283,3 +284,53 @@ def test_a_view_on_a_silent_bus_says_so_and_then_that_it_receives(
         t.join(10)
     assert done == [0]
     assert len([s for s in said if s is not None]) == 1
+
+
+def test_each_robot_is_stamped_with_its_own_robot_clock() -> None:
+    """Two robots on one bus (strata run --robots 2) run their locksteps apart: r1's
+    messages carry r1's robot time, not r0's (one clock per robot id, as the
+    recorder keeps), and the view serves both robots' channels."""
+    buses = mesh(["r0", "r1", "view"])
+    period = 33_333_333
+    view = LiveView("r0", port=0, robot_time=True, period_ns=period)
+    first = {"r0": 10, "r1": 500}  # r1 is 490 ticks ahead of r0
+    stop = threading.Event()
+    try:
+        with (
+            Node("view", "r0", buses["view"]) as vnode,
+            Node("pub", "r0", buses["r0"]) as n0,
+            Node("pub", "r1", buses["r1"]) as n1,
+        ):
+            vnode.subscribe_raw("strata/**", view.on_sample)
+            pubs = {
+                r: (n.publisher("clock"), n.publisher("wheels/state"))
+                for r, n in (("r0", n0), ("r1", n1))
+            }
+
+            def tick() -> None:
+                k = 0
+                while not stop.is_set():
+                    for r, (clock, state) in pubs.items():
+                        t = first[r] + k
+                        clock.put(messages.Clock(tick=t, sim_time_ns=t * period), seq=t)
+                        state.put(messages.WheelStateMsg(tick=t), seq=t)
+                    k += 1
+                    time.sleep(0.05)
+
+            thread = threading.Thread(target=tick, daemon=True)
+            thread.start()
+            topics = [STATE.format(r="r0"), STATE.format(r="r1")]
+            r = fetch(view.url, topics, n_each=5, timeout_s=60)
+            stop.set()
+            thread.join()
+        for robot, topic in zip(("r0", "r1"), topics, strict=True):
+            got = r.messages.get(topic, [])
+            assert len(got) >= 5, (topic, len(got))
+            for ts, data in got:
+                t = messages.WheelStateMsg.FromString(data).tick
+                assert ts == t * period, (robot, ts, t)  # its own clock's time for its tick
+                assert t >= first[robot]
+        assert view.refused["robots"] == 0
+    finally:
+        stop.set()
+        view.stop()
