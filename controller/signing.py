@@ -13,7 +13,11 @@ Key files hold one ``ROLE HEX`` line per role (32 random bytes as 64 hex digits,
 ``#`` comments allowed; make them with ``deploy/security/make-keys.sh``): the hal's
 file holds every role it accepts, the controller's only ``controller``, an operator's
 only ``operator``. Keys are per robot: the MAC also covers the key expression, which
-names the robot.
+names the robot, and a line ``ROLE@ROBOT HEX`` holds a key for that robot's key
+expressions only (``make-keys.sh OUT_DIR ROBOT`` writes those), so one controller
+driving several robots (``strata run --robots N`` on a secured bus) holds each
+robot's own key in one file, and a robot whose hal file leaks gives no other robot's
+wheels. A robot's own line wins over a plain ``ROLE HEX`` line.
 
 The MAC (HMAC-SHA256, first 16 bytes) covers the key expression, the envelope (seq,
 stamp, type tag, role) and the payload; the stamp is checked against the command
@@ -62,30 +66,47 @@ def _mac(key: bytes, key_expr: str, signed_part: bytes, payload: bytes) -> bytes
 
 @dataclass(frozen=True)
 class Keys:
-    """The keys of one key file, by role."""
+    """The keys of one key file: by role (every robot), and by (role, robot)."""
 
     path: str = ""
     by_role: dict[str, bytes] = field(default_factory=dict)
+    by_robot: dict[tuple[str, str], bytes] = field(default_factory=dict)
+
+    @property
+    def roles(self) -> frozenset[str]:
+        return frozenset(self.by_role) | {r for r, _ in self.by_robot}
 
     @property
     def signer(self) -> str | None:
         """The role this peer signs as: its only role, else ``controller`` if held."""
-        if len(self.by_role) == 1:
-            return next(iter(self.by_role))
-        return "controller" if "controller" in self.by_role else None
+        roles = self.roles
+        if len(roles) == 1:
+            return next(iter(roles))
+        return "controller" if "controller" in roles else None
+
+    def key(self, role: str, key_expr: str) -> bytes | None:
+        """``role``'s key for ``key_expr``: its robot's own, else the role's plain one."""
+        parts = str(key_expr).split("/", 2)
+        robot = parts[1] if len(parts) == 3 and parts[0] == "strata" else None
+        if robot is not None and (role, robot) in self.by_robot:
+            return self.by_robot[(role, robot)]
+        return self.by_role.get(role)
 
     def verifies(self, topic: str) -> bool:
         """True if this peer holds a key of a role allowed on ``topic``: then every
         message on it must carry a valid signature."""
-        return bool(MAY_SEND.get(topic, frozenset()) & self.by_role.keys())
+        return bool(MAY_SEND.get(topic, frozenset()) & self.roles)
 
     def sign(self, key_expr: str, seq: int, stamp_ns: int, tag: bytes, payload: bytes) -> bytes:
         """The signed attachment of a put (or a query) on ``key_expr``."""
         role = self.signer
         if role is None:
             raise ConfigError(f"key file {self.path} holds no single role to sign as")
+        key = self.key(role, key_expr)
+        if key is None:
+            raise ConfigError(f"key file {self.path} holds no {role} key for {key_expr}")
         env = Envelope(seq, stamp_ns, tag, ROLES[role])
-        return env.signed_part + _mac(self.by_role[role], key_expr, env.signed_part, payload)
+        return env.signed_part + _mac(key, key_expr, env.signed_part, payload)
 
     def verify(self, topic: str, key_expr: str, env: Envelope, payload: bytes) -> None:
         """Raise :class:`MessageError` (``unsigned``, ``role_refused``, ``bad_signature``)
@@ -95,7 +116,7 @@ class Keys:
         role = _ROLE_NAMES.get(env.role)
         if role is None or role not in MAY_SEND.get(topic, frozenset()):
             raise MessageError("role_refused", f"{key_expr}: role {role or env.role} may not")
-        key = self.by_role.get(role)
+        key = self.key(role, key_expr)
         if key is None or not hmac.compare_digest(
             env.mac, _mac(key, key_expr, env.signed_part, payload)
         ):
@@ -118,27 +139,37 @@ def load_keys(path: str | os.PathLike[str] | None) -> Keys:
     except OSError as exc:
         raise ConfigError(f"key file {p}: {exc.strerror or exc}") from None
     by_role: dict[str, bytes] = {}
+    by_robot: dict[tuple[str, str], bytes] = {}
     for n, raw in enumerate(text.splitlines(), 1):
         line = raw.split("#", 1)[0].strip()
         if not line:
             continue
         parts = line.split()
-        if len(parts) != 2 or parts[0] not in ROLES:
+        role, _, robot = parts[0].partition("@") if parts else ("", "", "")
+        if len(parts) != 2 or role not in ROLES or (parts[0].endswith("@") and not robot):
             raise ConfigError(
-                f"key file {p} line {n}: expected 'ROLE HEX' with ROLE one of {sorted(ROLES)}"
+                f"key file {p} line {n}: expected 'ROLE HEX' or 'ROLE@ROBOT HEX' with ROLE "
+                f"one of {sorted(ROLES)}"
             )
+        if any(c in robot for c in "/*$#?@"):
+            raise ConfigError(f"key file {p} line {n}: {robot!r} is not a robot id")
         try:
             key = bytes.fromhex(parts[1])
         except ValueError:
             raise ConfigError(f"key file {p} line {n}: the key is not hex") from None
         if len(key) < 16:
             raise ConfigError(f"key file {p} line {n}: a key needs >= 16 bytes, got {len(key)}")
-        by_role[parts[0]] = key
-    if not by_role:
+        if (role, robot) in by_robot or (not robot and role in by_role):
+            raise ConfigError(f"key file {p} line {n}: a second key for {parts[0]}")
+        if robot:
+            by_robot[(role, robot)] = key
+        else:
+            by_role[role] = key
+    if not by_role and not by_robot:
         raise ConfigError(f"key file {p} holds no key")
     if mode & (stat.S_IRWXG | stat.S_IRWXO):
         log.warning("key file %s is readable by others (chmod 600 it)", p)
-    return Keys(str(p), by_role)
+    return Keys(str(p), by_role, by_robot)
 
 
 def check_stamp(stamp_ns: int, now_ns: int, max_age_s: float) -> None:
