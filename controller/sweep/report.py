@@ -101,7 +101,7 @@ def summarize(
                     per_seed = []
                     for seed in seeds:
                         g = [e for e in group if e["seed"] == seed]
-                        ok = [e["time_s"] for e in g if e["success"]]
+                        ok = [_reach_s(e) for e in g if e["success"]]
                         per_seed.append(
                             {
                                 "seed": seed,
@@ -114,7 +114,7 @@ def summarize(
                     k = sum(p["successes"] for p in per_seed)
                     n = sum(p["n"] for p in per_seed)
                     mean_rate = statistics.fmean(p["success_rate"] for p in per_seed)
-                    ok = [e["time_s"] for e in group if e["success"]]
+                    ok = [_reach_s(e) for e in group if e["success"]]
                     times = [p["time_median_s"] for p in per_seed if p["time_median_s"] is not None]
                     cells.append(
                         {
@@ -126,6 +126,9 @@ def summarize(
                             "n": n,
                             "successes": k,
                             "success_rate": k / n if n else math.nan,
+                            "reached_one_tick": sum(
+                                bool(e.get("reached", e["success"])) for e in group
+                            ),
                             "wilson_starts": list(wilson(k, n)),
                             "seed_mean_rate": mean_rate,
                             "wilson_seeds": list(wilson(mean_rate * len(seeds), len(seeds))),
@@ -135,6 +138,13 @@ def summarize(
                         }
                     )
     return cells
+
+
+def _reach_s(e: dict[str, Any]) -> float:
+    """Robot seconds to an episode's first reach (``time_s`` runs on to the end of the
+    hold; records from before the hold have no ``reach_time_s``)."""
+    r = e.get("reach_time_s")
+    return float(e["time_s"] if r is None else r)
 
 
 def _pct(lo_hi: list[float]) -> str:
@@ -153,14 +163,15 @@ def markdown(doc: dict[str, Any]) -> str:
         f"starts (seed {ep['seed']}, >= {ep['min_distance_m']:g} m), at most {ep['max_s']:g} s "
         f"each. Code version {doc['code_version']}.",
         "",
-        "Success: pooled over seeds x starts with its Wilson 95 % interval (across starts), "
-        "and the mean of the per-seed rates with its Wilson 95 % interval on n = seeds "
-        "(across training seeds). Time: median robot seconds to the target over successes; "
-        "the range of the per-seed medians.",
+        "Success: the target reached and held (the config's task.hold_s), pooled over "
+        "seeds x starts with its Wilson 95 % interval (across starts), and the mean of the "
+        "per-seed rates with its Wilson 95 % interval on n = seeds (across training seeds); "
+        "one tick: the old test, reached at one observation. Time: median robot seconds "
+        "to the first reach over held episodes; the range of the per-seed medians.",
         "",
-        "| settings | budget | explore (min) | target | strategy | reached | 95 % (starts) "
-        "| seed mean | 95 % (seeds) | per seed | time (s) | per-seed time (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| settings | budget | explore (min) | target | strategy | held | one tick | "
+        "95 % (starts) | seed mean | 95 % (seeds) | per seed | time (s) | per-seed time (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for s in doc["summary"]:
         per = " ".join(f"{p['successes']}/{p['n']}" for p in s["per_seed"])
@@ -169,7 +180,8 @@ def markdown(doc: dict[str, Any]) -> str:
         trs = "-" if tr is None else f"{tr[0]:.1f}-{tr[1]:.1f}"
         lines.append(
             f"| {s['settings']} | {s['budget']} | {s['explore_min']:.1f} | {s['target']} | "
-            f"{s['strategy']} | {s['successes']}/{s['n']} | {_pct(s['wilson_starts'])} | "
+            f"{s['strategy']} | {s['successes']}/{s['n']} | {s['reached_one_tick']}/{s['n']} | "
+            f"{_pct(s['wilson_starts'])} | "
             f"{100 * s['seed_mean_rate']:.0f} % | {_pct(s['wilson_seeds'])} | {per} | {tm} | {trs} |"
         )
     lines += [
@@ -254,8 +266,8 @@ def figures(doc: dict[str, Any], out: Path) -> list[Path]:
         axes[0][j].set_title(f"target {tg}")
         axes[0][j].set_ylim(-0.02, 1.02)
         axes[1][j].set_xlabel("exploration (robot min, all layers)")
-    axes[0][0].set_ylabel("success rate (mean over seeds)")
-    axes[1][0].set_ylabel("time to target (s, median)")
+    axes[0][0].set_ylabel("reached and held (mean over seeds)")
+    axes[1][0].set_ylabel("time to first reach, held (s, median)")
     axes[0][0].legend(fontsize=8)
     fig.suptitle("learning curve (line: over seeds, band: lowest to highest seed)", fontsize=10)
     fig.tight_layout()
@@ -289,7 +301,7 @@ def figures(doc: dict[str, Any], out: Path) -> list[Path]:
         ax.bar(xs, y, w, yerr=[lo, hi], capsize=3, label=label)
     ax.set_xticks(range(len(targets)), targets)
     ax.set_ylim(0, 1.05)
-    ax.set_ylabel("success rate (seed mean, 95 % across seeds)")
+    ax.set_ylabel("reached and held (seed mean, 95 % across seeds)")
     ax.set_title("success per target at the largest budget")
     ax.legend(fontsize=8)
     fig.tight_layout()
