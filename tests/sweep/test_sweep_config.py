@@ -120,3 +120,58 @@ def test_outputs_written(serial_run: dict[str, object], tmp_path: Path) -> None:
     for p in paths:
         if p.suffix == ".png":
             assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_summary_counts_held_beside_one_tick_and_times_the_first_reach() -> None:
+    """A cell's success is the held count, the one-tick count beside it; its time is
+    the first reach of the held episodes (an episode's time_s runs on to the end of the
+    hold)."""
+    from types import SimpleNamespace
+
+    from controller.sweep import report
+
+    sc = SimpleNamespace(
+        sweep=SimpleNamespace(seeds=(1,)),
+        settings={"default": {}},
+        budgets={"b": (60.0,)},
+        episodes=SimpleNamespace(targets=("front",), strategies=("bottom",)),
+    )
+    trainings = [{"budget": "b", "settings": "default", "explore_s": 60.0}]
+    base = {"seed": 1, "budget": "b", "settings": "default", "target": "front"}
+    episodes = [
+        {
+            **base,
+            "strategy": "bottom",
+            "success": True,
+            "reached": True,
+            "time_s": 12.0,
+            "reach_time_s": 10.0,
+        },
+        {
+            **base,
+            "strategy": "bottom",
+            "success": True,
+            "reached": True,
+            "time_s": 16.0,
+            "reach_time_s": 14.0,
+        },
+        {
+            **base,
+            "strategy": "bottom",
+            "success": False,
+            "reached": True,
+            "time_s": 45.0,
+            "reach_time_s": 30.0,
+        },  # reached, not held
+        {
+            **base,
+            "strategy": "bottom",
+            "success": False,
+            "reached": False,
+            "time_s": 45.0,
+            "reach_time_s": None,
+        },
+    ]
+    (cell,) = report.summarize(sc, trainings, episodes)
+    assert (cell["successes"], cell["reached_one_tick"], cell["n"]) == (2, 3, 4)
+    assert cell["time_median_s"] == 12.0  # median of 10 and 14, not of 12 and 16
