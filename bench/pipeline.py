@@ -24,8 +24,9 @@ steps_per_s_recording=M bus_p50_ms=A bus_p99_ms=B`` (NaN for what was not run).
 3. ``--robots 1,2,3`` instead (:func:`multi_robot`): the stack with N robots (and the
    recorder) for each N: the aggregate experience rate (every robot's ticks per wall
    second while all of them run), its ratio to one robot's in the same run and each
-   robot's frame -> command latency; the last line ``robots=2 ticks_per_s=T
-   ratio_vs_one=R`` (the largest N if 2 is not among them).
+   robot's frame -> command latency, and the machine's two-process ceiling
+   (``bench/cpu_ceiling.py``); the last line ``robots=2 ticks_per_s=T
+   ratio_vs_one=R ceiling=C`` (the largest N if 2 is not among them).
 """
 
 from __future__ import annotations
@@ -198,10 +199,17 @@ def fleet_rates(
 def multi_robot(counts: list[int], ticks: int) -> None:
     """Item 3 of the module docstring: N robots for each N in ``counts`` (and one, the
     reference, if not among them), ``ticks`` each, with the recorder."""
+    from bench.cpu_ceiling import ceiling
     from controller.fleet import check_robots, robot_ids
 
     for n in counts:
         check_robots(n)
+    one_s, two_s, ceil = ceiling()
+    print(
+        f"this machine's two-process ceiling: {ceil:.2f} (a CPU-bound loop: {one_s:.2f} s "
+        f"alone, {two_s:.2f} s for two at once; bench/cpu_ceiling.py): no two-robot ratio "
+        "can beat it"
+    )
     rates: dict[int, float] = {}
     for n in sorted({1, *counts}):
         cfg = load_config(seed=0)
@@ -229,7 +237,10 @@ def multi_robot(counts: list[int], ticks: int) -> None:
                 f"p99 {pct(lat[r], 99):.2f} ms ({len(lat[r])} ticks)"
             )
     last = 2 if 2 in counts else max(counts)
-    print(f"robots={last} ticks_per_s={rates[last]:.1f} ratio_vs_one={rates[last] / rates[1]:.2f}")
+    print(
+        f"robots={last} ticks_per_s={rates[last]:.1f} ratio_vs_one={rates[last] / rates[1]:.2f} "
+        f"ceiling={ceil:.2f}"
+    )
 
 
 def robot_counts(text: str) -> list[int]:

@@ -9,8 +9,10 @@ LocalCluster of two single-threaded worker processes (its start-up timed apart).
 Prints episodes/s of each, their ratio, the per-task overhead (the workers' wall time
 not spent inside the episodes, per episode, and a no-op task's round trip), checks the
 two runs gave the same records, and prints the load average beside the figures (on a
-machine shared with other work the ratio says little). Last line:
-``episodes_per_s_1=A episodes_per_s_2=B ratio=R``.
+machine shared with other work the ratio says little) and the machine's two-process
+ceiling (``bench/cpu_ceiling.py``: what two CPU-bound processes do against one; no
+two-worker ratio can beat it). Last line:
+``episodes_per_s_1=A episodes_per_s_2=B ratio=R ceiling=C``.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench.cpu_ceiling import ceiling  # noqa: E402
 from controller.sweep import engine, report  # noqa: E402
 from controller.sweep.config import SweepConfig  # noqa: E402
 
@@ -71,6 +74,11 @@ def main() -> None:
             return engine.Cache(Path(d) / name)
 
         print(f"before: {_load()}")
+        one_s, two_s, ceil = ceiling()
+        print(
+            f"this machine's two-process ceiling: {ceil:.2f} (a CPU-bound loop: {one_s:.2f} s "
+            f"alone, {two_s:.2f} s for two at once; bench/cpu_ceiling.py)"
+        )
         t0 = time.monotonic()
         _, eps1, _ = engine.run_plan(plan, fresh("one"), progress=False)
         w1 = time.monotonic() - t0
@@ -100,7 +108,10 @@ def main() -> None:
         f"{task2:.1f} s in episodes; overhead per episode {(2 * w2 - task2) / n * 1000:.0f} ms "
         f"of worker time, no-op task round trip {rt * 1000:.1f} ms"
     )
-    print(f"episodes_per_s_1={e1:.3f} episodes_per_s_2={e2:.3f} ratio={e2 / e1:.2f}")
+    print(
+        f"episodes_per_s_1={e1:.3f} episodes_per_s_2={e2:.3f} ratio={e2 / e1:.2f} "
+        f"ceiling={ceil:.2f}"
+    )
 
 
 if __name__ == "__main__":
