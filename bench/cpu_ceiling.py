@@ -4,7 +4,9 @@ Runs the same CPU-bound pure-Python loop in one process, then in two processes a
 once, and prints how much work two do against one in the same wall time. On a
 machine of two full cores that is about 2.0; on two hyperthreads of one core, or a VM
 whose two vCPUs share one, it is less, and no two-process figure (``bench/sweep.py``'s
-episodes/s ratio, ``bench/pipeline.py --robots``'s two-robot ratio) can beat it.
+episodes/s ratio, ``bench/pipeline.py --robots``'s two-robot ratio) can beat it by more
+than the noise of the two measurements (the ceiling itself moves by about +-0.1 from run
+to run).
 ``bench/sweep.py`` and ``bench/pipeline.py --robots`` print it in their own run.
 
     python bench/cpu_ceiling.py [--seconds 1.5]

@@ -208,7 +208,7 @@ def multi_robot(counts: list[int], ticks: int) -> None:
     print(
         f"this machine's two-process ceiling: {ceil:.2f} (a CPU-bound loop: {one_s:.2f} s "
         f"alone, {two_s:.2f} s for two at once; bench/cpu_ceiling.py): no two-robot ratio "
-        "can beat it"
+        "beats it by more than its noise (about +-0.1)"
     )
     rates: dict[int, float] = {}
     for n in sorted({1, *counts}):

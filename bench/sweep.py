@@ -11,7 +11,7 @@ not spent inside the episodes, per episode, and a no-op task's round trip), chec
 two runs gave the same records, and prints the load average beside the figures (on a
 machine shared with other work the ratio says little) and the machine's two-process
 ceiling (``bench/cpu_ceiling.py``: what two CPU-bound processes do against one; no
-two-worker ratio can beat it). Last line:
+two-worker ratio beats it by more than its noise, about +-0.1). Last line:
 ``episodes_per_s_1=A episodes_per_s_2=B ratio=R ceiling=C``.
 """
 

@@ -279,6 +279,12 @@ class Publisher:
         self._keys = (
             keys if keys is not None and keys.signer and topic in signing.MAY_SEND else None
         )
+        if self._keys is not None and self._keys.key(str(self._keys.signer), self.key_expr) is None:
+            # said once, at the declaration, not by every put of the run
+            raise ConfigError(
+                f"key file {self._keys.path} holds no {self._keys.signer} key for "
+                f"{self.key_expr} (a ROLE@ROBOT line of another robot only)"
+            )
         self._seq = 0
         self.count = 0
         # Zenoh's source info: this publisher's id and a number per put, so a

@@ -39,8 +39,10 @@ DEFAULT_PORT = 8765
 #: messages queued per client before its oldest are dropped (about 2 s of a 30 Hz run:
 #: 8 channels x 30 Hz x 2 s, so a hiccup is absorbed and a stalled client costs little)
 DEFAULT_BACKLOG = 512
-#: robot clocks kept at most (robot ids seen on the bus); a message of one more robot
-#: is counted as refused (``robots``), so a peer inventing ids cannot grow the view
+#: robots served at most (robot ids seen on the bus, first come, never forgotten); a
+#: message of one more robot is counted as refused (``robots``), so a peer inventing
+#: ids cannot grow the view without bound (though 64 invented ids first would keep a
+#: later real robot out: restart the view)
 MAX_ROBOTS = 64
 
 
@@ -126,11 +128,11 @@ class LiveView:
         except messages.MessageError:
             seq, stamp = 0, now
         data = sample.payload.to_bytes()
+        clock = self._clock(parsed[0])  # in either time base: it bounds the robots served
+        if clock is None:
+            self.refused["robots"] += 1
+            return
         if self.robot_time:
-            clock = self._clock(parsed[0])
-            if clock is None:
-                self.refused["robots"] += 1
-                return
             if parsed[1] == "clock":
                 try:
                     c = messages.decode("clock", data)

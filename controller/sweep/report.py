@@ -167,7 +167,9 @@ def markdown(doc: dict[str, Any]) -> str:
         "seeds x starts with its Wilson 95 % interval (across starts), and the mean of the "
         "per-seed rates with its Wilson 95 % interval on n = seeds (across training seeds); "
         "one tick: the old test, reached at one observation. Time: median robot seconds "
-        "to the first reach over held episodes; the range of the per-seed medians.",
+        "to the first reach over held episodes (the first time the target's tolerance was "
+        "met, which may come before a break and the hold that counted); the range of the "
+        "per-seed medians.",
         "",
         "| settings | budget | explore (min) | target | strategy | held | one tick | "
         "95 % (starts) | seed mean | 95 % (seeds) | per seed | time (s) | per-seed time (s) |",

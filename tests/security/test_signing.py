@@ -93,3 +93,25 @@ def test_bad_key_lines_are_one_line_errors(tmp_path: Path, line: str, says: str)
     f.chmod(0o600)
     with pytest.raises(ConfigError, match=says):
         load_keys(f)
+
+
+def test_a_controller_without_the_robots_key_is_refused_at_the_declaration(
+    tmp_path: Path,
+) -> None:
+    """A fleet key file missing one robot's line: the publisher for that robot's
+    commands is refused when declared (one ConfigError naming the key expression), not
+    by every put of the run; the robots it holds keys for publish signed."""
+    import dataclasses
+
+    from controller.bus import Node
+    from controller.run import mesh
+
+    r0 = _keys(tmp_path, "r0")
+    bus = dataclasses.replace(mesh(["ctl"])["ctl"], key_file=str(r0["controller"]))
+    with Node("explorer", "r0", bus) as node:
+        node.publisher("wheels/command").put(b"", seq=1)  # its own robot: signs
+    with (
+        Node("explorer", "r2", bus) as node,
+        pytest.raises(ConfigError, match="no controller key for strata/r2/wheels/command"),
+    ):
+        node.publisher("wheels/command")
