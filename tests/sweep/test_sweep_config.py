@@ -91,7 +91,7 @@ def test_dry_run_prints_plan_and_cost(
 
 
 def test_shipped_sweeps_load() -> None:
-    for name in ("small", "paper"):
+    for name in ("small", "paper", "curve", "horizon"):
         sc, _ = load_sweep(ROOT / "sweeps" / f"{name}.toml")
         assert isinstance(sc, SweepConfig) and sc.sweep.name == name
     paper, _ = load_sweep(ROOT / "sweeps" / "paper.toml")
