@@ -53,7 +53,8 @@ DEFAULTS_PATH = Path(__file__).with_name("strata.toml")
 HSV = tuple[int, int, int]
 
 
-def _robot_id(rid: str) -> str | None:
+def robot_id_problem(rid: str) -> str | None:
+    """None if ``rid`` can be a robot id (a key expression's second chunk), else what one is."""
     ok = rid and not any(c in rid for c in "/*$#?")
     return None if ok else "a non-empty name without / * $ # ?"
 
@@ -68,7 +69,7 @@ class RobotConfig(Section):
 
     WHERE = "robot"
 
-    id: str = setting("r0", check=_robot_id)
+    id: str = setting("r0", check=robot_id_problem)
 
 
 @dataclass

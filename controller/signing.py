@@ -33,9 +33,11 @@ import logging
 import os
 import stat
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 from controller import messages
+from controller.config import robot_id_problem
 from controller.messages import Envelope, MessageError
 from hal.errors import ConfigError
 
@@ -72,8 +74,9 @@ class Keys:
     by_role: dict[str, bytes] = field(default_factory=dict)
     by_robot: dict[tuple[str, str], bytes] = field(default_factory=dict)
 
-    @property
+    @cached_property
     def roles(self) -> frozenset[str]:
+        """Every role a key is held for (once: :meth:`verifies` runs on every sample)."""
         return frozenset(self.by_role) | {r for r, _ in self.by_robot}
 
     @property
@@ -151,8 +154,10 @@ def load_keys(path: str | os.PathLike[str] | None) -> Keys:
                 f"key file {p} line {n}: expected 'ROLE HEX' or 'ROLE@ROBOT HEX' with ROLE "
                 f"one of {sorted(ROLES)}"
             )
-        if any(c in robot for c in "/*$#?@"):
-            raise ConfigError(f"key file {p} line {n}: {robot!r} is not a robot id")
+        if robot and robot_id_problem(robot):
+            raise ConfigError(
+                f"key file {p} line {n}: {robot!r} is not a robot id ({robot_id_problem(robot)})"
+            )
         try:
             key = bytes.fromhex(parts[1])
         except ValueError:

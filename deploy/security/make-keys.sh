@@ -12,7 +12,7 @@
 set -eu
 out=${1:?usage: make-keys.sh OUT_DIR [ROBOT]}
 case ${2-} in
-  *[/*\$#?@[:space:]]*) echo "make-keys.sh: '$2' is not a robot id (no / * \$ # ? @ or spaces)" >&2; exit 2 ;;
+  *[/*\$#?[:space:]]*) echo "make-keys.sh: '$2' is not a robot id (no / * \$ # ? or spaces)" >&2; exit 2 ;;
 esac
 at=${2:+@$2}
 umask 077

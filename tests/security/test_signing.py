@@ -115,3 +115,13 @@ def test_a_controller_without_the_robots_key_is_refused_at_the_declaration(
         pytest.raises(ConfigError, match="no controller key for strata/r2/wheels/command"),
     ):
         node.publisher("wheels/command")
+
+
+def test_a_robot_id_with_an_at_sign_has_its_own_key(tmp_path: Path) -> None:
+    """Robot ids follow the config's rule (an '@' is allowed there): the line's first
+    '@' ends the role, so 'controller@a@b' is robot a@b's key."""
+    keys = _keys(tmp_path, "a@b")
+    key_expr, att = _signed(keys["controller"], "a@b")
+    _verify(keys["hal"], key_expr, att)
+    with pytest.raises(ConfigError, match="no controller key for strata/a/"):
+        _signed(keys["controller"], "a")
