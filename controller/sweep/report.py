@@ -151,6 +151,75 @@ def _pct(lo_hi: list[float]) -> str:
     return f"{100 * lo_hi[0]:.0f}-{100 * lo_hi[1]:.0f} %"
 
 
+def _pooled_lines(doc: dict[str, Any]) -> list[str]:
+    """Held pooled over targets per (settings, budget, strategy), and what the cells
+    say together: all-or-none cells, layered against bottom-only cell by cell, held of
+    the one-tick reaches, the layered strategy's control per layer, and how far from
+    the target's goal distance the held episodes end."""
+    eps, summary = doc["episodes"], doc["summary"]
+    lines = [
+        "",
+        "Pooled over targets (Wilson 95 % across starts):",
+        "",
+        "| settings | budget | strategy | held | 95 % |",
+        "|---|---|---|---|---|",
+    ]
+    groups: dict[tuple[str, str, str], list[int]] = {}
+    for c in summary:
+        g = groups.setdefault((c["settings"], c["budget"], c["strategy"]), [0, 0])
+        g[0] += c["successes"]
+        g[1] += c["n"]
+    for (sn, bn, st), (k, n) in groups.items():
+        lines.append(f"| {sn} | {bn} | {st} | {k}/{n} | {_pct(list(wilson(k, n)))} |")
+    cells: dict[tuple[Any, ...], list[bool]] = {}
+    for e in eps:
+        key = (e["settings"], e["budget"], e["seed"], e["target"], e["strategy"])
+        cells.setdefault(key, []).append(bool(e["success"]))
+    none = sum(not any(v) for v in cells.values())
+    every = sum(all(v) for v in cells.values())
+    lines += [
+        "",
+        f"- Cells of one training, target and strategy: {len(cells)}; none held in {none}, "
+        f"every start held in {every}.",
+    ]
+    cmp = [0, 0, 0]  # layered better, equal, worse than bottom-only
+    for key, v in cells.items():
+        if key[-1] == "layered" and (*key[:-1], "bottom") in cells:
+            d = sum(v) - sum(cells[(*key[:-1], "bottom")])
+            cmp[0 if d > 0 else 1 if d == 0 else 2] += 1
+    if sum(cmp):
+        lines.append(
+            f"- Layered against bottom-only, per training and target: better in {cmp[0]}, "
+            f"equal in {cmp[1]}, worse in {cmp[2]}."
+        )
+    reached = sum(bool(e.get("reached", e["success"])) for e in eps)
+    lines.append(f"- Held {sum(bool(e['success']) for e in eps)} of {reached} one-tick reaches.")
+    ticks: dict[int, int] = {}
+    for e in eps:
+        if e["strategy"] == "layered":
+            for lv, n in enumerate(e.get("level_ticks") or []):
+                ticks[lv] = ticks.get(lv, 0) + int(n)
+    if sum(ticks.values()):
+        share = ", ".join(
+            f"layer {lv} {100 * n / sum(ticks.values()):.0f} %" for lv, n in ticks.items() if n
+        )
+        lines.append(f"- The layered strategy's ticks in control: {share}.")
+    for tg in doc["config"]["episodes"]["targets"]:
+        off = [
+            abs(e["end_goal_distance_m"] - e["target_goal_distance_m"])
+            for e in eps
+            if e["success"] and e["target"] == tg and "end_goal_distance_m" in e
+        ]
+        off = [x for x in off if math.isfinite(x)]
+        if off:
+            lines.append(
+                f"- {tg}: the held episodes end {statistics.median(off):.2f} m (median), "
+                f"{max(off):.2f} m at most from the target's distance to the goal; "
+                f"{sum(x <= 0.3 for x in off)}/{len(off)} within 0.3 m."
+            )
+    return lines
+
+
 def markdown(doc: dict[str, Any]) -> str:
     c = doc["config"]
     ep = c["episodes"]
@@ -186,17 +255,20 @@ def markdown(doc: dict[str, Any]) -> str:
             f"{_pct(s['wilson_starts'])} | "
             f"{100 * s['seed_mean_rate']:.0f} % | {_pct(s['wilson_seeds'])} | {per} | {tm} | {trs} |"
         )
+    lines += _pooled_lines(doc)
     lines += [
         "",
-        "Trainings (modules per layer):",
+        "Trainings (modules per layer; held: over all of the training's episodes):",
         "",
-        "| settings | budget | seed | explore (min) | modules |",
-        "|---|---|---|---|---|",
+        "| settings | budget | seed | explore (min) | modules | held |",
+        "|---|---|---|---|---|---|",
     ]
     for t in doc["trainings"]:
+        mine = [e for e in doc["episodes"] if e["train_key"] == t["key"]]
         lines.append(
             f"| {t['settings']} | {t['budget']} | {t['seed']} | {t['explore_s'] / 60:.1f} | "
-            f"{' / '.join(str(m) for m in t['module_counts'])} |"
+            f"{' / '.join(str(m) for m in t['module_counts'])} | "
+            f"{sum(bool(e['success']) for e in mine)}/{len(mine)} |"
         )
     tm = doc["timing"]
     lines += [

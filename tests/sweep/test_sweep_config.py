@@ -117,6 +117,12 @@ def test_outputs_written(serial_run: dict[str, object], tmp_path: Path) -> None:
     assert len(back["episodes"]) == 6 and back["trainings"][0]["module_counts"]
     md = (tmp_path / "sweep.md").read_text()
     assert "| default | b8 |" in md and "95 % (seeds)" in md
+    # the figures the docs quote from a sweep are printed by it, pooled and per training
+    eps = back["episodes"]
+    held = sum(e["success"] for e in eps)
+    reached = sum(e["reached"] for e in eps)
+    assert f"- Held {held} of {reached} one-tick reaches." in md
+    assert "Pooled over targets" in md and "none held in" in md
     for p in paths:
         if p.suffix == ".png":
             assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
