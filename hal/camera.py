@@ -104,7 +104,7 @@ class OmniMirrorModel:
         """Image radius in pixels of a floor point ``rho_m`` metres from the axis."""
         rho = np.asarray(rho_m, dtype=float)
         h = self.mirror_height_m
-        return self.f_px * rho / (h + self.xi * np.sqrt(rho**2 + h**2))
+        return np.asarray(self.f_px * rho / (h + self.xi * np.sqrt(rho**2 + h**2)))
 
     def distance_of_radius(self, r_px: np.ndarray | float) -> np.ndarray:
         """Inverse of :meth:`radius_of_distance` (NaN at or beyond the horizon circle)."""
@@ -129,7 +129,9 @@ class OmniMirrorModel:
 
     def bearing_of_pixel(self, u: np.ndarray | float, v: np.ndarray | float) -> np.ndarray:
         """Bearing (robot frame, radians, positive to the left) of image point (u, v)."""
-        return np.arctan2(self.cx - np.asarray(u, float), self.cy - np.asarray(v, float))
+        return np.asarray(
+            np.arctan2(self.cx - np.asarray(u, float), self.cy - np.asarray(v, float))
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return {

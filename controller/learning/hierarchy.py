@@ -175,7 +175,7 @@ class Hierarchy:
         ok: np.ndarray
         for ok in ((g >= max(self.cfg.upper.explore_min_g, 1e-12)) & free, (g > 0) & free):
             if ok.any():
-                return ok
+                return np.asarray(ok)
         return free if free.any() else np.ones(lower.n_modules, dtype=bool)
 
     # ---- building --------------------------------------------------------------------

@@ -8,6 +8,7 @@ saved by :mod:`controller.learning.store`; this is the raw experience beside it.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -24,7 +25,7 @@ def save_transitions(
     transition's robot index), which :func:`load_transitions` does not read."""
     p = Path(path)
     tmp = p.with_name(p.name + ".tmp.npz")
-    arrays = {f: getattr(tr, f) for f in Transitions.FIELDS} | (extra or {})
+    arrays: dict[str, Any] = {f: getattr(tr, f) for f in Transitions.FIELDS} | (extra or {})
     np.savez(tmp, **arrays)
     tmp.replace(p)
     return p
