@@ -62,7 +62,7 @@ def test_killed_explorer_stops_the_wheels_and_a_new_one_rejoins(tmp_path: Path, 
     log = read_log(st.record)
     cmds = [m for _, _, m in log["wheels/command"]]
     states = [m for _, _, m in log["wheels/state"]]
-    lat = stop_latency(cmds, states, kill_ns, st.period_s)
+    lat = stop_latency(cmds, states, kill_ns, st.period_s, quiet_ns=respawn_ns)
     # Lockstep: the state of tick k shows the torque applied for tick k-1, so the first
     # tick without a command (last + 1) is zeroed when its wait times out and the state
     # of last + 2 shows it: two periods of simulated time, always.
@@ -116,7 +116,7 @@ def test_frozen_explorer_stops_the_wheels_by_the_command_timeout(tmp_path: Path,
     log = read_log(st.record)
     cmds = [m for _, _, m in log["wheels/command"]]
     states = [m for _, _, m in log["wheels/state"]]
-    lat = stop_latency(cmds, states, stop_ns, st.period_s)
+    lat = stop_latency(cmds, states, stop_ns, st.period_s, quiet_ns=cont_ns)
     assert lat.zero_state_tick == lat.last_command_tick + 2, lat
     assert lat.wall_ms < STOP_WALL_MS, lat
     assert (cont_ns - stop_ns) / 1e9 >= freeze_s * 0.9
