@@ -44,15 +44,17 @@ def _flooder(connect: list[str], key: str) -> tuple[zenoh.Session, zenoh.Publish
 
 
 def _burst(pub: zenoh.Publisher, payload: bytes, att: bytes, n: int, numbered: bool) -> int:
-    """``n`` puts back to back, then one after a pause (the cap lets it through, so
-    the gap before it is counted too). Returns the puts made."""
-    for i in range(n):
+    """One put, a pause, ``n`` puts back to back, a pause and one more. The cap lets
+    the first and the last through, so the hal knows where the numbers start (the
+    gap before the first number it sees cannot be counted: once the first put of the
+    burst itself was cut, 40 puts went uncounted) and the gap before the last is
+    counted too. Returns the puts made."""
+    for i in range(n + 2):
+        if i in (1, n + 1):
+            time.sleep(0.05)  # >> 1 / the cap
         info = zenoh.SourceInfo(pub.id, i) if numbered else None
         pub.put(payload, attachment=att, source_info=info)
-    time.sleep(0.05)  # >> 1 / the cap
-    info = zenoh.SourceInfo(pub.id, n) if numbered else None
-    pub.put(payload, attachment=att, source_info=info)
-    return n + 1
+    return n + 2
 
 
 def _sum(drops: dict[str, int], topic: str) -> int:
