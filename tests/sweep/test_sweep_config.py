@@ -91,9 +91,14 @@ def test_dry_run_prints_plan_and_cost(
 
 
 def test_shipped_sweeps_load() -> None:
-    for name in ("small", "paper", "curve", "horizon"):
+    for name in ("small", "paper", "curve", "horizon", "wander"):
         sc, _ = load_sweep(ROOT / "sweeps" / f"{name}.toml")
         assert isinstance(sc, SweepConfig) and sc.sweep.name == name
+    # the wander sweep's motion comes from its base config, over the defaults
+    from controller.config import load_config
+
+    _, base = load_sweep(ROOT / "sweeps" / "wander.toml")
+    assert base is not None and load_config(base).explorer.torques == "wander"
     paper, _ = load_sweep(ROOT / "sweeps" / "paper.toml")
     assert len(paper.sweep.seeds) >= 5 and len(paper.budgets) >= 4
 
