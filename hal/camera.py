@@ -11,7 +11,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -104,7 +104,7 @@ class OmniMirrorModel:
         """Image radius in pixels of a floor point ``rho_m`` metres from the axis."""
         rho = np.asarray(rho_m, dtype=float)
         h = self.mirror_height_m
-        return np.asarray(self.f_px * rho / (h + self.xi * np.sqrt(rho**2 + h**2)))
+        return cast(np.ndarray, self.f_px * rho / (h + self.xi * np.sqrt(rho**2 + h**2)))
 
     def distance_of_radius(self, r_px: np.ndarray | float) -> np.ndarray:
         """Inverse of :meth:`radius_of_distance` (NaN at or beyond the horizon circle)."""
@@ -129,8 +129,8 @@ class OmniMirrorModel:
 
     def bearing_of_pixel(self, u: np.ndarray | float, v: np.ndarray | float) -> np.ndarray:
         """Bearing (robot frame, radians, positive to the left) of image point (u, v)."""
-        return np.asarray(
-            np.arctan2(self.cx - np.asarray(u, float), self.cy - np.asarray(v, float))
+        return cast(
+            np.ndarray, np.arctan2(self.cx - np.asarray(u, float), self.cy - np.asarray(v, float))
         )
 
     def to_dict(self) -> dict[str, Any]:

@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 
@@ -175,7 +176,7 @@ class Hierarchy:
         ok: np.ndarray
         for ok in ((g >= max(self.cfg.upper.explore_min_g, 1e-12)) & free, (g > 0) & free):
             if ok.any():
-                return np.asarray(ok)
+                return cast(np.ndarray, ok)
         return free if free.any() else np.ones(lower.n_modules, dtype=bool)
 
     # ---- building --------------------------------------------------------------------

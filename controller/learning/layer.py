@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -48,14 +49,11 @@ def max_q_rows(Q: np.ndarray, idx: np.ndarray, w: np.ndarray, v_form: str = "eq3
     gives sum_i w_i max_j Q_ij instead (equal for a one-hot state; a contraction, so
     the fitted iteration always settles).
     """
-    v: np.ndarray
     if v_form == "node_max":
-        v = (w * Q.max(axis=1)[idx]).sum(axis=1)
-        return np.asarray(v)
+        return cast(np.ndarray, (w * Q.max(axis=1)[idx]).sum(axis=1))
     pi = Q.argmax(axis=1)[idx]  # (N, K): greedy representative action at each node
     qrow = np.einsum("nk,nka->na", w, Q[idx])  # (N, A): eq. (1) for every action
-    v = (w * np.take_along_axis(qrow, pi, axis=1)).sum(axis=1)
-    return np.asarray(v)
+    return cast(np.ndarray, (w * np.take_along_axis(qrow, pi, axis=1)).sum(axis=1))
 
 
 class Layer:
@@ -138,7 +136,7 @@ class Layer:
         dt = np.asarray(dt, dtype=float)
         if self.cfg.discount_per == "step":
             return np.full(dt.shape, self.cfg.gamma)
-        return np.asarray(self.cfg.gamma**dt)
+        return cast(np.ndarray, self.cfg.gamma**dt)
 
     # ---- eqs. (1)-(3) ---------------------------------------------------------------
     def q_value(self, s: State, a_idx: np.ndarray, a_w: np.ndarray) -> np.ndarray:
@@ -195,7 +193,7 @@ class Layer:
         V = np.empty((Qm.shape[0], len(tr)))
         for k in range(Qm.shape[0]):
             V[k] = max_q_rows(Qm[k], tr.s2_idx, tr.s2_w, self.cfg.v_form)
-        T = np.asarray(disc[None, :] * np.where(done, 1.0, V))
+        T = cast(np.ndarray, disc[None, :] * np.where(done, 1.0, V))
         if self.cfg.value_floor > 0:
             T[self.cfg.value_floor > T] = 0.0
         return T
