@@ -254,14 +254,13 @@ def stop_latency(
     states: list[Any],
     fault_ns: int,
     period_s: float,
-    quiet_ns: int | None = None,
+    quiet_ns: int,
 ) -> StopLatency:
     """``commands`` / ``states``: decoded WheelCommand / WheelState messages (any order).
-    The last command is the newest one stamped before ``quiet_ns`` (default the fault):
-    a signal lands some time after ``fault_ns`` (taken just before it is sent), and the
-    peer can stamp and send one more command meanwhile, so a test that knows when the
-    peer came back (its restart, its SIGCONT) passes that instead."""
-    before = [c for c in commands if c.stamp_ns < (fault_ns if quiet_ns is None else quiet_ns)]
+    The last command is the newest one stamped before ``quiet_ns``, when the peer came
+    back (its restart, its SIGCONT): a signal lands some time after ``fault_ns`` (taken
+    just before it is sent), and the peer can stamp and send one more command meanwhile."""
+    before = [c for c in commands if c.stamp_ns < quiet_ns]
     assert before, "no command before the fault"
     last = max(before, key=lambda c: c.tick)
     zero = min(
