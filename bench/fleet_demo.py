@@ -7,7 +7,8 @@ Whole demos (default): for each seed the demo with one robot, then with N (each
 exploration's robot time split over the N robots), one after the other; per pair the
 wall time of the exploration phases both ran (the same robot time) and of the whole demo, their ratio, the module
 counts per layer and whether the task reached its target. ``--from DIR`` reads the
-``DIR/s<seed>-n<robots>`` runs of an earlier call instead of running them.
+``DIR/s<seed>-n<robots>`` runs of an earlier call instead of running them (with
+``--layer0``: builds layer 0 again from the kept ``data0.npz`` files).
 
 ``--layer0``: only the bottom layer's exploration (``explore0``: one robot for the
 budget's time vs N robots for 1/N of it each, the demo's seeds and settings) and its
@@ -15,17 +16,18 @@ build, done here from the pooled ``data0.npz``: per seed the wall time, transiti
 distinct bottom states the transitions start from and layer 0's module count. Faster,
 and the layer every other one rests on.
 
-The last line is ``robots=N explore_wall_ratio=R modules_ratio=M reached=A/B`` (means
-over the seeds: N robots over one; the task reached with N robots of the seeds;
-``--layer0``: layer 0's modules). The machine is shared: say its load (``uptime``) with
-the figures.
+The last line is ``robots=N explore_wall_ratio=R explore_wall_ci=LO-HI modules_ratio=M
+modules_ci=LO-HI reached=A/B`` (means over the seeds of N robots over one: the
+exploration's wall time, layer 0's modules; each ``_ci`` a 95 % bootstrap interval of
+that mean, the seed the unit; the task reached with N robots of the seeds). The machine is shared: say its load (``uptime``)
+with the figures. ``bench/build_order.py`` on the kept ``data0.npz`` files says how much
+of a count is the build's sweep order rather than the data.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import sys
 import tempfile
 import time
@@ -61,27 +63,43 @@ def whole(out: Path, seed: int, budget: str, robots: int, run: bool) -> dict[str
     }
 
 
-def layer0(out: Path, seed: int, budget: str, robots: int) -> dict[str, Any]:
-    """explore0 as the demo runs it (phase 1's seed), then layer 0 built here."""
+def bootstrap_ci(x: np.ndarray, n_boot: int = 10_000, seed: int = 0) -> tuple[float, float]:
+    """A 95 % percentile bootstrap interval of the mean of ``x`` (seeded: the same
+    figures print the same interval)."""
+    if len(x) < 2:
+        return float("nan"), float("nan")
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, len(x), size=(n_boot, len(x)))].mean(axis=1)
+    return float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
+def layer0(out: Path, seed: int, budget: str, robots: int, run: bool = True) -> dict[str, Any]:
+    """explore0 as the demo runs it (phase 1's seed), then layer 0 built here; with
+    ``run`` False the kept ``data0.npz`` is built again (its wall time from ``row.json``
+    if the run wrote one)."""
     b = BUDGETS[budget]
     d = out / f"layer0-s{seed}-n{robots}"
     cfg = demo_config(seed, b)
     cfg.seed = cfg.learning.seed = seed * 100 + 1
-    t0 = time.monotonic()
-    args = ["--mode", "explore", "--level", "0", "--data-out", str(d / "data0.npz")]
-    res = run_stack(
-        cfg,
-        seconds=b.explore(0) / robots,
-        record=None,
-        controller="learner",
-        controller_args=[*args, "--vision-timeout", "6"],
-        log_dir=d / "logs",
-        progress=False,
-        robots=robots,
-    )
-    wall = time.monotonic() - t0
-    if not res.ok:
-        raise SystemExit(f"explore0 failed: {res.exit_codes}; logs in {d / 'logs'}")
+    wall = float("nan")
+    if run:
+        t0 = time.monotonic()
+        args = ["--mode", "explore", "--level", "0", "--data-out", str(d / "data0.npz")]
+        res = run_stack(
+            cfg,
+            seconds=b.explore(0) / robots,
+            record=None,
+            controller="learner",
+            controller_args=[*args, "--vision-timeout", "6"],
+            log_dir=d / "logs",
+            progress=False,
+            robots=robots,
+        )
+        wall = time.monotonic() - t0
+        if not res.ok:
+            raise SystemExit(f"explore0 failed: {res.exit_codes}; logs in {d / 'logs'}")
+    elif (d / "row.json").is_file():
+        wall = float(json.loads((d / "row.json").read_text())["explore_wall_s"])
     tr = load_transitions(d / "data0.npz")
     h = Hierarchy(learning_config(cfg, seed=seed * 100 + 2))  # build0's seed in the demo
     rep = h.build_layer(0, tr, max_passes=b.max_passes)
@@ -92,6 +110,8 @@ def layer0(out: Path, seed: int, budget: str, robots: int) -> dict[str, Any]:
         "states": int(len(np.unique(nearest))),
         "counts": [rep.n_modules],
     }
+    if run:
+        (d / "row.json").write_text(json.dumps(row))
     print(f"  seed {seed}, {robots} robot(s): {json.dumps(row)}", flush=True)
     return row
 
@@ -110,7 +130,7 @@ def main() -> int:
     rows: list[tuple[int, dict[str, Any], dict[str, Any]]] = []
     for seed in seeds:
         if a.layer0:
-            one, many = (layer0(out, seed, a.budget, n) for n in (1, a.robots))
+            one, many = (layer0(out, seed, a.budget, n, not a.from_dir) for n in (1, a.robots))
         else:
             one, many = (whole(out, seed, a.budget, n, not a.from_dir) for n in (1, a.robots))
             # the same robot time: the exploration phases both ran (a run that builds
@@ -132,11 +152,15 @@ def main() -> int:
             f"{' / '.join(map(str, one['counts']))} | {' / '.join(map(str, many['counts']))} | "
             f"{reach} |"
         )
-    wall_ratio = statistics.fmean(m["explore_wall_s"] / o["explore_wall_s"] for _, o, m in rows)
-    mod_ratio = statistics.fmean(m["counts"][0] / o["counts"][0] for _, o, m in rows)
+    walls = np.array([m["explore_wall_s"] / o["explore_wall_s"] for _, o, m in rows])
+    wlo, whi = bootstrap_ci(walls)
+    ratios = np.array([m["counts"][0] / o["counts"][0] for _, o, m in rows])
+    lo, hi = bootstrap_ci(ratios)
     reached = sum(1 for _, _, m in rows if m.get("reached"))
     print(
-        f"robots={a.robots} explore_wall_ratio={wall_ratio:.2f} modules_ratio={mod_ratio:.2f} "
+        f"robots={a.robots} explore_wall_ratio={walls.mean():.2f} "
+        f"explore_wall_ci={wlo:.2f}-{whi:.2f} "
+        f"modules_ratio={ratios.mean():.2f} modules_ci={lo:.2f}-{hi:.2f} "
         f"reached={reached if not a.layer0 else '-'}/{len(rows)}"
     )
     return 0
