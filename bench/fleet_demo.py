@@ -6,7 +6,7 @@
 Whole demos (default): for each seed the demo with one robot, then with N (each
 exploration's robot time split over the N robots), one after the other; per pair the
 wall time of the exploration phases both ran (the same robot time) and of the whole demo, their ratio, the module
-counts per layer and whether the task reached its target. ``--from DIR`` reads the
+counts per layer and whether the task reached its target and held it (``[task] hold_s``). ``--from DIR`` reads the
 ``DIR/s<seed>-n<robots>`` runs of an earlier call instead of running them (with
 ``--layer0``: builds layer 0 again from the kept ``data0.npz`` files).
 
@@ -17,9 +17,10 @@ distinct bottom states the transitions start from and layer 0's module count. Fa
 and the layer every other one rests on.
 
 The last line is ``robots=N explore_wall_ratio=R explore_wall_ci=LO-HI modules_ratio=M
-modules_ci=LO-HI reached=A/B`` (means over the seeds of N robots over one: the
+modules_ci=LO-HI held=A/B held_one=C/B`` (means over the seeds of N robots over one: the
 exploration's wall time, layer 0's modules; each ``_ci`` a 95 % bootstrap interval of
-that mean, the seed the unit; the task reached with N robots of the seeds). The machine is shared: say its load (``uptime``)
+that mean, the seed the unit; the seeds whose task was reached and held with N robots,
+and with one). The machine is shared: say its load (``uptime``)
 with the figures. ``bench/build_order.py`` on the kept ``data0.npz`` files says how much
 of a count is the build's sweep order rather than the data.
 """
@@ -60,6 +61,7 @@ def whole(out: Path, seed: int, budget: str, robots: int, run: bool) -> dict[str
         "wall_s": float(meta["wall_s"]),
         "counts": rep["modules_per_layer"],
         "reached": bool(task.get("reached")),
+        "held": bool(task.get("held")),
     }
 
 
@@ -141,11 +143,15 @@ def main() -> int:
         rows.append((seed, one, many))
     print(
         f"| seed | explore wall s, 1 / {a.robots} robots | ratio | modules, 1 robot | "
-        f"modules, {a.robots} robots | task reached, 1 / {a.robots} |"
+        f"modules, {a.robots} robots | task held (reached), 1 / {a.robots} |"
     )
     print("|---|---|---|---|---|---|")
     for seed, one, many in rows:
-        reach = f"{one.get('reached', '-')} / {many.get('reached', '-')}"
+
+        def task(r: dict[str, Any]) -> str:
+            return f"{r['held']} ({r['reached']})" if "held" in r else "-"
+
+        reach = f"{task(one)} / {task(many)}"
         print(
             f"| {seed} | {one['explore_wall_s']:.1f} / {many['explore_wall_s']:.1f} | "
             f"{many['explore_wall_s'] / one['explore_wall_s']:.2f} | "
@@ -156,12 +162,14 @@ def main() -> int:
     wlo, whi = bootstrap_ci(walls)
     ratios = np.array([m["counts"][0] / o["counts"][0] for _, o, m in rows])
     lo, hi = bootstrap_ci(ratios)
-    reached = sum(1 for _, _, m in rows if m.get("reached"))
+    held = sum(1 for _, _, m in rows if m.get("held"))
+    held_one = sum(1 for _, o, _ in rows if o.get("held"))
     print(
         f"robots={a.robots} explore_wall_ratio={walls.mean():.2f} "
         f"explore_wall_ci={wlo:.2f}-{whi:.2f} "
         f"modules_ratio={ratios.mean():.2f} modules_ci={lo:.2f}-{hi:.2f} "
-        f"reached={reached if not a.layer0 else '-'}/{len(rows)}"
+        f"held={held if not a.layer0 else '-'}/{len(rows)} "
+        f"held_one={held_one if not a.layer0 else '-'}/{len(rows)}"
     )
     return 0
 
