@@ -45,7 +45,9 @@ class LayerConfig(Section):
     """How one layer learns and distributes its modules.
 
     ``gamma`` is the discount per second of robot time (``discount_per="second"``)
-    or per SMDP step of this layer (``"step"``). Activations and thresholds are
+    or per SMDP step of this layer (``"step"``); ``gamma_per_s`` multiplies a discount
+    per second of the step's duration onto it (1, the default: none), so that per step a
+    long step costs more than a short one. Activations and thresholds are
     dimensionless in [0, 1]. The class defaults are a generic layer's (ALGORITHM.md's
     values, which the grid-world tests use); :class:`LearningConfig`'s two layers
     default to the measured settings below.
@@ -55,6 +57,7 @@ class LayerConfig(Section):
 
     gamma: float = setting(0.7, gt=0.0, lt=1.0)
     discount_per: str = setting("second", choices=DISCOUNT_UNITS)
+    gamma_per_s: float = setting(1.0, gt=0.0, le=1.0)  # times gamma_per_s ** dt
     # fitted iteration over stored transitions (measured best)
     learner: str = setting("fitted", choices=LEARNERS)
     # "eq4": the paper's eq. (4); "averager": per-entry form

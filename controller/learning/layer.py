@@ -132,11 +132,15 @@ class Layer:
             )
 
     def discount(self, dt: np.ndarray | float) -> np.ndarray:
-        """gamma ** dt (per second) or gamma (per step)."""
+        """gamma ** dt (per second) or gamma (per step), times gamma_per_s ** dt."""
         dt = np.asarray(dt, dtype=float)
         if self.cfg.discount_per == "step":
-            return np.full(dt.shape, self.cfg.gamma)
-        return cast(np.ndarray, self.cfg.gamma**dt)
+            base = np.full(dt.shape, self.cfg.gamma)
+        else:
+            base = self.cfg.gamma**dt
+        if self.cfg.gamma_per_s < 1.0:
+            base = base * self.cfg.gamma_per_s**dt
+        return cast(np.ndarray, base)
 
     # ---- eqs. (1)-(3) ---------------------------------------------------------------
     def q_value(self, s: State, a_idx: np.ndarray, a_w: np.ndarray) -> np.ndarray:
@@ -232,9 +236,7 @@ class Layer:
             v = qrow[np.arange(Q.shape[0])[:, None], Qg.argmax(axis=2)] @ s2w
         at = tr.s2_at[n]
         done = (self.goals[:, None] == at[None, :]).any(axis=1)
-        disc = (
-            self.cfg.gamma if self.cfg.discount_per == "step" else self.cfg.gamma ** float(tr.dt[n])
-        )
+        disc = float(self.discount(float(tr.dt[n])))
         t = disc * np.where(done, 1.0, v)
         if self.cfg.value_floor > 0:
             t[self.cfg.value_floor > t] = 0.0

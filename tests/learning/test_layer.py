@@ -36,6 +36,31 @@ def test_fitted_g_is_gamma_to_the_distance_from_random_transitions(shape: tuple[
         np.testing.assert_allclose(G[m], known(world, g), atol=1e-9)
 
 
+@pytest.mark.parametrize("learner", ["fitted", "online"])
+def test_a_discount_per_second_on_top_of_the_step_discount_costs_each_step_its_duration(
+    learner: str,
+) -> None:
+    # a step that moves one cell lasts 0.5 s, gamma 0.8 per step and 0.5 per second: the
+    # shortest path's every step is worth 0.8 * 0.5 ** 0.5 in both learners;
+    # gamma_per_s = 1 (the default) changes nothing
+    world = GridWorld(7, 1, speed=2.0, dt=0.5)  # one cell per 0.5-s frame
+    tr = world.random_transitions(3000, seed=6)
+    assert tr.dt.min() == 0.5 and tr.dt.max() > 0.5  # a step that stays (a wall) lasts longer
+    for per_s, step_value in ((0.5, GAMMA * 0.5**0.5), (1.0, GAMMA)):
+        L = layer(
+            world, [3], learner=learner, discount_per="step", gamma_per_s=per_s, fitted_tol=1e-10
+        )
+        if learner == "fitted":
+            L.fit(tr)
+        else:
+            for _ in range(10):
+                L.update_online(tr)
+        want = [step_value ** world.distance(i, 3) for i in range(world.n_states)]
+        np.testing.assert_allclose(
+            L.rep_activations()[0], want, atol=1e-9 if learner == "fitted" else 0.02
+        )
+
+
 @pytest.mark.parametrize("form", ["averager", "eq4"])
 def test_online_g_approaches_gamma_to_the_distance(form: str) -> None:
     world = GridWorld(7, 1)
