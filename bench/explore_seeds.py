@@ -16,7 +16,10 @@ seeds with a Wilson 95 % interval, and how many seeds reached >= 90 %.
         --variant "" --variant hold_max_s=6 --variant hold_max_s=6,torques=grid
 
 ``--workers 2`` runs two (variant, seed) jobs at once (one per core). ``--cache DIR``
-keeps each job's transitions (``DIR/<variant>-<seed>.npz``) and reuses them.
+keeps each job's transitions (``DIR/<variant>-<seed>.npz``) and reuses them; a
+variant's ``learning.bottom_layer.*`` / ``learning.upper_layer.*`` keys (how a layer
+learns, e.g. its discount) leave the motion and its cut alone, so they are left out of
+the file's name and such variants share the defaults' transitions.
 """
 
 from __future__ import annotations
@@ -65,12 +68,21 @@ def seeds_of(text: str) -> list[int]:
     return out
 
 
+LEARN_ONLY = ("learning.bottom_layer.", "learning.upper_layer.")
+
+
+def motion_key(variant: str) -> str:
+    """The part of ``variant`` the transitions depend on (``"default"`` if none)."""
+    kvs = [kv.strip() for kv in variant.split(",") if kv.strip()]
+    return ",".join(kv for kv in kvs if not kv.startswith(LEARN_ONLY)) or "default"
+
+
 def job(args: tuple[str, int, argparse.Namespace]) -> dict[str, Any]:
     variant, seed, a = args
     cfg = load_config(a.config, seed=seed, overrides=variant_overrides(variant))
     lcfg = learning_config(cfg, seed)
     t0 = time.monotonic()
-    npz = Path(a.cache) / f"{variant or 'default'}-{seed}.npz" if a.cache else None
+    npz = Path(a.cache) / f"{motion_key(variant)}-{seed}.npz" if a.cache else None
     if npz is not None and npz.exists():
         tr = load_transitions(npz)
     else:
