@@ -5,13 +5,15 @@ Usage: python -m tests.mcaplog._child_writer OUT MODE
                  left in memory ("pending P"), then it waits to be SIGKILLed.
   MODE "run":    writes OUT.run.mcap freely (chunks finished by size in the writer
                  thread), reporting "flushed N" whenever it grows, until killed.
-  MODE "signal": signal handlers installed, writes until a signal, reports "ready".
+  MODE "signal": signal handlers installed, writes until a signal, reports "ready"; if
+                 still alive 15 s later, prints every thread's stack and exits.
 Message i has sequence i and a payload derived from i (payload(i)), so the parent can
 check every recovered byte.
 """
 
 from __future__ import annotations
 
+import faulthandler
 import sys
 import time
 
@@ -69,6 +71,12 @@ def main() -> None:
             time.sleep(0.0005)
     else:
         install_signal_handlers(w)
+        # A signal that does not finish the file and stop this process within 15 s (the
+        # parent waits 20) is a hang: print every thread's stack to stderr, which the
+        # test shows, and exit, so that the failure says where it hung. (It hung once in
+        # a fresh-clone CI run after the handler's first line, 22 Dec; not reproduced in
+        # 250 runs since, idle and loaded.)
+        faulthandler.dump_traceback_later(15.0, exit=True)
         print("ready", flush=True)
         try:
             while True:
