@@ -17,24 +17,50 @@ seeds with a Wilson 95 % interval, and how many seeds reached >= 90 %.
 
 ``--workers 2`` runs two (variant, seed) jobs at once (one per core). ``--cache DIR``
 keeps each job's transitions (``DIR/<variant>-<seed>.npz``) and reuses them; a
-variant's ``learning.bottom_layer.*`` / ``learning.upper_layer.*`` keys (how a layer
-learns, e.g. its discount) leave the motion and its cut alone, so they are left out of
-the file's name and such variants share the defaults' transitions.
+variant's ``learning.bottom_layer.*`` / ``learning.upper_layer.*`` keys and
+``goal_starts``, ``starts`` (how a layer learns, e.g. its discount) leave the motion
+and its cut alone, so they are left out of the file's name and such variants share the
+defaults' transitions.
+
+``approach=P`` (this bench's own key, not a setting): the random motion, except that
+when the goal is far and about straight ahead in the omni image (its top row's three
+middle nodes) as the robot enters such a node or a hold ends there, with chance P the
+robot drives full forward until the omni node changes (at most 8 s), then the random
+holds go on: the straight runs across the aliased far field the random motion almost
+never makes (docs/evaluation.md, "Six fresh training seeds"). A biased explorer, to
+see whether that data is what the bottom layer lacks.
+
+``goal_starts=skip`` (this bench's own key too): the bottom layer's fit (and the flat
+learner's) leaves out, for each module, the transitions that start at the module's goal
+(the start's nearest node in the goal's camera is the goal): the goal step is terminal
+for the module, so what follows it is no part of its task, yet through the bilinear
+weights those transitions make up most of the fitted Q of the goal's neighbours
+(``bench/far_node.py --sources``). It wraps ``Layer.fit`` in the worker for that job.
+
+``starts=nearest`` (ours as well): the bottom layer's fit (and the flat learner's) sees
+each transition's start as its nearest node per camera, that camera's whole weight on
+it, instead of the bilinear blend, so a node's Q comes only from transitions that start
+nearest it; the end state (its value) and acting stay blended. Also a ``Layer.fit``
+wrapper in the worker.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import multiprocessing as mp
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from controller.config import learning_config, load_config, parse_overrides
+import numpy as np
+
+from controller.config import StrataConfig, learning_config, load_config, parse_overrides
 from controller.evaluation.runner import (
     EpisodeRunner,
     Job,
@@ -45,17 +71,103 @@ from controller.evaluation.runner import (
 )
 from controller.evaluation.stats import rate_text
 from controller.field import load_field
-from controller.learning import Hierarchy
+from controller.learning import Hierarchy, LearningConfig
+from controller.learning.agents.explore import RandomHold
+from controller.learning.layer import FitReport, Layer, _pairs
 from controller.learning.transition_store import load_transitions, save_transitions
-from controller.learning.transitions import bottom_transitions
-from controller.sim import SimSession
+from controller.learning.transitions import FeatureFrame, Transitions, bottom_transitions
+from controller.sim import SimSession, run_episode
+from controller.task import Features
 from controller.training.simulator import random_frames
+
+BENCH_KEYS = ("approach", "goal_starts", "starts")
+
+
+def bench_key(text: str, name: str, default: str) -> str:
+    """The value of this bench's own key ``name`` in a variant (``default`` if absent)."""
+    for kv in text.split(","):
+        k, _, v = kv.strip().partition("=")
+        if k == name:
+            return v
+    return default
+
+
+def approach_p(text: str) -> float:
+    """The ``approach=P`` of a variant (0: none)."""
+    return float(bench_key(text, "approach", "0"))
+
+
+_FIT = Layer.fit
+
+
+def starts_at_goal(tr: Transitions, goals: np.ndarray, block: int) -> np.ndarray:
+    """(M, N) bool: transition n starts at goal m (the largest of its start's weights in
+    the goal's camera block of ``block`` nodes is the goal's)."""
+    out = np.zeros((len(goals), len(tr)), dtype=bool)
+    rows = np.arange(len(tr))
+    for m, g in enumerate(goals.tolist()):
+        inb = (tr.s_idx // block == g // block) & (tr.s_w > 0)
+        near = tr.s_idx[rows, np.where(inb, tr.s_w, -1.0).argmax(axis=1)]
+        out[m] = inb.any(axis=1) & (near == g)
+    return out
+
+
+def nearest_starts(tr: Transitions, block: int) -> Transitions:
+    """``tr`` with each start's weight in a camera block of ``block`` nodes put whole on
+    that block's largest (its nearest node)."""
+    w = np.zeros_like(tr.s_w)
+    rows = np.arange(len(tr))
+    for b in np.unique(tr.s_idx[tr.s_w > 0] // block).tolist():
+        inb = (tr.s_idx // block == b) & (tr.s_w > 0)
+        k = np.where(inb, tr.s_w, -1.0).argmax(axis=1)
+        w[rows, k] += np.where(inb, tr.s_w, 0.0).sum(axis=1)
+    return dataclasses.replace(tr, s_w=w)
+
+
+def fit_bench(block: int, skip: bool, nearest: bool) -> Callable[..., FitReport]:
+    """``Layer.fit`` for the bottom layer: without each module's transitions from its
+    goal (``skip``), from nearest-node starts (``nearest``)."""
+
+    def fit(self: Layer, tr: Transitions, modules: Any = None, *, warm: bool = False) -> FitReport:
+        if self.level != 0 or len(tr) == 0 or self.n_modules == 0:
+            return _FIT(self, tr, modules, warm=warm)
+        if nearest:
+            tr = nearest_starts(tr, block)
+        if not skip:
+            return _FIT(self, tr, modules, warm=warm)
+        mods = np.arange(self.n_modules) if modules is None else np.asarray(modules, np.int64)
+        SA = self.n_states * self.n_actions
+        f, c, nrep = _pairs(tr, self.n_actions)
+        goals = self.goals[mods]
+        keep = ~starts_at_goal(tr, goals, block)
+        ck = [c * keep[k, nrep] for k in range(mods.size)]
+        D = [np.bincount(f, x, minlength=SA) for x in ck]
+        Qm = self.Q[mods].copy() if warm else np.zeros((mods.size, self.n_states, self.n_actions))
+        change, it = np.inf, 0
+        for it in range(1, self.cfg.fitted_max_iter + 1):  # noqa: B007 - reported below
+            T = self._targets(Qm, goals, tr)
+            new = np.zeros((mods.size, SA))
+            for k in range(mods.size):
+                new[k] = np.bincount(f, ck[k] * T[k, nrep], minlength=SA)
+                hit = D[k] > 0
+                new[k, hit] /= D[k][hit]
+            change = float(np.abs(new - Qm.reshape(mods.size, SA)).max())
+            Qm = new.reshape(mods.size, self.n_states, self.n_actions)
+            if change < self.cfg.fitted_tol:
+                break
+        self.Q[mods] = Qm
+        self.n_updates[mods] = len(tr)
+        return FitReport(it, change, change < self.cfg.fitted_tol, len(tr))
+
+    return fit
 
 
 def variant_overrides(text: str) -> dict[str, Any]:
     """``"hold_max_s=6,torques=grid"`` -> ``{"explorer": {...}}`` (values as TOML); a
-    dotted key is taken whole (``learning.bottom.omni_range=9``)."""
+    dotted key is taken whole (``learning.bottom.omni_range=9``); ``BENCH_KEYS`` are this
+    bench's own."""
     kvs = [kv.strip() for kv in text.split(",") if kv.strip()]
+    kvs = [kv for kv in kvs if kv.partition("=")[0] not in BENCH_KEYS]
     items = [kv if "." in kv.partition("=")[0] else f"explorer.{kv}" for kv in kvs]
     return parse_overrides(items) if items else {}
 
@@ -68,13 +180,47 @@ def seeds_of(text: str) -> list[int]:
     return out
 
 
-LEARN_ONLY = ("learning.bottom_layer.", "learning.upper_layer.")
+LEARN_ONLY = ("learning.bottom_layer.", "learning.upper_layer.", "goal_starts=", "starts=")
 
 
 def motion_key(variant: str) -> str:
     """The part of ``variant`` the transitions depend on (``"default"`` if none)."""
     kvs = [kv.strip() for kv in variant.split(",") if kv.strip()]
     return ",".join(kv for kv in kvs if not kv.startswith(LEARN_ONLY)) or "default"
+
+
+def approach_frames(
+    sim: SimSession, cfg: StrataConfig, lcfg: LearningConfig, seed: int, n: int, p: float
+) -> list[FeatureFrame]:
+    """``random_frames``' motion with the straight runs of ``approach=P`` (module doc)."""
+    ex = cfg.explorer
+    walk = RandomHold(seed, sim.period_s, ex.hold_min_s, ex.hold_max_s, ex.torques)
+    rng = np.random.default_rng([seed, 7])
+    b = lcfg.bottom
+    lo = b.cameras.index("omni") * b.grid_n**2
+    far_ahead = {lo + b.grid_n // 2 + d for d in (-1, 0, 1)}  # the top row's middle
+    max_ticks = round(8.0 / sim.period_s)
+    run: dict[str, Any] = {"node": None, "until": -1, "last": None, "runs": 0}
+    frames: list[FeatureFrame] = []
+
+    def policy(feats: Features, k: int) -> tuple[float, float]:
+        views = feats.views()
+        st = b.state(views)
+        omni = next((x for x in st.at if lo <= x < lo + b.grid_n**2), None) if st else None
+        if run["node"] is not None and (omni != run["node"] or k >= run["until"]):
+            run["node"] = None
+            walk.until_tick = k  # the random holds go on with a new draw
+        elif run["node"] is None and omni in far_ahead:
+            if (omni != run["last"] or k >= walk.until_tick) and rng.random() < p:
+                run.update(node=omni, until=k + max_ticks, runs=run["runs"] + 1)
+        run["last"] = omni
+        act = (1.0, 1.0) if run["node"] is not None else walk.act(k)
+        frames.append(FeatureFrame(views, act, sim.period_s))
+        return act
+
+    run_episode(sim, policy, max_ticks=n)
+    print(f"  seed {seed}: {run['runs']} straight runs in {n} ticks", flush=True)
+    return frames
 
 
 def job(args: tuple[str, int, argparse.Namespace]) -> dict[str, Any]:
@@ -87,12 +233,21 @@ def job(args: tuple[str, int, argparse.Namespace]) -> dict[str, Any]:
         tr = load_transitions(npz)
     else:
         with SimSession(cfg, seed) as sim:
-            frames = random_frames(sim, cfg, seed, round(a.minutes * 60 / sim.period_s))
+            ticks = round(a.minutes * 60 / sim.period_s)
+            p = approach_p(variant)
+            if p > 0:
+                frames = approach_frames(sim, cfg, lcfg, seed, ticks, p)
+            else:
+                frames = random_frames(sim, cfg, seed, ticks)
         tr = bottom_transitions(frames, lcfg.bottom)
         if npz is not None:
             npz.parent.mkdir(parents=True, exist_ok=True)
             save_transitions(tr, npz)
     t_data = time.monotonic() - t0
+    skip = bench_key(variant, "goal_starts", "keep") == "skip"
+    nearest = bench_key(variant, "starts", "blend") == "nearest"
+    block = lcfg.bottom.grid_n**2
+    Layer.fit = fit_bench(block, skip, nearest) if skip or nearest else _FIT  # type: ignore[method-assign]
     h = Hierarchy(lcfg)
     rep = h.build_layer(0, tr, max_passes=a.max_passes, seed=seed)
     geo = load_field(cfg)

@@ -14,12 +14,19 @@ top row of the goal's omni column, 3.3-9 m on this field):
   same), and which action leads;
 - the flat module's Q row and greedy action at the far nodes and the goal's column
   (``--rows``);
+- with ``--sources N``: where node N's fitted Q comes from. The fit is a weighted mean
+  of the targets of every transition whose start state touches N, and a start touches
+  N with a small weight from a neighbouring node (bilinear interpolation): per action,
+  the weight and mean target of those transitions by the start's nearest node in N's
+  camera (N itself, the module's goal, ...), and how many of them end at the goal;
 - with ``--episode K``: the flat learner's episode from start K of ``--eval-seed``
   (``bench/explore_seeds.py``'s starts), every ``--every`` ticks: the omni view, the
   nodes and their weights, the torque and the robot's pose, then where it ended.
 
     python bench/far_node.py --npz CACHE/default-101.npz
     python bench/far_node.py --npz CACHE/default-101.npz --episode 1
+    python bench/far_node.py --npz CACHE/default-101.npz --sources 85
+    python bench/far_node.py --npz CACHE/default-101.npz --sources 85 --goal-starts skip
     python bench/far_node.py --npz "CACHE/learning.bottom.omni_range=9-101.npz" \\
         --set learning.bottom.omni_range=9
 """
@@ -46,6 +53,7 @@ from controller.evaluation.runner import (  # noqa: E402
 from controller.field import load_field  # noqa: E402
 from controller.learning import FlatQ, Hierarchy  # noqa: E402
 from controller.learning.contrib import REP_TORQUES  # noqa: E402
+from controller.learning.layer import Layer, _pairs, max_q_rows  # noqa: E402
 from controller.learning.transition_store import load_transitions  # noqa: E402
 from controller.learning.transitions import Transitions  # noqa: E402
 from controller.sim import SimSession  # noqa: E402
@@ -62,6 +70,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--target", default="front")
     ap.add_argument("--areas", default="82,150,300,455,860")
     ap.add_argument("--rows", default="84,85,86,93,94,95,103", help="nodes whose Q row to print")
+    ap.add_argument(
+        "--goal-starts",
+        choices=("keep", "skip"),
+        default="keep",
+        help="skip: fit as explore_seeds' goal_starts=skip (without each module's transitions from its goal)",
+    )
+    ap.add_argument(
+        "--nearest-starts",
+        action="store_true",
+        help="fit as explore_seeds' starts=nearest (each start on its nearest node per camera)",
+    )
+    ap.add_argument("--sources", type=int, default=None, help="where node N's fitted Q comes from")
     ap.add_argument("--episode", type=int, default=None, help="trace the flat episode from start K")
     ap.add_argument("--starts", type=int, default=12)
     ap.add_argument("--eval-seed", type=int, default=907)
@@ -71,6 +91,11 @@ def main(argv: list[str] | None = None) -> int:
     cfg = load_config(None, overrides=parse_overrides(a.set) if a.set else None)
     lc = learning_config(cfg)
     tr = load_transitions(a.npz)
+    if a.goal_starts == "skip" or a.nearest_starts:
+        from explore_seeds import fit_bench
+
+        skip, near = a.goal_starts == "skip", a.nearest_starts
+        Layer.fit = fit_bench(lc.bottom.grid_n**2, skip, near)  # type: ignore[method-assign]
     far = lc.bottom.state(Features(None, FAR_UV).views())
     assert far is not None
     node = far.at[0]
@@ -109,9 +134,52 @@ def main(argv: list[str] | None = None) -> int:
             f"node {n:3d}: greedy {REP_TORQUES[int(np.argmax(Q[n]))]}, Q per action "
             f"{np.round(Q[n], 3).tolist()}"
         )
+    if a.sources is not None:
+        sources(lc.bottom.grid_n**2, tr, flat, a.sources, skip=a.goal_starts == "skip")
     if a.episode is not None:
         trace(cfg, tr, flat, a)
     return 0
+
+
+def sources(block: int, tr: Transitions, flat: FlatQ, node: int, skip: bool = False) -> None:
+    """Per action, the transitions behind ``node``'s fitted Q, by the start's nearest node
+    (``skip``: without those that start at the goal, as the fit left them out)."""
+    lay = flat.layer
+    Q, A = lay.Q[0], lay.n_actions
+    done = tr.reached(np.array([flat.goal]))[:, 0]
+    V = max_q_rows(Q, tr.s2_idx, tr.s2_w, lay.cfg.v_form)
+    T = lay.discount(tr.dt) * np.where(done, 1.0, V)  # the fit's targets at its fixed point
+    # the start's nearest node in node's camera block (bilinear: the largest weight)
+    inb = (tr.s_idx // block == node // block) & (tr.s_w > 0)
+    k = np.where(inb, tr.s_w, -1.0).argmax(axis=1)
+    near = np.where(inb.any(axis=1), tr.s_idx[np.arange(len(tr)), k], -1)
+    f, c, nrep = _pairs(tr, A)
+    if skip:
+        from explore_seeds import starts_at_goal
+
+        c = c * ~starts_at_goal(tr, np.array([flat.goal]), block)[0, nrep]
+    print(
+        f"node {node}'s Q (flat module, goal {flat.goal}): weight and mean target by the start's nearest node"
+    )
+    for j in range(A):
+        sel = f == node * A + j
+        sel &= c > 0
+        n, w = nrep[sel], c[sel]
+        by: collections.Counter[int] = collections.Counter()
+        for x, wx in zip(near[n].tolist(), w.tolist(), strict=True):
+            by[x] += wx
+        parts = []
+        for x, wx in by.most_common(4):
+            m = near[n] == x
+            t = float((w[m] * T[n][m]).sum() / w[m].sum())
+            d = float((w[m] * done[n][m]).sum() / w[m].sum())
+            parts.append(
+                f"{x}{'(goal)' if x == flat.goal else ''} w {wx:.1f} T {t:.3f} ends at goal {d:.0%}"
+            )
+        print(
+            f"  {str(REP_TORQUES[j]):10s} Q {Q[node, j]:.3f} weight {w.sum():5.1f}: "
+            + "; ".join(parts)
+        )
 
 
 def trace(cfg: StrataConfig, tr: Transitions, flat: FlatQ, a: argparse.Namespace) -> None:
