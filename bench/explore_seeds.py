@@ -332,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
     strategies = a.strategies.split(",")
     print(
         "| variant | "
-        + " | ".join(f"{s}: held (95 % CI), seeds >= 90 %" for s in strategies)
+        + " | ".join(f"{s}: held (95 % CI), seeds >= 90 % (95 % CI)" for s in strategies)
         + " |"
     )
     print("|---|" + "---|" * len(strategies))
@@ -344,8 +344,14 @@ def main(argv: list[str] | None = None) -> int:
             n = sum(x[s]["n"] for x in rs)
             good = sum(x[s]["held"] >= 0.9 * x[s]["n"] for x in rs)
             per = "/".join(str(x[s]["held"]) for x in rs)
-            cells.append(f"{rate_text(k, n)}, {good}/{len(rs)} seeds ({per})")
+            seeds = rate_text(good, len(rs)).split(" ", 2)[2]
+            cells.append(f"{rate_text(k, n)}, {good}/{len(rs)} seeds {seeds}, per seed {per}")
         print(f"| {v or 'default'} | " + " | ".join(cells) + " |")
+    print(
+        "\nheld: over every episode; the starts of one training seed mostly pass or fail"
+        " together, so that interval is too narrow. seeds >= 90 %: over training seeds,"
+        " with its Wilson 95 % interval, the unit a claim about the method rests on."
+    )
     if a.json:
         Path(a.json).write_text(json.dumps(results, indent=2))
     return 0
