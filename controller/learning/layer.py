@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 
@@ -133,14 +133,14 @@ class Layer:
 
     def discount(self, dt: np.ndarray | float) -> np.ndarray:
         """gamma ** dt (per second) or gamma (per step), times gamma_per_s ** dt."""
-        dt = np.asarray(dt, dtype=float)
-        if self.cfg.discount_per == "step":
-            base = np.full(dt.shape, self.cfg.gamma)
-        else:
-            base = self.cfg.gamma**dt
-        if self.cfg.gamma_per_s < 1.0:
-            base = base * self.cfg.gamma_per_s**dt
-        return cast(np.ndarray, base)
+        return cast(np.ndarray, self._discount(np.asarray(dt, dtype=float)))
+
+    def _discount(self, dt: Any) -> Any:
+        # float or array alike, so that the one-transition online update (the live path)
+        # stays in Python floats; 1.0 ** dt is exactly 1, so gamma_per_s = 1 changes nothing
+        c = self.cfg
+        base = c.gamma if c.discount_per == "step" else c.gamma**dt
+        return base * c.gamma_per_s**dt
 
     # ---- eqs. (1)-(3) ---------------------------------------------------------------
     def q_value(self, s: State, a_idx: np.ndarray, a_w: np.ndarray) -> np.ndarray:
@@ -236,7 +236,7 @@ class Layer:
             v = qrow[np.arange(Q.shape[0])[:, None], Qg.argmax(axis=2)] @ s2w
         at = tr.s2_at[n]
         done = (self.goals[:, None] == at[None, :]).any(axis=1)
-        disc = float(self.discount(float(tr.dt[n])))
+        disc = float(self._discount(float(tr.dt[n])))
         t = disc * np.where(done, 1.0, v)
         if self.cfg.value_floor > 0:
             t[self.cfg.value_floor > t] = 0.0
