@@ -73,7 +73,7 @@ from controller.evaluation.stats import rate_text
 from controller.field import load_field
 from controller.learning import Hierarchy, LearningConfig
 from controller.learning.agents.explore import RandomHold
-from controller.learning.layer import FitReport, Layer, _pairs
+from controller.learning.layer import FitReport, Layer
 from controller.learning.transition_store import load_transitions, save_transitions
 from controller.learning.transitions import FeatureFrame, Transitions, bottom_transitions
 from controller.sim import SimSession, run_episode
@@ -100,27 +100,31 @@ def approach_p(text: str) -> float:
 _FIT = Layer.fit
 
 
+def start_nearest(tr: Transitions, block: int, b: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per transition, the column of its start's largest weight among the nodes of camera
+    block ``b`` (``block`` nodes each; bilinear weights: the nearest node), and whether
+    the start has any weight there."""
+    inb = (tr.s_idx // block == b) & (tr.s_w > 0)
+    return np.where(inb, tr.s_w, -1.0).argmax(axis=1), inb.any(axis=1)
+
+
 def starts_at_goal(tr: Transitions, goals: np.ndarray, block: int) -> np.ndarray:
-    """(M, N) bool: transition n starts at goal m (the largest of its start's weights in
-    the goal's camera block of ``block`` nodes is the goal's)."""
+    """(M, N) bool: transition n starts at goal m (its nearest node in the goal's block)."""
     out = np.zeros((len(goals), len(tr)), dtype=bool)
     rows = np.arange(len(tr))
     for m, g in enumerate(goals.tolist()):
-        inb = (tr.s_idx // block == g // block) & (tr.s_w > 0)
-        near = tr.s_idx[rows, np.where(inb, tr.s_w, -1.0).argmax(axis=1)]
-        out[m] = inb.any(axis=1) & (near == g)
+        col, seen = start_nearest(tr, block, g // block)
+        out[m] = seen & (tr.s_idx[rows, col] == g)
     return out
 
 
 def nearest_starts(tr: Transitions, block: int) -> Transitions:
-    """``tr`` with each start's weight in a camera block of ``block`` nodes put whole on
-    that block's largest (its nearest node)."""
+    """``tr`` with each start's weight in a camera block put whole on its nearest node."""
     w = np.zeros_like(tr.s_w)
     rows = np.arange(len(tr))
     for b in np.unique(tr.s_idx[tr.s_w > 0] // block).tolist():
-        inb = (tr.s_idx // block == b) & (tr.s_w > 0)
-        k = np.where(inb, tr.s_w, -1.0).argmax(axis=1)
-        w[rows, k] += np.where(inb, tr.s_w, 0.0).sum(axis=1)
+        col, _ = start_nearest(tr, block, b)
+        w[rows, col] += np.where((tr.s_idx // block == b), tr.s_w, 0.0).sum(axis=1)
     return dataclasses.replace(tr, s_w=w)
 
 
@@ -136,28 +140,8 @@ def fit_bench(block: int, skip: bool, nearest: bool) -> Callable[..., FitReport]
         if not skip:
             return _FIT(self, tr, modules, warm=warm)
         mods = np.arange(self.n_modules) if modules is None else np.asarray(modules, np.int64)
-        SA = self.n_states * self.n_actions
-        f, c, nrep = _pairs(tr, self.n_actions)
-        goals = self.goals[mods]
-        keep = ~starts_at_goal(tr, goals, block)
-        ck = [c * keep[k, nrep] for k in range(mods.size)]
-        D = [np.bincount(f, x, minlength=SA) for x in ck]
-        Qm = self.Q[mods].copy() if warm else np.zeros((mods.size, self.n_states, self.n_actions))
-        change, it = np.inf, 0
-        for it in range(1, self.cfg.fitted_max_iter + 1):  # noqa: B007 - reported below
-            T = self._targets(Qm, goals, tr)
-            new = np.zeros((mods.size, SA))
-            for k in range(mods.size):
-                new[k] = np.bincount(f, ck[k] * T[k, nrep], minlength=SA)
-                hit = D[k] > 0
-                new[k, hit] /= D[k][hit]
-            change = float(np.abs(new - Qm.reshape(mods.size, SA)).max())
-            Qm = new.reshape(mods.size, self.n_states, self.n_actions)
-            if change < self.cfg.fitted_tol:
-                break
-        self.Q[mods] = Qm
-        self.n_updates[mods] = len(tr)
-        return FitReport(it, change, change < self.cfg.fitted_tol, len(tr))
+        keep = ~starts_at_goal(tr, self.goals[mods], block)
+        return _FIT(self, tr, modules, warm=warm, keep=keep)
 
     return fit
 

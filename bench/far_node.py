@@ -42,6 +42,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from explore_seeds import fit_bench, start_nearest, starts_at_goal  # noqa: E402
+
 from controller.config import StrataConfig, learning_config, load_config, parse_overrides  # noqa: E402
 from controller.evaluation.runner import (  # noqa: E402
     EpisodeRunner,
@@ -53,7 +55,7 @@ from controller.evaluation.runner import (  # noqa: E402
 from controller.field import load_field  # noqa: E402
 from controller.learning import FlatQ, Hierarchy  # noqa: E402
 from controller.learning.contrib import REP_TORQUES  # noqa: E402
-from controller.learning.layer import Layer, _pairs, max_q_rows  # noqa: E402
+from controller.learning.layer import Layer, _pairs  # noqa: E402
 from controller.learning.transition_store import load_transitions  # noqa: E402
 from controller.learning.transitions import Transitions  # noqa: E402
 from controller.sim import SimSession  # noqa: E402
@@ -92,8 +94,6 @@ def main(argv: list[str] | None = None) -> int:
     lc = learning_config(cfg)
     tr = load_transitions(a.npz)
     if a.goal_starts == "skip" or a.nearest_starts:
-        from explore_seeds import fit_bench
-
         skip, near = a.goal_starts == "skip", a.nearest_starts
         Layer.fit = fit_bench(lc.bottom.grid_n**2, skip, near)  # type: ignore[method-assign]
     far = lc.bottom.state(Features(None, FAR_UV).views())
@@ -146,18 +146,14 @@ def sources(block: int, tr: Transitions, flat: FlatQ, node: int, skip: bool = Fa
     (``skip``: without those that start at the goal, as the fit left them out)."""
     lay = flat.layer
     Q, A = lay.Q[0], lay.n_actions
-    done = tr.reached(np.array([flat.goal]))[:, 0]
-    V = max_q_rows(Q, tr.s2_idx, tr.s2_w, lay.cfg.v_form)
-    T = lay.discount(tr.dt) * np.where(done, 1.0, V)  # the fit's targets at its fixed point
-    # the start's nearest node in node's camera block (bilinear: the largest weight)
-    inb = (tr.s_idx // block == node // block) & (tr.s_w > 0)
-    k = np.where(inb, tr.s_w, -1.0).argmax(axis=1)
-    near = np.where(inb.any(axis=1), tr.s_idx[np.arange(len(tr)), k], -1)
+    goal = np.array([flat.goal])
+    done = tr.reached(goal)[:, 0]
+    T = lay._targets(lay.Q[:1], goal, tr)[0]  # the fit's targets, at its fixed point
+    col, seen = start_nearest(tr, block, node // block)
+    near = np.where(seen, tr.s_idx[np.arange(len(tr)), col], -1)
     f, c, nrep = _pairs(tr, A)
     if skip:
-        from explore_seeds import starts_at_goal
-
-        c = c * ~starts_at_goal(tr, np.array([flat.goal]), block)[0, nrep]
+        c = c * ~starts_at_goal(tr, goal, block)[0, nrep]
     print(
         f"node {node}'s Q (flat module, goal {flat.goal}): weight and mean target by the start's nearest node"
     )

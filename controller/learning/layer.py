@@ -287,12 +287,19 @@ class Layer:
             Qf[:, hit] += step * (mean - Qf[:, hit])
 
     def fit(
-        self, tr: Transitions, modules: np.ndarray | list[int] | None = None, *, warm: bool = False
+        self,
+        tr: Transitions,
+        modules: np.ndarray | list[int] | None = None,
+        *,
+        warm: bool = False,
+        keep: np.ndarray | None = None,
     ) -> FitReport:
         """Fitted solution over stored transitions for ``modules`` (default all), in place.
 
         Starts from Q = 0 (or the current Q with ``warm``); entries no transition touches
         stay 0 ("not experienced"). Stops when no entry moves more than ``fitted_tol``.
+        ``keep`` (len(modules), N) bool: the transitions each module learns from (default
+        all); the same as fitting each module on its own subset, in one iteration.
         """
         mods = np.arange(self.n_modules) if modules is None else np.asarray(modules, dtype=np.int64)
         if mods.size == 0 or len(tr) == 0:
@@ -300,8 +307,15 @@ class Layer:
         tr.check(self.n_states, self.n_actions)
         SA = self.n_states * self.n_actions
         f, c, nrep = _pairs(tr, self.n_actions)
-        D = np.bincount(f, c, minlength=SA)
-        hit = D > 0
+        # per module: each (entry, transition) contribution and their sum per entry
+        if keep is None:
+            cm, D = [c] * mods.size, [np.bincount(f, c, minlength=SA)] * mods.size
+        else:
+            if np.shape(keep) != (mods.size, len(tr)):
+                raise LearningError(f"keep must be {(mods.size, len(tr))}, got {np.shape(keep)}")
+            cm = [c * np.asarray(keep, dtype=bool)[k, nrep] for k in range(mods.size)]
+            D = [np.bincount(f, x, minlength=SA) for x in cm]
+        hit = [d > 0 for d in D]
         Qm = self.Q[mods].copy() if warm else np.zeros((mods.size, self.n_states, self.n_actions))
         goals = self.goals[mods]
         change, it, converged = np.inf, 0, False
@@ -309,8 +323,8 @@ class Layer:
             T = self._targets(Qm, goals, tr)
             new = np.zeros((mods.size, SA))
             for k in range(mods.size):
-                new[k] = np.bincount(f, c * T[k, nrep], minlength=SA)
-            new[:, hit] /= D[hit]
+                new[k] = np.bincount(f, cm[k] * T[k, nrep], minlength=SA)
+                new[k, hit[k]] /= D[k][hit[k]]
             change = float(np.abs(new - Qm.reshape(mods.size, SA)).max())
             Qm = new.reshape(mods.size, self.n_states, self.n_actions)
             if change < self.cfg.fitted_tol:

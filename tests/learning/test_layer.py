@@ -36,6 +36,26 @@ def test_fitted_g_is_gamma_to_the_distance_from_random_transitions(shape: tuple[
         np.testing.assert_allclose(G[m], known(world, g), atol=1e-9)
 
 
+def test_keep_fits_each_module_on_its_own_transitions_in_one_iteration() -> None:
+    # two modules, each without a different random third of the transitions: one fit
+    # with keep gives what each module's fit on its own subset gives; a wrong shape fails
+    world = GridWorld(6, 5)
+    tr = world.random_transitions(4000, seed=8)
+    goals = [0, 17]
+    keep = np.random.default_rng(2).random((2, len(tr))) > 1 / 3
+    both = layer(world, goals, learner="fitted", fitted_tol=1e-12)
+    assert both.fit(tr, keep=keep).converged
+    for m, g in enumerate(goals):
+        alone = layer(world, [g], learner="fitted", fitted_tol=1e-12)
+        alone.fit(tr.subset(np.flatnonzero(keep[m])))
+        np.testing.assert_allclose(both.Q[m], alone.Q[0], atol=1e-9)
+    everything = layer(world, goals, learner="fitted", fitted_tol=1e-12)
+    everything.fit(tr)
+    assert np.abs(everything.Q - both.Q).max() > 1e-3  # the masks did change the fit
+    with pytest.raises(LearningError, match="keep must be"):
+        both.fit(tr, keep=keep[:1])
+
+
 @pytest.mark.parametrize("learner", ["fitted", "online"])
 def test_a_discount_per_second_on_top_of_the_step_discount_costs_each_step_its_duration(
     learner: str,
