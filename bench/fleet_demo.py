@@ -65,6 +65,11 @@ def whole(out: Path, seed: int, budget: str, robots: int, run: bool) -> dict[str
     }
 
 
+def task_text(r: dict[str, Any]) -> str:
+    """A whole demo's task: held (reached); "-" for a layer-0 run."""
+    return f"{r['held']} ({r['reached']})" if "held" in r else "-"
+
+
 def bootstrap_ci(x: np.ndarray, n_boot: int = 10_000, seed: int = 0) -> tuple[float, float]:
     """A 95 % percentile bootstrap interval of the mean of ``x`` (seeded: the same
     figures print the same interval)."""
@@ -147,11 +152,7 @@ def main() -> int:
     )
     print("|---|---|---|---|---|---|")
     for seed, one, many in rows:
-
-        def task(r: dict[str, Any]) -> str:
-            return f"{r['held']} ({r['reached']})" if "held" in r else "-"
-
-        reach = f"{task(one)} / {task(many)}"
+        reach = f"{task_text(one)} / {task_text(many)}"
         print(
             f"| {seed} | {one['explore_wall_s']:.1f} / {many['explore_wall_s']:.1f} | "
             f"{many['explore_wall_s'] / one['explore_wall_s']:.2f} | "
