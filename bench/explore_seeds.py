@@ -83,10 +83,24 @@ from controller.training.simulator import random_frames
 BENCH_KEYS = ("approach", "goal_starts", "starts")
 
 
+def pairs(text: str) -> list[str]:
+    """A variant's ``KEY=V`` items: split at the commas outside a TOML list's brackets
+    (``learning.bottom.omni_range_px=[90.0,900.0]`` is one item)."""
+    out, depth, cur = [], 0, ""
+    for ch in text:
+        depth += (ch == "[") - (ch == "]")
+        if ch == "," and depth == 0:
+            out.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    return [kv.strip() for kv in [*out, cur] if kv.strip()]
+
+
 def bench_key(text: str, name: str, default: str) -> str:
     """The value of this bench's own key ``name`` in a variant (``default`` if absent)."""
-    for kv in text.split(","):
-        k, _, v = kv.strip().partition("=")
+    for kv in pairs(text):
+        k, _, v = kv.partition("=")
         if k == name:
             return v
     return default
@@ -150,8 +164,7 @@ def variant_overrides(text: str) -> dict[str, Any]:
     """``"hold_max_s=6,torques=grid"`` -> ``{"explorer": {...}}`` (values as TOML); a
     dotted key is taken whole (``learning.bottom.omni_range=9``); ``BENCH_KEYS`` are this
     bench's own."""
-    kvs = [kv.strip() for kv in text.split(",") if kv.strip()]
-    kvs = [kv for kv in kvs if kv.partition("=")[0] not in BENCH_KEYS]
+    kvs = [kv for kv in pairs(text) if kv.partition("=")[0] not in BENCH_KEYS]
     items = [kv if "." in kv.partition("=")[0] else f"explorer.{kv}" for kv in kvs]
     return parse_overrides(items) if items else {}
 
@@ -169,7 +182,7 @@ LEARN_ONLY = ("learning.bottom_layer.", "learning.upper_layer.", "goal_starts=",
 
 def motion_key(variant: str) -> str:
     """The part of ``variant`` the transitions depend on (``"default"`` if none)."""
-    kvs = [kv.strip() for kv in variant.split(",") if kv.strip()]
+    kvs = pairs(variant)
     return ",".join(kv for kv in kvs if not kv.startswith(LEARN_ONLY)) or "default"
 
 

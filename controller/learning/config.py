@@ -151,12 +151,26 @@ class BottomConfig(Section):
     # also ends where it changes (measured: 0 of 72, docs/evaluation.md); False: its
     # weights alone refine the state
     omni_range_cut: bool = False
+    # True: no range block; every omni node is split into omni_range range cells (the
+    # product of the omni node and the range node), so that a far and a near goal on
+    # one omni node are different states and different goals (docs/evaluation.md,
+    # "A range product"); omni_range_cut is then implied
+    omni_range_product: bool = False
 
     def area(self) -> RangeGrid | None:
-        """The range block, or None (``omni_range = 0``)."""
+        """The range block (or product), or None (``omni_range = 0``)."""
         if not self.omni_range:
+            if self.omni_range_product:
+                raise LearningConfigError(
+                    "learning.bottom.omni_range_product needs omni_range >= 2 range nodes"
+                )
             return None
-        return RangeGrid(self.omni_range, *self.omni_range_px, cut=self.omni_range_cut)
+        return RangeGrid(
+            self.omni_range,
+            *self.omni_range_px,
+            cut=self.omni_range_cut or self.omni_range_product,
+            product=self.omni_range_product,
+        )
 
     def polar(self) -> PolarGrid | None:
         """The omni camera's polar grid, or None for the square one."""

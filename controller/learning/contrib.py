@@ -172,6 +172,10 @@ class RangeGrid:
     hi_px: float
     #: True: its nearest node counts among the state's nodes (ends SMDP steps)
     cut: bool = False
+    #: True: no block of its own; each omni node is split into ``nodes`` range cells
+    #: (omni node x range node, weights the product of both), so a far state and a near
+    #: one on the same omni node are different states, each one a possible goal
+    product: bool = False
 
     def __post_init__(self) -> None:
         if self.nodes < 2 or not 0 < self.lo_px < self.hi_px:
@@ -229,13 +233,24 @@ def bottom_state(
         else:
             i, w = grid_weights(u, v, n)
             near = nearest_node(u, v, n)
+        if name == "omni" and area is not None and area.product:
+            seen = views.get(AREA_KEY)
+            if seen is None:
+                raise LearningError(
+                    "the omni range product needs the omni goal's area (omni_area) with "
+                    "every omni centroid; this stream has none"
+                )
+            ri, rw = area.weights(float(seen[0]))
+            i = (i[:, None] * area.nodes + ri[None, :]).ravel()
+            w = (w[:, None] * rw[None, :]).ravel()
+            near = near * area.nodes + area.nearest(float(seen[0]))
         idxs.append(i + base)
         ws.append(w)
         at.append(base + near)
     if not idxs:
         return None
     seen = views.get(AREA_KEY)
-    if area is not None and seen is not None and views.get("omni") is not None:
+    if area is not None and not area.product and seen is not None and views.get("omni") is not None:
         # its weights refine the state; its nearest node is no representative state
         # the robot is "at" (not a goal, and no end of an SMDP step: a step that drives
         # on through the far field ends nearer, not at every range node)
@@ -252,8 +267,11 @@ def block_sizes(
     cameras: Iterable[str], n: int = 9, omni: PolarGrid | None = None, area: RangeGrid | None = None
 ) -> list[int]:
     """Number of bottom-layer states per camera, in camera order, then the range
-    block's if there is one (their sum: all of them)."""
+    block's if there is one (their sum: all of them). With the range product the omni
+    block holds every (omni node, range node) pair and there is no range block."""
     sizes = [omni.size if omni is not None and c == "omni" else n * n for c in cameras]
+    if area is not None and area.product:
+        return [s * area.nodes if c == "omni" else s for c, s in zip(cameras, sizes, strict=True)]
     return sizes + ([area.nodes] if area is not None else [])
 
 
@@ -287,11 +305,15 @@ def node_steps(
             continue
         polar = omni is not None and cams[c] == "omni"
         width = omni.sectors if polar and omni is not None else n
+        dr = 0
+        if cams[c] == "omni" and area is not None and area.product:
+            (li, ri), (lj, rj) = divmod(li, area.nodes), divmod(lj, area.nodes)
+            dr = ri - rj
         (r1, c1), (r2, c2) = divmod(li, width), divmod(lj, width)
         dc = abs(c1 - c2)
         if polar:
             dc = min(dc, width - dc)
-        total += math.hypot(r1 - r2, dc)
+        total += math.hypot(r1 - r2, dc, dr)
     return total
 
 

@@ -105,7 +105,7 @@ class Hierarchy:
         """Bottom states that may be a module's goal: the cameras' nodes, not the range
         block's (``[learning.bottom] omni_range``)."""
         rng = self.cfg.bottom.area()
-        return self.n_bottom_states - (rng.nodes if rng is not None else 0)
+        return self.n_bottom_states - (rng.nodes if rng is not None and not rng.product else 0)
 
     @property
     def top(self) -> int:

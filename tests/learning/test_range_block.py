@@ -10,6 +10,7 @@ import pytest
 
 from controller.learning import Hierarchy, LearningConfig, LearningError
 from controller.learning.contrib import AREA_KEY, RangeGrid, block_sizes
+from controller.learning.errors import LearningConfigError
 from controller.learning.transitions import FeatureFrame, bottom_transitions
 from controller.task import Features, Target
 
@@ -103,3 +104,64 @@ def test_without_the_cut_a_drive_through_the_range_is_one_step_ending_nearer() -
     s, s2 = tr.state(0, "s"), tr.state(0, "s2")
     far, near = s.dense(167)[162:], s2.dense(167)[162:]
     assert np.argmax(far) == 0 and np.argmax(near) == 3  # 100 px -> 985 px: nearer
+
+
+def _product() -> LearningConfig:
+    lc = LearningConfig()
+    lc.bottom.omni_range = 3
+    lc.bottom.omni_range_px = (90.0, 900.0)  # nodes at 90, 285, 900 px: > 5.7 m, 2.8-5.7 m, nearer
+    lc.bottom.omni_range_product = True
+    return lc
+
+
+def test_the_product_splits_each_omni_node_by_range_and_adds_no_block() -> None:
+    b = _product().bottom
+    assert block_sizes(b.cameras, b.grid_n, None, b.area()) == [81, 243] and b.n_states == 324
+    # straight ahead and far (omni node 4 of the top row): the same omni node at 8 m and
+    # at 4 m is two states, each a product cell 81 + 3 * node + range node
+    far = b.state(Features(None, (0.5, 0.0), 82.0).views())
+    mid = b.state(Features(None, (0.5, 0.0), 292.0).views())
+    assert far is not None and mid is not None
+    assert far.at == (81 + 3 * 4 + 0,) and mid.at == (81 + 3 * 4 + 1,)
+    # the weights are the product of the omni node's and the range node's: the whole
+    # weight here on the one omni node, split over two range nodes half-way in log area
+    half = b.state(Features(None, (0.5, 0.0), math.sqrt(90 * 285.0)).views())
+    assert half is not None
+    d = half.dense(b.n_states)
+    assert d[81 + 12] == pytest.approx(0.5, abs=1e-3) and d[81 + 13] == pytest.approx(0.5, abs=1e-3)
+    # with both cameras a half each, the omni half spread over its cells
+    both = b.state(Features((0.5, 0.6), (0.5, 0.2), 2055.0).views())
+    assert both is not None and both.w.sum() == pytest.approx(1.0)
+    assert both.dense(b.n_states)[81:].sum() == pytest.approx(0.5)
+
+
+def test_the_product_needs_the_area_and_its_nodes() -> None:
+    b = _product().bottom
+    with pytest.raises(LearningError, match="omni_area"):
+        b.state(Features(None, (0.5, 0.1)).views())
+    assert b.state(Features((0.5, 0.5), None).views()) is not None  # omni blind: no area needed
+    lc = LearningConfig()
+    lc.bottom.omni_range_product = True
+    with pytest.raises(LearningConfigError, match="omni_range >= 2"):
+        lc.bottom.area()
+
+
+def test_with_the_product_a_drive_on_far_from_the_goal_is_a_chain_of_goals() -> None:
+    lc = _product()
+    frames = [
+        FeatureFrame(Features(None, (0.5, 0.0), 80.0 * 1.1**k).views(), (1.0, 1.0), 0.1)
+        for k in range(30)
+    ]
+    tr = bottom_transitions(frames, lc.bottom)
+    ends = [tuple(int(x) for x in row if x >= 0) for row in tr.s2_at]
+    # one omni node, its range cells crossed (the last step ends with the stream)
+    assert ends[:2] == [(81 + 13,), (81 + 14,)] and set(ends) == {(81 + 13,), (81 + 14,)}
+    h = Hierarchy(lc)
+    assert h.n_bottom_goal_states == 324  # every cell may be a goal
+    h.build_layer(0, tr, max_passes=2, seed=0)
+    assert h.layers[0].n_modules >= 1 and (h.layers[0].goals >= 81).all()
+    from controller.learning.contrib import node_steps
+
+    b = lc.bottom
+    assert node_steps((81 + 12,), (81 + 14,), b.cameras, b.grid_n, None, b.area()) == 2.0
+    assert node_steps((81 + 12,), (81 + 3 * 5 + 0,), b.cameras, b.grid_n, None, b.area()) == 1.0
