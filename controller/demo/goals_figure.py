@@ -72,38 +72,45 @@ def fig_bottom_goals(
     ids: list[int] | None = None,
     frames: dict[str, tuple[int, np.ndarray]] | None = None,
     period_s: float = 0.0,
+    positions: list[tuple[str, float, float] | None] | None = None,
 ) -> Any:
     """The bottom modules' goals (numbered by module id) and the target states on each
     camera's image plane, over a frame of that camera (``frames``: camera -> (tick,
-    RGB image), paper figs. 7-8). Returns the figure."""
+    RGB image), paper figs. 7-8). ``positions`` (``BottomConfig.positions``) places the
+    states of a polar or range-product omni grid; without it every camera's block is
+    the square ``grid_n x grid_n`` one. Returns the figure."""
     plt = _plt()
     fig, axes = plt.subplots(1, len(cams), figsize=(6 * len(cams), 5.6))
     axes = np.atleast_1d(axes)
     cell = grid_n * grid_n
+    if positions is None:
+        sq = [((k % grid_n) / (grid_n - 1), (k // grid_n) / (grid_n - 1)) for k in range(cell)]
+        positions = [(cam, u, v) for cam in cams for u, v in sq]
+    where = {i: p for i, p in enumerate(positions) if p is not None}
     ids = list(range(len(goals))) if ids is None else ids
     tcol = {t["name"]: f"C{k + 1}" for k, t in enumerate(targets)}
-    for c, (ax, cam) in enumerate(zip(axes, cams, strict=True)):
+    for ax, cam in zip(axes, cams, strict=True):
         title = f"{cam} camera image plane"
         if frames and cam in frames:
             tick, img = frames[cam]
             ax.imshow(img, extent=(0, 1, 1, 0), zorder=0, alpha=0.8)
             title += f"\nbehind: the task's frame at {tick * period_s:.1f} s (tick {tick})"
-        k = np.arange(cell)
+        reps = [(u, v) for name, u, v in where.values() if name == cam]
         ax.scatter(
-            (k % grid_n) / (grid_n - 1),
-            (k // grid_n) / (grid_n - 1),
+            [p[0] for p in reps],
+            [p[1] for p in reps],
             s=6,
             color="0.6",
             label="representative states",
         )
         mine = [
-            (mid, g - c * cell)
+            (mid, where[g][1], where[g][2])
             for mid, g in zip(ids, goals, strict=True)
-            if c * cell <= g < (c + 1) * cell
+            if g in where and where[g][0] == cam
         ]
         ax.scatter(
-            [(g % grid_n) / (grid_n - 1) for _, g in mine],
-            [(g // grid_n) / (grid_n - 1) for _, g in mine],
+            [u for _, u, _ in mine],
+            [v for _, _, v in mine],
             s=130,
             marker="s",
             facecolor="#ffe066",
@@ -111,10 +118,10 @@ def fig_bottom_goals(
             zorder=3,
             label=f"a bottom module's goal, its id ({len(mine)})",
         )
-        for mid, g in mine:
+        for mid, u, v in mine:
             ax.text(
-                (g % grid_n) / (grid_n - 1),
-                (g // grid_n) / (grid_n - 1),
+                u,
+                v,
                 str(mid),
                 ha="center",
                 va="center",

@@ -42,6 +42,7 @@ from controller.demo.figures import (
 )
 from controller.demo.goals_figure import task_frames
 from controller.field import field_geometry
+from controller.mcaplog.plot import bottom_config
 from controller.mcaplog.reader import iter_decoded
 
 log = logging.getLogger(__name__)
@@ -329,6 +330,7 @@ def make_report(out: str | Path) -> Path:
             ids=builds[0]["ids"],
             frames=task_frames(outd, run, summ, cams),
             period_s=period,
+            positions=bottom_config(run["config"]).positions(),
         )
         fig_counts(builds, outd / "demo_counts.png")
     task = None

@@ -19,7 +19,14 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from controller.learning.contrib import PolarGrid, RangeGrid, State, block_sizes, bottom_state
+from controller.learning.contrib import (
+    PolarGrid,
+    RangeGrid,
+    State,
+    block_sizes,
+    bottom_state,
+    node_positions,
+)
 from controller.learning.errors import LearningConfigError
 from hal.coerce import Section, setting
 
@@ -182,6 +189,10 @@ class BottomConfig(Section):
     def n_states(self) -> int:
         """How many bottom-layer states (every camera's block)."""
         return sum(block_sizes(self.cameras, self.grid_n, self.polar(), self.area()))
+
+    def positions(self) -> list[tuple[str, float, float] | None]:
+        """Each bottom state's (camera, u, v) on the image plane (:func:`node_positions`)."""
+        return node_positions(self.cameras, self.grid_n, self.polar(), self.area())
 
     def state(self, views: Mapping[str, tuple[float, float] | None]) -> State | None:
         """:func:`bottom_state` with these settings: the one mapping every caller uses."""

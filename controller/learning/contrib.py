@@ -275,6 +275,36 @@ def block_sizes(
     return sizes + ([area.nodes] if area is not None else [])
 
 
+def node_positions(
+    cameras: Iterable[str],
+    n: int = 9,
+    omni: PolarGrid | None = None,
+    area: RangeGrid | None = None,
+) -> list[tuple[str, float, float] | None]:
+    """Where each bottom state lies on its camera's image plane, by index: (camera,
+    u, v) of its node (a polar node at its ring's radius and sector's bearing; the cells
+    of a range product at their omni node's place, one after the other); None for a
+    range block's nodes, which have no place in an image. What figures of goals use."""
+    cams = tuple(cameras)
+    out: list[tuple[str, float, float] | None] = []
+    for cam in cams:
+        if omni is not None and cam == "omni":
+            S = omni.sectors
+            pts = []
+            for i in range(omni.size):
+                k, j = divmod(i, S)
+                th = 2.0 * math.pi * j / S
+                r = omni.rings[k]
+                pts.append((0.5 - r * math.sin(th), 0.5 - r * math.cos(th)))
+        else:
+            pts = [((i % n) / (n - 1), (i // n) / (n - 1)) for i in range(n * n)]
+        reps = area.nodes if area is not None and area.product and cam == "omni" else 1
+        out += [(cam, u, v) for u, v in pts for _ in range(reps)]
+    if area is not None and not area.product:
+        out += [None] * area.nodes
+    return out
+
+
 def node_steps(
     a: Iterable[int],
     b: Iterable[int],

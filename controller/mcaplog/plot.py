@@ -77,6 +77,11 @@ class LogData:
     #: the bottom layer's state layout (ALGORITHM.md 1): grid_n x grid_n nodes per camera
     grid_n: int = BottomConfig.grid_n
     cameras: tuple[str, ...] = messages.CAMERAS
+    #: each bottom state's (camera, u, v) by index (``BottomConfig.positions``): square,
+    #: polar and range-product grids alike; None entries (a range block) have no place
+    positions: list[tuple[str, float, float] | None] = field(
+        default_factory=lambda: BottomConfig().positions()
+    )
     #: camera -> (tick, RGB image) of a frame to draw behind the goals (make_figures reads it)
     frames: dict[str, tuple[int, np.ndarray]] = field(default_factory=dict)
 
@@ -125,6 +130,7 @@ def load_log(path: str | os.PathLike[str]) -> LogData:
         ) from None
     data = LogData(p, robot, run["seed"], cfg, period_s, 0.0)
     data.grid_n, data.cameras = bottom_grid(cfg)
+    data.positions = bottom_config(cfg).positions()
     keys = [messages.key(robot, t) for t in _PLOT_TOPICS]
     first = last = None
     for m in iter_raw(p, keys):
@@ -145,16 +151,21 @@ def load_log(path: str | os.PathLike[str]) -> LogData:
     return data
 
 
-def bottom_grid(cfg: dict[str, Any]) -> tuple[int, tuple[str, ...]]:
-    """(nodes per image axis, cameras) of the run's bottom layer: the ``[learning]``
-    settings in the log's config, else (not readable) the learner's defaults."""
+def bottom_config(cfg: dict[str, Any]) -> BottomConfig:
+    """The run's bottom-layer settings: the ``[learning]`` table in the log's config,
+    else (not readable) the learner's defaults."""
     from controller.learning.config import LearningConfig
 
     try:
-        b = LearningConfig.from_dict(dict(cfg.get("learning") or {})).bottom
+        return LearningConfig.from_dict(dict(cfg.get("learning") or {})).bottom
     except Exception as e:  # a log from another version must still plot
         log.warning("the log's [learning] settings are not usable (%s); the default grid", e)
-        b = LearningConfig().bottom
+        return LearningConfig().bottom
+
+
+def bottom_grid(cfg: dict[str, Any]) -> tuple[int, tuple[str, ...]]:
+    """(nodes per image axis, cameras) of the run's bottom layer (:func:`bottom_config`)."""
+    b = bottom_config(cfg)
     return int(b.grid_n), tuple(b.cameras)
 
 
@@ -229,11 +240,22 @@ def goal_ticks(data: LogData) -> dict[str, int]:
 
 
 def state_to_image(
-    i: int, grid_n: int = BottomConfig.grid_n, cameras: tuple[str, ...] = messages.CAMERAS
+    i: int,
+    grid_n: int = BottomConfig.grid_n,
+    cameras: tuple[str, ...] = messages.CAMERAS,
+    positions: list[tuple[str, float, float] | None] | None = None,
 ) -> tuple[str, float, float]:
     """(camera, u, v) of bottom-layer representative state ``i`` (ALGORITHM.md 1), with
     ``n = grid_n``: camera ``cameras[i // n**2]``, node (k, l) = (i % n, (i // n) % n)
-    at (k / (n - 1), l / (n - 1)); the default is the learner's 9 x 9 grid."""
+    at (k / (n - 1), l / (n - 1)); the default is the learner's 9 x 9 grid. With
+    ``positions`` (``BottomConfig.positions``: a polar or range-product omni grid too)
+    the place is looked up there."""
+    if positions is not None:
+        if not 0 <= i < len(positions) or positions[i] is None:
+            raise LogFormatError(f"bottom-layer state {i} has no place on an image plane")
+        found = positions[i]
+        assert found is not None
+        return found
     per_camera = grid_n * grid_n
     if not 0 <= i < len(cameras) * per_camera:
         raise LogFormatError(f"bottom-layer state {i} outside 0..{len(cameras) * per_camera - 1}")
@@ -317,6 +339,7 @@ __all__ = [
     "FieldGeometry",
     "LogData",
     "bottom_goals",
+    "bottom_config",
     "bottom_grid",
     "camera_frames",
     "field_geometry",

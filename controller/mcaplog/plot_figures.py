@@ -343,11 +343,13 @@ def fig_goals(data: LogData) -> Any:
     source = loaded_from(events)
     aspect = _image_aspect(data.config)
     fig, axes = _figure(1, 2, size=(10.5, 4.9))
-    nodes = np.linspace(0, 1, data.grid_n)
-    uu, vv = np.meshgrid(nodes, nodes)
+    reps: dict[str, list[tuple[float, float]]] = defaultdict(list)
+    for place in data.positions:
+        if place is not None:
+            reps[place[0]].append((place[1], place[2]))
     per_cam: dict[str, list[tuple[int, float, float]]] = defaultdict(list)
     for module, state in sorted(goals.items()):
-        cam, u, v = state_to_image(state, data.grid_n, data.cameras)
+        cam, u, v = state_to_image(state, data.grid_n, data.cameras, data.positions)
         per_cam[cam].append((module, u, v))
     for col, cam in enumerate(messages.CAMERAS):
         ax = axes[0, col]
@@ -357,7 +359,14 @@ def fig_goals(data: LogData) -> Any:
             # the image spans [0, 1] x [0, 1] in normalised (u, v), v down
             ax.imshow(img, extent=(0, 1, 1, 0), zorder=0, alpha=0.85, aspect="auto")
             title = f"{cam} camera, behind: its frame at {tick * data.period_s:.1f} s (tick {tick})"
-        ax.scatter(uu.ravel(), vv.ravel(), s=6, color="0.75", label="representative states")
+        here = reps.get(cam, [])
+        ax.scatter(
+            [p[0] for p in here],
+            [p[1] for p in here],
+            s=6,
+            color="0.75",
+            label="representative states",
+        )
         pts = per_cam.get(cam, [])
         if pts:
             ax.scatter(

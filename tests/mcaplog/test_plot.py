@@ -139,6 +139,33 @@ def test_state_index_to_image_plane() -> None:
         state_to_image(162)
 
 
+def test_state_places_follow_the_runs_omni_grid() -> None:
+    """A polar or range-product omni grid puts its states where its nodes are, not on
+    the square grid's places (the goals figure of such a run)."""
+    from controller.learning import LearningConfig
+
+    b = LearningConfig().bottom
+    square = b.positions()
+    assert [state_to_image(i, positions=square) for i in (0, 81, 121)] == [
+        state_to_image(i) for i in (0, 81, 121)
+    ]
+    b.omni_grid = "polar"  # 16 sectors, sector 0 straight ahead (up in the image)
+    polar = b.positions()
+    cam, u, v = state_to_image(81 + 8 * 16, positions=polar)  # ring 8 (0.47), straight ahead
+    assert cam == "omni" and u == pytest.approx(0.5) and v == pytest.approx(0.03)
+    cam, u, v = state_to_image(81 + 8 * 16 + 4, positions=polar)  # a quarter turn left
+    assert u == pytest.approx(0.03) and v == pytest.approx(0.5)
+    b.omni_grid = "square"
+    b.omni_range, b.omni_range_product = 3, True
+    prod = b.positions()
+    assert len(prod) == 81 + 243
+    # the three range cells of omni node 4 (top row, middle) share its place
+    assert {state_to_image(81 + 12 + r, positions=prod) for r in range(3)} == {("omni", 0.5, 0.0)}
+    b.omni_range_product = False  # a range block's nodes have no place in an image
+    with pytest.raises(LogFormatError):
+        state_to_image(162, positions=b.positions())
+
+
 def test_missing_world_file_falls_back_to_the_paths_extent(tmp_path: Path) -> None:
     log = tmp_path / "learner.mcap"
     write_learner_log(log, world=str(tmp_path / "gone.toml"))
