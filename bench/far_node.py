@@ -96,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     if a.goal_starts == "skip" or a.nearest_starts:
         skip, near = a.goal_starts == "skip", a.nearest_starts
         Layer.fit = fit_bench(lc.bottom.grid_n**2, skip, near)  # type: ignore[method-assign]
-    far = lc.bottom.state(Features(None, FAR_UV).views())
+    far = lc.bottom.state(Features(None, FAR_UV, 82.0).views())  # 82 px: the goal 7-8 m out
     assert far is not None
     node = far.at[0]
     ends = [tuple(int(x) for x in r if x >= 0) for r in tr.s2_at]
