@@ -73,6 +73,7 @@ from controller.evaluation.stats import rate_text
 from controller.field import load_field
 from controller.learning import Hierarchy, LearningConfig
 from controller.learning.agents.explore import RandomHold
+from controller.learning.contrib import nearest_node
 from controller.learning.layer import FitReport, Layer
 from controller.learning.transition_store import load_transitions, save_transitions
 from controller.learning.transitions import FeatureFrame, Transitions, bottom_transitions
@@ -193,17 +194,18 @@ def approach_frames(
     ex = cfg.explorer
     walk = RandomHold(seed, sim.period_s, ex.hold_min_s, ex.hold_max_s, ex.torques)
     rng = np.random.default_rng([seed, 7])
-    b = lcfg.bottom
-    lo = b.cameras.index("omni") * b.grid_n**2
-    far_ahead = {lo + b.grid_n // 2 + d for d in (-1, 0, 1)}  # the top row's middle
+    n_grid = lcfg.bottom.grid_n
+    # the omni goal's node on the square grid, whatever grid the state uses (with a
+    # range product a run drives on through the range cells of its node)
+    far_ahead = {n_grid // 2 + d for d in (-1, 0, 1)}  # the top row's middle
     max_ticks = round(8.0 / sim.period_s)
     run: dict[str, Any] = {"node": None, "until": -1, "last": None, "runs": 0}
     frames: list[FeatureFrame] = []
 
     def policy(feats: Features, k: int) -> tuple[float, float]:
         views = feats.views()
-        st = b.state(views)
-        omni = next((x for x in st.at if lo <= x < lo + b.grid_n**2), None) if st else None
+        uv = feats.omni
+        omni = None if uv is None else nearest_node(uv[0], uv[1], n_grid)
         if run["node"] is not None and (omni != run["node"] or k >= run["until"]):
             run["node"] = None
             walk.until_tick = k  # the random holds go on with a new draw
