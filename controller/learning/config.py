@@ -35,6 +35,7 @@ ONLINE_FORMS = ("averager", "eq4")
 DISCOUNT_UNITS = ("second", "step")
 CUTS = ("smdp", "frame")
 V_FORMS = ("eq3", "node_max")
+GOAL_NODES = ("learned", "terminal")
 OMNI_GRIDS = ("square", "polar")
 
 
@@ -74,6 +75,12 @@ class LayerConfig(Section):
     # (sum_i w_i max_j Q_ij: the same for a one-hot s', and a contraction, so the fitted
     # iteration always settles; as good in the measurements and several times faster)
     v_form: str = setting("node_max", choices=V_FORMS)
+    # a module's own goal node: "learned" (its Q row fitted like any other, from the
+    # transitions that start there) or "terminal" (the fit holds that row at 1, the
+    # value of being at the goal, and eq. (2)'s blend leaves the node out, its weight
+    # going to the state's other nodes: the goal step is terminal, so what the data
+    # shows after it is no part of the module's task; docs/evaluation.md)
+    goal_node: str = setting("learned", choices=GOAL_NODES)
     # >1: targets of a mini-batch from the Q before it (throughput)
     online_batch: int = setting(1, ge=1)
     fitted_max_iter: int = setting(200, ge=1)

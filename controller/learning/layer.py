@@ -163,9 +163,17 @@ class Layer:
         flat = Qg.max(axis=2) == np.where(np.isfinite(Qg), Qg, np.inf).min(axis=2)
         if flat.any() and (allowed is None or allowed[self.n_actions // 2]):
             pi[flat] = self.n_actions // 2
+        W = np.broadcast_to(s.w, (self.n_modules, len(s.idx)))
+        if self.cfg.goal_node == "terminal":
+            # the goal's own node has no action of the module's task: its weight goes to
+            # the other nodes (unless it is the only one)
+            own = self.goals[:, None] == s.idx[None, :]
+            rest = np.where(own, 0.0, W)
+            total = rest.sum(axis=1, keepdims=True)
+            W = np.where(total > 0, rest / np.where(total > 0, total, 1.0), W)
         out = np.zeros((self.n_modules, self.n_actions))
         rows = np.repeat(np.arange(self.n_modules), len(s.idx))
-        np.add.at(out, (rows, pi.ravel()), np.tile(s.w, self.n_modules))
+        np.add.at(out, (rows, pi.ravel()), W.ravel())
         return out
 
     def max_q(self, s: State) -> np.ndarray:
@@ -214,12 +222,20 @@ class Layer:
             return
         tr.check(self.n_states, self.n_actions)
         B = self.cfg.online_batch
+        terminal = self.cfg.goal_node == "terminal"
+        own = (np.arange(self.n_modules), self.goals)
+        if terminal:
+            self.Q[own] = 1.0
         if B == 1:
             for n in range(len(tr)):
                 self._online_one(tr, n)
+                if terminal:
+                    self.Q[own] = 1.0
         else:
             for start in range(0, len(tr), B):
                 self._online_batch(tr.subset(slice(start, start + B)))
+                if terminal:
+                    self.Q[own] = 1.0
         self.n_updates += len(tr)
 
     def _online_one(self, tr: Transitions, n: int) -> None:
@@ -319,12 +335,18 @@ class Layer:
         Qm = self.Q[mods].copy() if warm else np.zeros((mods.size, self.n_states, self.n_actions))
         goals = self.goals[mods]
         change, it, converged = np.inf, 0, False
+        terminal = self.cfg.goal_node == "terminal"
+        A = self.n_actions
+        if terminal:
+            Qm[np.arange(mods.size), goals, :] = 1.0
         for it in range(1, self.cfg.fitted_max_iter + 1):  # noqa: B007 - reported below
             T = self._targets(Qm, goals, tr)
             new = np.zeros((mods.size, SA))
             for k in range(mods.size):
                 new[k] = np.bincount(f, cm[k] * T[k, nrep], minlength=SA)
                 new[k, hit[k]] /= D[k][hit[k]]
+                if terminal:  # being at the goal is worth the reward, whatever follows
+                    new[k, goals[k] * A : (goals[k] + 1) * A] = 1.0
             change = float(np.abs(new - Qm.reshape(mods.size, SA)).max())
             Qm = new.reshape(mods.size, self.n_states, self.n_actions)
             if change < self.cfg.fitted_tol:

@@ -191,3 +191,44 @@ def test_the_batch_path_on_one_transition_is_the_sequential_rule(form: str, v_fo
         out.append((L.Q.copy(), before))
     np.testing.assert_allclose(out[1][0], out[0][0], atol=1e-12)
     assert not np.allclose(out[0][0], out[0][1])  # it did change something
+
+
+def test_a_terminal_goal_node_is_worth_the_reward_and_takes_no_part_in_the_action() -> None:
+    from controller.learning.contrib import State
+
+    # two states on a line, 0 and 1 (the goal): from 0 action 8 reaches the goal; from
+    # the goal, the data shows action 0 leading back to 0 (what follows the goal step)
+    def tr_of(rows: list[tuple[int, int, int]]) -> Transitions:
+        items = [
+            (State.one_hot(s), (np.array([a]), np.array([1.0])), State.one_hot(s2), 1.0)
+            for s, a, s2 in rows
+        ]
+        return Transitions.from_list(items)
+
+    tr = tr_of([(0, 8, 1), (1, 0, 0), (1, 0, 0), (0, 4, 0)])
+    learned, term = (
+        Layer(2, 9, LayerConfig(gamma=0.9, goal_node=g, fitted_tol=1e-9)) for g in GOALS
+    )
+    for L in (learned, term):
+        L.add_module(1)
+        L.fit(tr)
+    # learned: the goal's row is the value of going back (0.9 * V(0)), below 1
+    assert learned.Q[0, 1, 0] == pytest.approx(0.81) and learned.Q[0, 1].max() < 1.0
+    # terminal: the goal's row is 1 for every action, the rest as before
+    np.testing.assert_allclose(term.Q[0, 1], np.ones(9))
+    assert term.Q[0, 0, 8] == pytest.approx(0.9) and learned.Q[0, 0, 8] == pytest.approx(0.9)
+    # a state 0.7 at node 0 and 0.3 at the goal: eq. (2) blends the goal's greedy action
+    # (back: action 0) in, unless the goal node is terminal
+    s = State(np.array([0, 1]), np.array([0.7, 0.3]), (0,))
+    np.testing.assert_allclose(learned.greedy(s)[0][[0, 8]], [0.3, 0.7])
+    np.testing.assert_allclose(term.greedy(s)[0][[0, 8]], [0.0, 1.0])
+    # at the goal alone the node keeps its weight (nothing else to give it to)
+    assert term.greedy(State.one_hot(1))[0].sum() == pytest.approx(1.0)
+    # the online rule keeps the goal's row at 1 as well
+    on = Layer(2, 9, LayerConfig(gamma=0.9, goal_node="terminal", learner="online"))
+    on.add_module(1)
+    on.update_online(tr)
+    np.testing.assert_allclose(on.Q[0, 1], np.ones(9))
+
+
+GOALS = ("learned", "terminal")
