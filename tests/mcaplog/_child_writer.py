@@ -14,6 +14,7 @@ check every recovered byte.
 from __future__ import annotations
 
 import faulthandler
+import signal
 import sys
 import time
 
@@ -70,12 +71,17 @@ def main() -> None:
                 last = flushed
             time.sleep(0.0005)
     else:
+        # Python makes SIGINT raise KeyboardInterrupt only if SIGINT was not ignored when
+        # it started; a child of a background job (`cmd &` in a script: SIGINT ignored)
+        # inherits SIG_IGN, and the handler then finishes the file and, as before the
+        # signal, ignores it. What the test checks is the foreground case: say so here.
+        signal.signal(signal.SIGINT, signal.default_int_handler)
         install_signal_handlers(w)
         # A signal that does not finish the file and stop this process within 15 s (the
         # parent waits 20) is a hang: print every thread's stack to stderr, which the
-        # test shows, and exit, so that the failure says where it hung. (It hung once in
-        # a fresh-clone CI run after the handler's first line, 22 Dec; not reproduced in
-        # 250 runs since, idle and loaded.)
+        # test shows, and exit, so that the failure says where it hung. (It "hung" twice
+        # in fresh-clone CI runs started in the background, 22 Dec: SIGINT inherited as
+        # ignored, see above; never in foreground runs.)
         faulthandler.dump_traceback_later(15.0, exit=True)
         print("ready", flush=True)
         try:
