@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from controller.learning.contrib import node_positions
+
 log = logging.getLogger(__name__)
 
 
@@ -82,10 +84,8 @@ def fig_bottom_goals(
     plt = _plt()
     fig, axes = plt.subplots(1, len(cams), figsize=(6 * len(cams), 5.6))
     axes = np.atleast_1d(axes)
-    cell = grid_n * grid_n
     if positions is None:
-        sq = [((k % grid_n) / (grid_n - 1), (k // grid_n) / (grid_n - 1)) for k in range(cell)]
-        positions = [(cam, u, v) for cam in cams for u, v in sq]
+        positions = node_positions(cams, grid_n)
     where = {i: p for i, p in enumerate(positions) if p is not None}
     ids = list(range(len(goals))) if ids is None else ids
     tcol = {t["name"]: f"C{k + 1}" for k, t in enumerate(targets)}

@@ -223,8 +223,8 @@ class Layer:
         tr.check(self.n_states, self.n_actions)
         B = self.cfg.online_batch
         terminal = self.cfg.goal_node == "terminal"
-        own = (np.arange(self.n_modules), self.goals)
         if terminal:
+            own = (np.arange(self.n_modules), self.goals)
             self.Q[own] = 1.0
         if B == 1:
             for n in range(len(tr)):

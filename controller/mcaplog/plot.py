@@ -46,6 +46,7 @@ import numpy as np
 from controller import messages
 from controller.field import FieldGeometry, field_geometry
 from controller.learning.config import BottomConfig
+from controller.learning.contrib import node_positions
 from controller.mcaplog.errors import LogFileError, LogFormatError
 from controller.mcaplog.reader import iter_raw, read_metadata, run_metadata
 from controller.mcaplog.writer import TIME_METADATA_NAME
@@ -129,8 +130,8 @@ def load_log(path: str | os.PathLike[str]) -> LogData:
             f"{p}: the run config in the log lacks robot.id or hal.period_s"
         ) from None
     data = LogData(p, robot, run["seed"], cfg, period_s, 0.0)
-    data.grid_n, data.cameras = bottom_grid(cfg)
-    data.positions = bottom_config(cfg).positions()
+    b = bottom_config(cfg)  # once: a config that does not parse warns once
+    data.grid_n, data.cameras, data.positions = int(b.grid_n), tuple(b.cameras), b.positions()
     keys = [messages.key(robot, t) for t in _PLOT_TOPICS]
     first = last = None
     for m in iter_raw(p, keys):
@@ -250,18 +251,13 @@ def state_to_image(
     at (k / (n - 1), l / (n - 1)); the default is the learner's 9 x 9 grid. With
     ``positions`` (``BottomConfig.positions``: a polar or range-product omni grid too)
     the place is looked up there."""
-    if positions is not None:
-        if not 0 <= i < len(positions) or positions[i] is None:
-            raise LogFormatError(f"bottom-layer state {i} has no place on an image plane")
-        found = positions[i]
-        assert found is not None
-        return found
-    per_camera = grid_n * grid_n
-    if not 0 <= i < len(cameras) * per_camera:
-        raise LogFormatError(f"bottom-layer state {i} outside 0..{len(cameras) * per_camera - 1}")
-    cam = cameras[i // per_camera]
-    k, l_ = i % grid_n, (i // grid_n) % grid_n
-    return cam, k / (grid_n - 1), l_ / (grid_n - 1)
+    places = node_positions(cameras, grid_n) if positions is None else positions
+    found = places[i] if 0 <= i < len(places) else None
+    if found is None:
+        raise LogFormatError(
+            f"bottom-layer state {i} has no place on an image plane (states 0..{len(places) - 1})"
+        )
+    return found
 
 
 def make_figures(data: LogData) -> dict[str, Any]:
